@@ -1,0 +1,51 @@
+"""superr: sensitivity-aware, chance-constrained trajectory optimisation and MPC (SupeR-MPC).
+
+>>> import superr
+>>> from superr.actions import LinearToyModel
+"""
+
+from .exceptions import (
+    CovarianceError,
+    InfeasibleError,
+    InputError,
+    QPError,
+    RegistryError,
+    ShapeError,
+    SuperrError,
+    UnknownNameError,
+)
+from .types import Estimate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CovarianceError",
+    "Estimate",
+    "InfeasibleError",
+    "InputError",
+    "MPC",
+    "Plan",
+    "QPError",
+    "RegistryError",
+    "ShapeError",
+    "ShootingProblem",
+    "Solver",
+    "SuperrError",
+    "UnknownNameError",
+]
+
+
+def __getattr__(name):
+    if name == "ShootingProblem":
+        from .problem import ShootingProblem
+
+        return ShootingProblem
+    if name in ("Solver", "Plan"):
+        from . import solver
+
+        return getattr(solver, name)
+    if name == "MPC":
+        from .mpc import MPC
+
+        return MPC
+    raise AttributeError(f"module 'superr' has no attribute {name!r}")

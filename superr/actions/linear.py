@@ -1,0 +1,60 @@
+"""The paper's 2-D toy system (eq. 28), discretised by explicit Euler.
+
+.. math::
+    \\dot x = A x + B(p) u,\\quad
+    A = \\begin{bmatrix}0.1 & 0\\\\ 0 & 0.2\\end{bmatrix},\\quad
+    B(p) = \\begin{bmatrix}1 & 0.1 + p_1\\\\ 0.1 & 1 + p_2\\end{bmatrix}
+
+State ``x = [x, y]`` [m], input ``u`` [m/s], parameters ``p = [p1, p2]`` (nominal 0.1, 0.25).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import DifferentialActionModelAbstract, IntegratedActionModelEuler
+
+
+class LinearToyDynamics(DifferentialActionModelAbstract):
+    """Continuous-time eq. 28."""
+
+    parameter_names = ("p1", "p2")
+
+    def __init__(self, p_nominal=(0.1, 0.25)):
+        super().__init__(2, nu=2, npar=2, p_nominal=p_nominal)
+        self.A = np.diag([0.1, 0.2])  # [1/s]
+
+    def B(self, p):
+        return np.array([[1.0, 0.1 + p[0]], [0.1, 1.0 + p[1]]])
+
+    def calc(self, data, x, u, p):
+        data.xdot[:] = self.A @ x + self.B(p) @ u
+
+    def calc_diff(self, data, x, u, p):
+        self.calc(data, x, u, p)
+        data.fx[:] = self.A
+        data.fu[:] = self.B(p)
+        data.fp[:] = ((0.0, 0.0), (0.0, 0.0))
+        data.fp[0, 0] = u[1]
+        data.fp[1, 1] = u[1]
+
+
+class LinearToyModel(IntegratedActionModelEuler):
+    """Eq. 28 with explicit Euler at step ``dt`` [s] (the paper uses 0.01 s)."""
+
+    def __init__(self, dt: float = 0.01, p_nominal=(0.1, 0.25)):
+        super().__init__(LinearToyDynamics(p_nominal), dt)
+
+    def calc_diff_batch(self, bdata, xs, us, p):
+        A, dt = self.differential.A, self.dt
+        B = self.differential.B(p)
+        bdata.xnext[:] = xs + dt * (xs @ A.T + us @ B.T)
+        bdata.Fx[:] = np.eye(2) + dt * A
+        bdata.Fu[:] = dt * B
+        bdata.Fp[:] = 0.0
+        bdata.Fp[:, 0, 0] = dt * us[:, 1]
+        bdata.Fp[:, 1, 1] = dt * us[:, 1]
+
+    def calc_batch(self, bdata, xs, us, p):
+        A, dt = self.differential.A, self.dt
+        bdata.xnext[:] = xs + dt * (xs @ A.T + us @ self.differential.B(p).T)

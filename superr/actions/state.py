@@ -1,0 +1,79 @@
+"""State manifolds: ``integrate`` (x ⊕ dx), ``difference`` (x1 ⊖ x0) and their Jacobians.
+
+Covariances and sensitivities live in the tangent space of dimension ``ndx``; a state vector
+has ``nx`` entries (``nx > ndx`` for quaternions). :class:`StateVector` is Euclidean space;
+robots with rotations subclass :class:`StateAbstract` (see ``quadrotor.py``).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+
+class StateAbstract(ABC):
+    """A state manifold with ``nx`` coordinates and an ``ndx``-dimensional tangent space."""
+
+    def __init__(self, nx: int, ndx: int):
+        self.nx = int(nx)
+        self.ndx = int(ndx)
+
+    @abstractmethod
+    def integrate(self, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        """Return ``x ⊕ dx``."""
+
+    @abstractmethod
+    def difference(self, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
+        """Return ``x1 ⊖ x0``, the tangent vector at ``x0`` that reaches ``x1``."""
+
+    @abstractmethod
+    def Jintegrate(self, x: np.ndarray, dx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Jacobians ``(∂(x⊕dx)/∂x, ∂(x⊕dx)/∂dx)``, both ``ndx x ndx``."""
+
+    @abstractmethod
+    def Jdifference(self, x0: np.ndarray, x1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Jacobians ``(∂(x1⊖x0)/∂x0, ∂(x1⊖x0)/∂x1)``, both ``ndx x ndx``."""
+
+    def zero(self) -> np.ndarray:
+        """The origin of the manifold (identity rotation etc.)."""
+        return np.zeros(self.nx)
+
+    def integrate_batch(self, xs: np.ndarray, dxs: np.ndarray) -> np.ndarray:
+        """``integrate`` row by row; subclasses may vectorise."""
+        return np.stack([self.integrate(x, d) for x, d in zip(xs, dxs)])
+
+    def difference_batch(self, x0s: np.ndarray, x1s: np.ndarray) -> np.ndarray:
+        """``difference`` row by row; subclasses may vectorise."""
+        return np.stack([self.difference(a, b) for a, b in zip(x0s, x1s)])
+
+    def sample(self, x: np.ndarray, cov: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Draw ``x ⊕ e`` with ``e ~ N(0, cov)`` in the tangent space."""
+        e = rng.multivariate_normal(np.zeros(self.ndx), cov, method="cholesky")
+        return self.integrate(x, e)
+
+
+class StateVector(StateAbstract):
+    """Euclidean state space R^n: ⊕ is +, ⊖ is −, all Jacobians are ±I."""
+
+    def __init__(self, n: int):
+        super().__init__(n, n)
+        self._eye = np.eye(n)
+
+    def integrate(self, x, dx):
+        return x + dx
+
+    def difference(self, x0, x1):
+        return x1 - x0
+
+    def Jintegrate(self, x, dx):
+        return self._eye.copy(), self._eye.copy()
+
+    def Jdifference(self, x0, x1):
+        return -self._eye, self._eye.copy()
+
+    def integrate_batch(self, xs, dxs):
+        return xs + dxs
+
+    def difference_batch(self, x0s, x1s):
+        return x1s - x0s
