@@ -1,0 +1,147 @@
+"""ShootingProblem: an action model over ``N`` knots, a cost and constraints.
+
+It owns the stacked buffers of the horizon and evaluates, at a trajectory ``(xs, us)``:
+dynamics and their Jacobians (``calc_diff``), gaps ``f(x_k, u_k) ⊖ x_{k+1}``, the cost's
+quadratic model and every constraint's values and Jacobians. It can ``rollout`` an input
+sequence and ``shift`` a solution for the next MPC step (Algorithm 1, SHIFTSOLUTION).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .actions.base import ActionModelAbstract
+from .constraints.base import ConstraintAbstract, ConstraintValues
+from .costs import QuadraticCost
+from .exceptions import InputError, ShapeError
+from .types import as_vector
+
+
+@dataclass
+class ProblemLinearization:
+    """Everything one QP needs, evaluated at a trajectory."""
+
+    xs: np.ndarray
+    us: np.ndarray
+    p: np.ndarray
+    Fx: np.ndarray
+    Fu: np.ndarray
+    Fp: np.ndarray
+    gaps: np.ndarray            # (N, ndx): f(x_k, u_k) ⊖ x_{k+1}
+    gx: np.ndarray
+    gu: np.ndarray
+    Hxx: np.ndarray
+    Huu: np.ndarray
+    cons: list                  # ConstraintValues per constraint, at that constraint's knots
+
+
+class ShootingProblem:
+    """``N`` knots of ``model`` with a :class:`~superr.costs.QuadraticCost` and constraints.
+
+    Parameters
+    ----------
+    model : an :class:`~superr.actions.ActionModelAbstract` (it owns its time step).
+    N : horizon length (number of inputs).
+    cost : the cost; default: no cost.
+    constraints : list of :class:`~superr.constraints.ConstraintAbstract`.
+    """
+
+    def __init__(self, model: ActionModelAbstract, N: int, cost: QuadraticCost | None = None,
+                 constraints=()):
+        if not isinstance(model, ActionModelAbstract):
+            raise InputError("model", "an ActionModelAbstract", type(model).__name__)
+        if not (isinstance(N, (int, np.integer)) and N >= 1):
+            raise InputError("N", "a positive integer", repr(N))
+        self.model, self.N = model, int(N)
+        self.cost = cost if cost is not None else QuadraticCost()
+        if not isinstance(self.cost, QuadraticCost):
+            raise InputError("cost", "a QuadraticCost", type(cost).__name__)
+        self.cost.bind(model, self.N)
+        self.constraints = list(constraints)
+        for i, c in enumerate(self.constraints):
+            if not isinstance(c, ConstraintAbstract):
+                raise InputError(f"constraints[{i}]", "a ConstraintAbstract", type(c).__name__)
+            c.bind(model)
+        self.knots = [c.knots(self.N) for c in self.constraints]
+        self.bdata = model.create_batch_data(self.N)
+        self.t0 = 0.0
+
+    # -- checked inputs --------------------------------------------------------------------
+    def check_trajectory(self, xs, us):
+        m, N = self.model, self.N
+        xs = np.asarray(xs, dtype=float)
+        us = np.asarray(us, dtype=float)
+        if xs.shape != (N + 1, m.nx):
+            raise ShapeError("xs", f"shape ({N + 1}, {m.nx})", str(xs.shape))
+        if us.shape != (N, m.nu):
+            raise ShapeError("us", f"shape ({N}, {m.nu})", str(us.shape))
+        if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
+            raise InputError("xs/us", "finite values", "NaN or inf")
+        return xs, us
+
+    def check_p(self, p):
+        return self.model.p_nominal.copy() if p is None else as_vector("p", p, self.model.npar)
+
+    def set_time(self, t0: float) -> None:
+        """Start time of the horizon [s] (for moving obstacles and time-varying references)."""
+        self.t0 = float(t0)
+        for c in self.constraints:
+            c.set_time(self.t0, self.model.dt)
+
+    # -- evaluation --------------------------------------------------------------------------
+    def rollout(self, x0, us, p=None) -> np.ndarray:
+        """States (N+1, nx) from ``x0`` under ``us`` (open loop)."""
+        m = self.model
+        p = self.check_p(p)
+        xs = np.empty((self.N + 1, m.nx))
+        xs[0] = x0
+        d = self.bdata.knots[0]
+        for k in range(self.N):
+            m.calc(d, xs[k], us[k], p)
+            xs[k + 1] = d.xnext
+        return xs
+
+    def evaluate_constraints(self, xs, us) -> list[ConstraintValues]:
+        m = self.model
+        out = []
+        for c, ks in zip(self.constraints, self.knots):
+            out.append(c.evaluate(xs[ks], us[ks] if c.uses_input else None, ks, m.ndx, m.nu))
+        return out
+
+    def linearize(self, xs, us, p) -> ProblemLinearization:
+        """Dynamics, cost and constraints linearised at ``(xs, us, p)``."""
+        m, b = self.model, self.bdata
+        m.calc_diff_batch(b, xs[:-1], us, p)
+        gaps = m.state.difference_batch(xs[1:], b.xnext)
+        gx, gu, Hxx, Huu = self.cost.quadratic(xs, us)
+        return ProblemLinearization(xs=xs, us=us, p=p, Fx=b.Fx, Fu=b.Fu, Fp=b.Fp, gaps=gaps,
+                                    gx=gx, gu=gu, Hxx=Hxx, Huu=Huu,
+                                    cons=self.evaluate_constraints(xs, us))
+
+    def cost_value(self, xs, us) -> float:
+        return self.cost.value(xs, us)
+
+    def max_violation(self, xs, us) -> float:
+        """Largest deterministic constraint violation ``max(g, 0)`` along a trajectory."""
+        v = [float(np.max(cv.g, initial=0.0)) for cv in self.evaluate_constraints(xs, us)]
+        return max(v, default=0.0)
+
+    def shift(self, xs, us, p):
+        """Shift a solution one knot (Algorithm 1, SHIFTSOLUTION): the last input is repeated
+        and the last state simulated one step further. Returns new arrays."""
+        m = self.model
+        xs2 = np.empty_like(xs)
+        us2 = np.empty_like(us)
+        xs2[:-1] = xs[1:]
+        us2[:-1] = us[1:]
+        us2[-1] = us[-1]
+        d = self.bdata.knots[-1]
+        m.calc(d, xs[-1], us2[-1], p)
+        xs2[-1] = d.xnext
+        return xs2, us2
+
+    def __repr__(self):
+        return (f"ShootingProblem({self.model!r}, N={self.N}, "
+                f"constraints={[c.name for c in self.constraints]})")

@@ -1,0 +1,50 @@
+"""QP backends: persistent fast paths (``piqp``, ``proxsuite``) and every ``qpsolvers`` solver.
+
+``make_backend("piqp")`` gives the persistent PIQP path (the default); ``"proxsuite"`` the
+persistent ProxQP path; any other name in :func:`available_backends` goes through
+``qpsolvers`` (``"qpsolvers:piqp"`` forces the generic path for a solver with a fast path).
+"""
+
+from __future__ import annotations
+
+from ..exceptions import UnknownNameError
+from .base import QPBackend, QPResult
+from .structure import QPStructure
+
+_FAST = {"piqp": ("piqp_fast", "PiqpBackend"), "proxsuite": ("proxsuite_fast", "ProxsuiteBackend")}
+
+
+def qpsolvers_names() -> list[str]:
+    import qpsolvers
+
+    return sorted(qpsolvers.available_solvers)
+
+
+def available_backends() -> list[str]:
+    """Names accepted by ``qp=``: fast paths first, then every installed qpsolvers solver."""
+    names = qpsolvers_names()
+    fast = [n for n in _FAST if n in names or (n == "proxsuite" and "proxqp" in names)]
+    return fast + [n for n in names if n not in fast]
+
+
+def make_backend(name, **options) -> QPBackend:
+    """A backend object for ``name`` (or pass a :class:`QPBackend` instance through)."""
+    if isinstance(name, QPBackend):
+        return name
+    if not isinstance(name, str):
+        raise UnknownNameError("qp", repr(name), available_backends())
+    generic = name.startswith("qpsolvers:")
+    base = name.split(":", 1)[1] if generic else name
+    if not generic and base in _FAST and base in available_backends():
+        import importlib
+
+        mod, cls = _FAST[base]
+        return getattr(importlib.import_module(f"{__name__}.{mod}"), cls)(**options)
+    if base in qpsolvers_names():
+        from .generic import QpsolversBackend
+
+        return QpsolversBackend(base, **options)
+    raise UnknownNameError("qp", name, available_backends() + [f"qpsolvers:{n}" for n in _FAST])
+
+
+__all__ = ["QPBackend", "QPResult", "QPStructure", "available_backends", "make_backend"]

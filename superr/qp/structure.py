@@ -1,0 +1,151 @@
+"""The multiple-shooting QP of one SQP iteration, with a fixed sparsity pattern.
+
+Variables ``z = [δx_0, δu_0, δx_1, δu_1, …, δx_N]``;
+
+.. math::
+    \\min_z \\tfrac12 z^T P z + q^T z \\ \\text{s.t.}\\ A z = b,\\ G z \\le h
+
+with ``δx_0 = x̂_0 ⊖ x̄_0``, ``δx_{k+1} = F_x δx_k + F_u δu_k + gap_k`` and the tightened
+constraint rows ``G_x δx_k + G_u δu_k ≤ −g_k − β_k``. The pattern is built once per problem;
+each solve only writes values into the CSC ``data`` arrays through precomputed
+permutations, so assembly costs a few array copies. ``P`` holds its upper triangle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+
+class _Pattern:
+    """COO blocks collected in order, converted once to CSC with a value permutation."""
+
+    def __init__(self, shape):
+        self.shape = shape
+        self.rows, self.cols, self.slices = [], [], {}
+        self.n = 0
+
+    def add(self, tag, rows, cols):
+        rows, cols = np.asarray(rows).ravel(), np.asarray(cols).ravel()
+        self.rows.append(rows)
+        self.cols.append(cols)
+        self.slices[tag] = slice(self.n, self.n + rows.size)
+        self.n += rows.size
+
+    def finish(self):
+        r = np.concatenate(self.rows) if self.rows else np.zeros(0, int)
+        c = np.concatenate(self.cols) if self.cols else np.zeros(0, int)
+        self.perm = np.lexsort((r, c))
+        indptr = np.zeros(self.shape[1] + 1, dtype=np.int64)
+        np.add.at(indptr, c + 1, 1)
+        self.matrix = sp.csc_matrix(
+            (np.zeros(r.size), r[self.perm].astype(np.int32), np.cumsum(indptr).astype(np.int32)),
+            shape=self.shape)
+        self.values = np.zeros(r.size)
+        return self
+
+    def commit(self):
+        self.matrix.data[:] = self.values[self.perm]
+        return self.matrix
+
+
+def _block(r0, c0, nr, nc):
+    rr, cc = np.meshgrid(np.arange(nr), np.arange(nc), indexing="ij")
+    return r0 + rr, c0 + cc
+
+
+class QPStructure:
+    """Index bookkeeping and in-place assembly for a :class:`~superr.ShootingProblem`."""
+
+    def __init__(self, problem):
+        m, N = problem.model, problem.N
+        self.N, self.ndx, self.nu = N, m.ndx, m.nu
+        ndx, nu = self.ndx, self.nu
+        s = ndx + nu
+        self.nz = N * s + ndx
+        self.ix = np.array([k * s for k in range(N + 1)])
+        self.iu = self.ix[:-1] + ndx
+        self.neq = (N + 1) * ndx
+        # --- P: upper triangles of Hxx_k (k=0..N) and Huu_k (k=0..N-1)
+        P = _Pattern((self.nz, self.nz))
+        tx, tu = np.triu_indices(ndx), np.triu_indices(nu)
+        self._tx, self._tu = tx, tu
+        P.add("xx", self.ix[:, None] + tx[0][None], self.ix[:, None] + tx[1][None])
+        P.add("uu", self.iu[:, None] + tu[0][None], self.iu[:, None] + tu[1][None])
+        self.P = P.finish()
+        # --- A: identity blocks, then -Fx, -Fu
+        A = _Pattern((self.neq, self.nz))
+        eye_r = np.arange(N + 1)[:, None] * ndx + np.arange(ndx)[None]
+        A.add("I", eye_r, self.ix[:, None] + np.arange(ndx)[None])
+        r, c = zip(*[_block((k + 1) * ndx, self.ix[k], ndx, ndx) for k in range(N)])
+        A.add("Fx", np.stack(r), np.stack(c))
+        r, c = zip(*[_block((k + 1) * ndx, self.iu[k], ndx, nu) for k in range(N)])
+        A.add("Fu", np.stack(r), np.stack(c))
+        self.A = A.finish()
+        self.A.values[self.A.slices["I"]] = 1.0
+        # --- G: one block per constraint and knot, on the constraint's state support
+        self.con_rows = []
+        G = _Pattern((0, self.nz))
+        row = 0
+        self.supports = []
+        for ci, (c, ks) in enumerate(zip(problem.constraints, problem.knots)):
+            sup = c.x_support(ndx)
+            self.supports.append(sup)
+            mrows, K = c.nrows, len(ks)
+            rows = row + np.arange(K * mrows).reshape(K, mrows)
+            self.con_rows.append(rows)
+            if sup.size:
+                G.add(("x", ci), np.repeat(rows[:, :, None], sup.size, 2),
+                      self.ix[ks][:, None, None] + sup[None, None, :] + 0 * rows[:, :, None])
+            if c.uses_input:
+                G.add(("u", ci), np.repeat(rows[:, :, None], nu, 2),
+                      self.iu[ks][:, None, None] + np.arange(nu)[None, None, :]
+                      + 0 * rows[:, :, None])
+            row += K * mrows
+        self.nin = row
+        G.shape = (row, self.nz)
+        self.G = G.finish()
+        self.q = np.zeros(self.nz)
+        self.b = np.zeros(self.neq)
+        self.h = np.zeros(self.nin)
+
+    # -- assembly ---------------------------------------------------------------------------
+    def fill(self, lin, dx0, backoffs, reg: float = 0.0):
+        """Write values of the QP at linearisation ``lin`` with initial error ``dx0`` and
+        back-offs (one (K_c, m_c) array per constraint). Returns ``(P, q, A, b, G, h)``."""
+        P, A, G = self.P, self.A, self.G
+        Hxx = lin.Hxx
+        if reg:
+            Hxx = Hxx + reg * np.eye(self.ndx)
+        P.values[P.slices["xx"]] = Hxx[:, self._tx[0], self._tx[1]].ravel()
+        P.values[P.slices["uu"]] = lin.Huu[:, self._tu[0], self._tu[1]].ravel()
+        A.values[A.slices["Fx"]] = -lin.Fx.ravel()
+        A.values[A.slices["Fu"]] = -lin.Fu.ravel()
+        q = self.q
+        q[self.ix[:, None] + np.arange(self.ndx)] = lin.gx
+        q[self.iu[:, None] + np.arange(self.nu)] = lin.gu
+        self.b[: self.ndx] = dx0
+        self.b[self.ndx:] = lin.gaps.ravel()
+        for ci, (cv, beta) in enumerate(zip(lin.cons, backoffs)):
+            sl = G.slices.get(("x", ci))
+            if sl is not None:
+                G.values[sl] = cv.Gx[:, :, self.supports[ci]].ravel()
+            sl = G.slices.get(("u", ci))
+            if sl is not None:
+                G.values[sl] = cv.Gu.ravel()
+            self.h[self.con_rows[ci].ravel()] = (-cv.g - beta).ravel()
+        return P.commit(), q, A.commit(), self.b, G.commit(), self.h
+
+    def split(self, z):
+        """``(dxs (N+1, ndx), dus (N, nu))`` from a QP solution vector."""
+        return z[self.ix[:, None] + np.arange(self.ndx)], z[self.iu[:, None] + np.arange(self.nu)]
+
+    def merge(self, dxs, dus):
+        z = np.zeros(self.nz)
+        z[self.ix[:, None] + np.arange(self.ndx)] = dxs
+        z[self.iu[:, None] + np.arange(self.nu)] = dus
+        return z
+
+    def constraint_duals(self, zdual):
+        """Per-constraint dual arrays (K_c, m_c) from the inequality multipliers."""
+        return [zdual[r] for r in self.con_rows]

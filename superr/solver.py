@@ -1,0 +1,215 @@
+"""SQP solver for D-TO and SuperR-TO, with the covariance / back-off fixed point.
+
+Each iteration: linearise the problem at the current trajectory (derivatives), compute
+feedback gains (optional), propagate every uncertainty source (sensitivities), tighten the
+constraints, assemble the multiple-shooting QP in place and solve it with the chosen
+backend, then take the full step on the manifold. Covariances are recomputed at every
+iterate, so at convergence plan and back-offs are a fixed point of each other.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .exceptions import InputError
+from .gains import active_input_rows, compute_gains
+from .problem import ShootingProblem
+from .qp import QPResult, QPStructure, make_backend
+from .tightening import constraint_back_offs
+from .types import as_vector, check_delta
+from .uncertainty.base import Contribution, PropagationContext, UncertaintySource
+
+PHASES = ("derivatives", "gains", "sensitivities", "qp_build", "qp_solve")
+
+
+@dataclass
+class Plan:
+    """A solution: trajectory, covariances, back-offs, gains, status and timings.
+
+    ``status`` is ``"solved"`` (converged), ``"max_iter"`` (usable, not converged),
+    ``"infeasible"`` (no QP solution at this δ) or ``"failed"`` (backend failure).
+    """
+
+    xs: np.ndarray
+    us: np.ndarray
+    p: np.ndarray
+    delta: float
+    status: str
+    iterations: int
+    cost: float
+    Sx: np.ndarray | None = None
+    Su: np.ndarray | None = None
+    Se: dict = field(default_factory=dict)
+    contributions: dict = field(default_factory=dict)
+    backoffs: list = field(default_factory=list)
+    K: np.ndarray | None = None
+    qp: object = None
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def feasible(self) -> bool:
+        return self.status in ("solved", "max_iter")
+
+    def __repr__(self):
+        return (f"Plan(status={self.status!r}, delta={self.delta}, iterations={self.iterations},"
+                f" cost={self.cost:.6g})")
+
+
+def _sum(a, b):
+    return b if a is None else (a if b is None else a + b)
+
+
+class Solver:
+    """SQP over the tangent space; QP subproblems through any backend name.
+
+    Parameters
+    ----------
+    problem : the :class:`~superr.ShootingProblem`.
+    qp : backend name (``"piqp"`` default, ``"proxsuite"``, any qpsolvers name) or a
+        :class:`~superr.qp.QPBackend`.
+    max_iter : SQP iterations of :meth:`solve`.
+    tol : convergence tolerance on the step (relative to the variables' size) and on the
+        change of the back-offs [constraint units].
+    feedback : compute Riccati gains (closed-loop Π, Θ); False is the open-loop plan (K = 0).
+    qp_options : passed to the backend unchanged.
+    """
+
+    def __init__(self, problem: ShootingProblem, qp="piqp", *, max_iter: int = 50,
+                 tol: float = 1e-6, feedback: bool = False, qp_options=None):
+        if not isinstance(problem, ShootingProblem):
+            raise InputError("problem", "a ShootingProblem", type(problem).__name__)
+        self.problem = problem
+        self.backend = make_backend(qp, **(qp_options or {}))
+        self.qp_name = qp if isinstance(qp, str) else self.backend.name
+        self.structure = QPStructure(problem)
+        self.max_iter, self.tol, self.feedback = int(max_iter), float(tol), bool(feedback)
+
+    # -- checks -------------------------------------------------------------------------------
+    def _check_sources(self, sources):
+        out = []
+        for i, s in enumerate(sources or ()):
+            if isinstance(s, str):
+                from .uncertainty import get_source
+
+                get_source(s)  # raises UnknownNameError listing what exists
+                raise InputError(f"sources[{i}]", "a source instance (sources need a covariance)",
+                                 repr(s))
+            if not isinstance(s, UncertaintySource):
+                raise InputError(f"sources[{i}]", "an UncertaintySource", type(s).__name__)
+            s.validate(self.problem)
+            out.append(s)
+        return out
+
+    # -- covariance pipeline ---------------------------------------------------------------------
+    def propagate(self, lin, sources, K=None, timings=None):
+        """Sum every source's contribution at linearisation ``lin``: (Sx, Su, Se, per-source)."""
+        t = time.perf_counter()
+        ctx = PropagationContext(self.problem, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu, lin.Fp, K,
+                                 t0=self.problem.t0)
+        Sx = Su = None
+        Se, per = {}, {}
+        for s in sources:
+            c = s.contribute(ctx)
+            per[s.name or type(s).__name__] = c
+            Sx, Su = _sum(Sx, c.Sx), _sum(Su, c.Su)
+            for con, S in c.Se.items():
+                Se[con] = S if con not in Se else Se[con] + S
+        if timings is not None:
+            timings["sensitivities"] += time.perf_counter() - t
+        return Sx, Su, Se, per
+
+    def iterate(self, x0, p, sources, delta, xs, us, *, max_iter, warm=None, K=None,
+                feedback=None, timings=None):
+        """Run up to ``max_iter`` SQP iterations from ``(xs, us)``; the engine of solve and MPC.
+
+        Returns ``(xs, us, status, iterations, last QPResult, extras)`` where extras holds the
+        covariances, back-offs and gains of the last linearisation.
+        """
+        pb, S, st = self.problem, self.problem.model.state, self.structure
+        feedback = self.feedback if feedback is None else feedback
+        T = timings if timings is not None else dict.fromkeys(PHASES, 0.0)
+        uncertain = bool(sources) and (delta < 0.5 or any(
+            c.delta is not None and c.delta < 0.5 for c in pb.constraints))
+        status, res, prev_beta = "max_iter", warm, None
+        extras = dict(Sx=None, Su=None, Se={}, per={}, betas=None, K=K)
+        it = 0
+        for it in range(1, max_iter + 1):
+            t = time.perf_counter()
+            lin = pb.linearize(xs, us, p)
+            T["derivatives"] += time.perf_counter() - t
+            if uncertain:
+                if feedback:
+                    t = time.perf_counter()
+                    duals = (st.constraint_duals(res.z) if res is not None and res.ok
+                             else [None] * len(pb.constraints))
+                    K = compute_gains(lin.Fx, lin.Fu, lin.Hxx, lin.Huu,
+                                      active_input_rows(pb, lin, duals))
+                    T["gains"] += time.perf_counter() - t
+                Sx, Su, Se, per = self.propagate(lin, sources, K, T)
+                betas = constraint_back_offs(lin.cons, pb.knots, pb.constraints, Sx, Su, Se, delta)
+                extras.update(Sx=Sx, Su=Su, Se=Se, per=per, K=K)
+            else:
+                betas = [np.zeros_like(cv.g) for cv in lin.cons]
+            extras["betas"] = betas
+            t = time.perf_counter()
+            mats = st.fill(lin, S.difference(xs[0], x0), betas)
+            T["qp_build"] += time.perf_counter() - t
+            t = time.perf_counter()
+            # delta form: the step goes to zero, the multipliers to their optimum
+            ws = None if res is None or res.x is None else QPResult(
+                "solved", x=np.zeros_like(res.x), y=res.y, z=res.z)
+            res = self.backend.solve(*mats, warm=ws)
+            T["qp_solve"] += time.perf_counter() - t
+            if not res.ok:  # a QP that stopped early is no solution either
+                status = "infeasible" if res.status == "infeasible" else "failed"
+                break
+            dxs, dus = st.split(res.x)
+            xs = S.integrate_batch(xs, dxs)
+            us = us + dus
+            step = max(np.max(np.abs(dxs) / (1.0 + np.abs(xs[:, : S.ndx] if S.nx == S.ndx
+                                                           else 0.0)), initial=0.0),
+                       np.max(np.abs(dus) / (1.0 + np.abs(us)), initial=0.0))
+            dbeta = (0.0 if prev_beta is None else
+                     max((float(np.max(np.abs(a - b), initial=0.0))
+                          for a, b in zip(betas, prev_beta)), default=0.0))
+            prev_beta = betas
+            if step < self.tol and (not uncertain or dbeta < self.tol):
+                status = "solved"
+                break
+        return xs, us, status, it, res, extras
+
+    # -- public -----------------------------------------------------------------------------------
+    def solve(self, x0, p0=None, sources=(), delta: float = 0.5, *, xs=None, us=None,
+              max_iter: int | None = None) -> Plan:
+        """Solve D-TO (no sources or δ = 0.5) or SuperR-TO (sources, δ < 0.5).
+
+        ``xs``/``us`` warm-start the SQP (default: roll out zero inputs / ``u_ref``).
+        """
+        pb, m = self.problem, self.problem.model
+        x0 = as_vector("x0", x0, m.nx)
+        p = pb.check_p(p0)
+        delta = check_delta("delta", delta)
+        sources = self._check_sources(sources)
+        if us is None:
+            us = pb.cost.u_ref.copy()
+        if xs is None:
+            xs = pb.rollout(x0, us, p)
+        xs, us = pb.check_trajectory(xs, us)
+        T = dict.fromkeys(PHASES, 0.0)
+        xs, us, status, it, res, ex = self.iterate(
+            x0, p, sources, delta, xs.copy(), us.copy(), max_iter=max_iter or self.max_iter,
+            timings=T)
+        if status in ("solved", "max_iter") and sources:
+            # covariances at the final trajectory, for reports and plots
+            lin = pb.linearize(xs, us, p)
+            Sx, Su, Se, per = self.propagate(lin, sources, ex["K"])
+            ex.update(Sx=Sx, Su=Su, Se=Se, per=per)
+            ex["betas"] = constraint_back_offs(lin.cons, pb.knots, pb.constraints, Sx, Su, Se,
+                                               delta)
+        return Plan(xs=xs, us=us, p=p, delta=delta, status=status, iterations=it,
+                    cost=pb.cost_value(xs, us), Sx=ex["Sx"], Su=ex["Su"], Se=ex["Se"],
+                    contributions=ex["per"], backoffs=ex["betas"] or [], K=ex["K"], qp=res,
+                    timings=T)

@@ -1,0 +1,56 @@
+"""Chance-constraint back-offs (eq. 25 and 27) as free functions.
+
+A row ``g(x) ≤ 0`` with ``x ~ N(x̄, Σ)`` holds with probability ``≥ 1 − δ`` when
+
+.. math::  g(\\bar x) + \\mathrm{erf}^{-1}(1 - 2\\delta)\\sqrt{2\\, G \\Sigma G^T} \\le 0
+
+i.e. the back-off is ``Φ⁻¹(1 − δ) · σ_g``. ``δ = 0.5`` gives back-off 0 (deterministic).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import erfinv
+
+from .types import check_delta
+
+
+def chance_factor(delta: float) -> float:
+    """``erf⁻¹(1 − 2δ) √2`` (= Φ⁻¹(1 − δ)); 0 at δ = 0.5, increasing as δ → 0."""
+    d = check_delta("delta", delta)
+    return float(erfinv(1.0 - 2.0 * d) * np.sqrt(2.0))
+
+
+def row_variance(G: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """Variance of each row of ``G δ`` for stacked ``G`` (K, m, n) and ``S`` (K, n, n): (K, m)."""
+    return np.einsum("kmi,kij,kmj->km", G, S, G, optimize=True)
+
+
+def back_off(G: np.ndarray, S: np.ndarray, delta: float) -> np.ndarray:
+    """Back-off of one row ``a`` (n,) or rows ``A`` (m, n) under covariance ``S`` (eq. 25)."""
+    A = np.atleast_2d(G)
+    var = np.einsum("mi,ij,mj->m", A, S, A)
+    return chance_factor(delta) * np.sqrt(np.maximum(var, 0.0))
+
+
+def constraint_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta: float):
+    """Back-off arrays (K_c, m_c), one per constraint, from the summed covariances.
+
+    ``cons_values`` are the :class:`~superr.constraints.ConstraintValues` at each
+    constraint's ``knots``; ``Sx`` (N+1, ndx, ndx), ``Su`` (N, nu, nu), ``Se`` maps a
+    constraint to its exogenous covariance (N+1, ne, ne). A constraint's own ``delta``
+    overrides the default ``delta``.
+    """
+    out = []
+    for cv, ks, c in zip(cons_values, knots, constraints):
+        d = c.delta if c.delta is not None else delta
+        if d >= 0.5:
+            out.append(np.zeros_like(cv.g))
+            continue
+        var = row_variance(cv.Gx, Sx[ks]) if Sx is not None else np.zeros_like(cv.g)
+        if cv.Gu is not None and Su is not None:
+            var = var + row_variance(cv.Gu, Su[ks])
+        if cv.Ge is not None and c in Se:
+            var = var + row_variance(cv.Ge, Se[c][ks])
+        out.append(chance_factor(d) * np.sqrt(np.maximum(var, 0.0)))
+    return out
