@@ -1,0 +1,304 @@
+"""Resumable, deterministic Monte Carlo campaigns.
+
+A campaign is a list of JSON specs (each with a unique string ``"key"``) and a picklable
+``trial_fn(spec) -> dict``, run in-process, on a process pool or on a Dask cluster. Each
+finished trial is appended to a JSON-lines file at once; a restart skips the keys in it.
+All randomness comes from the spec (:func:`trial_seeds`, :func:`rng_for`), so the numbers
+do not depend on the worker count or on interruptions.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import dataclasses
+import json
+import multiprocessing as mp
+import os
+import pathlib
+import pickle
+import signal
+import sys
+import traceback
+import warnings
+
+import numpy as np
+
+from ..exceptions import InputError, SuperrError
+from ..warnings import SuperrWarning
+
+__all__ = ["CampaignFileError", "CampaignMismatchError", "load_results", "rng_for",
+           "run_campaign", "to_jsonable", "trial_seeds"]
+
+
+class CampaignFileError(SuperrError, ValueError):
+    """A results file cannot be used (corrupt line other than the last one)."""
+
+
+class CampaignMismatchError(CampaignFileError):
+    """The results file records a key with a different spec: another campaign's file."""
+
+
+def trial_seeds(seed: int, n: int) -> list[int]:
+    """``n`` independent, stable 63-bit seeds spawned from ``np.random.SeedSequence(seed)``."""
+    return [int(s.generate_state(1, np.uint64)[0] >> np.uint64(1))
+            for s in np.random.SeedSequence(seed).spawn(int(n))]
+
+
+def rng_for(spec: dict) -> np.random.Generator:
+    """The generator of one trial: ``np.random.default_rng(spec["seed"])``."""
+    if not isinstance(spec, dict) or "seed" not in spec:
+        raise InputError("spec", "a dict with a 'seed' entry", repr(spec)[:80])
+    return np.random.default_rng(spec["seed"])
+
+
+def to_jsonable(obj, _path: str = "result"):
+    """Convert numpy scalars/arrays, tuples, sets, paths and dataclasses to JSON types.
+
+    Raises ``TypeError`` naming where (``result['x'][2]``) an unconvertible object sits.
+    """
+    if isinstance(obj, np.generic):
+        return to_jsonable(obj.item(), _path)
+    if obj is None or isinstance(obj, (bool, str, int, float)):
+        return obj
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist(), _path)
+    if isinstance(obj, dict):
+        out = {}
+        for k, v in obj.items():
+            k = k.item() if isinstance(k, np.generic) else k
+            if not isinstance(k, (str, int, float, bool)) and k is not None:
+                raise TypeError(f"{_path}: dict key {k!r} is not a str/number")
+            out[k if isinstance(k, str) else json.dumps(k)] = to_jsonable(v, f"{_path}[{k!r}]")
+        return out
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v, f"{_path}[{i}]") for i, v in enumerate(obj)]
+    if isinstance(obj, (set, frozenset)):
+        return to_jsonable(sorted(obj, key=repr), _path)
+    if isinstance(obj, pathlib.PurePath):
+        return str(obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return to_jsonable(dataclasses.asdict(obj), _path)
+    raise TypeError(f"{_path}: {type(obj).__name__} is not JSON-serialisable")
+
+
+def _dumps(obj, sort_keys: bool = False) -> str:
+    return json.dumps(obj, separators=(",", ":"), sort_keys=sort_keys)
+
+
+def _run_trial(trial_fn, spec: dict) -> dict:
+    """Run one trial (in a worker); an exception becomes ``{"error", "traceback"}``."""
+    try:
+        result = to_jsonable(trial_fn(spec))
+        if not isinstance(result, dict):
+            raise TypeError(f"trial_fn must return a dict, got {type(result).__name__}")
+        return result
+    except Exception as exc:  # noqa: BLE001 - one trial never kills the campaign
+        return {"error": repr(exc), "traceback": traceback.format_exc()}
+
+
+def _worker_init() -> None:  # pragma: no cover - runs in pool workers
+    """Die with the parent (Linux): a SIGKILLed campaign leaves no orphan workers."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            import ctypes
+
+            ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def _load(path: pathlib.Path, repair: bool = True) -> dict[str, dict]:
+    """Read a results file; ignore a damaged last line (and truncate it away if ``repair``)."""
+    data = path.read_bytes() if path.exists() else b""
+    lines, records, pos, good_end = data.split(b"\n"), {}, 0, 0
+    for i, raw in enumerate(lines):
+        last = i == len(lines) - 1 or (i == len(lines) - 2 and lines[-1] == b"")
+        end = pos + len(raw) + (1 if i < len(lines) - 1 else 0)
+        if raw.strip():
+            try:
+                rec = json.loads(raw)
+                if not (isinstance(rec, dict) and isinstance(rec.get("key"), str)
+                        and "spec" in rec and "result" in rec):
+                    raise ValueError("not a campaign record")
+            except ValueError:
+                if last:
+                    break
+                raise CampaignFileError(
+                    f"{path}: line {i + 1} is not a campaign record; only the last line "
+                    "of a results file may be damaged (by a killed run)") from None
+            records.setdefault(rec["key"], rec)
+        pos = good_end = end
+    if not repair:
+        return records
+    if good_end < len(data):
+        warnings.warn(f"{path}: discarded a truncated last line (a run was killed while "
+                      "writing it); that trial will be rerun", SuperrWarning, stacklevel=3)
+        with open(path, "r+b") as f:
+            f.truncate(good_end)
+    elif data and not data.endswith(b"\n"):
+        with open(path, "ab") as f:  # complete record killed before its newline
+            f.write(b"\n")
+    return records
+
+
+def load_results(path) -> list[dict]:
+    """The records ``{"key", "spec", "result"}`` of a results file, in file order.
+
+    Read-only: a damaged last line is skipped, not repaired; a key appearing twice keeps
+    its first record.
+    """
+    return list(_load(pathlib.Path(path), repair=False).values())
+
+
+def run_campaign(trial_fn, specs, results_path=None, *, workers=None, scheduler=None,
+                 progress=True, desc="trials") -> list[dict]:
+    """Run ``trial_fn`` on every spec, resumably; return the records ordered as ``specs``.
+
+    Parameters
+    ----------
+    trial_fn : callable
+        Picklable top-level ``trial_fn(spec) -> dict``. It receives the spec as recorded
+        (JSON round-tripped) and must draw its randomness from it (:func:`rng_for`). Its
+        result goes through :func:`to_jsonable`. A trial that raises is *recorded* as
+        ``{"error": repr(exc), "traceback": ...}`` (so is, on Dask, one that keeps killing
+        its worker) and the campaign goes on; it is not rerun on resume (delete its line).
+    specs : iterable of dict
+        JSON-serialisable specs with a unique string ``"key"``.
+    results_path : path-like, optional
+        JSON-lines file, one ``{"key", "spec", "result"}`` record per finished trial,
+        flushed and fsync'ed as each finishes. Keys already in it are skipped; a truncated
+        last line is discarded. ``None`` keeps everything in memory.
+    workers : int, optional
+        Local processes (default ``os.cpu_count()``); 1 runs in-process, without a pool.
+    scheduler : str or distributed.Client, optional
+        ``"tcp://host:port"`` (or a Client / cluster) of a Dask cluster to run on instead.
+    progress, desc : bool, str
+        Show a tqdm bar labelled ``desc``; trials already in the file are its start count.
+
+    Returns
+    -------
+    list of dict
+        One record ``{"key", "spec", "result"}`` per spec, in the order of ``specs``.
+
+    Raises
+    ------
+    InputError
+        Bad specs or ``workers``, or an unpicklable ``trial_fn`` for a pool.
+    CampaignMismatchError
+        ``results_path`` holds a key with a different spec (another campaign's file).
+    KeyboardInterrupt
+        Re-raised after pending trials are cancelled; every finished trial is on disk.
+    """
+    n = (os.cpu_count() or 1) if workers is None else workers
+    if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
+        raise InputError("workers", "a positive int or None", repr(workers))
+    by_key: dict[str, dict] = {}
+    for i, spec in enumerate(specs):
+        try:
+            spec = json.loads(_dumps(to_jsonable(spec, f"specs[{i}]")))
+        except TypeError as exc:
+            raise InputError(f"specs[{i}]", "a JSON-serialisable dict", str(exc)) from None
+        if not isinstance(spec, dict) or not isinstance(spec.get("key"), str):
+            raise InputError(f"specs[{i}]", "a dict with a string 'key'", repr(spec)[:80])
+        if spec["key"] in by_key:
+            raise InputError("specs", "unique 'key' values", f"{spec['key']!r} more than once")
+        by_key[spec["key"]] = spec
+    norm = list(by_key.values())
+
+    path = pathlib.Path(results_path) if results_path is not None else None
+    done = _load(path) if path is not None else {}
+    for key, rec in done.items():
+        if key in by_key and _dumps(rec["spec"], True) != _dumps(by_key[key], True):
+            raise CampaignMismatchError(
+                f"{path} belongs to a different campaign: key {key!r} was recorded with spec "
+                f"{_dumps(rec['spec'])[:200]} but is now {_dumps(by_key[key])[:200]}; "
+                "use another results_path or delete the file")
+    out = {k: done[k] for k in by_key if k in done}
+    todo = [s for s in norm if s["key"] not in out]
+
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(norm), initial=len(out), desc=desc, disable=not progress)
+    if path is not None and todo:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    fh = open(path, "ab") if path is not None and todo else None
+
+    def record(spec: dict, result: dict) -> None:
+        line = _dumps({"key": spec["key"], "spec": spec, "result": result})
+        if fh is not None:
+            fh.write(line.encode() + b"\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        out[spec["key"]] = json.loads(line)
+        if "error" in result:
+            bar.set_postfix(errors=sum("error" in r["result"] for r in out.values()),
+                            refresh=False)
+        bar.update(1)
+
+    try:
+        if todo and scheduler is not None:
+            _run_dask(trial_fn, todo, scheduler, record)
+        elif n > 1 and len(todo) > 1:
+            _run_pool(trial_fn, todo, min(int(n), len(todo)), record)
+        else:
+            for spec in todo:  # in-process: no pool, easy to debug
+                record(spec, _run_trial(trial_fn, spec))
+    finally:
+        bar.close()
+        if fh is not None:
+            fh.close()
+    return [out[s["key"]] for s in norm]
+
+
+def _run_pool(trial_fn, todo, n, record) -> None:
+    try:
+        pickle.dumps(trial_fn)
+    except Exception as exc:  # noqa: BLE001
+        raise InputError("trial_fn", "a picklable top-level function for workers > 1",
+                         f"{trial_fn!r} ({exc})") from None
+    fork = sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
+    ctx = mp.get_context("fork" if fork else "spawn")
+    ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
+    futs: dict = {}
+    try:
+        for spec in todo:
+            futs[ex.submit(_run_trial, trial_fn, spec)] = spec
+        for fut in cf.as_completed(futs):
+            record(futs.pop(fut), fut.result())
+    except BaseException:
+        ex.shutdown(wait=False, cancel_futures=True)
+        for fut, spec in list(futs.items()):  # keep trials that finished meanwhile
+            if fut.done() and not fut.cancelled() and fut.exception() is None:
+                record(spec, fut.result())
+        for p in list((getattr(ex, "_processes", None) or {}).values()):
+            p.terminate()
+        raise
+    ex.shutdown(wait=True)
+
+
+def _run_dask(trial_fn, todo, scheduler, record) -> None:
+    try:
+        import distributed
+    except ImportError as exc:
+        raise ImportError("run_campaign(scheduler=...) needs Dask distributed: "
+                          "pip install superr[cluster]") from exc
+    own = not (hasattr(scheduler, "submit") and hasattr(scheduler, "gather"))
+    client = distributed.Client(scheduler, set_as_default=False) if own else scheduler
+    futs: dict = {}
+    try:
+        for spec in todo:
+            futs[client.submit(_run_trial, trial_fn, spec, pure=False)] = spec
+        for fut in distributed.as_completed(list(futs), loop=client.loop):
+            try:
+                result = fut.result()
+            except Exception as exc:  # a trial that repeatedly killed its workers
+                if type(exc).__name__ != "KilledWorker":
+                    raise
+                result = {"error": repr(exc),
+                          "traceback": "".join(traceback.format_exception(exc))}
+            record(futs.pop(fut), result)
+    except BaseException:
+        client.cancel(list(futs))
+        raise
+    finally:
+        if own:
+            client.close()
