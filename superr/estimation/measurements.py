@@ -1,0 +1,210 @@
+"""Measurement models for :class:`~superr.estimation.UnscentedKalmanFilter`.
+
+A measurement is ``z = h(x) ⊕ v`` with ``v ~ N(0, R)`` in the measurement's tangent space of
+dimension ``dim``; ``z`` itself has ``nz`` entries (``nz > dim`` when it holds a quaternion).
+Each model supplies ``h`` / ``h_batch``, ``residual(z, ẑ) = z ⊖ ẑ`` (tangent at ``ẑ``) and
+``integrate(z, dz) = z ⊕ dz``. Quaternions are ``(w, x, y, z)`` and rotation tangents are
+body-frame (right) perturbations, ``q ⊕ δθ = q ⊗ exp(δθ)``, as in the quadrotor state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..actions.state import StateAbstract, StateVector
+from ..exceptions import InputError
+from ..types import as_covariance, as_vector
+
+__all__ = [
+    "MeasurementModel",
+    "FullStateMeasurement",
+    "PoseMeasurement",
+    "PositionMeasurement",
+    "sample_measurement",
+    "quat_mul",
+    "quat_exp",
+    "quat_log",
+]
+
+
+# -- quaternion helpers, vectorised over leading axes -------------------------------------
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a ⊗ b`` of (..., 4) quaternions ``(w, x, y, z)``."""
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
+
+
+def quat_exp(v: np.ndarray) -> np.ndarray:
+    """Unit quaternion (..., 4) of the rotation vector ``v`` (..., 3) [rad]."""
+    th = np.linalg.norm(v, axis=-1, keepdims=True)
+    small = th < 1e-8
+    s = np.where(small, 0.5 - th**2 / 48.0, np.sin(0.5 * th) / np.where(small, 1.0, th))
+    return np.concatenate([np.cos(0.5 * th), s * v], axis=-1)
+
+
+def quat_log(q: np.ndarray) -> np.ndarray:
+    """Rotation vector (..., 3) [rad] of unit quaternions (..., 4); ``q`` and ``-q`` agree."""
+    q = np.where(q[..., :1] < 0.0, -q, q)
+    nv = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
+    small = nv < 1e-8
+    ang = 2.0 * np.arctan2(nv, q[..., :1])
+    f = np.where(small, 2.0 / np.where(small, q[..., :1], 1.0), ang / np.where(small, 1.0, nv))
+    return f * q[..., 1:]
+
+
+def _conj(q):
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def _psd_sqrt(R):
+    w, V = np.linalg.eigh(R)
+    return V * np.sqrt(np.clip(w, 0.0, None))
+
+
+class MeasurementModel:
+    """Base class: ``nz`` raw entries, ``dim``-dimensional tangent, noise covariance ``R``.
+
+    Subclasses implement :meth:`h_batch`; the Euclidean defaults of :meth:`residual_batch`
+    and :meth:`integrate` are ``z - ẑ`` and ``z + dz``. Set ``euclidean = False`` when ⊕ is
+    not ``+`` (the UKF then iterates the measurement mean).
+    """
+
+    euclidean = True
+
+    def __init__(self, nz: int, dim: int, R):
+        self.nz, self.dim = int(nz), int(dim)
+        self.R = as_covariance("R", R, self.dim)
+        self._L = _psd_sqrt(self.R)
+
+    def check_state(self, state: StateAbstract) -> None:
+        """Raise :class:`~superr.InputError` if this model cannot measure ``state``."""
+
+    def h(self, x: np.ndarray) -> np.ndarray:
+        """Noise-free measurement (nz,) of the state ``x`` (nx,)."""
+        return self.h_batch(np.asarray(x, dtype=float)[None])[0]
+
+    def h_batch(self, xs: np.ndarray) -> np.ndarray:
+        """Rows ``h(x)`` (n, nz) of the states ``xs`` (n, nx)."""
+        raise NotImplementedError
+
+    def residual(self, z: np.ndarray, zhat: np.ndarray) -> np.ndarray:
+        """``z ⊖ ẑ`` (dim,): the tangent vector at ``ẑ`` that reaches ``z``."""
+        return self.residual_batch(np.asarray(z)[None], np.asarray(zhat)[None])[0]
+
+    def residual_batch(self, zs: np.ndarray, zhats: np.ndarray) -> np.ndarray:
+        """Row-wise ``z ⊖ ẑ`` (n, dim); either argument may be a single (nz,) row."""
+        return zs - zhats
+
+    def integrate(self, z: np.ndarray, dz: np.ndarray) -> np.ndarray:
+        """``z ⊕ dz`` (nz,)."""
+        return z + dz
+
+    def __repr__(self):
+        return f"{type(self).__name__}(nz={self.nz}, dim={self.dim})"
+
+
+class FullStateMeasurement(MeasurementModel):
+    """The whole state is measured: ``z = x ⊕ v`` (nx,), ``v ~ N(0, R)``, R (ndx, ndx)."""
+
+    def __init__(self, state: StateAbstract, R):
+        if not isinstance(state, StateAbstract):
+            raise InputError("state", "a StateAbstract", type(state).__name__)
+        self.state = state
+        self.euclidean = isinstance(state, StateVector)
+        super().__init__(state.nx, state.ndx, R)
+
+    def check_state(self, state):
+        if state.nx != self.state.nx or state.ndx != self.state.ndx:
+            raise InputError("measurement", f"a model of a state with nx={self.state.nx}",
+                             f"nx={state.nx}")
+
+    def h_batch(self, xs):
+        return xs
+
+    def residual_batch(self, zs, zhats):
+        zs, zhats = np.atleast_2d(zs), np.atleast_2d(zhats)
+        n = max(len(zs), len(zhats))
+        return self.state.difference_batch(np.broadcast_to(zhats, (n, self.nz)),
+                                           np.broadcast_to(zs, (n, self.nz)))
+
+    def integrate(self, z, dz):
+        return self.state.integrate(z, dz)
+
+
+class PositionMeasurement(MeasurementModel):
+    """A Euclidean subset of the state: ``z = x[indices] + v``, R (len(indices),)²."""
+
+    def __init__(self, indices, R):
+        self.indices = np.asarray(indices, dtype=int).ravel()
+        if self.indices.size == 0 or np.any(self.indices < 0):
+            raise InputError("indices", "non-empty, non-negative state indices",
+                             repr(indices))
+        super().__init__(len(self.indices), len(self.indices), R)
+
+    def check_state(self, state):
+        if self.indices.max() >= state.nx:
+            raise InputError("measurement", f"indices below nx={state.nx}",
+                             repr(self.indices.tolist()))
+
+    def h_batch(self, xs):
+        return xs[:, self.indices]
+
+
+class PoseMeasurement(MeasurementModel):
+    """Position and attitude of a ``[c, v, q, ω]`` state (the quadrotor's, nx = 13).
+
+    ``z = [c (3) m, q (4) (w, x, y, z)]``; residual ``[Δc (3) m, log(q̂⁻¹ ⊗ q) (3) rad]``;
+    ``R`` is 6 x 6 (position block first). ``c_index`` / ``q_index`` locate ``c`` and ``q``.
+    """
+
+    euclidean = False
+
+    def __init__(self, R, c_index: int = 0, q_index: int = 6):
+        self.c_index, self.q_index = int(c_index), int(q_index)
+        self._cols = np.r_[self.c_index:self.c_index + 3, self.q_index:self.q_index + 4]
+        super().__init__(7, 6, R)
+
+    def check_state(self, state):
+        if state.nx < max(self.c_index + 3, self.q_index + 4):
+            raise InputError("measurement", "a state holding c and q (nx >= 10)",
+                             f"nx={state.nx}")
+
+    def h_batch(self, xs):
+        return xs[:, self._cols]
+
+    def residual_batch(self, zs, zhats):
+        zs, zhats = np.atleast_2d(zs), np.atleast_2d(zhats)
+        dq = quat_mul(_conj(zhats[:, 3:]), zs[:, 3:])
+        dc = zs[:, :3] - zhats[:, :3]
+        return np.concatenate([np.broadcast_to(dc, dq.shape[:-1] + (3,)), quat_log(dq)], -1)
+
+    def integrate(self, z, dz):
+        q = quat_mul(z[3:], quat_exp(dz[3:]))
+        return np.concatenate([z[:3] + dz[:3], q / np.linalg.norm(q)])
+
+
+def sample_measurement(meas: MeasurementModel, x, rng: np.random.Generator) -> np.ndarray:
+    """A noisy measurement ``h(x) ⊕ v``, ``v ~ N(0, meas.R)`` drawn from ``rng``.
+
+    Parameters
+    ----------
+    meas : the measurement model.
+    x : (nx,) true state.
+    rng : the random generator (``np.random.default_rng(seed)``).
+
+    Returns
+    -------
+    z : (meas.nz,) measurement.
+    """
+    if not isinstance(meas, MeasurementModel):
+        raise InputError("meas", "a MeasurementModel", type(meas).__name__)
+    if not isinstance(rng, np.random.Generator):
+        raise InputError("rng", "a numpy.random.Generator", type(rng).__name__)
+    x = as_vector("x", x)
+    return meas.integrate(meas.h(x), meas._L @ rng.standard_normal(meas.dim))
