@@ -1,0 +1,72 @@
+"""``superr bench``: wall-time medians and p90 of solves, split by phase (never a test).
+
+Timings use ``time.perf_counter`` around whole solves; the phase split comes from the
+solver's own accounting (derivatives, gains, sensitivities, QP build, QP solve).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .solver import PHASES
+
+
+def _stats(samples):
+    a = np.asarray(samples) * 1e3
+    return {"median_ms": float(np.median(a)), "p90_ms": float(np.percentile(a, 90)),
+            "mean_ms": float(a.mean()), "n": int(a.size)}
+
+
+def _timed(fn, repeats, warmup=3):
+    for _ in range(warmup):
+        fn()
+    wall, phases = [], {k: [] for k in PHASES}
+    for _ in range(repeats):
+        t = time.perf_counter()
+        plan = fn()
+        wall.append(time.perf_counter() - t)
+        for k in PHASES:
+            phases[k].append(plan.timings.get(k, 0.0))
+    out = _stats(wall)
+    out["phases_ms"] = {k: float(np.median(v) * 1e3) for k, v in phases.items()}
+    out["iterations"] = int(plan.iterations)
+    out["status"] = plan.status
+    return out
+
+
+def bench_toy(repeats: int = 200, qp: str = "piqp") -> dict:
+    """D-TO solve, SuperR-TO solve (δ 0.1, warm-started from D-TO) and the two together."""
+    from .experiments import toy
+
+    problem, solver, sources, x0 = toy.build(qp)
+    det = solver.solve(x0)
+    rows = [
+        {"method": "D-TO", **_timed(lambda: solver.solve(x0), repeats)},
+        {"method": "SuperR-TO (from D-TO warm start)",
+         **_timed(lambda: solver.solve(x0, sources=sources, delta=0.1, xs=det.xs, us=det.us),
+                  repeats)},
+    ]
+
+    def full():
+        d = solver.solve(x0)
+        s = solver.solve(x0, sources=sources, delta=0.1, xs=d.xs, us=d.us)
+        for k in PHASES:
+            s.timings[k] += d.timings[k]
+        return s
+
+    rows.append({"method": "SuperR-TO total (D-TO + fixed point)", **_timed(full, repeats)})
+    return {"benchmark": "toy", "qp": qp, "repeats": repeats, "rows": rows}
+
+
+def format_rows(result: dict) -> str:
+    lines = [f"superr bench {result['benchmark']} (qp={result['qp']}, "
+             f"{result['repeats']} repeats, one process)"]
+    hdr = f"{'method':44s} {'N':>3s} {'median':>8s} {'p90':>8s}  phases (median ms)"
+    lines.append(hdr)
+    for r in result["rows"]:
+        ph = " ".join(f"{k}={v:.2f}" for k, v in r["phases_ms"].items())
+        lines.append(f"{r['method']:44s} {str(r.get('N', '')):>3s} {r['median_ms']:7.2f}ms "
+                     f"{r['p90_ms']:7.2f}ms  {ph}")
+    return "\n".join(lines)

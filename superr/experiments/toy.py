@@ -1,0 +1,157 @@
+"""The paper's 2-D toy (§VII-A, Fig. 2): D-TO against SuperR-TO, judged by perturbed rollouts.
+
+Setting (paper): eq. 28 with explicit Euler, Δt 0.01 s, N 20, x0 (0, 0.1) → target (1, 0.1),
+corridor 0 ≤ y ≤ 0.2, circular obstacle (0.5, 0.2) of radius 0.175, |u| ≤ 6, Q_T 500 I,
+R 5e-3 I, Σx0 2e-5 I, Σp 2e-3 I, ΣQ 2e-6 I, open loop (K = 0), 1000 perturbed rollouts.
+
+Choices where the paper is silent (fixed for every method):
+
+- SuperR-TO is warm-started from the D-TO solution (Algorithm 1 solves deterministically
+  first); "infeasible at δ" means a QP of that SQP has no solution.
+- The lowest feasible δ is found by bisection on that feasibility, to 5e-4.
+- A rollout applies the plan's inputs open loop with x0 ~ N(x̂0, Σx0), p ~ N(p̂, Σp) drawn
+  once per rollout and w_k ~ N(0, ΣQ) added every step; it fails if any knot 0..N leaves
+  0 ≤ y ≤ 0.2 or lies inside the obstacle (robot treated as a point, as in the paper).
+- Process noise is propagated through the dynamics (``ProcessNoise(propagate=True)``); the
+  paper's ``k ΣQ`` is at most 4 % smaller here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..actions import LinearToyModel
+from ..constraints import HalfSpace, InputBounds, SphereObstacle
+from ..costs import QuadraticCost
+from ..problem import ShootingProblem
+from ..solver import Solver
+from ..uncertainty import Parameters, ProcessNoise, StateEstimate
+from .campaign import run_campaign, trial_seeds
+
+PAPER = {
+    "D-TO": {"success_rate": None, "text": "nearly half fail"},
+    "SuperR-TO(0.1)": {"success_rate": 0.884},
+    "SuperR-TO(0.048)": {"success_rate": 0.904},
+    "lowest_feasible_delta": 0.048,
+}
+
+SETTINGS = dict(dt=0.01, N=20, x0=(0.0, 0.1), target=(1.0, 0.1), y_max=0.2,
+                obstacle=(0.5, 0.2), radius=0.175, u_max=6.0, QT=500.0, R=5e-3,
+                Sx0=2e-5, Sp=2e-3, SQ=2e-6)
+
+
+def build(qp: str = "piqp", settings: dict | None = None):
+    """The toy's problem, solver and sources: ``(problem, solver, sources, x0)``."""
+    s = {**SETTINGS, **(settings or {})}
+    model = LinearToyModel(s["dt"])
+    cost = QuadraticCost(R=s["R"], QT=s["QT"], x_ref=s["target"])
+    cons = [HalfSpace([[0, 1], [0, -1]], [s["y_max"], 0.0], name="corridor"),
+            SphereObstacle(s["obstacle"], s["radius"], name="obstacle"),
+            InputBounds(-s["u_max"], s["u_max"], name="inputs")]
+    problem = ShootingProblem(model, s["N"], cost, cons)
+    sources = [StateEstimate(s["Sx0"]), Parameters(s["Sp"]), ProcessNoise(s["SQ"])]
+    return problem, Solver(problem, qp=qp), sources, np.array(s["x0"])
+
+
+def rollout_chunk(spec: dict) -> dict:
+    """Campaign trial: ``spec["n"]`` perturbed open-loop rollouts of ``spec["us"]``."""
+    s = {**SETTINGS, **spec.get("settings", {})}
+    rng = np.random.default_rng(spec["seed"])
+    model = LinearToyModel(s["dt"])
+    us = np.asarray(spec["us"])
+    n, N = int(spec["n"]), len(us)
+    A = np.eye(2) + s["dt"] * model.differential.A
+    x = rng.multivariate_normal(s["x0"], s["Sx0"] * np.eye(2), size=n)
+    p = rng.multivariate_normal(model.p_nominal, s["Sp"] * np.eye(2), size=n)
+    w = rng.multivariate_normal(np.zeros(2), s["SQ"] * np.eye(2), size=(n, N))
+    paths = np.empty((n, N + 1, 2))
+    paths[:, 0] = x
+    for k in range(N):
+        u = us[k]
+        Bu = np.stack([u[0] + (0.1 + p[:, 0]) * u[1], 0.1 * u[0] + (1.0 + p[:, 1]) * u[1]], 1)
+        x = x @ A.T + s["dt"] * Bu + w[:, k]
+        paths[:, k + 1] = x
+    y = paths[:, :, 1]
+    wall = np.any((y < 0.0) | (y > s["y_max"]), axis=1)
+    hit = np.any(np.linalg.norm(paths - np.asarray(s["obstacle"]), axis=2) < s["radius"], axis=1)
+    ok = ~(wall | hit)
+    return {"success": ok.tolist(), "wall": int(wall.sum()), "obstacle": int(hit.sum()),
+            "paths": np.round(paths, 6).tolist() if spec.get("keep_paths") else None}
+
+
+def evaluate(plan, trials: int, seed: int, *, workers=None, progress=True, label="",
+             chunk: int = 100, keep_paths: int = 0, results_path=None):
+    """Success statistics of ``trials`` perturbed rollouts of a plan (deterministic in seed)."""
+    nchunks = max(1, -(-trials // chunk))
+    seeds = trial_seeds(seed, nchunks)
+    specs = []
+    for i, sd in enumerate(seeds):
+        n = min(chunk, trials - i * chunk)
+        specs.append({"key": f"{label}/{i}", "seed": sd, "n": n, "us": plan.us.tolist(),
+                      "keep_paths": i * chunk < keep_paths})
+    recs = run_campaign(rollout_chunk, specs, results_path, workers=workers, progress=progress,
+                        desc=f"toy {label}")
+    ok = np.concatenate([r["result"]["success"] for r in recs])
+    paths = [np.asarray(r["result"]["paths"]) for r in recs if r["result"].get("paths")]
+    return {"trials": int(ok.size), "successes": int(ok.sum()),
+            "success_rate": float(ok.mean()),
+            "wall_failures": sum(r["result"]["wall"] for r in recs),
+            "obstacle_failures": sum(r["result"]["obstacle"] for r in recs),
+            "success_flags": ok, "paths": np.concatenate(paths)[:keep_paths] if paths else None}
+
+
+def lowest_feasible_delta(solver, x0, sources, det, lo=1e-3, hi=0.1, tol=5e-4):
+    """Bisection for the smallest δ whose SuperR-TO (warm-started from D-TO) is feasible."""
+    if not solver.solve(x0, sources=sources, delta=hi, xs=det.xs, us=det.us).feasible:
+        return None
+    if solver.solve(x0, sources=sources, delta=lo, xs=det.xs, us=det.us).feasible:
+        return lo
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if solver.solve(x0, sources=sources, delta=mid, xs=det.xs, us=det.us).feasible:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def _row(method, plan, stats, problem):
+    row = {"method": method, "delta": plan.delta, "feasible": plan.feasible,
+           "status": plan.status}
+    if stats is not None:
+        row.update(trials=stats["trials"], successes=stats["successes"],
+                   success_rate=stats["success_rate"], wall_failures=stats["wall_failures"],
+                   obstacle_failures=stats["obstacle_failures"])
+    else:
+        row.update(trials=0, successes=0, success_rate=None)
+    row["plan"] = {"x": plan.xs.tolist(), "u": plan.us.tolist(),
+                   "cost": problem.cost_value(plan.xs, plan.us)}
+    return row
+
+
+def run(trials: int = 1000, seed: int = 0, workers=None, qp: str = "piqp", progress=True,
+        keep_paths: int = 300, results_dir=None):
+    """The whole experiment; returns the JSON-ready result dict (plus ``_figure`` data)."""
+    problem, solver, sources, x0 = build(qp)
+    det = solver.solve(x0)
+    runs = [("D-TO", det)]
+    for d in (0.1, PAPER["lowest_feasible_delta"]):
+        runs.append(("SuperR-TO", solver.solve(x0, sources=sources, delta=d, xs=det.xs,
+                                               us=det.us)))
+    d_min = lowest_feasible_delta(solver, x0, sources, det)
+    if d_min is not None and all(abs(d_min - p.delta) > 1e-12 for _, p in runs):
+        runs.append(("SuperR-TO", solver.solve(x0, sources=sources, delta=d_min, xs=det.xs,
+                                               us=det.us)))
+    results, fig = [], []
+    for i, (method, plan) in enumerate(runs):
+        stats = None
+        if plan.feasible:
+            rp = None if results_dir is None else f"{results_dir}/toy_{method}_{plan.delta:.4f}.jsonl"
+            stats = evaluate(plan, trials, seed, workers=workers, progress=progress,
+                             label=f"{method}@{plan.delta:.4f}", keep_paths=keep_paths,
+                             results_path=rp)
+            fig.append((method, plan, stats))
+        results.append(_row(method, plan, stats, problem))
+    return {"experiment": "toy", "trials": trials, "seed": seed, "qp": qp,
+            "results": results, "lowest_feasible_delta": d_min, "paper": PAPER,
+            "_figure": fig}

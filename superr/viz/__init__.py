@@ -1,0 +1,1 @@
+"""Visualisation: matplotlib figures (``plots``) and the meshcat scene (``meshcat``)."""
