@@ -20,6 +20,7 @@ from .base import QPBackend, QPResult, full_symmetric
 TIGHT_DEFAULTS = {
     "osqp": {"eps_abs": 1e-4, "eps_rel": 1e-4, "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12,
              "max_iter": 100000, "polishing": True},
+    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
 }
 
 

@@ -15,7 +15,7 @@ class ProxsuiteBackend(QPBackend):
     persistent = True
 
     def __init__(self, **options):
-        super().__init__(**options)
+        super().__init__(**{"eps_abs": 1e-9, "eps_rel": 0.0, **options})
         import proxsuite
 
         self._ps = proxsuite

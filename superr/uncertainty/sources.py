@@ -79,7 +79,7 @@ class ProcessNoise(_CovSource):
 
     ``propagate=True`` (default) carries earlier noise through the dynamics,
     Σ^Q_{k+1} = F_x Σ^Q_k F_xᵀ + Σ^Q (exact for linear systems); ``propagate=False`` is the
-    paper's ``k Σ^Q`` (Sec. IV). Over the paper's horizons the two differ by < 1 %.
+    paper's ``k Σ^Q`` (Sec. IV). On the toy (N 20) the two differ by at most 4 %.
     """
 
     _arg = "SQ"
