@@ -77,9 +77,7 @@ class QuadraticCost:
         S = self.model.state
         if self.euclidean:
             return xs - self.x_ref, None
-        r = S.difference_batch(self.x_ref, xs)
-        J = np.stack([S.Jdifference(a, b)[1] for a, b in zip(self.x_ref, xs)])
-        return r, J
+        return S.difference_batch(self.x_ref, xs), S.Jdifference_batch(self.x_ref, xs)[1]
 
     def value(self, xs, us) -> float:
         """The cost ``J`` of a trajectory (eq. 29)."""

@@ -128,19 +128,24 @@ class ShootingProblem:
         v = [float(np.max(cv.g, initial=0.0)) for cv in self.evaluate_constraints(xs, us)]
         return max(v, default=0.0)
 
-    def shift(self, xs, us, p):
-        """Shift a solution one knot (Algorithm 1, SHIFTSOLUTION): the last input is repeated
-        and the last state simulated one step further. Returns new arrays."""
-        m = self.model
-        xs2 = np.empty_like(xs)
-        us2 = np.empty_like(us)
-        xs2[:-1] = xs[1:]
-        us2[:-1] = us[1:]
-        us2[-1] = us[-1]
+    def shift(self, xs, us, p, fraction: float = 1.0):
+        """Shift a solution forward in time (Algorithm 1, SHIFTSOLUTION); new arrays.
+
+        ``fraction = 1`` moves every knot one step: the last input is repeated and the last
+        state simulated one step further. A control period shorter than the knot spacing
+        (100 Hz control, Δt 0.025 s) shifts by ``fraction = period / Δt``: states are
+        interpolated on the manifold, inputs held (zero-order hold).
+        """
+        m, S, N = self.model, self.model.state, self.N
         d = self.bdata.knots[-1]
-        m.calc(d, xs[-1], us2[-1], p)
-        xs2[-1] = d.xnext
-        return xs2, us2
+        m.calc(d, xs[-1], us[-1], p)
+        ext = np.vstack([xs, d.xnext[None]])
+        i = np.arange(N + 1) + float(fraction)
+        j = np.minimum(np.floor(i + 1e-12).astype(int), N)
+        a = (i - j)[:, None]
+        xs2 = S.integrate_batch(ext[j], a * S.difference_batch(ext[j], ext[j + 1]))
+        us2 = us[np.minimum(np.floor(np.arange(N) + fraction + 1e-12).astype(int), N - 1)]
+        return xs2, us2.copy()
 
     def __repr__(self):
         return (f"ShootingProblem({self.model!r}, N={self.N}, "

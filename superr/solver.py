@@ -85,7 +85,17 @@ class Solver:
         self.backend = make_backend(qp, **(qp_options or {}))
         self.qp_name = qp if isinstance(qp, str) else self.backend.name
         self.structure = QPStructure(problem)
+        self._qp_spec = (qp, dict(qp_options or {}))
+        self._soft = None
         self.max_iter, self.tol, self.feedback = int(max_iter), float(tol), bool(feedback)
+
+    def soft(self):
+        """The ℓ1-slack twin ``(structure, backend)`` of the QP, built on first use."""
+        if self._soft is None:
+            qp, opts = self._qp_spec
+            self._soft = (QPStructure(self.problem, soft=True),
+                          make_backend(qp if isinstance(qp, str) else qp.name, **opts))
+        return self._soft
 
     # -- checks -------------------------------------------------------------------------------
     def _check_sources(self, sources):
@@ -122,13 +132,16 @@ class Solver:
         return Sx, Su, Se, per
 
     def iterate(self, x0, p, sources, delta, xs, us, *, max_iter, warm=None, K=None,
-                feedback=None, timings=None):
+                feedback=None, timings=None, soft=False):
         """Run up to ``max_iter`` SQP iterations from ``(xs, us)``; the engine of solve and MPC.
 
         Returns ``(xs, us, status, iterations, last QPResult, extras)`` where extras holds the
         covariances, back-offs and gains of the last linearisation.
         """
-        pb, S, st = self.problem, self.problem.model.state, self.structure
+        pb, S = self.problem, self.problem.model.state
+        st, backend = self.soft() if soft else (self.structure, self.backend)
+        if warm is not None and warm.x is not None and len(warm.x) != st.nz:
+            warm = None
         feedback = self.feedback if feedback is None else feedback
         T = timings if timings is not None else dict.fromkeys(PHASES, 0.0)
         uncertain = bool(sources) and (delta < 0.5 or any(
@@ -161,7 +174,7 @@ class Solver:
             # delta form: the step goes to zero, the multipliers to their optimum
             ws = None if res is None or res.x is None else QPResult(
                 "solved", x=np.zeros_like(res.x), y=res.y, z=res.z)
-            res = self.backend.solve(*mats, warm=ws)
+            res = backend.solve(*mats, warm=ws)
             T["qp_solve"] += time.perf_counter() - t
             if not res.ok:  # a QP that stopped early is no solution either
                 status = "infeasible" if res.status == "infeasible" else "failed"

@@ -143,6 +143,26 @@ class StateQuadrotor(StateAbstract):
         Jd[_ROT, _ROT] = pin.Jexp3(np.asarray(dx[6:9], float))
         return Jx, Jd
 
+    def Jdifference_batch(self, x0s, x1s):
+        """Stacked ``(∂/∂x0, ∂/∂x1)`` of ``x1 ⊖ x0``: ``Jlog(R0ᵀR1)`` in closed form (n, 12, 12)."""
+        phi = self.difference_batch(x0s, x1s)[:, 6:9]
+        n = len(phi)
+        t2 = np.sum(phi * phi, -1)
+        t = np.sqrt(t2)
+        small = t < 1e-4
+        ts = np.where(small, 1.0, t)
+        # Jr⁻¹(φ) = I + K/2 + (1/θ² − (1 + cos θ)/(2 θ sin θ)) K²
+        c = np.where(small, 1.0 / 12.0 + t2 / 720.0,
+                     1.0 / ts**2 - (1.0 + np.cos(ts)) / (2.0 * ts * np.sin(ts)))
+        K = skew(phi)
+        Jl = _I3 + 0.5 * K + c[:, None, None] * (K @ K)
+        E = _rodrigues(phi, jac=False)[0]
+        J1 = np.tile(np.eye(12), (n, 1, 1))
+        J0 = -J1.copy()
+        J1[:, _ROT, _ROT] = Jl
+        J0[:, _ROT, _ROT] = -Jl @ np.swapaxes(E, 1, 2)
+        return J0, J1
+
     def Jdifference(self, x0, x1):
         R = quat_to_rot(x0[6:10]).T @ quat_to_rot(x1[6:10])
         Jl = pin.Jlog3(R)

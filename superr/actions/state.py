@@ -47,6 +47,11 @@ class StateAbstract(ABC):
         """``difference`` row by row; subclasses may vectorise."""
         return np.stack([self.difference(a, b) for a, b in zip(x0s, x1s)])
 
+    def Jdifference_batch(self, x0s: np.ndarray, x1s: np.ndarray):
+        """``Jdifference`` row by row, stacked (n, ndx, ndx) each; subclasses may vectorise."""
+        J = [self.Jdifference(a, b) for a, b in zip(x0s, x1s)]
+        return np.stack([j[0] for j in J]), np.stack([j[1] for j in J])
+
     def sample(self, x: np.ndarray, cov: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Draw ``x ⊕ e`` with ``e ~ N(0, cov)`` in the tangent space."""
         e = rng.multivariate_normal(np.zeros(self.ndx), cov, method="cholesky")
@@ -74,6 +79,11 @@ class StateVector(StateAbstract):
 
     def integrate_batch(self, xs, dxs):
         return xs + dxs
+
+    def Jdifference_batch(self, x0s, x1s):
+        n = len(x0s)
+        return np.broadcast_to(-self._eye, (n,) + self._eye.shape), \
+            np.broadcast_to(self._eye, (n,) + self._eye.shape)
 
     def difference_batch(self, x0s, x1s):
         return x1s - x0s

@@ -55,14 +55,22 @@ def _block(r0, c0, nr, nc):
 
 
 class QPStructure:
-    """Index bookkeeping and in-place assembly for a :class:`~superr.ShootingProblem`."""
+    """Index bookkeeping and in-place assembly for a :class:`~superr.ShootingProblem`.
 
-    def __init__(self, problem):
+    ``soft=True`` adds one slack ``s ≥ 0`` per state-constraint row (``G z − s ≤ h``) with
+    the exact ℓ1 penalty ``penalty · Σ s``: the QP is then always feasible, and equals the
+    hard one whenever that is feasible and ``penalty`` exceeds its multipliers. The MPC
+    uses it as its first fallback.
+    """
+
+    def __init__(self, problem, soft: bool = False, penalty: float = 1e4):
         m, N = problem.model, problem.N
         self.N, self.ndx, self.nu = N, m.ndx, m.nu
         ndx, nu = self.ndx, self.nu
         s = ndx + nu
-        self.nz = N * s + ndx
+        self.nz = self.nz_base = N * s + ndx
+        self.soft = bool(soft)
+        soft_rows = []
         self.ix = np.array([k * s for k in range(N + 1)])
         self.iu = self.ix[:-1] + ndx
         self.neq = (N + 1) * ndx
@@ -102,12 +110,33 @@ class QPStructure:
                       self.iu[ks][:, None, None] + np.arange(nu)[None, None, :]
                       + 0 * rows[:, :, None])
             row += K * mrows
+            if self.soft and not c.uses_input:
+                soft_rows.append(rows.ravel())
         self.nin = row
+        if self.soft:  # slack columns after the trajectory, rows −s ≤ 0 after the constraints
+            srows = np.concatenate(soft_rows) if soft_rows else np.zeros(0, dtype=int)
+            ns = srows.size
+            scols = self.nz_base + np.arange(ns)
+            self.nz += ns
+            G.add("slack", srows, scols)
+            G.add("slack_pos", row + np.arange(ns), scols)
+            row += ns
+            P.shape = (self.nz, self.nz)
+            P.add("ss", scols, scols)
+            self.P = P.finish()
+            self.P.values[self.P.slices["ss"]] = 1e-8
+            self.A.shape = (self.neq, self.nz)
+            self.A = A.finish()
+            self.A.values[self.A.slices["I"]] = 1.0
         G.shape = (row, self.nz)
         self.G = G.finish()
+        if self.soft:
+            self.G.values[self.G.slices["slack"]] = -1.0
+            self.G.values[self.G.slices["slack_pos"]] = -1.0
         self.q = np.zeros(self.nz)
+        self.q[self.nz_base:] = penalty
         self.b = np.zeros(self.neq)
-        self.h = np.zeros(self.nin)
+        self.h = np.zeros(row)
 
     # -- assembly ---------------------------------------------------------------------------
     def fill(self, lin, dx0, backoffs, reg: float = 0.0):
@@ -145,6 +174,10 @@ class QPStructure:
         z[self.ix[:, None] + np.arange(self.ndx)] = dxs
         z[self.iu[:, None] + np.arange(self.nu)] = dus
         return z
+
+    def slack(self, z):
+        """Slack values (zero-length without ``soft``): how far state rows were relaxed."""
+        return z[self.nz_base:]
 
     def constraint_duals(self, zdual):
         """Per-constraint dual arrays (K_c, m_c) from the inequality multipliers."""

@@ -1,0 +1,144 @@
+"""Shared machinery of the quadrotor experiments: Table I costs, the three methods, and one
+closed-loop trial (plant → noisy measurement → UKF → MPC → plant) with outcome and record.
+
+Choices fixed across D-MPC, PS-MPC and SuperR-MPC (the paper is silent):
+
+- Stage and terminal weights are both Table I's ``Q_T`` (tracking at every knot); the input
+  cost is ``R = I`` on rotor speeds in krpm about hover, i.e. ``1e-6 I`` in rpm².
+- Walls act on the geometric centre (no body radius); obstacles use the 0.35 m body sphere.
+- The measurement is the full state with tangent noise 5e-3 I; the UKF uses the nominal
+  parameters (not estimated, as in the paper) and hands ``x̂0, Σx0`` to the MPC each step.
+- The plant adds small process noise ``Q_PLANT``; SuperR-MPC's process-noise source uses it,
+  scaled to the knot spacing. The UKF's process noise ``Q_UKF`` is tuned for consistency.
+- Outcomes: ``wall``/``obstacle`` (true state inside a keep-out set), ``saturation``
+  (loss of control: tilt over 60° or altitude off by 0.75 m, or rotors pinned at a limit
+  while falling), ``qp_failure`` (more than 10 consecutive fallback steps), else success.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..actions.quadrotor import QuadrotorModel
+from ..constraints import InputBounds
+from ..costs import QuadraticCost
+from ..estimation import FullStateMeasurement, UnscentedKalmanFilter, sample_measurement
+from ..mpc import MPC
+from ..problem import ShootingProblem
+from ..sim import Plant
+from ..uncertainty import Parameters, ProcessNoise, StateEstimate
+
+METHODS = ("D-MPC", "PS-MPC", "SuperR-MPC")
+P_NOMINAL = np.array([1.088, 0.0, 0.0, 0.0])
+Q_PLANT = np.diag([1e-8] * 3 + [4e-6] * 3 + [1e-7] * 3 + [4e-5] * 3)   # per 0.01 s
+#: UKF process noise per 0.01 s: covers the unmodelled CoM torque of the parameter spread
+#: (NEES ≈ 12 = ndx on simulated runs; with Q_PLANT alone the NEES is ≈ 750)
+Q_UKF = np.diag([1e-6] * 3 + [1e-4] * 3 + [1e-5] * 3 + [1e-2] * 3)
+
+
+def table1_weights(hardware: bool = False):
+    qc = 10.0 if hardware else 18.0
+    qw = 0.025 if hardware else 0.01
+    return np.diag([qc] * 3 + [0.6] * 3 + [0.01, 0.01, 0.5] + [qw] * 3)
+
+
+def hover_state(pos):
+    x = np.zeros(13)
+    x[:3] = pos
+    x[6] = 1.0
+    return x
+
+
+def make_sources(method, Sp, SQ_knot, Sx0=1e-4, extra=()):
+    """The method's source list: D none, PS parameters, SuperR everything."""
+    if method == "D-MPC":
+        return []
+    if method == "PS-MPC":
+        return [Parameters(Sp)]
+    if method == "SuperR-MPC":
+        return [StateEstimate(Sx0), Parameters(Sp), ProcessNoise(SQ_knot), *extra]
+    raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+
+
+def build_mpc(method, constraints, *, N, dt, control_dt, delta, Sp, qp="piqp", hardware=False,
+              extra_sources=()):
+    model = QuadrotorModel(dt)
+    W = table1_weights(hardware)
+    cost = QuadraticCost(Q=W, QT=W, R=1e-6, u_ref=model.hover_input())
+    cons = list(constraints) + [InputBounds(model.u_min, model.u_max, name="rotor_speeds")]
+    problem = ShootingProblem(model, N, cost, cons)
+    sources = make_sources(method, Sp, Q_PLANT * (dt / control_dt), extra=extra_sources)
+    return MPC(problem, sources, delta=delta, qp=qp, control_dt=control_dt)
+
+
+def lost_control(x, ref_z):
+    R33 = 1.0 - 2.0 * (x[7] ** 2 + x[8] ** 2)  # cos(tilt) from the quaternion
+    return R33 < 0.5 or abs(x[2] - ref_z) > 0.75
+
+
+def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta, Sp, p_true,
+              x0, rng, qp="piqp", meas_cov=5e-3, hardware=False, extra_sources=(),
+              constraints=(), on_step=None, record=False, plan_every=10, obstacles=None):
+    """One closed-loop run. ``reference(t) -> (x_ref (N+1, 13))`` for the knots from ``t``;
+    ``keepout(x, t) -> outcome or None`` checks the true state.
+
+    Returns a dict with ``success``, ``outcome``, timings and, if ``record``, the trajectory
+    record of ``superr.viz.replay`` (``t``, ``x``, ``x_est``, ``plans``).
+    """
+    mpc = build_mpc(method, constraints, N=N, dt=dt, control_dt=control_dt, delta=delta,
+                    Sp=Sp, qp=qp, hardware=hardware, extra_sources=extra_sources)
+    sim_model = QuadrotorModel(control_dt)
+    plant = Plant(sim_model, x0, p_true, Q=Q_PLANT, u_min=sim_model.u_min,
+                  u_max=sim_model.u_max, rng=rng)
+    R = meas_cov * np.eye(12)
+    meas = FullStateMeasurement(sim_model.state, R)
+    z = sample_measurement(meas, x0, rng)
+    ukf = UnscentedKalmanFilter(sim_model, Q_UKF, z, R, meas)
+    mpc.problem.cost.set_reference(x_ref=reference(0.0))
+    mpc.reset(ukf.x, P_NOMINAL)
+    steps = int(round(T / control_dt))
+    outcome, fails, times, sens = "success", 0, [], []
+    rec = {"t": [], "x": [], "x_est": [], "plans": {"k": [], "xs": [], "Sx_pos": []}}
+    u = sim_model.hover_input()
+    for i in range(steps):
+        t = i * control_dt
+        est = ukf.estimate(p=P_NOMINAL, Sp=Sp)
+        mpc.problem.cost.set_reference(x_ref=reference(t))
+        res = mpc.step(est, t=t)
+        times.append(res.timings["total"])
+        sens.append(res.timings["sensitivities"])
+        fails = fails + 1 if res.fallback else 0
+        u = res.u
+        if record:
+            rec["t"].append(t)
+            rec["x"].append(plant.x.tolist())
+            rec["x_est"].append(ukf.x.tolist())
+            if i % plan_every == 0:
+                rec["plans"]["k"].append(i)
+                rec["plans"]["xs"].append(np.round(res.xs, 5).tolist())
+                S = res.Sx[:, :3, :3] if res.Sx is not None else np.zeros((N + 1, 3, 3))
+                rec["plans"]["Sx_pos"].append(np.round(S, 9).tolist())
+        if on_step is not None:
+            on_step(plant.x, res, t)
+        x = plant.step(u)
+        hit = keepout(x, t + control_dt)
+        if hit is not None:
+            outcome = hit
+            break
+        if lost_control(x, reference(t)[0][2]):
+            outcome = "saturation"
+            break
+        if fails > 10:
+            outcome = "qp_failure"
+            break
+        ukf.step(u, P_NOMINAL, sample_measurement(meas, x, rng))
+    out = {"success": outcome == "success", "outcome": outcome, "steps": i + 1,
+           "iteration_ms": float(np.mean(times) * 1e3), "iteration_ms_median":
+           float(np.median(times) * 1e3), "sensitivity_ms": float(np.mean(sens) * 1e3),
+           "iteration_samples_ms": np.round(np.asarray(times) * 1e3, 4).tolist()}
+    if record:
+        rec.update(scene=scene, dt=control_dt, delta=delta, method=method)
+        out["record"] = rec
+    return out

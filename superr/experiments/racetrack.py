@@ -1,0 +1,118 @@
+"""The racetrack (§VII-B1, Fig. 4): D-MPC vs PS-MPC vs SuperR-MPC, closed loop with a UKF.
+
+Setting (paper): 100 Hz control, N 20, Δt 0.025 s, δ 0.02, Table I weights, start
+(0, 0, 1), waypoints (0, 2, 1), (2, 2, 1), (2, 0, 1) one per second, then back to the start;
+cylindrical walls of radius 0.55 (inner) and 1.65 (outer) around the track centre (1, 1);
+UKF with measurement noise 5e-3 I; Σp 5e-4 I not estimated; 10 parameter sets × 10 noise
+seeds per method.
+
+Choices (fixed for all methods): the waypoints lie on the circle of radius √2 about the
+track centre, so the reference runs along that circle at constant angular speed (one
+waypoint per second, clockwise), then holds the start position; reference velocities are
+the circle's; walls act on the geometric centre; the run lasts 5 s. True parameters are
+drawn from N(p̂, Σp) per parameter set (mass and CoM offset). See ``closed_loop.py``.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..constraints import CylinderWall
+from .campaign import run_campaign, trial_seeds
+from .closed_loop import METHODS, P_NOMINAL, hover_state, run_trial
+
+PAPER = {"D-MPC": 0.52, "PS-MPC": 0.70, "SuperR-MPC": 0.93, "iteration_ms": 8.48,
+         "sensitivity_ms": 4.21}
+CENTER = np.array([1.0, 1.0])
+R_TRACK = np.sqrt(2.0)
+SETTINGS = dict(N=20, dt=0.025, control_dt=0.01, delta=0.02, Sp=5e-4, T=5.0, lap=4.0,
+                inner=0.55, outer=1.65, z=1.0)
+WAYPOINTS = [[0, 0, 1], [0, 2, 1], [2, 2, 1], [2, 0, 1], [0, 0, 1]]
+
+
+def reference_state(t, s=SETTINGS):
+    """Reference state at time ``t`` [s]: along the circle, then at rest at the start."""
+    w = -2 * np.pi / s["lap"]                           # [rad/s] clockwise
+    th0 = np.arctan2(-CENTER[1], -CENTER[0])            # start (0, 0)
+    tt = min(max(t, 0.0), s["lap"])
+    th = th0 + w * tt
+    x = hover_state([CENTER[0] + R_TRACK * np.cos(th), CENTER[1] + R_TRACK * np.sin(th), s["z"]])
+    if 0.0 <= t < s["lap"]:
+        x[3:5] = R_TRACK * w * np.array([-np.sin(th), np.cos(th)])
+    return x
+
+
+def make_reference(N, dt, s=SETTINGS):
+    def ref(t):
+        return np.stack([reference_state(t + k * dt, s) for k in range(N + 1)])
+    return ref
+
+
+def walls(s=SETTINGS):
+    return [CylinderWall(CENTER, s["inner"], side="outside", name="inner_wall"),
+            CylinderWall(CENTER, s["outer"], side="inside", name="outer_wall")]
+
+
+def trial(spec: dict) -> dict:
+    """Campaign trial: one method, one parameter set, one noise seed."""
+    s = {**SETTINGS, **spec.get("settings", {})}
+    prng = np.random.default_rng(spec["param_seed"])
+    p_true = prng.multivariate_normal(P_NOMINAL, s["Sp"] * np.eye(4))
+    rng = np.random.default_rng(spec["noise_seed"])
+    x0 = hover_state([0.0, 0.0, s["z"]])
+    ws = walls(s)
+
+    def keepout(x, t):
+        d = np.linalg.norm(x[:2] - CENTER)
+        return "wall" if (d < s["inner"] or d > s["outer"]) else None
+
+    scene = {"walls": [{"center": CENTER.tolist(), "radius": s["inner"], "side": "outside",
+                        "height": 2.0},
+                       {"center": CENTER.tolist(), "radius": s["outer"], "side": "inside",
+                        "height": 2.0}],
+             "obstacles": [], "robot_radius": 0.35, "waypoints": WAYPOINTS}
+    out = run_trial(method=spec["method"], reference=make_reference(s["N"], s["dt"], s),
+                    keepout=keepout, scene=scene, T=s["T"], N=s["N"], dt=s["dt"],
+                    control_dt=s["control_dt"], delta=s["delta"], Sp=s["Sp"] * np.eye(4),
+                    p_true=p_true, x0=x0, rng=rng, qp=spec.get("qp", "piqp"), constraints=ws,
+                    record=bool(spec.get("out")))
+    out["p_true"] = p_true.tolist()
+    if spec.get("out"):
+        import json
+
+        rec = out.pop("record")
+        rec.update(experiment="racetrack", trial=spec["index"], success=out["success"],
+                   outcome=out["outcome"])
+        path = os.path.join(spec["out"], "racetrack", spec["method"],
+                            f"trial_{spec['index']:04d}.json")
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        with open(path, "w") as f:
+            json.dump(rec, f)
+        out["record_path"] = path
+    return out
+
+
+def specs(trials=100, seed=0, methods=METHODS, qp="piqp", out=None, settings=None):
+    """10 parameter sets × 10 noise seeds (``trials`` split as evenly as possible)."""
+    n_par = max(1, min(10, int(round(np.sqrt(trials)))))
+    n_noise = int(np.ceil(trials / n_par))
+    pseeds = trial_seeds(seed, n_par)
+    nseeds = trial_seeds(seed + 1, n_par * n_noise)
+    out_specs = []
+    for m in methods:
+        for i in range(trials):
+            a, b = divmod(i, n_noise)
+            out_specs.append({"key": f"{m}/{i}", "method": m, "index": i, "param_set": a,
+                              "param_seed": pseeds[a], "noise_seed": nseeds[a * n_noise + b],
+                              "qp": qp, "out": out, "settings": settings or {}})
+    return out_specs
+
+
+def run(trials=100, seed=0, workers=None, qp="piqp", progress=True, out=None,
+        results_path=None, methods=METHODS, settings=None, scheduler=None):
+    recs = run_campaign(trial, specs(trials, seed, methods, qp, out, settings), results_path,
+                        workers=workers, progress=progress, desc="racetrack",
+                        scheduler=scheduler)
+    return recs
