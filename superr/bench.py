@@ -70,3 +70,46 @@ def format_rows(result: dict) -> str:
         lines.append(f"{r['method']:44s} {str(r.get('N', '')):>3s} {r['median_ms']:7.2f}ms "
                      f"{r['p90_ms']:7.2f}ms  {ph}")
     return "\n".join(lines)
+
+
+def bench_quadrotor(repeats: int = 300, qp: str = "piqp", Ns=(8, 20, 40, 80),
+                    methods=("D-MPC", "SuperR-MPC")) -> dict:
+    """MPC iterations on the racetrack, closed loop on the nominal plant, by N and method.
+
+    Each row: median / p90 of ``MPC.step`` wall time over ``repeats`` consecutive steps
+    (after 20 warm-up steps), and the median of each phase.
+    """
+    from .experiments import racetrack as rt
+    from .experiments.closed_loop import P_NOMINAL, Q_PLANT, build_mpc, hover_state
+    from .actions.quadrotor import QuadrotorModel
+    from .types import Estimate
+
+    rows = []
+    for N in Ns:
+        for method in methods:
+            mpc = build_mpc(method, rt.walls(), N=N, dt=0.025, control_dt=0.01, delta=0.02,
+                            Sp=5e-4 * np.eye(4), qp=qp)
+            ref = rt.make_reference(N, 0.025)
+            sim = QuadrotorModel(0.01)
+            x = hover_state([0, 0, 1])
+            mpc.problem.cost.set_reference(x_ref=ref(0.0))
+            mpc.reset(x, P_NOMINAL)
+            b = sim.create_batch_data(1)
+            wall, phases = [], {k: [] for k in PHASES}
+            for i in range(repeats + 20):
+                t = i * 0.01
+                mpc.problem.cost.set_reference(x_ref=ref(t))
+                t0 = time.perf_counter()
+                res = mpc.step(Estimate(x=x, Sx=1e-4 * np.eye(12), p=P_NOMINAL), t=t)
+                dt = time.perf_counter() - t0
+                sim.calc_batch(b, x[None], res.u[None], P_NOMINAL)
+                x = b.xnext[0].copy()
+                if i >= 20:
+                    wall.append(dt)
+                    for k in PHASES:
+                        phases[k].append(res.timings[k])
+            st = _stats(wall)
+            rows.append({"method": method, "N": N, "median_ms": st["median_ms"],
+                         "p90_ms": st["p90_ms"], "mean_ms": st["mean_ms"],
+                         "phases_ms": {k: float(np.median(v) * 1e3) for k, v in phases.items()}})
+    return {"benchmark": "quadrotor", "qp": qp, "repeats": repeats, "rows": rows}

@@ -61,17 +61,153 @@ def cmd_toy(a):
     return 0
 
 
+EXPERIMENTS = {  # name -> (module, figure function, title)
+    "racetrack": ("racetrack", "racetrack_figure", "superr racetrack (§VII-B1, Fig. 4)"),
+    "obstacle": ("obstacle", "obstacle_figure", "superr obstacle (§VII-B2, Fig. 5)"),
+    "crossing": ("crossing", "crossing_figure", "superr crossing (Fig. 1)"),
+}
+
+
+def load_records(out_dir, experiment):
+    """Trial records written by an experiment's trials under ``out_dir``, by method."""
+    import glob
+
+    by = {}
+    for path in sorted(glob.glob(os.path.join(out_dir, experiment, "*", "trial_*.json"))):
+        with open(path) as f:
+            rec = json.load(f)
+        by.setdefault(rec.get("method", os.path.basename(os.path.dirname(path))), []).append(rec)
+    return by
+
+
+def run_mpc_experiment(name, a, *, quick=False):
+    """Run one closed-loop experiment campaign; returns (rows, text)."""
+    import importlib
+
+    from .experiments.report import format_mpc_rows, mpc_rows
+
+    modname, _, title = EXPERIMENTS[name]
+    mod = importlib.import_module(f".experiments.{modname}", __package__)
+    os.makedirs(a.out, exist_ok=True)
+    kw = dict(trials=a.trials, seed=a.seed, workers=a.workers, qp=a.qp,
+              progress=not a.quiet, out=a.out if a.record else None,
+              results_path=os.path.join(a.out, f"{name}_{a.seed}_{a.trials}_{a.qp}.jsonl"),
+              scheduler=getattr(a, "scheduler", None))
+    if getattr(a, "source", None):
+        kw["sources"] = a.source
+    recs = mod.run(**kw)
+    methods = list(dict.fromkeys(r["spec"]["method"] for r in recs))
+    rows = mpc_rows(recs, mod.PAPER, methods)
+    text = format_mpc_rows(f"\n{title} — {a.trials} trials per method, seed {a.seed}, qp {a.qp}",
+                           rows, mod.PAPER)
+    return rows, text, mod
+
+
+def cmd_mpc(a):
+    from .experiments.campaign import to_jsonable
+
+    name = a.command
+    rows, text, mod = run_mpc_experiment(name, a)
+    print(text)
+    if a.record:
+        try:
+            from .viz import plots
+
+            fig = getattr(plots, EXPERIMENTS[name][1])
+            by = load_records(a.out, name)
+            png = fig(by if name != "crossing" else [r for v in by.values() for r in v],
+                      os.path.join(a.out, f"{name}.png"))
+            print(f"wrote {png}")
+        except (ImportError, AttributeError) as exc:  # figures are optional output
+            print(f"figure skipped: {exc}")
+    _write_json(a.json_file, to_jsonable({"experiment": name, "trials": a.trials,
+                                          "seed": a.seed, "qp": a.qp, "results": rows,
+                                          "paper": mod.PAPER}))
+    return 0
+
+
 def cmd_bench(a):
     from . import bench
 
-    fn = {"toy": bench.bench_toy}.get(a.target)
+    targets = {"toy": bench.bench_toy, "quadrotor": bench.bench_quadrotor}
+    fn = targets.get(a.target)
     if fn is None:
         from .exceptions import UnknownNameError
 
-        raise UnknownNameError("bench target", a.target, ["toy"])
+        raise UnknownNameError("bench target", a.target, list(targets))
     res = fn(repeats=a.repeats, qp=a.qp)
     print(bench.format_rows(res))
     _write_json(a.json_file, res)
+    return 0
+
+
+QUICK = {"toy": 1000, "racetrack": 8, "obstacle": 8, "crossing": 8}
+FULL = {"toy": 1000, "racetrack": 100, "obstacle": 20, "crossing": 20}
+
+
+def cmd_reproduce(a):
+    """All four experiments, one table: ours (95 % CI) beside the paper's, with timings."""
+    import importlib.util
+
+    from .experiments import toy
+    from .experiments.campaign import to_jsonable
+    from .experiments.report import format_table, wilson_interval
+
+    counts = QUICK if a.quick else FULL
+    table, per = [], {}
+    r = toy.run(trials=counts["toy"], seed=a.seed, workers=a.workers, qp=a.qp,
+                progress=not a.quiet)
+    r.pop("_figure")
+    per["toy"] = r
+    paper_toy = {0.5: "nearly half fail", 0.1: 0.884, 0.048: 0.904}
+    for row in r["results"]:
+        d = row["delta"]
+        name = "D-TO" if d >= 0.5 else f"SuperR-TO δ={d:.3g}"
+        if d == r["lowest_feasible_delta"] and round(d, 3) != 0.048:
+            name += " (lowest feasible)"
+        ci = wilson_interval(row["successes"], row["trials"]) if row["trials"] else None
+        table.append({"experiment": "toy", "method": name,
+                      "ours": row["success_rate"] if row["feasible"] else "infeasible",
+                      "ci": ci, "paper": paper_toy.get(round(d, 3)),
+                      "iter_ms": None, "paper_ms": None})
+    for name in ("racetrack", "obstacle", "crossing"):
+        if importlib.util.find_spec(f"superr.experiments.{EXPERIMENTS[name][0]}") is None:
+            print(f"{name}: not available in this build, skipped")
+            continue
+        ns = argparse.Namespace(trials=counts[name], seed=a.seed, workers=a.workers, qp=a.qp,
+                                quiet=a.quiet, out=a.out, record=False,
+                                scheduler=a.scheduler)
+        rows, text, mod = run_mpc_experiment(name, ns)
+        per[name] = {"results": rows, "paper": mod.PAPER}
+        for row in rows:
+            table.append({"experiment": name, "method": row["method"],
+                          "ours": row["success_rate"], "ci": row["ci95"],
+                          "paper": mod.PAPER.get(row["method"]),
+                          "iter_ms": (row["iteration_ms"] or {}).get("median"),
+                          "paper_ms": mod.PAPER.get("iteration_ms")
+                          if row["method"] == "SuperR-MPC" else None})
+
+    def pct(v):
+        return "-" if v is None else (v if isinstance(v, str) else f"{100 * v:.1f}%")
+
+    def ci(v):
+        return "-" if v is None else f"[{100 * v[0]:.0f}, {100 * v[1]:.0f}]"
+
+    def ms(v):
+        return "-" if v is None else f"{v:.2f} ms"
+
+    mode = "quick" if a.quick else "full"
+    print(f"\nsuperr reproduce ({mode}: trials per method {counts}, seed {a.seed}, qp {a.qp})")
+    print(format_table(table, ["experiment", "method", "ours", "ci", "paper", "iter_ms",
+                               "paper_ms"],
+                       ["experiment", "method", "ours", "95% CI", "paper", "our median iter",
+                        "paper iter"],
+                       formats={"ours": pct, "ci": ci, "paper": pct, "iter_ms": ms,
+                                "paper_ms": ms}))
+    print("paper iteration times: C++ on an i7 (racetrack), Odroid XU4 (obstacle, crossing);"
+          " ours: Python, one core per worker process.")
+    _write_json(a.json_file, to_jsonable({"mode": mode, "counts": counts, "table": table,
+                                          "experiments": per}))
     return 0
 
 
@@ -99,12 +235,33 @@ def build_parser():
     t = sub.add_parser("toy", help="the paper's 2-D toy example (§VII-A, Fig. 2)")
     _common(t, 1000)
     t.set_defaults(fn=cmd_toy)
+    for name, (_, _, title) in EXPERIMENTS.items():
+        e = sub.add_parser(name, help=title.replace("superr ", "the paper's "))
+        _common(e, 100 if name == "racetrack" else 20)
+        e.add_argument("--no-record", dest="record", action="store_false",
+                       help="do not keep per-trial trajectories (no figure)")
+        e.add_argument("--scheduler", default=None,
+                       help="Dask scheduler address tcp://HOST:PORT (superr[cluster])")
+        if name == "racetrack":
+            e.add_argument("--source", action="append", default=[],
+                           help="extra registered source for SuperR-MPC, NAME or NAME:ARG")
+        e.set_defaults(fn=cmd_mpc)
     b = sub.add_parser("bench", help="timing medians of solves, by phase")
-    b.add_argument("target", help="toy")
+    b.add_argument("target", help="toy or quadrotor")
     b.add_argument("--repeats", type=int, default=200)
     b.add_argument("--qp", default="piqp")
     b.add_argument("--json", dest="json_file", default=None)
     b.set_defaults(fn=cmd_bench)
+    r = sub.add_parser("reproduce", help="all four experiments, ours beside the paper's")
+    r.add_argument("--quick", action="store_true", help="few trials (what `make run` runs)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--workers", type=int, default=None)
+    r.add_argument("--qp", default="piqp")
+    r.add_argument("--out", default="results")
+    r.add_argument("--json", dest="json_file", default=None)
+    r.add_argument("--quiet", action="store_true")
+    r.add_argument("--scheduler", default=None, help="Dask scheduler tcp://HOST:PORT")
+    r.set_defaults(fn=cmd_reproduce)
     s = sub.add_parser("sources", help="list registered uncertainty sources")
     s.set_defaults(fn=cmd_sources)
     q = sub.add_parser("backends", help="list installed QP backends")

@@ -137,9 +137,10 @@ class ShootingProblem:
         interpolated on the manifold, inputs held (zero-order hold).
         """
         m, S, N = self.model, self.model.state, self.N
-        d = self.bdata.knots[-1]
-        m.calc(d, xs[-1], us[-1], p)
-        ext = np.vstack([xs, d.xnext[None]])
+        if not hasattr(self, "_b1"):
+            self._b1 = m.create_batch_data(1)
+        m.calc_batch(self._b1, xs[-1:], us[-1:], p)
+        ext = np.vstack([xs, self._b1.xnext])
         i = np.arange(N + 1) + float(fraction)
         j = np.minimum(np.floor(i + 1e-12).astype(int), N)
         a = (i - j)[:, None]

@@ -162,7 +162,9 @@ class Solver:
                                       active_input_rows(pb, lin, duals))
                     T["gains"] += time.perf_counter() - t
                 Sx, Su, Se, per = self.propagate(lin, sources, K, T)
+                t = time.perf_counter()
                 betas = constraint_back_offs(lin.cons, pb.knots, pb.constraints, Sx, Su, Se, delta)
+                T["sensitivities"] += time.perf_counter() - t  # tightening counts here too
                 extras.update(Sx=Sx, Su=Su, Se=Se, per=per, K=K)
             else:
                 betas = [np.zeros_like(cv.g) for cv in lin.cons]

@@ -6,13 +6,20 @@ Choices fixed across D-MPC, PS-MPC and SuperR-MPC (the paper is silent):
 - Stage and terminal weights are both Table I's ``Q_T`` (tracking at every knot); the input
   cost is ``R = I`` on rotor speeds in krpm about hover, i.e. ``1e-6 I`` in rpm².
 - Walls act on the geometric centre (no body radius); obstacles use the 0.35 m body sphere.
-- The measurement is the full state with tangent noise 5e-3 I; the UKF uses the nominal
+- The measurement is the full state with tangent noise 5e-3 I (``measurement="full"``) or,
+  as motion capture gives it, the pose only (``measurement="pose"``: position and attitude,
+  5e-3 I on the 6-D pose tangent; velocities come from the UKF). The UKF uses the nominal
   parameters (not estimated, as in the paper) and hands ``x̂0, Σx0`` to the MPC each step.
-- The plant adds small process noise ``Q_PLANT``; SuperR-MPC's process-noise source uses it,
-  scaled to the knot spacing. The UKF's process noise ``Q_UKF`` is tuned for consistency.
+- The plant adds small process noise ``Q_PLANT`` (an intensity given per 0.01 s, scaled
+  to the control period); SuperR-MPC's process-noise source uses it, scaled to the knot
+  spacing. The UKF's process noise ``Q_UKF`` (per 0.01 s too) is tuned for consistency.
 - Outcomes: ``wall``/``obstacle`` (true state inside a keep-out set), ``saturation``
   (loss of control: tilt over 60° or altitude off by 0.75 m, or rotors pinned at a limit
   while falling), ``qp_failure`` (more than 10 consecutive fallback steps), else success.
+- Exogenous objects (obstacles) are driven by the experiment through the ``prepare`` hook
+  of :func:`run_trial`, called once per control instant before the MPC plans: it moves the
+  true obstacle, feeds its noisy measurement to a tracker and sets the predicted centres
+  of every method's constraint (D- and PS-MPC plan around the tracked mean too).
 """
 
 from __future__ import annotations
@@ -24,7 +31,9 @@ import numpy as np
 from ..actions.quadrotor import QuadrotorModel
 from ..constraints import InputBounds
 from ..costs import QuadraticCost
-from ..estimation import FullStateMeasurement, UnscentedKalmanFilter, sample_measurement
+from ..estimation import (FullStateMeasurement, PoseMeasurement, UnscentedKalmanFilter,
+                          sample_measurement)
+from ..exceptions import InputError
 from ..mpc import MPC
 from ..problem import ShootingProblem
 from ..sim import Plant
@@ -33,6 +42,7 @@ from ..uncertainty import Parameters, ProcessNoise, StateEstimate
 METHODS = ("D-MPC", "PS-MPC", "SuperR-MPC")
 P_NOMINAL = np.array([1.088, 0.0, 0.0, 0.0])
 Q_PLANT = np.diag([1e-8] * 3 + [4e-6] * 3 + [1e-7] * 3 + [4e-5] * 3)   # per 0.01 s
+NOISE_DT = 0.01  # [s] period Q_PLANT and Q_UKF are given for (scaled linearly to others)
 #: UKF process noise per 0.01 s: covers the unmodelled CoM torque of the parameter spread
 #: (NEES ≈ 12 = ndx on simulated runs; with Q_PLANT alone the NEES is ≈ 750)
 Q_UKF = np.diag([1e-6] * 3 + [1e-4] * 3 + [1e-5] * 3 + [1e-2] * 3)
@@ -69,7 +79,7 @@ def build_mpc(method, constraints, *, N, dt, control_dt, delta, Sp, qp="piqp", h
     cost = QuadraticCost(Q=W, QT=W, R=1e-6, u_ref=model.hover_input())
     cons = list(constraints) + [InputBounds(model.u_min, model.u_max, name="rotor_speeds")]
     problem = ShootingProblem(model, N, cost, cons)
-    sources = make_sources(method, Sp, Q_PLANT * (dt / control_dt), extra=extra_sources)
+    sources = make_sources(method, Sp, Q_PLANT * (dt / NOISE_DT), extra=extra_sources)
     return MPC(problem, sources, delta=delta, qp=qp, control_dt=control_dt)
 
 
@@ -78,25 +88,62 @@ def lost_control(x, ref_z):
     return R33 < 0.5 or abs(x[2] - ref_z) > 0.75
 
 
+def robot_measurement(kind, state, meas_cov):
+    """The robot's measurement model: ``"full"`` state (12-D tangent) or ``"pose"`` (6-D)."""
+    if kind == "full":
+        return FullStateMeasurement(state, meas_cov * np.eye(12))
+    if kind == "pose":
+        return PoseMeasurement(meas_cov * np.eye(6))
+    raise InputError("measurement", "'full' or 'pose'", repr(kind))
+
+
+def initial_estimate(meas, z, model):
+    """UKF prior from a first measurement ``z``: ``(x̂0, P0)``.
+
+    A full-state measurement is the prior itself (covariance ``meas.R``); a pose gives
+    position and attitude (covariance from ``meas.R``) and an at-rest prior on velocities
+    (0.05 m/s, 0.1 rad/s standard deviations, wide for a robot about to take off).
+    """
+    if isinstance(meas, FullStateMeasurement):
+        return z, meas.R
+    x = hover_state(z[:3])
+    x[6:10] = z[3:7] / np.linalg.norm(z[3:7])
+    P = np.zeros((model.ndx, model.ndx))
+    P[:3, :3], P[6:9, 6:9] = meas.R[:3, :3], meas.R[3:, 3:]
+    P[3:6, 3:6], P[9:, 9:] = 0.05**2 * np.eye(3), 0.1**2 * np.eye(3)
+    return x, P
+
+
 def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta, Sp, p_true,
               x0, rng, qp="piqp", meas_cov=5e-3, hardware=False, extra_sources=(),
-              constraints=(), on_step=None, record=False, plan_every=10, obstacles=None):
+              constraints=(), on_step=None, record=False, plan_every=10, obstacles=None,
+              prepare=None, measurement="full"):
     """One closed-loop run. ``reference(t) -> (x_ref (N+1, 13))`` for the knots from ``t``;
     ``keepout(x, t) -> outcome or None`` checks the true state.
 
-    Returns a dict with ``success``, ``outcome``, timings and, if ``record``, the trajectory
-    record of ``superr.viz.replay`` (``t``, ``x``, ``x_est``, ``plans``).
+    ``prepare(t, mpc, x_true)``, if given, is called once per control instant ``t`` before
+    the MPC plans there (before the warm start at ``t = 0``, then before each step): the
+    place to move exogenous objects, update their trackers and set every method's
+    predicted obstacle centres. ``measurement`` is ``"full"`` or ``"pose"`` (see
+    :func:`robot_measurement`); ``extra_sources`` are SuperR-MPC's only. ``obstacles`` is
+    unused (kept for compatibility).
+
+    Returns a dict with ``success``, ``outcome``, timings, ``x_final`` and, if ``record``,
+    the trajectory record of ``superr.viz.replay`` (``t``, ``x``, ``x_est``, ``plans``).
     """
     mpc = build_mpc(method, constraints, N=N, dt=dt, control_dt=control_dt, delta=delta,
                     Sp=Sp, qp=qp, hardware=hardware, extra_sources=extra_sources)
     sim_model = QuadrotorModel(control_dt)
-    plant = Plant(sim_model, x0, p_true, Q=Q_PLANT, u_min=sim_model.u_min,
+    scale = control_dt / NOISE_DT
+    plant = Plant(sim_model, x0, p_true, Q=Q_PLANT * scale, u_min=sim_model.u_min,
                   u_max=sim_model.u_max, rng=rng)
-    R = meas_cov * np.eye(12)
-    meas = FullStateMeasurement(sim_model.state, R)
+    meas = robot_measurement(measurement, sim_model.state, meas_cov)
     z = sample_measurement(meas, x0, rng)
-    ukf = UnscentedKalmanFilter(sim_model, Q_UKF, z, R, meas)
+    xhat0, P0 = initial_estimate(meas, z, sim_model)
+    ukf = UnscentedKalmanFilter(sim_model, Q_UKF * scale, xhat0, P0, meas)
     mpc.problem.cost.set_reference(x_ref=reference(0.0))
+    if prepare is not None:
+        prepare(0.0, mpc, plant.x.copy())
     mpc.reset(ukf.x, P_NOMINAL)
     steps = int(round(T / control_dt))
     outcome, fails, times, sens = "success", 0, [], []
@@ -104,6 +151,8 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     u = sim_model.hover_input()
     for i in range(steps):
         t = i * control_dt
+        if prepare is not None and i > 0:
+            prepare(t, mpc, plant.x.copy())
         est = ukf.estimate(p=P_NOMINAL, Sp=Sp)
         mpc.problem.cost.set_reference(x_ref=reference(t))
         res = mpc.step(est, t=t)
@@ -137,7 +186,8 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     out = {"success": outcome == "success", "outcome": outcome, "steps": i + 1,
            "iteration_ms": float(np.mean(times) * 1e3), "iteration_ms_median":
            float(np.median(times) * 1e3), "sensitivity_ms": float(np.mean(sens) * 1e3),
-           "iteration_samples_ms": np.round(np.asarray(times) * 1e3, 4).tolist()}
+           "iteration_samples_ms": np.round(np.asarray(times) * 1e3, 4).tolist(),
+           "x_final": plant.x.tolist()}
     if record:
         rec.update(scene=scene, dt=control_dt, delta=delta, method=method)
         out["record"] = rec

@@ -24,7 +24,7 @@ from .campaign import run_campaign, trial_seeds
 from .closed_loop import METHODS, P_NOMINAL, hover_state, run_trial
 
 PAPER = {"D-MPC": 0.52, "PS-MPC": 0.70, "SuperR-MPC": 0.93, "iteration_ms": 8.48,
-         "sensitivity_ms": 4.21}
+         "sensitivity_ms": 4.21, "platform": "C++, Intel i7"}
 CENTER = np.array([1.0, 1.0])
 R_TRACK = np.sqrt(2.0)
 SETTINGS = dict(N=20, dt=0.025, control_dt=0.01, delta=0.02, Sp=5e-4, T=5.0, lap=4.0,
@@ -73,11 +73,12 @@ def trial(spec: dict) -> dict:
                        {"center": CENTER.tolist(), "radius": s["outer"], "side": "inside",
                         "height": 2.0}],
              "obstacles": [], "robot_radius": 0.35, "waypoints": WAYPOINTS}
+    extra = extra_sources(spec.get("sources", ())) if spec["method"] == "SuperR-MPC" else ()
     out = run_trial(method=spec["method"], reference=make_reference(s["N"], s["dt"], s),
                     keepout=keepout, scene=scene, T=s["T"], N=s["N"], dt=s["dt"],
                     control_dt=s["control_dt"], delta=s["delta"], Sp=s["Sp"] * np.eye(4),
                     p_true=p_true, x0=x0, rng=rng, qp=spec.get("qp", "piqp"), constraints=ws,
-                    record=bool(spec.get("out")))
+                    record=bool(spec.get("out")), extra_sources=extra)
     out["p_true"] = p_true.tolist()
     if spec.get("out"):
         import json
@@ -94,7 +95,21 @@ def trial(spec: dict) -> dict:
     return out
 
 
-def specs(trials=100, seed=0, methods=METHODS, qp="piqp", out=None, settings=None):
+def extra_sources(names):
+    """Instances of registered sources from ``NAME`` or ``NAME:ARG`` strings (``--source``):
+    ``cls(float(ARG))`` or ``cls()``; added to SuperR-MPC's list."""
+    from ..uncertainty import get_source
+
+    out = []
+    for item in names:
+        name, _, arg = str(item).partition(":")
+        cls = get_source(name)
+        out.append(cls(float(arg)) if arg else cls())
+    return out
+
+
+def specs(trials=100, seed=0, methods=METHODS, qp="piqp", out=None, settings=None,
+          sources=()):
     """10 parameter sets × 10 noise seeds (``trials`` split as evenly as possible)."""
     n_par = max(1, min(10, int(round(np.sqrt(trials)))))
     n_noise = int(np.ceil(trials / n_par))
@@ -106,13 +121,17 @@ def specs(trials=100, seed=0, methods=METHODS, qp="piqp", out=None, settings=Non
             a, b = divmod(i, n_noise)
             out_specs.append({"key": f"{m}/{i}", "method": m, "index": i, "param_set": a,
                               "param_seed": pseeds[a], "noise_seed": nseeds[a * n_noise + b],
-                              "qp": qp, "out": out, "settings": settings or {}})
+                              "qp": qp, "out": out, "settings": settings or {},
+                              "sources": list(sources)})
     return out_specs
 
 
 def run(trials=100, seed=0, workers=None, qp="piqp", progress=True, out=None,
-        results_path=None, methods=METHODS, settings=None, scheduler=None):
-    recs = run_campaign(trial, specs(trials, seed, methods, qp, out, settings), results_path,
+        results_path=None, methods=METHODS, settings=None, scheduler=None, sources=()):
+    """Run the campaign; returns the campaign records (``{"key", "spec", "result"}``)."""
+    extra_sources(sources)  # fail fast on an unknown name, before any worker starts
+    recs = run_campaign(trial, specs(trials, seed, methods, qp, out, settings, sources),
+                        results_path,
                         workers=workers, progress=progress, desc="racetrack",
                         scheduler=scheduler)
     return recs

@@ -177,3 +177,56 @@ def format_table(rows, columns, headers=None, *, formats=None) -> str:
     out = [line(headers), "  ".join("-" * w for w in widths)]
     out += [line(row) for row in cells]
     return "\n".join(out)
+
+
+def mpc_rows(records, paper: dict, methods) -> list[dict]:
+    """Rows of a closed-loop experiment (``--json`` contract): per method, success with its
+    Wilson 95 % interval, iteration and sensitivity times over every MPC step, outcomes."""
+    import numpy as np
+
+    rows = []
+    for m in methods:
+        recs = [r for r in records if r["spec"]["method"] == m]
+        res = [r["result"] for r in recs if "error" not in r["result"]]
+        n, s = len(res), sum(bool(r["success"]) for r in res)
+        it = np.concatenate([r["iteration_samples_ms"] for r in res]) if res else np.zeros(0)
+        sens = [r["sensitivity_ms"] for r in res]
+        outcomes: dict[str, int] = {}
+        for r in res:
+            outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+        rows.append({
+            "method": m, "trials": n, "successes": s,
+            "success_rate": s / n if n else None,
+            "ci95": list(wilson_interval(s, n)) if n else None,
+            "paper_success_rate": paper.get(m),
+            "iteration_ms": ({"mean": float(it.mean()), "median": float(np.median(it)),
+                              "p90": float(np.percentile(it, 90))} if it.size else None),
+            "sensitivity_ms": float(np.mean(sens)) if sens else None,
+            "outcomes": outcomes,
+            "errors": len(recs) - n,
+            "trials_detail": [{"key": r["key"], "param_set": r["spec"].get("param_set"),
+                               "success": r["result"].get("success"),
+                               "outcome": r["result"].get("outcome", "error")} for r in recs],
+        })
+    return rows
+
+
+def format_mpc_rows(title: str, rows, paper: dict) -> str:
+    """The terminal table of a closed-loop experiment, ours beside the paper's."""
+    lines = [title,
+             f"{'method':11s} {'success (95% CI)':>24s} {'paper':>6s} {'iter mean':>9s} "
+             f"{'median':>7s} {'p90':>7s} {'sens.':>6s}  outcomes"]
+    for r in rows:
+        sr = (f"{r['successes']}/{r['trials']} = {100 * r['success_rate']:5.1f}% "
+              f"[{100 * r['ci95'][0]:.0f}, {100 * r['ci95'][1]:.0f}]") if r["trials"] else "-"
+        pp = "-" if r["paper_success_rate"] is None else f"{100 * r['paper_success_rate']:.0f}%"
+        it = r["iteration_ms"] or {"mean": float("nan"), "median": float("nan"), "p90": float("nan")}
+        oc = ", ".join(f"{k} {v}" for k, v in sorted(r["outcomes"].items()))
+        lines.append(f"{r['method']:11s} {sr:>24s} {pp:>6s} {it['mean']:7.2f}ms {it['median']:5.2f}ms"
+                     f" {it['p90']:5.2f}ms {r['sensitivity_ms'] or 0:4.2f}ms  {oc}")
+    if "iteration_ms" in paper:
+        lines.append(f"paper: {paper['iteration_ms']} ms per iteration"
+                     + (f", {paper['sensitivity_ms']} ms of it sensitivities"
+                        if "sensitivity_ms" in paper else "")
+                     + f" ({paper.get('platform', 'C++')}); ours: Python, one core per worker")
+    return "\n".join(lines)

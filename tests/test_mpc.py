@@ -1,0 +1,126 @@
+"""MPC (Algorithm 1): closed loop, shifting, fallbacks, gains on the quadrotor, fast racetrack."""
+
+import numpy as np
+import pytest
+
+import superr
+from superr.actions import LinearToyModel
+from superr.constraints import HalfSpace, InputBounds
+from superr.costs import QuadraticCost
+from superr.mpc import MPC
+from superr.qp.base import QPBackend, QPResult
+from superr.uncertainty import Parameters, StateEstimate
+
+
+def toy_mpc(sources=(), delta=0.1, qp="piqp", **kw):
+    m = LinearToyModel(0.01)
+    cons = [HalfSpace([[0, 1], [0, -1]], [0.2, 0.0]), InputBounds(-6, 6)]
+    pb = superr.ShootingProblem(m, 20, QuadraticCost(Q=1.0, R=5e-3, QT=500, x_ref=[1, 0.1]), cons)
+    return MPC(pb, sources, delta=delta, qp=qp, **kw)
+
+
+def test_closed_loop_reaches_target_and_keeps_constraints():
+    mpc = toy_mpc([StateEstimate(1e-5), Parameters(1e-3)])
+    x = np.array([0.0, 0.1])
+    mpc.reset(x)
+    m = mpc.problem.model
+    for i in range(150):
+        r = mpc.step(superr.Estimate(x=x), t=i * m.dt)
+        assert r.status in ("solved", "max_iter")
+        assert np.all(np.abs(r.u) <= 6 + 1e-6)
+        x = m.step(x, r.u)
+        assert 0.0 <= x[1] <= 0.2
+    assert np.linalg.norm(x - [1, 0.1]) < 0.02
+    assert all(np.all(b >= 0) for b in r.backoffs) and max(np.max(b) for b in r.backoffs) > 0
+
+
+def test_shift_moves_one_knot_or_interpolates():
+    mpc = toy_mpc()
+    pb = mpc.problem
+    us = np.tile([1.0, 0.5], (20, 1))
+    xs = pb.rollout([0.0, 0.1], us)
+    xs1, us1 = pb.shift(xs, us, pb.model.p_nominal)
+    np.testing.assert_allclose(xs1[:-1], xs[1:])
+    np.testing.assert_allclose(xs1[-1], pb.model.step(xs[-1], us[-1]))
+    np.testing.assert_allclose(us1, us)
+    xs_h, _ = pb.shift(xs, us, pb.model.p_nominal, fraction=0.5)
+    np.testing.assert_allclose(xs_h[:-1], 0.5 * (xs[:-1] + xs[1:]))
+
+
+class BrokenBackend(QPBackend):
+    name = "broken"
+
+    def solve(self, *a, **k):
+        return QPResult("failed", info="always fails")
+
+
+def test_failed_qp_never_crashes_the_loop():
+    # infeasible tightening: the back-offs exceed the corridor -> soft fallback
+    mpc = toy_mpc([StateEstimate(1e-2)], delta=0.01)
+    x = np.array([0.0, 0.1])
+    mpc.reset(x)
+    r = mpc.step(superr.Estimate(x=x), t=0.0)
+    assert r.status == "soft" and r.fallback
+    assert np.all(np.isfinite(r.u))
+    # a backend that always fails -> the shifted previous plan is used
+    mpc = toy_mpc()
+    mpc.reset(x)
+    prev_u1 = mpc.us[1].copy()
+    mpc.xs, mpc.us = mpc.problem.shift(mpc.xs, mpc.us, mpc.p)
+    mpc.solver.backend = BrokenBackend()
+    mpc.solver._soft = (mpc.solver.soft()[0], BrokenBackend())
+    r = mpc.step(superr.Estimate(x=x), t=0.01)
+    assert r.status == "shifted"
+    np.testing.assert_allclose(r.u, prev_u1)
+
+
+def test_mpc_rejects_bad_input():
+    mpc = toy_mpc()
+    with pytest.raises(superr.InputError, match="reset"):
+        mpc.step(superr.Estimate(x=[0, 0.1]))
+    mpc.reset([0, 0.1])
+    with pytest.raises(superr.ShapeError, match="estimate.x"):
+        mpc.step(superr.Estimate(x=[0, 0.1, 3]))
+    with pytest.raises(superr.InputError, match="control_dt"):
+        toy_mpc(control_dt=0.5)
+    with pytest.raises(superr.InputError, match="delta"):
+        toy_mpc(delta=0.0)
+
+
+def test_quadrotor_gains_match_finite_difference_of_first_input():
+    from superr.actions.quadrotor import QuadrotorModel
+    from superr.experiments.closed_loop import hover_state, table1_weights
+
+    m = QuadrotorModel(0.05)
+    W = table1_weights()
+    pb = superr.ShootingProblem(m, 6, QuadraticCost(Q=W, QT=W, R=1e-6, u_ref=m.hover_input(),
+                                                    x_ref=hover_state([0.0, 0.0, 1.0])))
+    s = superr.Solver(pb, tol=1e-12, feedback=True)
+    x0 = hover_state([0.02, -0.01, 0.99])
+    plan = s.solve(x0, sources=[Parameters(1e-6)], delta=0.4, max_iter=30)
+    assert plan.status == "solved"
+    h = 1e-5
+    fd = np.zeros((4, 12))
+    for i in range(12):
+        e = np.zeros(12)
+        e[i] = h
+        up = s.solve(m.state.integrate(x0, e), xs=plan.xs, us=plan.us, max_iter=30).us[0]
+        dn = s.solve(m.state.integrate(x0, -e), xs=plan.xs, us=plan.us, max_iter=30).us[0]
+        fd[:, i] = (up - dn) / (2 * h)
+    # Gauss-Newton gains: exact up to second-order dynamics terms, small near hover
+    np.testing.assert_allclose(plan.K[0], fd, rtol=0.02, atol=0.02 * np.abs(fd).max())
+
+
+@pytest.mark.parametrize("method", ["D-MPC", "PS-MPC", "SuperR-MPC"])
+def test_racetrack_segment_fast_mode(method):
+    from superr.experiments import racetrack as rt
+
+    spec = rt.specs(trials=1, seed=4, methods=[method], settings={"T": 0.8})[0]
+    out = rt.trial(spec)
+    assert out["success"], out["outcome"]
+    assert out["steps"] == 80
+    assert out["iteration_ms"] > 0
+    if method == "D-MPC":
+        assert out["sensitivity_ms"] == 0.0
+    else:
+        assert out["sensitivity_ms"] > 0.0
