@@ -38,6 +38,10 @@ def compute_gains(Fx, Fu, Hxx, Huu, active=None, reg: float = 1e-9) -> np.ndarra
         act = None if active is None else active[k]
         if act is None or len(act[1]) == 0:
             Kk = -np.linalg.solve(Quu, Qux)
+            K[k] = Kk
+            V = Qxx + Qux.T @ Kk  # Quu K + Qux = 0 at the unconstrained optimum
+            V = 0.5 * (V + V.T)
+            continue
         else:
             Cx, Cu = act
             a = Cu.shape[0]

@@ -23,7 +23,7 @@ def chance_factor(delta: float) -> float:
 
 def row_variance(G: np.ndarray, S: np.ndarray) -> np.ndarray:
     """Variance of each row of ``G δ`` for stacked ``G`` (K, m, n) and ``S`` (K, n, n): (K, m)."""
-    return np.einsum("kmi,kij,kmj->km", G, S, G, optimize=True)
+    return np.sum(np.matmul(G, S) * G, axis=-1)
 
 
 def back_off(G: np.ndarray, S: np.ndarray, delta: float) -> np.ndarray:
