@@ -68,11 +68,15 @@ class MPC:
     control_dt : control period [s] (default: the model's ``dt``); the warm start is
         shifted by ``control_dt / dt`` knots each step.
     warm_iter : SQP iterations of the deterministic warm start in :meth:`reset`.
+    soft : solve the exact-penalty QP (ℓ1 slack on state constraints) every step. It has
+        the hard QP's solution whenever that is feasible, so one QP per step suffices and a
+        too-tight tightening degrades gracefully (``status="soft"``). False solves the hard
+        QP first and only falls back to the soft one.
     """
 
     def __init__(self, problem: ShootingProblem, sources=(), delta: float = 0.02, qp="piqp", *,
                  sqp_iter: int = 1, feedback: bool = True, control_dt: float | None = None,
-                 warm_iter: int = 50, qp_options=None):
+                 warm_iter: int = 50, qp_options=None, soft: bool = True):
         self.problem = problem
         self.solver = Solver(problem, qp=qp, feedback=feedback, qp_options=qp_options)
         self.sources = self.solver._check_sources(sources)
@@ -80,6 +84,7 @@ class MPC:
         if not (isinstance(sqp_iter, int) and sqp_iter >= 1):
             raise InputError("sqp_iter", "a positive integer", repr(sqp_iter))
         self.sqp_iter, self.warm_iter = sqp_iter, int(warm_iter)
+        self.soft = bool(soft)
         dt = problem.model.dt
         self.control_dt = dt if control_dt is None else float(control_dt)
         if not (0 < self.control_dt <= dt + 1e-12):
@@ -125,20 +130,23 @@ class MPC:
             s.prepare(pb, self.t)
         xs, us, status, it, res, ex = self.solver.iterate(
             x0, p, self.sources, self.delta, self.xs, self.us, max_iter=self.sqp_iter,
-            warm=self.res, timings=T)
+            warm=self.res, timings=T, soft=self.soft)
         qp_status = res.status if res is not None else "none"
-        if status not in OK:  # slack on the state constraints, back-offs kept
-            xs, us, st2, it2, res2, ex2 = self.solver.iterate(
+        if status not in OK and not self.soft:  # hard QP failed: slack fallback
+            xs, us, status, it2, res, ex = self.solver.iterate(
                 x0, p, self.sources, self.delta, self.xs, self.us, max_iter=self.sqp_iter,
                 timings=T, soft=True)
             it += it2
-            if st2 in OK:
-                status, res, ex = "soft", res2, ex2
-            else:
-                status, xs, us, res = "shifted", self.xs, self.us, None
+            if status in OK:
+                status = "soft"
+        elif status in OK and self.soft and np.max(
+                self.solver.soft()[0].slack(res.x), initial=0.0) > 1e-6:
+            status = "soft"
+        if status not in OK + ("soft",):  # no QP solution at all: reuse the shifted plan
+            status, xs, us, res = "shifted", self.xs, self.us, None
         u = us[0].copy()
         self.xs, self.us = pb.shift(xs, us, p, self.fraction)
-        self.res = self._shifted_warm(res) if status in OK else None
+        self.res = self._shifted_warm(res) if status in OK + ("soft",) else None
         T["total"] = time.perf_counter() - t0
         return StepResult(u=u, status=status, qp_status=qp_status, iterations=it, xs=xs, us=us,
                           Sx=ex["Sx"], Su=ex["Su"], backoffs=ex["betas"] or [], timings=T)

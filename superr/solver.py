@@ -75,10 +75,14 @@ class Solver:
         change of the back-offs [constraint units].
     feedback : compute Riccati gains (closed-loop Π, Θ); False is the open-loop plan (K = 0).
     qp_options : passed to the backend unchanged.
+    line_search : backtrack on the ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` (μ above
+        the QP multipliers) so full SQP steps cannot cycle; the MPC's real-time iterations
+        take full steps.
     """
 
     def __init__(self, problem: ShootingProblem, qp="piqp", *, max_iter: int = 50,
-                 tol: float = 1e-6, feedback: bool = False, qp_options=None):
+                 tol: float = 1e-6, feedback: bool = False, qp_options=None,
+                 line_search: bool = True):
         if not isinstance(problem, ShootingProblem):
             raise InputError("problem", "a ShootingProblem", type(problem).__name__)
         self.problem = problem
@@ -88,6 +92,34 @@ class Solver:
         self._qp_spec = (qp, dict(qp_options or {}))
         self._soft = None
         self.max_iter, self.tol, self.feedback = int(max_iter), float(tol), bool(feedback)
+        self.line_search = bool(line_search)
+
+    def merit(self, xs, us, p, betas, mu) -> float:
+        """ℓ1 merit of a trajectory with fixed back-offs (for the line search)."""
+        pb = self.problem
+        m = pb.model
+        if not hasattr(self, "_mdata"):
+            self._mdata = m.create_batch_data(pb.N)
+        m.calc_batch(self._mdata, xs[:-1], us, p)
+        gaps = m.state.difference_batch(xs[1:], self._mdata.xnext)
+        viol = sum(float(np.sum(np.maximum(cv.g + b, 0.0)))
+                   for cv, b in zip(pb.evaluate_constraints(xs, us), betas))
+        return pb.cost_value(xs, us) + mu * (float(np.sum(np.abs(gaps))) + viol)
+
+    def _step(self, xs, us, dxs, dus, p, betas, res, gaps):
+        """Largest α in {1, ½, …, 1/64} that decreases the merit (the last one otherwise)."""
+        S = self.problem.model.state
+        mu = 10.0 * (1.0 + max(float(np.max(np.abs(res.y), initial=0.0)),
+                               float(np.max(np.abs(res.z), initial=0.0))))
+        phi0 = self.merit(xs, us, p, betas, mu)
+        alpha = 1.0
+        for _ in range(7):
+            xn, un = S.integrate_batch(xs, alpha * dxs), us + alpha * dus
+            # a relative slack of 1e-8 lets the last, gap-closing steps through (Maratos)
+            if self.merit(xn, un, p, betas, mu) <= phi0 + 1e-8 * (1.0 + abs(phi0)):
+                break
+            alpha *= 0.5
+        return xn, un, alpha
 
     def soft(self):
         """The ℓ1-slack twin ``(structure, backend)`` of the QP, built on first use."""
@@ -132,7 +164,7 @@ class Solver:
         return Sx, Su, Se, per
 
     def iterate(self, x0, p, sources, delta, xs, us, *, max_iter, warm=None, K=None,
-                feedback=None, timings=None, soft=False):
+                feedback=None, timings=None, soft=False, line_search=False):
         """Run up to ``max_iter`` SQP iterations from ``(xs, us)``; the engine of solve and MPC.
 
         Returns ``(xs, us, status, iterations, last QPResult, extras)`` where extras holds the
@@ -182,8 +214,12 @@ class Solver:
                 status = "infeasible" if res.status == "infeasible" else "failed"
                 break
             dxs, dus = st.split(res.x)
-            xs = S.integrate_batch(xs, dxs)
-            us = us + dus
+            if line_search:
+                xs, us, alpha = self._step(xs, us, dxs, dus, p, betas, res, lin.gaps)
+                dxs, dus = alpha * dxs, alpha * dus
+            else:
+                xs = S.integrate_batch(xs, dxs)
+                us = us + dus
             step = max(np.max(np.abs(dxs) / (1.0 + np.abs(xs[:, : S.ndx] if S.nx == S.ndx
                                                            else 0.0)), initial=0.0),
                        np.max(np.abs(dus) / (1.0 + np.abs(us)), initial=0.0))
@@ -216,7 +252,7 @@ class Solver:
         T = dict.fromkeys(PHASES, 0.0)
         xs, us, status, it, res, ex = self.iterate(
             x0, p, sources, delta, xs.copy(), us.copy(), max_iter=max_iter or self.max_iter,
-            timings=T)
+            timings=T, line_search=self.line_search)
         if status in ("solved", "max_iter") and sources:
             # covariances at the final trajectory, for reports and plots
             lin = pb.linearize(xs, us, p)

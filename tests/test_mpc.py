@@ -95,7 +95,8 @@ def test_quadrotor_gains_match_finite_difference_of_first_input():
     W = table1_weights()
     pb = superr.ShootingProblem(m, 6, QuadraticCost(Q=W, QT=W, R=1e-6, u_ref=m.hover_input(),
                                                     x_ref=hover_state([0.0, 0.0, 1.0])))
-    s = superr.Solver(pb, tol=1e-12, feedback=True)
+    # full steps: near the optimum they converge fastest, and the FD needs tight solves
+    s = superr.Solver(pb, tol=1e-12, feedback=True, line_search=False)
     x0 = hover_state([0.02, -0.01, 0.99])
     plan = s.solve(x0, sources=[Parameters(1e-6)], delta=0.4, max_iter=30)
     assert plan.status == "solved"
@@ -104,9 +105,10 @@ def test_quadrotor_gains_match_finite_difference_of_first_input():
     for i in range(12):
         e = np.zeros(12)
         e[i] = h
-        up = s.solve(m.state.integrate(x0, e), xs=plan.xs, us=plan.us, max_iter=30).us[0]
-        dn = s.solve(m.state.integrate(x0, -e), xs=plan.xs, us=plan.us, max_iter=30).us[0]
-        fd[:, i] = (up - dn) / (2 * h)
+        up = s.solve(m.state.integrate(x0, e), xs=plan.xs, us=plan.us, max_iter=30)
+        dn = s.solve(m.state.integrate(x0, -e), xs=plan.xs, us=plan.us, max_iter=30)
+        assert up.status == dn.status == "solved"
+        fd[:, i] = (up.us[0] - dn.us[0]) / (2 * h)
     # Gauss-Newton gains: exact up to second-order dynamics terms, small near hover
     np.testing.assert_allclose(plan.K[0], fd, rtol=0.02, atol=0.02 * np.abs(fd).max())
 

@@ -15,7 +15,7 @@ class ProxsuiteBackend(QPBackend):
     persistent = True
 
     def __init__(self, **options):
-        super().__init__(**{"eps_abs": 1e-9, "eps_rel": 0.0, **options})
+        super().__init__(**{"eps_abs": 1e-9, "eps_rel": 0.0, "max_iter": 1000, **options})
         import proxsuite
 
         self._ps = proxsuite
@@ -41,7 +41,8 @@ class ProxsuiteBackend(QPBackend):
             qp.init(H, q, A, b, G, lo, h)
             self._qp = qp
         else:
-            self._qp.update(H=H, g=q, A=A, b=b, C=G, l=lo, u=h)
+            # SQP Jacobians change between solves: rescale, or ProxQP can stall for minutes
+            self._qp.update(H=H, g=q, A=A, b=b, C=G, l=lo, u=h, update_preconditioner=True)
         qp = self._qp
         if warm is not None and warm.x is not None and warm.y is not None:
             qp.solve(warm.x, warm.y, warm.z if warm.z is not None else np.zeros(nin))
