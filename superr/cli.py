@@ -217,7 +217,7 @@ def cmd_sources(a):
     for name in SOURCES.names():
         cls = SOURCES.get(name)
         doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
-        print(f"{name:18s} {SOURCES.origin(name):45s} {doc}")
+        print(f"{name:18s} {SOURCES.origin(name)}\n{'':18s} {doc}")
     return 0
 
 
@@ -264,6 +264,9 @@ def build_parser():
     r.set_defaults(fn=cmd_reproduce)
     s = sub.add_parser("sources", help="list registered uncertainty sources")
     s.set_defaults(fn=cmd_sources)
+    from .viz import replay
+
+    replay.add_parser(sub)
     q = sub.add_parser("backends", help="list installed QP backends")
     q.set_defaults(fn=cmd_backends)
     return p
