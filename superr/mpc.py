@@ -11,9 +11,11 @@ Each ``MPC.step(estimate)`` then
 4. shifts the solution for the next step (SHIFTSOLUTION).
 
 D-MPC, PS-MPC and SuperR-MPC are this class with no sources, ``[Parameters]`` and all
-sources. A failed QP never raises: the step falls back to the same QP with ℓ1 slack on the state
-constraints (``status="soft"``), then to the shifted previous plan (``status="shifted"``),
-and records it.
+sources. A failed QP never raises. By default every step solves the exact-penalty QP (ℓ1 slack on
+the state constraints; ``status="soft"`` when a slack is active); if that fails, input
+back-offs get a slack capped at the back-off (``status="soft_inputs"``: physical limits
+are never relaxed); if that fails too, the shifted previous plan is used
+(``status="shifted"``). Each step records what happened.
 """
 
 from __future__ import annotations
@@ -35,8 +37,9 @@ OK = ("solved", "max_iter")
 @dataclass
 class StepResult:
     """What one MPC step did. ``u`` is the command; ``status`` is ``solved``, ``max_iter``
-    (usable), ``soft`` (state constraints relaxed by slack this step) or ``shifted``
-    (previous plan reused)."""
+    (usable), ``soft`` (state constraints relaxed by slack this step), ``soft_inputs``
+    (input back-offs given up too, never the limits) or ``shifted`` (previous plan
+    reused)."""
 
     u: np.ndarray
     status: str  # see the class docstring
@@ -51,7 +54,13 @@ class StepResult:
 
     @property
     def fallback(self) -> bool:
-        return self.status not in OK
+        """No QP of this step had a solution: the shifted previous plan was used."""
+        return self.status == "shifted"
+
+    @property
+    def relaxed(self) -> bool:
+        """The step's QP needed slack (back-offs or state constraints given up somewhere)."""
+        return self.status in ("soft", "soft_inputs")
 
 
 class MPC:
@@ -132,21 +141,28 @@ class MPC:
             x0, p, self.sources, self.delta, self.xs, self.us, max_iter=self.sqp_iter,
             warm=self.res, timings=T, soft=self.soft)
         qp_status = res.status if res is not None else "none"
-        if status not in OK and not self.soft:  # hard QP failed: slack fallback
+        if status not in OK and not self.soft:  # hard QP failed: state slack
             xs, us, status, it2, res, ex = self.solver.iterate(
                 x0, p, self.sources, self.delta, self.xs, self.us, max_iter=self.sqp_iter,
-                timings=T, soft=True)
+                timings=T, soft="state")
             it += it2
             if status in OK:
                 status = "soft"
         elif status in OK and self.soft and np.max(
-                self.solver.soft()[0].slack(res.x), initial=0.0) > 1e-6:
+                self.solver.soft("state")[0].slack(res.x), initial=0.0) > 1e-6:
             status = "soft"
-        if status not in OK + ("soft",):  # no QP solution at all: reuse the shifted plan
+        if status not in OK + ("soft",):  # give up input tightening too (never the limits)
+            xs, us, status, it2, res, ex = self.solver.iterate(
+                x0, p, self.sources, self.delta, self.xs, self.us, max_iter=self.sqp_iter,
+                timings=T, soft="all")
+            it += it2
+            if status in OK:
+                status = "soft_inputs"
+        if status not in OK + ("soft", "soft_inputs"):  # no QP solution: shifted plan
             status, xs, us, res = "shifted", self.xs, self.us, None
         u = us[0].copy()
         self.xs, self.us = pb.shift(xs, us, p, self.fraction)
-        self.res = self._shifted_warm(res) if status in OK + ("soft",) else None
+        self.res = self._shifted_warm(res) if status in OK + ("soft", "soft_inputs") else None
         T["total"] = time.perf_counter() - t0
         return StepResult(u=u, status=status, qp_status=qp_status, iterations=it, xs=xs, us=us,
                           Sx=ex["Sx"], Su=ex["Su"], backoffs=ex["betas"] or [], timings=T)

@@ -121,13 +121,16 @@ class Solver:
             alpha *= 0.5
         return xn, un, alpha
 
-    def soft(self):
-        """The ℓ1-slack twin ``(structure, backend)`` of the QP, built on first use."""
+    def soft(self, kind="state"):
+        """The slack twin ``(structure, backend)`` of the QP (``kind`` "state" or "all",
+        see :class:`~superr.qp.QPStructure`), built on first use."""
         if self._soft is None:
+            self._soft = {}
+        if kind not in self._soft:
             qp, opts = self._qp_spec
-            self._soft = (QPStructure(self.problem, soft=True),
-                          make_backend(qp if isinstance(qp, str) else qp.name, **opts))
-        return self._soft
+            self._soft[kind] = (QPStructure(self.problem, soft=kind),
+                                make_backend(qp if isinstance(qp, str) else qp.name, **opts))
+        return self._soft[kind]
 
     # -- checks -------------------------------------------------------------------------------
     def _check_sources(self, sources):
@@ -171,7 +174,8 @@ class Solver:
         covariances, back-offs and gains of the last linearisation.
         """
         pb, S = self.problem, self.problem.model.state
-        st, backend = self.soft() if soft else (self.structure, self.backend)
+        st, backend = (self.soft("state" if soft is True else soft) if soft
+                       else (self.structure, self.backend))
         if warm is not None and warm.x is not None and len(warm.x) != st.nz:
             warm = None
         feedback = self.feedback if feedback is None else feedback

@@ -60,7 +60,7 @@ def test_failed_qp_never_crashes_the_loop():
     x = np.array([0.0, 0.1])
     mpc.reset(x)
     r = mpc.step(superr.Estimate(x=x), t=0.0)
-    assert r.status == "soft" and r.fallback
+    assert r.status == "soft" and r.relaxed and not r.fallback
     assert np.all(np.isfinite(r.u))
     # a backend that always fails -> the shifted previous plan is used
     mpc = toy_mpc()
@@ -68,10 +68,27 @@ def test_failed_qp_never_crashes_the_loop():
     prev_u1 = mpc.us[1].copy()
     mpc.xs, mpc.us = mpc.problem.shift(mpc.xs, mpc.us, mpc.p)
     mpc.solver.backend = BrokenBackend()
-    mpc.solver._soft = (mpc.solver.soft()[0], BrokenBackend())
+    mpc.solver._soft = {k: (mpc.solver.soft(k)[0], BrokenBackend()) for k in ("state", "all")}
     r = mpc.step(superr.Estimate(x=x), t=0.01)
-    assert r.status == "shifted"
+    assert r.status == "shifted" and r.fallback
     np.testing.assert_allclose(r.u, prev_u1)
+
+
+def test_input_back_offs_are_given_up_before_the_limits():
+    """Huge parameter uncertainty: tightened input bounds cross -> soft_inputs, |u| <= 6."""
+    m = LinearToyModel(0.01)
+    pb = superr.ShootingProblem(m, 20, QuadraticCost(Q=1.0, R=5e-3, QT=500, x_ref=[1, 0.1]),
+                                [InputBounds(-6, 6)])
+    mpc = MPC(pb, [Parameters(50.0)], delta=0.01)
+    x = np.array([0.0, 0.1])
+    mpc.reset(x)
+    seen = set()
+    for i in range(30):
+        r = mpc.step(superr.Estimate(x=x), t=i * m.dt)
+        seen.add(r.status)
+        assert np.all(np.abs(r.u) <= 6 + 1e-6)
+        x = m.step(x, r.u)
+    assert "soft_inputs" in seen and "shifted" not in seen
 
 
 def test_mpc_rejects_bad_input():

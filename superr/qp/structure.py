@@ -57,20 +57,23 @@ def _block(r0, c0, nr, nc):
 class QPStructure:
     """Index bookkeeping and in-place assembly for a :class:`~superr.ShootingProblem`.
 
-    ``soft=True`` adds one slack ``s ≥ 0`` per state-constraint row (``G z − s ≤ h``) with
-    the exact ℓ1 penalty ``penalty · Σ s``: the QP is then always feasible, and equals the
-    hard one whenever that is feasible and ``penalty`` exceeds its multipliers. The MPC
-    uses it as its first fallback.
+    ``soft="state"`` (or True) adds one slack ``s ≥ 0`` per state-constraint row
+    (``G z − s ≤ h``) with the exact ℓ1 penalty ``penalty · Σ s``: the QP is then feasible
+    whatever the back-offs, and equals the hard one whenever that is feasible and
+    ``penalty`` exceeds its multipliers. ``soft="all"`` also gives input-constraint rows a
+    slack capped by their back-off (``0 ≤ s ≤ β``): the chance tightening of the inputs may
+    be given up, the physical limits never.
     """
 
-    def __init__(self, problem, soft: bool = False, penalty: float = 1e4):
+    def __init__(self, problem, soft=False, penalty: float = 1e4):
         m, N = problem.model, problem.N
         self.N, self.ndx, self.nu = N, m.ndx, m.nu
         ndx, nu = self.ndx, self.nu
         s = ndx + nu
         self.nz = self.nz_base = N * s + ndx
-        self.soft = bool(soft)
-        soft_rows = []
+        soft = "state" if soft is True else (soft or None)
+        self.soft = soft
+        soft_rows, cap_rows = [], []
         self.ix = np.array([k * s for k in range(N + 1)])
         self.iu = self.ix[:-1] + ndx
         self.neq = (N + 1) * ndx
@@ -110,17 +113,31 @@ class QPStructure:
                       self.iu[ks][:, None, None] + np.arange(nu)[None, None, :]
                       + 0 * rows[:, :, None])
             row += K * mrows
-            if self.soft and not c.uses_input:
+            if soft and not c.uses_input:
                 soft_rows.append(rows.ravel())
+            elif soft == "all":
+                cap_rows.append((ci, rows.ravel()))
         self.nin = row
-        if self.soft:  # slack columns after the trajectory, rows −s ≤ 0 after the constraints
-            srows = np.concatenate(soft_rows) if soft_rows else np.zeros(0, dtype=int)
+        self._caps = []
+        if soft:  # slack columns after the trajectory, rows −s ≤ 0 after the constraints
+            capped = [r for _, r in cap_rows]
+            srows = np.concatenate(soft_rows + capped) if soft_rows or capped else \
+                np.zeros(0, dtype=int)
             ns = srows.size
             scols = self.nz_base + np.arange(ns)
             self.nz += ns
             G.add("slack", srows, scols)
             G.add("slack_pos", row + np.arange(ns), scols)
             row += ns
+            ncap = sum(r.size for r in capped)
+            if ncap:  # s ≤ β for the input rows (h filled with the back-offs)
+                ccols = scols[ns - ncap:]
+                G.add("slack_cap", row + np.arange(ncap), ccols)
+                start = row
+                for ci, r in cap_rows:
+                    self._caps.append((ci, np.arange(start, start + r.size)))
+                    start += r.size
+                row += ncap
             P.shape = (self.nz, self.nz)
             P.add("ss", scols, scols)
             self.P = P.finish()
@@ -130,9 +147,11 @@ class QPStructure:
             self.A.values[self.A.slices["I"]] = 1.0
         G.shape = (row, self.nz)
         self.G = G.finish()
-        if self.soft:
+        if soft:
             self.G.values[self.G.slices["slack"]] = -1.0
             self.G.values[self.G.slices["slack_pos"]] = -1.0
+            if "slack_cap" in self.G.slices:
+                self.G.values[self.G.slices["slack_cap"]] = 1.0
         self.q = np.zeros(self.nz)
         self.q[self.nz_base:] = penalty
         self.b = np.zeros(self.neq)
@@ -163,6 +182,8 @@ class QPStructure:
             if sl is not None:
                 G.values[sl] = cv.Gu.ravel()
             self.h[self.con_rows[ci].ravel()] = (-cv.g - beta).ravel()
+        for ci, rows in self._caps:
+            self.h[rows] = backoffs[ci].ravel()
         return P.commit(), q, A.commit(), self.b, G.commit(), self.h
 
     def split(self, z):
