@@ -265,3 +265,37 @@ def test_wind_validation(wind):
                 dict(sigma=0.1, axes=(0, 0)), dict(sigma=0.1, mass=0.0)):
         with pytest.raises(superr.InputError):
             wind.WindGust(**bad)
+
+
+def test_racetrack_uses_plugin_source_by_name(wind):
+    """`superr racetrack --source wind_gust:SIGMA` adds the plugin to SuperR-MPC's sources."""
+    code = """
+import numpy as np
+from superr.experiments import racetrack as rt
+from superr.experiments.closed_loop import build_mpc, hover_state, P_NOMINAL
+from superr.types import Estimate
+extra = rt.extra_sources(["wind_gust:0.5"])
+assert type(extra[0]).__name__ == "WindGust"
+sig = []
+for ex in ((), extra):
+    mpc = build_mpc("SuperR-MPC", rt.walls(), N=20, dt=0.025, control_dt=0.01, delta=0.02,
+                    Sp=5e-4 * np.eye(4), extra_sources=ex)
+    x = hover_state([0, 0, 1])
+    mpc.problem.cost.set_reference(x_ref=rt.make_reference(20, 0.025)(0.0))
+    mpc.reset(x, P_NOMINAL)
+    r = mpc.step(Estimate(x=x, Sx=1e-4 * np.eye(12), p=P_NOMINAL), t=0.0)
+    sig.append(r.Sx[-1, 0, 0])
+assert sig[1] > sig[0] * 1.01, sig
+recs = rt.run(trials=1, methods=["SuperR-MPC"], sources=["wind_gust:0.5"],
+              settings={"T": 0.3}, workers=1, progress=False)
+assert recs[0]["spec"]["sources"] == ["wind_gust:0.5"] and recs[0]["result"]["success"]
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("ok")
+    bad = subprocess.run([sys.executable, "-m", "superr.cli", "racetrack", "--trials", "1",
+                          "--source", "no_such_source", "--quiet", "--no-record"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "source: expected one of" in bad.stderr

@@ -20,6 +20,7 @@ import os
 import numpy as np
 
 from ..constraints import CylinderWall
+from ..exceptions import InputError
 from .campaign import run_campaign, trial_seeds
 from .closed_loop import METHODS, P_NOMINAL, hover_state, run_trial
 
@@ -104,7 +105,11 @@ def extra_sources(names):
     for item in names:
         name, _, arg = str(item).partition(":")
         cls = get_source(name)
-        out.append(cls(float(arg)) if arg else cls())
+        try:
+            out.append(cls(float(arg)) if arg else cls())
+        except (TypeError, ValueError) as exc:
+            raise InputError("source", f"NAME or NAME:NUMBER that {name} accepts ({exc})",
+                             repr(item)) from None
     return out
 
 
