@@ -94,32 +94,11 @@ class Solver:
         self.max_iter, self.tol, self.feedback = int(max_iter), float(tol), bool(feedback)
         self.line_search = bool(line_search)
 
-    def merit(self, xs, us, p, betas, mu) -> float:
-        """ℓ1 merit of a trajectory with fixed back-offs (for the line search)."""
-        pb = self.problem
-        m = pb.model
-        if not hasattr(self, "_mdata"):
-            self._mdata = m.create_batch_data(pb.N)
-        m.calc_batch(self._mdata, xs[:-1], us, p)
-        gaps = m.state.difference_batch(xs[1:], self._mdata.xnext)
-        viol = sum(float(np.sum(np.maximum(cv.g + b, 0.0)))
-                   for cv, b in zip(pb.evaluate_constraints(xs, us), betas))
-        return pb.cost_value(xs, us) + mu * (float(np.sum(np.abs(gaps))) + viol)
-
-    def _step(self, xs, us, dxs, dus, p, betas, res, gaps):
-        """Largest α in {1, ½, …, 1/64} that decreases the merit (the last one otherwise)."""
-        S = self.problem.model.state
-        mu = 10.0 * (1.0 + max(float(np.max(np.abs(res.y), initial=0.0)),
-                               float(np.max(np.abs(res.z), initial=0.0))))
-        phi0 = self.merit(xs, us, p, betas, mu)
-        alpha = 1.0
-        for _ in range(7):
-            xn, un = S.integrate_batch(xs, alpha * dxs), us + alpha * dus
-            # a relative slack of 1e-8 lets the last, gap-closing steps through (Maratos)
-            if self.merit(xn, un, p, betas, mu) <= phi0 + 1e-8 * (1.0 + abs(phi0)):
-                break
-            alpha *= 0.5
-        return xn, un, alpha
+    def merit(self, lin, betas, mu) -> float:
+        """ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` at a linearisation, back-offs fixed."""
+        viol = sum(float(np.sum(np.maximum(cv.g + b, 0.0))) for cv, b in zip(lin.cons, betas))
+        return (self.problem.cost_value(lin.xs, lin.us)
+                + mu * (float(np.sum(np.abs(lin.gaps))) + viol))
 
     def soft(self, kind="state"):
         """The slack twin ``(structure, backend)`` of the QP (``kind`` "state" or "all",
@@ -184,10 +163,19 @@ class Solver:
             c.delta is not None and c.delta < 0.5 for c in pb.constraints))
         status, res, prev_beta = "max_iter", warm, None
         extras = dict(Sx=None, Su=None, Se={}, per={}, betas=None, K=K)
-        it = 0
+        it, prev = 0, None
         for it in range(1, max_iter + 1):
             t = time.perf_counter()
             lin = pb.linearize(xs, us, p)
+            if prev is not None:  # backtrack while the merit rose (the step was taken)
+                pxs, pus, pdx, pdu, phi0, mu, pbeta = prev
+                alpha = 1.0
+                # a relative slack of 1e-8 lets the last, gap-closing steps through (Maratos)
+                while (self.merit(lin, pbeta, mu) > phi0 + 1e-8 * (1.0 + abs(phi0))
+                       and alpha > 1.0 / 64):
+                    alpha *= 0.5
+                    xs, us = S.integrate_batch(pxs, alpha * pdx), pus + alpha * pdu
+                    lin = pb.linearize(xs, us, p)
             T["derivatives"] += time.perf_counter() - t
             if uncertain:
                 if feedback:
@@ -219,11 +207,11 @@ class Solver:
                 break
             dxs, dus = st.split(res.x)
             if line_search:
-                xs, us, alpha = self._step(xs, us, dxs, dus, p, betas, res, lin.gaps)
-                dxs, dus = alpha * dxs, alpha * dus
-            else:
-                xs = S.integrate_batch(xs, dxs)
-                us = us + dus
+                mu = 10.0 * (1.0 + max(float(np.max(np.abs(res.y), initial=0.0)),
+                                       float(np.max(np.abs(res.z), initial=0.0))))
+                prev = (xs, us, dxs, dus, self.merit(lin, betas, mu), mu, betas)
+            xs = S.integrate_batch(xs, dxs)
+            us = us + dus
             step = max(np.max(np.abs(dxs) / (1.0 + np.abs(xs[:, : S.ndx] if S.nx == S.ndx
                                                            else 0.0)), initial=0.0),
                        np.max(np.abs(dus) / (1.0 + np.abs(us)), initial=0.0))

@@ -24,8 +24,6 @@ Choices fixed across D-MPC, PS-MPC and SuperR-MPC (the paper is silent):
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from ..actions.quadrotor import QuadrotorModel
@@ -117,7 +115,7 @@ def initial_estimate(meas, z, model):
 def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta, Sp, p_true,
               x0, rng, qp="piqp", meas_cov=5e-3, hardware=False, extra_sources=(),
               constraints=(), on_step=None, record=False, plan_every=10, obstacles=None,
-              prepare=None, measurement="full"):
+              prepare=None, measurement="full", ukf_warmup=0.0):
     """One closed-loop run. ``reference(t) -> (x_ref (N+1, 13))`` for the knots from ``t``;
     ``keepout(x, t) -> outcome or None`` checks the true state.
 
@@ -125,10 +123,13 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     the MPC plans there (before the warm start at ``t = 0``, then before each step): the
     place to move exogenous objects, update their trackers and set every method's
     predicted obstacle centres. ``measurement`` is ``"full"`` or ``"pose"`` (see
-    :func:`robot_measurement`); ``extra_sources`` are SuperR-MPC's only. ``obstacles`` is
-    unused (kept for compatibility).
+    :func:`robot_measurement`); ``extra_sources`` are SuperR-MPC's only. ``ukf_warmup`` [s]
+    runs the UKF that long before ``t = 0`` on measurements of the robot hovering at ``x0``'s
+    pose (at rest; as when it takes off and waits for the start), so the run starts from a
+    converged estimate. ``obstacles`` is unused (kept for compatibility).
 
-    Returns a dict with ``success``, ``outcome``, timings, ``x_final`` and, if ``record``,
+    Returns a dict with ``success``, ``outcome``, timings, ``x_final``, ``fallback_steps``
+    (steps planned with slack or on the shifted plan) and, if ``record``,
     the trajectory record of ``superr.viz.replay`` (``t``, ``x``, ``x_est``, ``plans``).
     """
     mpc = build_mpc(method, constraints, N=N, dt=dt, control_dt=control_dt, delta=delta,
@@ -141,12 +142,16 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     z = sample_measurement(meas, x0, rng)
     xhat0, P0 = initial_estimate(meas, z, sim_model)
     ukf = UnscentedKalmanFilter(sim_model, Q_UKF * scale, xhat0, P0, meas)
+    x_hold = hover_state(x0[:3])
+    x_hold[6:10] = x0[6:10]
+    for _ in range(int(round(ukf_warmup / control_dt))):
+        ukf.step(sim_model.hover_input(), P_NOMINAL, sample_measurement(meas, x_hold, rng))
     mpc.problem.cost.set_reference(x_ref=reference(0.0))
     if prepare is not None:
         prepare(0.0, mpc, plant.x.copy())
     mpc.reset(ukf.x, P_NOMINAL)
     steps = int(round(T / control_dt))
-    outcome, fails, times, sens = "success", 0, [], []
+    outcome, fails, times, sens, n_fallback = "success", 0, [], [], 0
     rec = {"t": [], "x": [], "x_est": [], "plans": {"k": [], "xs": [], "Sx_pos": []}}
     u = sim_model.hover_input()
     for i in range(steps):
@@ -159,6 +164,7 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
         times.append(res.timings["total"])
         sens.append(res.timings["sensitivities"])
         fails = fails + 1 if res.fallback else 0
+        n_fallback += bool(res.fallback)
         u = res.u
         if record:
             rec["t"].append(t)
@@ -187,7 +193,7 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
            "iteration_ms": float(np.mean(times) * 1e3), "iteration_ms_median":
            float(np.median(times) * 1e3), "sensitivity_ms": float(np.mean(sens) * 1e3),
            "iteration_samples_ms": np.round(np.asarray(times) * 1e3, 4).tolist(),
-           "x_final": plant.x.tolist()}
+           "x_final": plant.x.tolist(), "fallback_steps": n_fallback}
     if record:
         rec.update(scene=scene, dt=control_dt, delta=delta, method=method)
         out["record"] = rec
