@@ -81,10 +81,12 @@ class QuadraticCost:
 
     def value(self, xs, us) -> float:
         """The cost ``J`` of a trajectory (eq. 29)."""
-        r, _ = self._residuals(xs)
+        r = (xs - self.x_ref if self.euclidean
+             else self.model.state.difference_batch(self.x_ref, xs))
         du = us - self.u_ref
-        stage = np.einsum("ki,ij,kj->", r[:-1], self.Q, r[:-1])
-        return float(stage + np.einsum("ki,ij,kj->", du, self.R, du) + r[-1] @ self.QT @ r[-1])
+        rs = r[:-1]
+        return float(np.sum((rs @ self.Q) * rs) + np.sum((du @ self.R) * du)
+                     + r[-1] @ self.QT @ r[-1])
 
     def quadratic(self, xs, us):
         """Gauss-Newton model: gradients ``gx`` (N+1, ndx), ``gu`` (N, nu) and Hessians

@@ -39,5 +39,7 @@ class InputBounds(ConstraintAbstract):
     def evaluate(self, xs, us, ks, ndx, nu):
         K = len(ks)
         g = np.hstack([us - self.upper, self.lower - us])
-        return ConstraintValues(g=g, Gx=np.broadcast_to(self._Gx, (K,) + self._Gx.shape),
-                                Gu=np.broadcast_to(self._Gu, (K,) + self._Gu.shape))
+        if getattr(self, "_JK", None) is None or len(self._JK[0]) != K:  # constant Jacobians
+            self._JK = (np.broadcast_to(self._Gx, (K,) + self._Gx.shape),
+                        np.broadcast_to(self._Gu, (K,) + self._Gu.shape))
+        return ConstraintValues(g=g, Gx=self._JK[0], Gu=self._JK[1])

@@ -36,4 +36,7 @@ class HalfSpace(ConstraintAbstract):
 
     def evaluate(self, xs, us, ks, ndx, nu):
         g = xs[:, self.indices] @ self.A.T - self.b
-        return ConstraintValues(g=g, Gx=np.broadcast_to(self._Gx, (len(ks),) + self._Gx.shape))
+        K = len(ks)
+        if getattr(self, "_GxK", None) is None or len(self._GxK) != K:  # constant Jacobian
+            self._GxK = np.broadcast_to(self._Gx, (K,) + self._Gx.shape)
+        return ConstraintValues(g=g, Gx=self._GxK)

@@ -129,7 +129,8 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     converged estimate. ``obstacles`` is unused (kept for compatibility).
 
     Returns a dict with ``success``, ``outcome``, timings, ``x_final``, ``fallback_steps``
-    (steps planned with slack or on the shifted plan) and, if ``record``,
+    (steps without a QP solution, on the shifted plan), ``relaxed_steps`` (steps whose QP
+    needed slack) and, if ``record``,
     the trajectory record of ``superr.viz.replay`` (``t``, ``x``, ``x_est``, ``plans``).
     """
     mpc = build_mpc(method, constraints, N=N, dt=dt, control_dt=control_dt, delta=delta,
@@ -151,7 +152,7 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
         prepare(0.0, mpc, plant.x.copy())
     mpc.reset(ukf.x, P_NOMINAL)
     steps = int(round(T / control_dt))
-    outcome, fails, times, sens, n_fallback = "success", 0, [], [], 0
+    outcome, fails, times, sens, n_fallback, n_relaxed = "success", 0, [], [], 0, 0
     rec = {"t": [], "x": [], "x_est": [], "plans": {"k": [], "xs": [], "Sx_pos": []}}
     u = sim_model.hover_input()
     for i in range(steps):
@@ -165,6 +166,7 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
         sens.append(res.timings["sensitivities"])
         fails = fails + 1 if res.fallback else 0
         n_fallback += bool(res.fallback)
+        n_relaxed += bool(getattr(res, "relaxed", False))
         u = res.u
         if record:
             rec["t"].append(t)
@@ -193,7 +195,8 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
            "iteration_ms": float(np.mean(times) * 1e3), "iteration_ms_median":
            float(np.median(times) * 1e3), "sensitivity_ms": float(np.mean(sens) * 1e3),
            "iteration_samples_ms": np.round(np.asarray(times) * 1e3, 4).tolist(),
-           "x_final": plant.x.tolist(), "fallback_steps": n_fallback}
+           "x_final": plant.x.tolist(), "fallback_steps": n_fallback,
+           "relaxed_steps": n_relaxed}
     if record:
         rec.update(scene=scene, dt=control_dt, delta=delta, method=method)
         out["record"] = rec
