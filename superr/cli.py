@@ -73,7 +73,7 @@ def load_records(out_dir, experiment):
     import glob
 
     by = {}
-    for path in sorted(glob.glob(os.path.join(out_dir, experiment, "*", "trial_*.json"))):
+    for path in sorted(glob.glob(os.path.join(out_dir, experiment, "*", "*.json"))):
         with open(path) as f:
             rec = json.load(f)
         by.setdefault(rec.get("method", os.path.basename(os.path.dirname(path))), []).append(rec)

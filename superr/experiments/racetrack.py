@@ -61,6 +61,9 @@ def trial(spec: dict) -> dict:
     s = {**SETTINGS, **spec.get("settings", {})}
     prng = np.random.default_rng(spec["param_seed"])
     p_true = prng.multivariate_normal(P_NOMINAL, s["Sp"] * np.eye(4))
+    nominal = bool(spec.get("nominal"))
+    if nominal:  # the bold run of Fig. 4: perfect model, (almost) no measurement noise
+        p_true = P_NOMINAL.copy()
     rng = np.random.default_rng(spec["noise_seed"])
     x0 = hover_state([0.0, 0.0, s["z"]])
     ws = walls(s)
@@ -79,16 +82,17 @@ def trial(spec: dict) -> dict:
                     keepout=keepout, scene=scene, T=s["T"], N=s["N"], dt=s["dt"],
                     control_dt=s["control_dt"], delta=s["delta"], Sp=s["Sp"] * np.eye(4),
                     p_true=p_true, x0=x0, rng=rng, qp=spec.get("qp", "piqp"), constraints=ws,
-                    record=bool(spec.get("out")), extra_sources=extra)
+                    record=bool(spec.get("out")), extra_sources=extra,
+                    meas_cov=1e-10 if nominal else 5e-3)
     out["p_true"] = p_true.tolist()
     if spec.get("out"):
         import json
 
         rec = out.pop("record")
         rec.update(experiment="racetrack", trial=spec["index"], success=out["success"],
-                   outcome=out["outcome"])
-        path = os.path.join(spec["out"], "racetrack", spec["method"],
-                            f"trial_{spec['index']:04d}.json")
+                   outcome=out["outcome"], nominal=nominal)
+        name = "nominal" if nominal else f"trial_{spec['index']:04d}"
+        path = os.path.join(spec["out"], "racetrack", spec["method"], f"{name}.json")
         os.makedirs(os.path.dirname(path), exist_ok=True)
         with open(path, "w") as f:
             json.dump(rec, f)
@@ -127,6 +131,11 @@ def specs(trials=100, seed=0, methods=METHODS, qp="piqp", out=None, settings=Non
             out_specs.append({"key": f"{m}/{i}", "method": m, "index": i, "param_set": a,
                               "param_seed": pseeds[a], "noise_seed": nseeds[a * n_noise + b],
                               "qp": qp, "out": out, "settings": settings or {},
+                              "sources": list(sources)})
+        if out:  # one run under perfect estimation per method, for the figure only
+            out_specs.append({"key": f"{m}/nominal", "method": m, "index": -1, "nominal": True,
+                              "param_set": None, "param_seed": 0, "noise_seed": 0, "qp": qp,
+                              "out": out, "settings": settings or {},
                               "sources": list(sources)})
     return out_specs
 

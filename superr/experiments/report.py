@@ -186,7 +186,7 @@ def mpc_rows(records, paper: dict, methods) -> list[dict]:
 
     rows = []
     for m in methods:
-        recs = [r for r in records if r["spec"]["method"] == m]
+        recs = [r for r in records if r["spec"]["method"] == m and not r["spec"].get("nominal")]
         res = [r["result"] for r in recs if "error" not in r["result"]]
         n, s = len(res), sum(bool(r["success"]) for r in res)
         it = np.concatenate([r["iteration_samples_ms"] for r in res]) if res else np.zeros(0)

@@ -80,12 +80,14 @@ def _nominal(records):
 
 
 def _success_pct(records):
+    records = [r for r in records if not r.get("nominal")]  # the nominal run is no trial
     ok = sum(bool(r.get("success")) for r in records)
     return ok, len(records), (100.0 * ok / len(records) if records else 0.0)
 
 
 def _rollouts(ax, records, lw=0.7, alpha=0.55, final=None):
     """Executed x-y paths, successes green then failures red on top; ``final`` marks ends."""
+    records = [r for r in records if not r.get("nominal")]
     for want in (True, False):
         for r in records:
             if bool(r.get("success")) != want:
