@@ -81,13 +81,17 @@ class MPC:
         the hard QP's solution whenever that is feasible, so one QP per step suffices and a
         too-tight tightening degrades gracefully (``status="soft"``). False solves the hard
         QP first and only falls back to the soft one.
+    soft_penalty : ℓ1 price of slack (see :class:`~superr.Solver`); too high a price makes
+        the controller slam the rotors to fix a violation predicted only with probability δ.
     """
 
     def __init__(self, problem: ShootingProblem, sources=(), delta: float = 0.02, qp="piqp", *,
                  sqp_iter: int = 1, feedback: bool = True, control_dt: float | None = None,
-                 warm_iter: int = 50, qp_options=None, soft: bool = True):
+                 warm_iter: int = 50, qp_options=None, soft: bool = True,
+                 soft_penalty: float = 1e3):
         self.problem = problem
-        self.solver = Solver(problem, qp=qp, feedback=feedback, qp_options=qp_options)
+        self.solver = Solver(problem, qp=qp, feedback=feedback, qp_options=qp_options,
+                             soft_penalty=soft_penalty)  # line search: reset only (RTI steps)
         self.sources = self.solver._check_sources(sources)
         self.delta = check_delta("delta", delta)
         if not (isinstance(sqp_iter, int) and sqp_iter >= 1):

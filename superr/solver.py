@@ -75,6 +75,8 @@ class Solver:
         change of the back-offs [constraint units].
     feedback : compute Riccati gains (closed-loop Π, Θ); False is the open-loop plan (K = 0).
     qp_options : passed to the backend unchanged.
+    soft_penalty : ℓ1 price of a unit of slack in the soft QPs the MPC falls back on (per
+        constraint unit, e.g. per metre of wall violation).
     line_search : backtrack on the ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` (μ above
         the QP multipliers) so full SQP steps cannot cycle; the MPC's real-time iterations
         take full steps.
@@ -82,7 +84,7 @@ class Solver:
 
     def __init__(self, problem: ShootingProblem, qp="piqp", *, max_iter: int = 50,
                  tol: float = 1e-6, feedback: bool = False, qp_options=None,
-                 line_search: bool = True):
+                 line_search: bool = True, soft_penalty: float = 1e3):
         if not isinstance(problem, ShootingProblem):
             raise InputError("problem", "a ShootingProblem", type(problem).__name__)
         self.problem = problem
@@ -93,6 +95,9 @@ class Solver:
         self._soft = None
         self.max_iter, self.tol, self.feedback = int(max_iter), float(tol), bool(feedback)
         self.line_search = bool(line_search)
+        if not (soft_penalty > 0):
+            raise InputError("soft_penalty", "a positive number", repr(soft_penalty))
+        self.soft_penalty = float(soft_penalty)
 
     def merit(self, lin, betas, mu) -> float:
         """ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` at a linearisation, back-offs fixed."""
@@ -107,7 +112,7 @@ class Solver:
             self._soft = {}
         if kind not in self._soft:
             qp, opts = self._qp_spec
-            self._soft[kind] = (QPStructure(self.problem, soft=kind),
+            self._soft[kind] = (QPStructure(self.problem, soft=kind, penalty=self.soft_penalty),
                                 make_backend(qp if isinstance(qp, str) else qp.name, **opts))
         return self._soft[kind]
 
@@ -137,7 +142,10 @@ class Solver:
         Se, per = {}, {}
         for s in sources:
             c = s.contribute(ctx)
-            per[s.name or type(s).__name__] = c
+            key = s.name or type(s).__name__
+            if key in per:  # two sources of one class: keep both
+                key = f"{key}#{sum(k.split('#')[0] == key for k in per) + 1}"
+            per[key] = c
             Sx, Su = _sum(Sx, c.Sx), _sum(Su, c.Su)
             for con, S in c.Se.items():
                 Se[con] = S if con not in Se else Se[con] + S

@@ -65,7 +65,7 @@ class QPStructure:
     be given up, the physical limits never.
     """
 
-    def __init__(self, problem, soft=False, penalty: float = 1e4):
+    def __init__(self, problem, soft=False, penalty: float = 1e3):
         m, N = problem.model, problem.N
         self.N, self.ndx, self.nu = N, m.ndx, m.nu
         ndx, nu = self.ndx, self.nu

@@ -9,6 +9,7 @@ from .base import (
     get_source,
     register_source,
 )
+from .obstacle import ObstacleEstimate  # registers "obstacle_estimate"
 from .sources import Parameters, ProcessNoise, StateEstimate
 
 __all__ = [
@@ -25,10 +26,3 @@ __all__ = [
     "register_source",
 ]
 
-
-def __getattr__(name):
-    if name == "ObstacleEstimate":
-        from .obstacle import ObstacleEstimate
-
-        return ObstacleEstimate
-    raise AttributeError(f"module 'superr.uncertainty' has no attribute {name!r}")
