@@ -1,0 +1,191 @@
+"""A second robot, defined only by subclassing: a differential-drive robot with an uncertain
+wheel radius plans around an uncertain obstacle (D-TO against SuperR-TO).
+
+Robot: state ``x = [x, y, θ]`` ([m], [m], [rad], Euclidean, θ unwrapped), inputs the wheel
+speeds ``u = [ω_l, ω_r]`` [rad/s], parameter ``p = [r_wheel]`` [m] (nominal 0.05, known to
+σ = 2 mm), track width 0.3 m:
+
+    v = r (ω_l + ω_r) / 2,   ω = r (ω_r - ω_l) / L,   ẋ = v cos θ,  ẏ = v sin θ,  θ̇ = ω
+
+written as a ``DifferentialActionModelAbstract`` with analytic Jacobians and integrated by
+RK4. The obstacle's centre is known from a noisy estimate (σ 3 cm), handed to the tightening
+by an ``ObstacleEstimate`` source (docs/howto.md shows how to write such a source).
+
+Success is judged by open-loop Monte Carlo rollouts with sampled wheel radius, initial state
+and obstacle position; a rollout fails if the robot's circle overlaps the obstacle at any
+knot. Both plans are open loop (K = 0); SuperR-TO uses δ = 0.05 per row and knot and is
+warm-started from D-TO. The cost pulls the wheels towards a 10 rad/s cruise (a well-posed
+SQP: with tiny input weights the full-step SQP can cycle).
+
+Run ``python examples/diff_drive.py`` (``--fast`` for a quick run, ``--viz`` for meshcat).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+import superr
+from superr.actions import DifferentialActionModelAbstract, IntegratedActionModelRK4
+from superr.constraints import InputBounds, SphereObstacle
+from superr.costs import QuadraticCost
+from superr.uncertainty import ObstacleEstimate, Parameters, StateEstimate
+
+TRACK = 0.3            # [m] distance between the wheels
+R_WHEEL = 0.05         # [m] nominal wheel radius
+SIGMA_R = 0.002        # [m] wheel-radius uncertainty
+OMEGA_MAX = 13.0       # [rad/s] wheel-speed bound (0.65 m/s forward)
+DT, N = 0.1, 40        # [s], knots (a 4 s horizon)
+OMEGA_CRUISE = 10.0    # [rad/s] wheel-speed reference (0.5 m/s)
+X0 = np.array([0.0, 0.0, 0.0])
+GOAL = np.array([2.0, 0.0, 0.0])
+SX0 = np.diag([0.02, 0.02, 0.02]) ** 2        # initial-state estimate [m², m², rad²]
+OBSTACLE = np.array([1.0, 0.04])               # [m] estimated centre
+OBSTACLE_RADIUS, ROBOT_RADIUS = 0.2, 0.15      # [m]
+S_OBSTACLE = 0.03**2 * np.eye(2)               # [m²] centre estimate covariance
+
+
+class DiffDriveDynamics(DifferentialActionModelAbstract):
+    """Unicycle kinematics driven by wheel speeds; ``ẋ = f_c(x, u, r)``."""
+
+    parameter_names = ("r_wheel",)
+
+    def __init__(self, track=TRACK, r_wheel=R_WHEEL):
+        super().__init__(3, nu=2, npar=1, p_nominal=[r_wheel])
+        self.track = float(track)  # [m]
+
+    def calc(self, data, x, u, p):
+        r, c, s = p[0], np.cos(x[2]), np.sin(x[2])
+        v = 0.5 * r * (u[0] + u[1])
+        data.xdot[:] = (v * c, v * s, r * (u[1] - u[0]) / self.track)
+
+    def calc_diff(self, data, x, u, p):
+        self.calc(data, x, u, p)
+        r, c, s, L = p[0], np.cos(x[2]), np.sin(x[2]), self.track
+        v = 0.5 * r * (u[0] + u[1])
+        data.fx[:] = 0.0
+        data.fx[0, 2], data.fx[1, 2] = -v * s, v * c
+        data.fu[:] = ((0.5 * r * c, 0.5 * r * c), (0.5 * r * s, 0.5 * r * s), (-r / L, r / L))
+        data.fp[:, 0] = (0.5 * (u[0] + u[1]) * c, 0.5 * (u[0] + u[1]) * s, (u[1] - u[0]) / L)
+
+
+def make_model(dt=DT):
+    return IntegratedActionModelRK4(DiffDriveDynamics(), dt)
+
+
+def build(qp="piqp"):
+    """Problem, solver and the three uncertainty sources."""
+    model = make_model()
+    obstacle = SphereObstacle(OBSTACLE, OBSTACLE_RADIUS, robot_radius=ROBOT_RADIUS,
+                              position=(0, 1), name="obstacle")
+    cons = [obstacle, InputBounds(-OMEGA_MAX, OMEGA_MAX, name="wheels")]
+    cost = QuadraticCost(Q=[0.0, 0.0, 1.0], R=0.03, QT=[300.0, 300.0, 1.0], x_ref=GOAL,
+                         u_ref=[OMEGA_CRUISE, OMEGA_CRUISE])
+    problem = superr.ShootingProblem(model, N, cost, cons)
+    sources = [StateEstimate(SX0), Parameters(SIGMA_R**2),
+               ObstacleEstimate(obstacle, covs=S_OBSTACLE)]
+    return problem, superr.Solver(problem, qp=qp), sources
+
+
+def monte_carlo(model, us, n, rng):
+    """Fraction of ``n`` open-loop rollouts of ``us`` that keep clear of the obstacle."""
+    ok = np.empty(n, dtype=bool)
+    clear = OBSTACLE_RADIUS + ROBOT_RADIUS
+    for i in range(n):
+        x0 = rng.multivariate_normal(X0, SX0)
+        r = rng.normal(R_WHEEL, SIGMA_R)
+        c = rng.multivariate_normal(OBSTACLE, S_OBSTACLE)
+        xs = model.rollout(x0, us, [r])
+        ok[i] = np.min(np.linalg.norm(xs[:, :2] - c, axis=1)) > clear
+    return float(ok.mean())
+
+
+def clearance(xs):
+    """Smallest free distance [m] of a planned path to the estimated obstacle."""
+    return float(np.min(np.linalg.norm(xs[:, :2] - OBSTACLE, axis=1))
+                 - OBSTACLE_RADIUS - ROBOT_RADIUS)
+
+
+def show(det, rob, delta):
+    """SuperR-TO's plan (orange, with its δ position ellipsoids), D-TO's (blue) and the
+    obstacle with its centre's δ ellipsoid, in meshcat on 127.0.0.1."""
+    try:
+        from superr.viz.meshcat import MeshcatScene
+    except ImportError:
+        return show_plain(det, rob)
+
+    def on_floor(xs):  # [x, y, θ] -> positions in the plane z = 0
+        return np.column_stack([xs[:, :2], np.zeros(len(xs))])
+
+    S = np.zeros((N + 1, 3, 3))
+    S[:, :2, :2] = rob.Sx[:, :2, :2]
+    with MeshcatScene() as scene:
+        print(f"meshcat: {scene.url()}")
+        scene.add_obstacle(0, OBSTACLE_RADIUS, OBSTACLE, cov=S_OBSTACLE, delta=delta,
+                           height=0.3)
+        scene.set_plan(on_floor(rob.xs), S, delta=delta)
+        scene.set_path(on_floor(det.xs))
+        input("press Enter to quit ")
+
+
+# meshcat's own server serves its web page on every interface: this one listens on 127.0.0.1 only
+_SERVER = ("import functools, tornado.web as w; w.Application.listen = functools.partialmethod("
+           "w.Application.listen, address='127.0.0.1'); "
+           "from meshcat.servers.zmqserver import main; main()")
+
+
+def show_plain(det, rob):
+    """The same with plain meshcat (no ellipsoids), for a superr without ``superr.viz.meshcat``."""
+    import subprocess
+    import sys
+
+    import meshcat
+    import meshcat.geometry as g
+    import meshcat.transformations as tf
+
+    server = subprocess.Popen([sys.executable, "-u", "-c", _SERVER], stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        urls = dict(server.stdout.readline().strip().split("=", 1) for _ in range(2))
+        vis = meshcat.Visualizer(zmq_url=urls["zmq_url"])
+        vis["obstacle"].set_object(g.Cylinder(0.3, OBSTACLE_RADIUS),
+                                   g.MeshLambertMaterial(color=0x444444, opacity=0.8))
+        vis["obstacle"].set_transform(tf.translation_matrix([*OBSTACLE, 0.15])
+                                      @ tf.rotation_matrix(np.pi / 2, [1, 0, 0]))
+        for label, plan, color in (("D-TO", det, 0x1F5FD0), ("SuperR-TO", rob, 0xF77F00)):
+            pts = np.vstack([plan.xs[:, 0], plan.xs[:, 1], np.zeros(N + 1)])
+            vis[label].set_object(g.Line(g.PointsGeometry(pts), g.LineBasicMaterial(color=color)))
+        input("press Enter to quit ")
+    finally:
+        server.terminate()
+        server.wait()
+
+
+def main(fast=False, viz=False, seed=0):
+    problem, solver, sources = build()
+    model = problem.model
+    det = solver.solve(X0)                                      # D-TO: no uncertainty
+    delta = 0.05                                                # risk per row and knot
+    rob = solver.solve(X0, sources=sources, delta=delta, xs=det.xs, us=det.us)  # SuperR-TO
+    n = 200 if fast else 1000
+    out = {}
+    for label, plan in (("D-TO", det), ("SuperR-TO", rob)):
+        rate = monte_carlo(model, plan.us, n, np.random.default_rng(seed))
+        out[label] = dict(status=plan.status, cost=plan.cost, clearance=clearance(plan.xs),
+                          max_wheel_speed=float(np.max(np.abs(plan.us))), success=rate,
+                          plan=plan)
+        print(f"{label:10s} status {plan.status:9s} cost {plan.cost:8.3f} "
+              f"clearance {100 * out[label]['clearance']:5.1f} cm  "
+              f"success {100 * rate:5.1f}% of {n} rollouts")
+    if viz:
+        show(det, rob, delta)
+    return out
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fast", action="store_true", help="200 rollouts instead of 1000")
+    ap.add_argument("--viz", action="store_true", help="show the plans in meshcat")
+    a = ap.parse_args()
+    main(fast=a.fast, viz=a.viz)
