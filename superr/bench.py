@@ -113,3 +113,55 @@ def bench_quadrotor(repeats: int = 300, qp: str = "piqp", Ns=(8, 20, 40, 80),
                          "p90_ms": st["p90_ms"], "mean_ms": st["mean_ms"],
                          "phases_ms": {k: float(np.median(v) * 1e3) for k, v in phases.items()}})
     return {"benchmark": "quadrotor", "qp": qp, "repeats": repeats, "rows": rows}
+
+
+def bench_obstacle(repeats: int = 300, qp: str = "piqp", counts=(1, 10),
+                   methods=("D-MPC", "SuperR-MPC")) -> dict:
+    """MPC iterations of the obstacle experiment (N 8, Δt 0.05, 50 Hz) with 1 and 10
+    uncertain obstacles (fixed 5e-3 I centre covariance), closed loop on the nominal plant."""
+    from .actions.quadrotor import QuadrotorModel
+    from .constraints import CylinderWall
+    from .experiments import obstacle as ob
+    from .experiments.closed_loop import P_NOMINAL, build_mpc, hover_state
+    from .types import Estimate
+    from .uncertainty import ObstacleEstimate
+
+    s = ob.SETTINGS
+    rows = []
+    for n in counts:
+        for method in methods:
+            # the experiment's obstacle plus n-1 more beside the line
+            centers = [s["obstacle"][:2]] + [[0.3 + 0.25 * i, 1.2 * (-1) ** i]
+                                             for i in range(n - 1)]
+            cons = [CylinderWall(c, s["radius"], robot_radius=s["robot_radius"],
+                                 name=f"obstacle{i}") for i, c in enumerate(centers)]
+            extra = ([ObstacleEstimate(c, covs=s["obstacle_meas_cov"]) for c in cons]
+                     if method == "SuperR-MPC" else [])
+            mpc = build_mpc(method, cons, N=s["N"], dt=s["dt"], control_dt=s["control_dt"],
+                            delta=s["delta"], Sp=s["Sp"] * np.eye(4), qp=qp, hardware=True,
+                            extra_sources=extra)
+            ref = ob.make_reference(s["N"], s["dt"])
+            sim = QuadrotorModel(s["control_dt"])
+            b = sim.create_batch_data(1)
+            x = hover_state(s["start"])
+            mpc.problem.cost.set_reference(x_ref=ref(0.0))
+            mpc.reset(x, P_NOMINAL)
+            wall, phases = [], {k: [] for k in PHASES}
+            for i in range(repeats + 20):
+                t = (i % 200) * s["control_dt"]
+                mpc.problem.cost.set_reference(x_ref=ref(t))
+                t0 = time.perf_counter()
+                res = mpc.step(Estimate(x=x, Sx=1e-4 * np.eye(12), p=P_NOMINAL), t=t)
+                dt = time.perf_counter() - t0
+                sim.calc_batch(b, x[None], res.u[None], P_NOMINAL)
+                x = b.xnext[0].copy() if i % 200 != 199 else hover_state(s["start"])
+                if i >= 20:
+                    wall.append(dt)
+                    for k in PHASES:
+                        phases[k].append(res.timings[k])
+            st = _stats(wall)
+            rows.append({"method": f"{method} ({n} obstacle{'s' if n > 1 else ''})",
+                         "N": s["N"], "obstacles": n, "median_ms": st["median_ms"],
+                         "p90_ms": st["p90_ms"], "mean_ms": st["mean_ms"],
+                         "phases_ms": {k: float(np.median(v) * 1e3) for k, v in phases.items()}})
+    return {"benchmark": "obstacle", "qp": qp, "repeats": repeats, "rows": rows}

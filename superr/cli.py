@@ -129,7 +129,8 @@ def cmd_mpc(a):
 def cmd_bench(a):
     from . import bench
 
-    targets = {"toy": bench.bench_toy, "quadrotor": bench.bench_quadrotor}
+    targets = {"toy": bench.bench_toy, "quadrotor": bench.bench_quadrotor,
+               "obstacle": bench.bench_obstacle}
     fn = targets.get(a.target)
     if fn is None:
         from .exceptions import UnknownNameError
@@ -247,7 +248,7 @@ def build_parser():
                            help="extra registered source for SuperR-MPC, NAME or NAME:ARG")
         e.set_defaults(fn=cmd_mpc)
     b = sub.add_parser("bench", help="timing medians of solves, by phase")
-    b.add_argument("target", help="toy or quadrotor")
+    b.add_argument("target", help="toy, quadrotor or obstacle")
     b.add_argument("--repeats", type=int, default=200)
     b.add_argument("--qp", default="piqp")
     b.add_argument("--json", dest="json_file", default=None)
