@@ -141,28 +141,25 @@ class MPC:
         for s in self.sources:
             s.update(estimate)
             s.prepare(pb, self.t)
-        xs, us, status, it, res, ex = self.solver.iterate(
-            x0, p, self.sources, self.delta, self.xs, self.us, max_iter=self.sqp_iter,
-            warm=self.res, timings=T, soft=self.soft)
-        qp_status = res.status if res is not None else "none"
-        if status not in OK and not self.soft:  # hard QP failed: state slack
-            xs, us, status, it2, res, ex = self.solver.iterate(
+        # the QP variants tried in turn: (soft kind, status when it is the one that solved)
+        chain = ([("state", None), ("all", "soft_inputs")] if self.soft else
+                 [(False, None), ("state", "soft"), ("all", "soft_inputs")])
+        it, qp_status = 0, "none"
+        for i, (kind, label) in enumerate(chain):
+            xs, us, status, n, res, ex = self.solver.iterate(
                 x0, p, self.sources, self.delta, self.xs, self.us, max_iter=self.sqp_iter,
-                timings=T, soft="state")
-            it += it2
+                warm=self.res if i == 0 else None, timings=T, soft=kind)
+            it += n
+            if i == 0:
+                qp_status = res.status if res is not None else "none"
             if status in OK:
-                status = "soft"
-        elif status in OK and self.soft and np.max(
-                self.solver.soft("state")[0].slack(res.x), initial=0.0) > 1e-6:
-            status = "soft"
-        if status not in OK + ("soft",):  # give up input tightening too (never the limits)
-            xs, us, status, it2, res, ex = self.solver.iterate(
-                x0, p, self.sources, self.delta, self.xs, self.us, max_iter=self.sqp_iter,
-                timings=T, soft="all")
-            it += it2
-            if status in OK:
-                status = "soft_inputs"
-        if status not in OK + ("soft", "soft_inputs"):  # no QP solution: shifted plan
+                if label is not None:
+                    status = label
+                elif kind == "state" and np.max(self.solver.soft("state")[0].slack(res.x),
+                                                initial=0.0) > 1e-6:
+                    status = "soft"  # the exact-penalty QP had to use slack
+                break
+        else:  # no QP solution at all: reuse the shifted previous plan
             status, xs, us, res = "shifted", self.xs, self.us, None
         u = us[0].copy()
         self.xs, self.us = pb.shift(xs, us, p, self.fraction)

@@ -192,8 +192,10 @@ class _IntegratedData(ActionDataAbstract):
         self.stages = [model.differential.create_data() for _ in range(n_stages)]
 
 
-class IntegratedActionModelEuler(ActionModelAbstract):
-    """Explicit Euler on the manifold: ``x⁺ = x ⊕ dt f_c(x, u, p)``."""
+class _IntegratedActionModel(ActionModelAbstract):
+    """A differential model integrated over ``dt`` with ``n_stages`` evaluations per step."""
+
+    n_stages = 1
 
     def __init__(self, differential: DifferentialActionModelAbstract, dt: float):
         self.differential = differential
@@ -202,7 +204,11 @@ class IntegratedActionModelEuler(ActionModelAbstract):
                          p_nominal=differential.p_nominal)
 
     def create_data(self, **buffers):
-        return _IntegratedData(self, 1, **buffers)
+        return _IntegratedData(self, self.n_stages, **buffers)
+
+
+class IntegratedActionModelEuler(_IntegratedActionModel):
+    """Explicit Euler on the manifold: ``x⁺ = x ⊕ dt f_c(x, u, p)``."""
 
     def calc(self, data, x, u, p):
         s = data.stages[0]
@@ -220,19 +226,11 @@ class IntegratedActionModelEuler(ActionModelAbstract):
         data.Fp[:] = self.dt * (Jd @ s.fp)
 
 
-class IntegratedActionModelRK4(ActionModelAbstract):
+class IntegratedActionModelRK4(_IntegratedActionModel):
     """Classical 4th-order Runge-Kutta on the manifold (stage states by ⊕ from ``x``)."""
 
     _c = (0.5, 0.5, 1.0)
-
-    def __init__(self, differential: DifferentialActionModelAbstract, dt: float):
-        self.differential = differential
-        self.parameter_names = differential.parameter_names
-        super().__init__(differential.state, differential.nu, differential.npar, dt,
-                         p_nominal=differential.p_nominal)
-
-    def create_data(self, **buffers):
-        return _IntegratedData(self, 4, **buffers)
+    n_stages = 4
 
     def calc(self, data, x, u, p):
         st, dt, S = data.stages, self.dt, self.state
