@@ -107,6 +107,14 @@ def cmd_mpc(a):
     from .experiments.campaign import to_jsonable
 
     name = a.command
+    if a.viz:  # live meshcat: trials in this process, so the hook sees every step
+        from .experiments.closed_loop import set_live_hook
+        from .viz.live import make_live_hook
+
+        hook, scene = make_live_hook()
+        set_live_hook(hook)
+        a.workers = 1
+        print(f"meshcat: open {scene.url()}")
     rows, text, mod = run_mpc_experiment(name, a)
     print(text)
     if a.record:
@@ -241,6 +249,8 @@ def build_parser():
         _common(e, 100 if name == "racetrack" else 20)
         e.add_argument("--no-record", dest="record", action="store_false",
                        help="do not keep per-trial trajectories (no figure)")
+        e.add_argument("--viz", action="store_true",
+                       help="watch the trials live in meshcat (127.0.0.1; runs in-process)")
         e.add_argument("--scheduler", default=None,
                        help="Dask scheduler address tcp://HOST:PORT (superr[cluster])")
         if name == "racetrack":

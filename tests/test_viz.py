@@ -314,3 +314,30 @@ def test_static_html_renders_in_headless_chromium(tmp_path):
     assert len(np.unique((im.reshape(-1, 3) * 255).astype(np.uint8), axis=0)) > 100
     orange = np.linalg.norm(im - ORANGE, axis=-1) < 0.25  # the robot and its plan
     assert orange.sum() > 200, f"only {orange.sum()} orange pixels"
+
+
+def test_live_hook_follows_a_closed_loop_trial():
+    """`--viz`: the live hook draws a short racetrack trial; the server is loopback-only."""
+    from superr.experiments import closed_loop, racetrack as rt
+    from superr.viz.live import make_live_hook
+
+    hook, scene = make_live_hook(every=5)
+    empty = len(scene.static_html())
+    calls = []
+
+    def spy(event, **info):
+        calls.append(event)
+        hook(event, **info)
+
+    closed_loop.set_live_hook(spy)
+    try:
+        out = rt.trial(rt.specs(trials=1, methods=["SuperR-MPC"], settings={"T": 0.3})[0])
+        assert out["success"]
+        assert calls[0] == "start" and calls.count("step") == 30
+        viewer = hook.state["viewer"]
+        assert viewer.calls == 30 and not viewer.failed
+        assert len(scene.static_html()) > empty + 5000  # robot, plan, ellipsoids, walls
+        assert scene.url().startswith("http://127.0.0.1:")
+    finally:
+        closed_loop.set_live_hook(None)
+        scene.close()

@@ -112,6 +112,16 @@ def initial_estimate(meas, z, model):
     return x, P
 
 
+_LIVE = None  # optional live hook (``--viz``): fn(event, **info); see superr.viz.live
+
+
+def set_live_hook(fn) -> None:
+    """Install (or with None remove) a hook called as ``fn("start", scene=, mpc=)`` and
+    ``fn("step", x=, res=, t=, mpc=)`` by every trial in this process."""
+    global _LIVE
+    _LIVE = fn
+
+
 def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta, Sp, p_true,
               x0, rng, qp="piqp", meas_cov=5e-3, hardware=False, extra_sources=(),
               constraints=(), on_step=None, record=False, plan_every=10, obstacles=None,
@@ -151,6 +161,9 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     if prepare is not None:
         prepare(0.0, mpc, plant.x.copy())
     mpc.reset(ukf.x, P_NOMINAL)
+    live = _LIVE
+    if live is not None:
+        live("start", scene=scene, mpc=mpc)
     steps = int(round(T / control_dt))
     outcome, fails, times, sens, n_fallback, n_relaxed = "success", 0, [], [], 0, 0
     rec = {"t": [], "x": [], "x_est": [], "plans": {"k": [], "xs": [], "Sx_pos": []}}
@@ -179,6 +192,8 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
                 rec["plans"]["Sx_pos"].append(np.round(S, 9).tolist())
         if on_step is not None:
             on_step(plant.x, res, t)
+        if live is not None:
+            live("step", x=plant.x, res=res, t=t, mpc=mpc)
         x = plant.step(u)
         hit = keepout(x, t + control_dt)
         if hit is not None:
