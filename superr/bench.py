@@ -80,7 +80,7 @@ def bench_quadrotor(repeats: int = 300, qp: str = "piqp", Ns=(8, 20, 40, 80),
     (after 20 warm-up steps), and the median of each phase.
     """
     from .experiments import racetrack as rt
-    from .experiments.closed_loop import P_NOMINAL, Q_PLANT, build_mpc, hover_state
+    from .experiments.closed_loop import P_NOMINAL, build_mpc, hover_state
     from .actions.quadrotor import QuadrotorModel
     from .types import Estimate
 

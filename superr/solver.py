@@ -20,7 +20,7 @@ from .problem import ShootingProblem
 from .qp import QPResult, QPStructure, make_backend
 from .tightening import constraint_back_offs
 from .types import as_vector, check_delta
-from .uncertainty.base import Contribution, PropagationContext, UncertaintySource
+from .uncertainty.base import PropagationContext, UncertaintySource
 
 PHASES = ("derivatives", "gains", "sensitivities", "qp_build", "qp_solve")
 

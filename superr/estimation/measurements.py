@@ -27,35 +27,8 @@ __all__ = [
 ]
 
 
-# -- quaternion helpers, vectorised over leading axes -------------------------------------
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a ⊗ b`` of (..., 4) quaternions ``(w, x, y, z)``."""
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
-    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
-    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
-    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
-    return out
-
-
-def quat_exp(v: np.ndarray) -> np.ndarray:
-    """Unit quaternion (..., 4) of the rotation vector ``v`` (..., 3) [rad]."""
-    th = np.linalg.norm(v, axis=-1, keepdims=True)
-    small = th < 1e-8
-    s = np.where(small, 0.5 - th**2 / 48.0, np.sin(0.5 * th) / np.where(small, 1.0, th))
-    return np.concatenate([np.cos(0.5 * th), s * v], axis=-1)
-
-
-def quat_log(q: np.ndarray) -> np.ndarray:
-    """Rotation vector (..., 3) [rad] of unit quaternions (..., 4); ``q`` and ``-q`` agree."""
-    q = np.where(q[..., :1] < 0.0, -q, q)
-    nv = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
-    small = nv < 1e-8
-    ang = 2.0 * np.arctan2(nv, q[..., :1])
-    f = np.where(small, 2.0 / np.where(small, q[..., :1], 1.0), ang / np.where(small, 1.0, nv))
-    return f * q[..., 1:]
+# quaternion helpers shared with the rigid-body state (w, x, y, z), batch axes first
+from ..actions.rigid import quat_exp, quat_log, quat_mul  # noqa: E402
 
 
 def _conj(q):

@@ -1,0 +1,152 @@
+"""The rigid-body state manifold R³ × R³ × SO(3) × R³ and vectorised SO(3) helpers.
+
+Quaternions are ordered ``(w, x, y, z)``; rotation perturbations are in the body frame
+(``R ⊕ δθ = R exp(δθ)``), as in Pinocchio. Every helper takes leading batch axes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .state import StateAbstract
+
+__all__ = ["StateQuadrotor", "quat_exp", "quat_log", "quat_mul", "quat_to_rot", "skew"]
+
+_I3 = np.eye(3)
+_ROT = slice(6, 9)  # rows/cols of δθ in the tangent
+
+# -- small vectorised SO(3) / quaternion helpers (leading axes are batch axes) ------------------
+_SKEW = np.cross(_I3[:, None], _I3[None, :]).transpose(0, 2, 1).reshape(3, 9)  # skew(e_k)
+
+
+def skew(a):
+    """``skew(a) @ b == cross(a, b)`` for ``a`` of shape (..., 3)."""
+    a = np.asarray(a, float)
+    return (a @ _SKEW).reshape(a.shape + (3,))
+
+
+def _qmat(q, right=False):
+    """4×4 matrix of ``q ⊗ ·`` (or of ``· ⊗ q`` if ``right``), quaternions (w, x, y, z)."""
+    w, x, y, z = q
+    s = -1.0 if right else 1.0
+    return np.array([[w, -x, -y, -z], [x, w, -s * z, s * y],
+                     [y, s * z, w, -s * x], [z, -s * y, s * x, w]])
+
+
+_QL = np.stack([_qmat(e) for e in np.eye(4)]).reshape(4, 16)  # q @ _QL = L(q), flattened
+_QR3 = np.stack([_qmat(e, True)[1:] for e in np.eye(4)]).reshape(4, 12)  # rows 1: of R(q)
+
+
+def _quat_mul(a, b):
+    return ((a @ _QL).reshape(a.shape[:-1] + (4, 4)) @ b[..., None])[..., 0]
+
+
+def quat_to_rot(q):
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4) ordered (w, x, y, z)."""
+    q = np.asarray(q, float)
+    L = (q @ _QL[:, 4:]).reshape(q.shape[:-1] + (3, 4))  # rows 1: of L(q)
+    Rr = (q @ _QR3).reshape(q.shape[:-1] + (3, 4))
+    return L @ np.swapaxes(Rr, -1, -2)  # (L(q) R(q)ᵀ)[1:, 1:]
+
+
+def _half_angle(phi):
+    """``θ²``, ``cos(θ/2)`` and ``sin(θ/2)/(θ/2)`` of rotation vectors (..., 3), no cancellation."""
+    t2 = np.sum(phi * phi, -1)
+    h = 0.5 * np.maximum(np.sqrt(t2), 1e-12)
+    return t2, np.cos(h), np.sin(h) / h
+
+
+def _quat_exp(phi):
+    t2, ch, ah = _half_angle(phi)
+    return np.concatenate([ch[..., None], (0.5 * ah)[..., None] * phi], -1)
+
+
+def _quat_log(q):
+    q = np.where(q[..., :1] < 0, -q, q)  # shortest rotation
+    n = np.maximum(np.linalg.norm(q[..., 1:], axis=-1, keepdims=True), 1e-300)
+    return (2.0 * np.arctan2(n, q[..., :1]) / n) * q[..., 1:]
+
+
+def _rodrigues(phi, jac=True):
+    """``exp(φ)`` and (if ``jac``) the right Jacobian ``Jr(φ)`` (= ``pin.Jexp3``), (n, 3, 3).
+
+    ``A = sin θ/θ``, ``B = (1 − cos θ)/θ²`` from half angles; ``C = (1 − A)/θ²`` loses digits
+    for small θ but only multiplies ``K² = O(θ²)``, so ``Jr`` stays accurate to ~1e-16.
+    """
+    t2, ch, ah = _half_angle(phi)
+    A, B = (ah * ch)[:, None, None], (0.5 * ah * ah)[:, None, None]
+    K = skew(phi)
+    K2 = phi[:, :, None] * phi[:, None, :] - t2[:, None, None] * _I3
+    E = _I3 + A * K + B * K2
+    if not jac:
+        return E, None
+    return E, _I3 - B * K + (1.0 - A) / np.maximum(t2, 1e-300)[:, None, None] * K2
+
+
+class StateQuadrotor(StateAbstract):
+    """R³ × R³ × SO(3) × R³: ``nx = 13`` (unit quaternion), ``ndx = 12`` (δθ in the body frame)."""
+
+    def __init__(self):
+        super().__init__(13, 12)
+
+    def zero(self):
+        return np.r_[np.zeros(6), 1.0, np.zeros(6)]  # identity quaternion
+
+    def integrate_batch(self, xs, dxs):
+        """``x ⊕ dx`` row-wise (also works on single vectors); quaternions are renormalised."""
+        xs, dxs = np.asarray(xs, float), np.asarray(dxs, float)
+        out = np.empty(np.broadcast_shapes(xs.shape[:-1], dxs.shape[:-1]) + (13,))
+        out[..., :6] = xs[..., :6] + dxs[..., :6]
+        q = _quat_mul(xs[..., 6:10], _quat_exp(dxs[..., 6:9]))
+        out[..., 6:10] = q / np.linalg.norm(q, axis=-1, keepdims=True)
+        out[..., 10:] = xs[..., 10:] + dxs[..., 9:]
+        return out
+
+    def difference_batch(self, x0s, x1s):
+        """``x1 ⊖ x0`` row-wise; ``δθ = log(R0ᵀ R1)``."""
+        x0s, x1s = np.asarray(x0s, float), np.asarray(x1s, float)
+        q0 = x0s[..., 6:10] * np.array([1.0, -1.0, -1.0, -1.0])
+        d = np.empty(np.broadcast_shapes(x0s.shape[:-1], x1s.shape[:-1]) + (12,))
+        d[..., :6] = x1s[..., :6] - x0s[..., :6]
+        d[..., 6:9] = _quat_log(_quat_mul(q0, x1s[..., 6:10]))
+        d[..., 9:] = x1s[..., 10:] - x0s[..., 10:]
+        return d
+
+    integrate = integrate_batch
+    difference = difference_batch
+
+    def Jintegrate(self, x, dx):
+        E, Jr = _rodrigues(np.asarray(dx[6:9], float)[None])
+        Jx, Jd = np.eye(12), np.eye(12)
+        Jx[_ROT, _ROT] = E[0].T
+        Jd[_ROT, _ROT] = Jr[0]  # = pin.Jexp3
+        return Jx, Jd
+
+    def Jdifference_batch(self, x0s, x1s):
+        """Stacked ``(∂/∂x0, ∂/∂x1)`` of ``x1 ⊖ x0``: ``Jlog(R0ᵀR1)`` in closed form (n, 12, 12)."""
+        phi = self.difference_batch(x0s, x1s)[:, 6:9]
+        n = len(phi)
+        t2 = np.sum(phi * phi, -1)
+        t = np.sqrt(t2)
+        small = t < 1e-4
+        ts = np.where(small, 1.0, t)
+        # Jr⁻¹(φ) = I + K/2 + (1/θ² − (1 + cos θ)/(2 θ sin θ)) K²
+        c = np.where(small, 1.0 / 12.0 + t2 / 720.0,
+                     1.0 / ts**2 - (1.0 + np.cos(ts)) / (2.0 * ts * np.sin(ts)))
+        K = skew(phi)
+        Jl = _I3 + 0.5 * K + c[:, None, None] * (K @ K)
+        E = _rodrigues(phi, jac=False)[0]
+        J1 = np.tile(np.eye(12), (n, 1, 1))
+        J0 = -J1.copy()
+        J1[:, _ROT, _ROT] = Jl
+        J0[:, _ROT, _ROT] = -Jl @ np.swapaxes(E, 1, 2)
+        return J0, J1
+
+    def Jdifference(self, x0, x1):
+        J0, J1 = self.Jdifference_batch(np.asarray(x0)[None], np.asarray(x1)[None])
+        return J0[0], J1[0]
+
+
+quat_mul = _quat_mul
+quat_exp = _quat_exp
+quat_log = _quat_log
