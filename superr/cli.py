@@ -165,7 +165,7 @@ def cmd_reproduce(a):
     counts = QUICK if a.quick else FULL
     table, per = [], {}
     r = toy.run(trials=counts["toy"], seed=a.seed, workers=a.workers, qp=a.qp,
-                progress=not a.quiet)
+                progress=not a.quiet, scheduler=a.scheduler)
     r.pop("_figure")
     per["toy"] = r
     paper_toy = {0.5: "nearly half fail", 0.1: 0.884, 0.048: 0.904}
@@ -231,10 +231,23 @@ def cmd_sources(a):
 
 
 def cmd_backends(a):
+    """Installed backends, each with its D-TO solve time and optimum on the toy."""
+    import time
+
+    import numpy as np
+
+    from .experiments import toy
     from .qp import available_backends
 
+    print(f"{'backend':16s} {'toy D-TO median':>16s} {'status':>8s} {'cost':>10s}")
     for n in available_backends():
-        print(n)
+        problem, solver, _, x0 = toy.build(n)
+        plan, ts = solver.solve(x0), []
+        for _ in range(a.repeats):
+            t = time.perf_counter()
+            plan = solver.solve(x0)
+            ts.append(time.perf_counter() - t)
+        print(f"{n:16s} {np.median(ts) * 1e3:13.2f} ms {plan.status:>8s} {plan.cost:10.6f}")
     return 0
 
 
@@ -278,7 +291,8 @@ def build_parser():
     from .viz import replay
 
     replay.add_parser(sub)
-    q = sub.add_parser("backends", help="list installed QP backends")
+    q = sub.add_parser("backends", help="installed QP backends, timed on the toy")
+    q.add_argument("--repeats", type=int, default=10, help="timed solves per backend")
     q.set_defaults(fn=cmd_backends)
     return p
 

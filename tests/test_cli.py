@@ -47,8 +47,13 @@ def test_bench_json_contract(fn, kw):
 
 
 def test_listings(capsys):
-    assert cli.main(["backends"]) == 0
-    assert "piqp" in capsys.readouterr().out.split()
+    from superr.qp import available_backends
+
+    assert cli.main(["backends", "--repeats", "1"]) == 0
+    rows = {ln.split()[0]: ln.split() for ln in capsys.readouterr().out.splitlines()[1:]}
+    assert set(rows) == set(available_backends())
+    costs = {float(r[-1]) for r in rows.values()}  # every backend, the same optimum
+    assert max(costs) - min(costs) < 1e-5 and all(r[-2] == "solved" for r in rows.values())
     assert cli.main(["sources"]) == 0
     out = capsys.readouterr().out
     assert "state_estimate" in out and "obstacle_estimate" in out

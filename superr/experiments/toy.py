@@ -80,7 +80,7 @@ def rollout_chunk(spec: dict) -> dict:
 
 
 def evaluate(plan, trials: int, seed: int, *, workers=None, progress=True, label="",
-             chunk: int = 100, keep_paths: int = 0, results_path=None):
+             chunk: int = 100, keep_paths: int = 0, results_path=None, scheduler=None):
     """Success statistics of ``trials`` perturbed rollouts of a plan (deterministic in seed)."""
     nchunks = max(1, -(-trials // chunk))
     seeds = trial_seeds(seed, nchunks)
@@ -90,7 +90,7 @@ def evaluate(plan, trials: int, seed: int, *, workers=None, progress=True, label
         specs.append({"key": f"{label}/{i}", "seed": sd, "n": n, "us": plan.us.tolist(),
                       "keep_paths": i * chunk < keep_paths})
     recs = run_campaign(rollout_chunk, specs, results_path, workers=workers, progress=progress,
-                        desc=f"toy {label}")
+                        desc=f"toy {label}", scheduler=scheduler)
     ok = np.concatenate([r["result"]["success"] for r in recs])
     paths = [np.asarray(r["result"]["paths"]) for r in recs if r["result"].get("paths")]
     return {"trials": int(ok.size), "successes": int(ok.sum()),
@@ -130,7 +130,7 @@ def _row(method, plan, stats, problem):
 
 
 def run(trials: int = 1000, seed: int = 0, workers=None, qp: str = "piqp", progress=True,
-        keep_paths: int = 300, results_dir=None):
+        keep_paths: int = 300, results_dir=None, scheduler=None):
     """The whole experiment; returns the JSON-ready result dict (plus ``_figure`` data)."""
     problem, solver, sources, x0 = build(qp)
     det = solver.solve(x0)
@@ -149,7 +149,7 @@ def run(trials: int = 1000, seed: int = 0, workers=None, qp: str = "piqp", progr
             rp = None if results_dir is None else f"{results_dir}/toy_{method}_{plan.delta:.4f}.jsonl"
             stats = evaluate(plan, trials, seed, workers=workers, progress=progress,
                              label=f"{method}@{plan.delta:.4f}", keep_paths=keep_paths,
-                             results_path=rp)
+                             results_path=rp, scheduler=scheduler)
             fig.append((method, plan, stats))
         results.append(_row(method, plan, stats, problem))
     return {"experiment": "toy", "trials": trials, "seed": seed, "qp": qp,
