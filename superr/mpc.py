@@ -162,7 +162,8 @@ class MPC:
         else:  # no QP solution at all: reuse the shifted previous plan
             status, xs, us, res = "shifted", self.xs, self.us, None
         u = us[0].copy()
-        self.xs, self.us = pb.shift(xs, us, p, self.fraction)
+        self.xs, self.us = pb.shift(xs, us, p, self.fraction,
+                                    lin=ex.get("lin") if status != "shifted" else None)
         self.res = self._shifted_warm(res) if status in OK + ("soft", "soft_inputs") else None
         T["total"] = time.perf_counter() - t0
         return StepResult(u=u, status=status, qp_status=qp_status, iterations=it, xs=xs, us=us,

@@ -35,6 +35,7 @@ class ProblemLinearization:
     Hxx: np.ndarray
     Huu: np.ndarray
     cons: list                  # ConstraintValues per constraint, at that constraint's knots
+    tail: tuple | None = None   # (f(x_N, u_{N-1}), its Fx, Fu): the knot past the horizon
 
 
 class ShootingProblem:
@@ -65,7 +66,9 @@ class ShootingProblem:
                 raise InputError(f"constraints[{i}]", "a ConstraintAbstract", type(c).__name__)
             c.bind(model)
         self.knots = [c.knots(self.N) for c in self.constraints]
-        self.bdata = model.create_batch_data(self.N)
+        # N+1 rows: the last one is x_N under the repeated last input, for the shift
+        self.bdata = model.create_batch_data(self.N + 1)
+        self._us_ext = np.zeros((self.N + 1, model.nu))
         self.t0 = 0.0
 
     # -- checked inputs --------------------------------------------------------------------
@@ -112,13 +115,17 @@ class ShootingProblem:
 
     def linearize(self, xs, us, p) -> ProblemLinearization:
         """Dynamics, cost and constraints linearised at ``(xs, us, p)``."""
-        m, b = self.model, self.bdata
-        m.calc_diff_batch(b, xs[:-1], us, p)
-        gaps = m.state.difference_batch(xs[1:], b.xnext)
+        m, b, N = self.model, self.bdata, self.N
+        ue = self._us_ext
+        ue[:N] = us
+        ue[N] = us[-1]
+        m.calc_diff_batch(b, xs, ue, p)  # one call, vectorised models pay ~nothing for row N
+        gaps = m.state.difference_batch(xs[1:], b.xnext[:N])
         gx, gu, Hxx, Huu = self.cost.quadratic(xs, us)
-        return ProblemLinearization(xs=xs, us=us, p=p, Fx=b.Fx, Fu=b.Fu, Fp=b.Fp, gaps=gaps,
-                                    gx=gx, gu=gu, Hxx=Hxx, Huu=Huu,
-                                    cons=self.evaluate_constraints(xs, us))
+        return ProblemLinearization(xs=xs, us=us, p=p, Fx=b.Fx[:N], Fu=b.Fu[:N], Fp=b.Fp[:N],
+                                    gaps=gaps, gx=gx, gu=gu, Hxx=Hxx, Huu=Huu,
+                                    cons=self.evaluate_constraints(xs, us),
+                                    tail=(b.xnext[N].copy(), b.Fx[N].copy(), b.Fu[N].copy()))
 
     def cost_value(self, xs, us) -> float:
         return self.cost.value(xs, us)
@@ -128,19 +135,29 @@ class ShootingProblem:
         v = [float(np.max(cv.g, initial=0.0)) for cv in self.evaluate_constraints(xs, us)]
         return max(v, default=0.0)
 
-    def shift(self, xs, us, p, fraction: float = 1.0):
+    def shift(self, xs, us, p, fraction: float = 1.0, lin: ProblemLinearization | None = None):
         """Shift a solution forward in time (Algorithm 1, SHIFTSOLUTION); new arrays.
 
         ``fraction = 1`` moves every knot one step: the last input is repeated and the last
         state simulated one step further. A control period shorter than the knot spacing
         (100 Hz control, Δt 0.025 s) shifts by ``fraction = period / Δt``: states are
         interpolated on the manifold, inputs held (zero-order hold).
+
+        With ``lin``, the linearisation the step was computed at, the state past the horizon
+        is its first-order prediction ``f̄ ⊕ (F_x δx_N + F_u δu_{N-1})`` instead of a fresh
+        simulation (the same to first order, and free).
         """
         m, S, N = self.model, self.model.state, self.N
-        if not hasattr(self, "_b1"):
-            self._b1 = m.create_batch_data(1)
-        m.calc_batch(self._b1, xs[-1:], us[-1:], p)
-        ext = np.vstack([xs, self._b1.xnext])
+        if lin is not None and lin.tail is not None:
+            f, Fx, Fu = lin.tail
+            last = S.integrate(f, Fx @ S.difference(lin.xs[-1], xs[-1])
+                               + Fu @ (us[-1] - lin.us[-1]))[None]
+        else:
+            if not hasattr(self, "_b1"):
+                self._b1 = m.create_batch_data(1)
+            m.calc_batch(self._b1, xs[-1:], us[-1:], p)
+            last = self._b1.xnext
+        ext = np.vstack([xs, last])
         i = np.arange(N + 1) + float(fraction)
         j = np.minimum(np.floor(i + 1e-12).astype(int), N)
         a = (i - j)[:, None]

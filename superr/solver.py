@@ -170,7 +170,7 @@ class Solver:
         uncertain = bool(sources) and (delta < 0.5 or any(
             c.delta is not None and c.delta < 0.5 for c in pb.constraints))
         status, res, prev_beta = "max_iter", warm, None
-        extras = dict(Sx=None, Su=None, Se={}, per={}, betas=None, K=K)
+        extras = dict(Sx=None, Su=None, Se={}, per={}, betas=None, K=K, lin=None)
         it, prev = 0, None
         for it in range(1, max_iter + 1):
             t = time.perf_counter()
@@ -201,6 +201,7 @@ class Solver:
             else:
                 betas = [np.zeros_like(cv.g) for cv in lin.cons]
             extras["betas"] = betas
+            extras["lin"] = lin
             t = time.perf_counter()
             mats = st.fill(lin, S.difference(xs[0], x0), betas)
             T["qp_build"] += time.perf_counter() - t

@@ -47,6 +47,34 @@ def test_shift_moves_one_knot_or_interpolates():
     np.testing.assert_allclose(xs_h[:-1], 0.5 * (xs[:-1] + xs[1:]))
 
 
+def test_shift_from_linearisation_predicts_the_simulated_knot(rng):
+    """The tail of the linearisation predicts f(x_N, u_{N-1}) after a step: exact for the
+    linear toy, second-order accurate for the quadrotor."""
+    mpc = toy_mpc()
+    pb = mpc.problem
+    us = rng.normal(size=(20, 2))
+    xs = pb.rollout([0.0, 0.1], us)
+    lin = pb.linearize(xs, us, pb.model.p_nominal)
+    xs2, us2 = xs + 1e-2 * rng.normal(size=xs.shape), us + 1e-2 * rng.normal(size=us.shape)
+    a = pb.shift(xs2, us2, pb.model.p_nominal, lin=lin)[0]
+    b = pb.shift(xs2, us2, pb.model.p_nominal)[0]
+    np.testing.assert_allclose(a, b, atol=1e-13)
+    from superr.actions.quadrotor import QuadrotorModel
+    from superr.experiments.closed_loop import hover_state
+
+    m = QuadrotorModel(0.025)
+    qp_ = superr.ShootingProblem(m, 5, QuadraticCost(R=1e-6, u_ref=m.hover_input()))
+    u = np.tile(m.hover_input() + [30.0, -20.0, 10.0, 0.0], (5, 1))
+    xs = qp_.rollout(hover_state([0, 0, 1]), u)
+    lin = qp_.linearize(xs, u, m.p_nominal)
+    for eps in (1e-2, 1e-3):
+        dx = eps * rng.normal(size=(6, 12))
+        xs2, u2 = m.state.integrate_batch(xs, dx), u + 100 * eps * rng.normal(size=u.shape)
+        a = qp_.shift(xs2, u2, m.p_nominal, lin=lin)[0][-1]
+        b = qp_.shift(xs2, u2, m.p_nominal)[0][-1]
+        assert np.linalg.norm(m.state.difference(a, b)) < 50 * eps**2
+
+
 class BrokenBackend(QPBackend):
     name = "broken"
 
