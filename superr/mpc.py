@@ -1,6 +1,7 @@
 """Algorithm 1 (SuperR-MPC): warm start, real-time SQP step, send u0, shift, re-linearise.
 
-``MPC.reset`` solves the deterministic problem (SOLVEDETERMINISTIC) for the warm start.
+``MPC.reset`` solves the deterministic problem (SOLVEDETERMINISTIC) for the warm start; the
+first ``step`` calls it with its estimate if nobody did.
 Each ``MPC.step(estimate)`` then
 
 1. hands the estimate's covariances to the sources and moves predicted obstacles,
@@ -51,6 +52,10 @@ class StepResult:
     Su: np.ndarray | None
     backoffs: list
     timings: dict = field(default_factory=dict)
+
+    def __array__(self, dtype=None, copy=None):
+        """The command: ``u = mpc.step(estimate)`` can be sent as it is (``np.asarray``)."""
+        return np.array(self.u, dtype=dtype, copy=True)
 
     @property
     def fallback(self) -> bool:
@@ -127,13 +132,14 @@ class MPC:
     def step(self, estimate: Estimate, t: float | None = None) -> StepResult:
         """One MPC iteration from an :class:`~superr.Estimate`; returns the command and what
         happened."""
-        if self.xs is None:
-            raise InputError("MPC", "reset(x0) before step()", "no warm start")
         pb, m = self.problem, self.problem.model
         if not isinstance(estimate, Estimate):
             estimate = Estimate(x=estimate)
         x0 = as_vector("estimate.x", estimate.x, m.nx)
         p = self.p if estimate.p is None else as_vector("estimate.p", estimate.p, m.npar)
+        if self.xs is None:  # Algorithm 1, lines 1-5: warm start from the first estimate
+            self.reset(x0, p, t=0.0 if t is None else t)
+            t = self.t
         self.t = self.t + self.control_dt if t is None else float(t)
         T = dict.fromkeys(PHASES, 0.0)
         t0 = time.perf_counter()

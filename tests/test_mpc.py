@@ -121,9 +121,12 @@ def test_input_back_offs_are_given_up_before_the_limits():
 
 def test_mpc_rejects_bad_input():
     mpc = toy_mpc()
-    with pytest.raises(superr.InputError, match="reset"):
-        mpc.step(superr.Estimate(x=[0, 0.1]))
-    mpc.reset([0, 0.1])
+    with pytest.raises(superr.ShapeError, match="estimate.x"):
+        mpc.step(superr.Estimate(x=[0, 0.1, 3]))
+    # no reset: the first step warm-starts itself (Algorithm 1), and is the command
+    u = mpc.step(superr.Estimate(x=[0, 0.1]))
+    np.testing.assert_array_equal(np.asarray(u), u.u)
+    assert mpc.problem.model.step([0, 0.1], u).shape == (2,)
     with pytest.raises(superr.ShapeError, match="estimate.x"):
         mpc.step(superr.Estimate(x=[0, 0.1, 3]))
     with pytest.raises(superr.InputError, match="control_dt"):
