@@ -91,6 +91,7 @@ class Solver:
         self.backend = make_backend(qp, **(qp_options or {}))
         self.qp_name = qp if isinstance(qp, str) else self.backend.name
         self.structure = QPStructure(problem)
+        self.backend.configure(self.structure)
         self._qp_spec = (qp, dict(qp_options or {}))
         self._soft = None
         self.max_iter, self.tol, self.feedback = int(max_iter), float(tol), bool(feedback)
@@ -112,8 +113,10 @@ class Solver:
             self._soft = {}
         if kind not in self._soft:
             qp, opts = self._qp_spec
-            self._soft[kind] = (QPStructure(self.problem, soft=kind, penalty=self.soft_penalty),
-                                make_backend(qp if isinstance(qp, str) else qp.name, **opts))
+            st = QPStructure(self.problem, soft=kind, penalty=self.soft_penalty)
+            be = make_backend(qp if isinstance(qp, str) else qp.name, **opts)
+            be.configure(st)
+            self._soft[kind] = (st, be)
         return self._soft[kind]
 
     # -- checks -------------------------------------------------------------------------------

@@ -43,6 +43,10 @@ class QPBackend(ABC):
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
         """Solve; ``warm`` is an optional previous :class:`QPResult` for warm starting."""
 
+    def configure(self, structure) -> None:
+        """Learn the QP's structure (a :class:`~superr.qp.QPStructure`) before the first
+        solve; backends may pick solver settings from it. Default: nothing."""
+
     def reset(self) -> None:
         """Forget the persistent set-up (the next solve sets up again)."""
 

@@ -1,7 +1,9 @@
 """Persistent PIQP sparse solver: set up once, then ``update`` values in place.
 
 PIQP is an interior-point method, so it takes no primal warm start; reusing its symbolic
-factorisation and preconditioner across MPC steps is what saves time. Options are set on
+factorisation and preconditioner across MPC steps is what saves time. The QP's variables are
+ordered knot by knot (slacks included), so PIQP's multistage KKT solver is the default for
+stages of 8 or more variables. Options are set on
 ``solver.settings`` by name (e.g. ``eps_abs=1e-7``, ``kkt_solver=piqp.sparse_multistage``).
 """
 
@@ -25,6 +27,11 @@ class PiqpBackend(QPBackend):
 
         self._piqp = piqp
         self._solver = None
+        self._multistage = True
+
+    def configure(self, structure):
+        # multistage pays off from stages of ~8 variables (quadrotor: 16; the toy's 4: slower)
+        self._multistage = structure.ndx + structure.nu >= 8
 
     def reset(self):
         self._solver = None
@@ -33,6 +40,12 @@ class PiqpBackend(QPBackend):
         piqp = self._piqp
         s = piqp.SparseSolver()
         s.settings.verbose = False
+        # the QP is block-banded by knot (slacks included): the multistage KKT solver halves
+        # the quadrotor's solve time (measured: 1.43 -> 0.77 ms at N 20, 5.98 -> 3.68 ms at
+        # N 80) but slows tiny stages down (the toy's 2 + 2 variables)
+        ms = getattr(getattr(piqp, "KKTSolver", None), "sparse_multistage", None)
+        if ms is not None and self._multistage and "kkt_solver" not in self.options:
+            s.settings.kkt_solver = ms
         for k, v in self.options.items():
             if not hasattr(s.settings, k):
                 raise InputError(f"qp option {k!r}", "a piqp setting", "an unknown name")

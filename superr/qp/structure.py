@@ -69,37 +69,33 @@ class QPStructure:
         m, N = problem.model, problem.N
         self.N, self.ndx, self.nu = N, m.ndx, m.nu
         ndx, nu = self.ndx, self.nu
-        s = ndx + nu
-        self.nz = self.nz_base = N * s + ndx
         soft = "state" if soft is True else (soft or None)
         self.soft = soft
-        soft_rows, cap_rows = [], []
-        self.ix = np.array([k * s for k in range(N + 1)])
-        self.iu = self.ix[:-1] + ndx
+        cons = list(zip(problem.constraints, problem.knots))
+
+        def slack_kind(c):
+            if soft and not c.uses_input:
+                return "state"
+            return "cap" if soft == "all" else None
+
+        # --- layout: knot k owns [δx_k, δu_k, slacks of its rows]; the QP stays block-banded
+        cnt = np.zeros(N + 1, dtype=int)
+        for c, ks in cons:
+            if slack_kind(c):
+                np.add.at(cnt, ks, c.nrows)
+        nus = np.r_[np.full(N, nu), 0]
+        sizes = ndx + nus + cnt
+        base = np.r_[0, np.cumsum(sizes)[:-1]]
+        self.ix, self.iu = base, base[:-1] + ndx
+        cursor = base + ndx + nus  # next free slack column of each knot
+        self.nz = int(sizes.sum())
         self.neq = (N + 1) * ndx
-        # --- P: upper triangles of Hxx_k (k=0..N) and Huu_k (k=0..N-1)
-        P = _Pattern((self.nz, self.nz))
-        tx, tu = np.triu_indices(ndx), np.triu_indices(nu)
-        self._tx, self._tu = tx, tu
-        P.add("xx", self.ix[:, None] + tx[0][None], self.ix[:, None] + tx[1][None])
-        P.add("uu", self.iu[:, None] + tu[0][None], self.iu[:, None] + tu[1][None])
-        self.P = P.finish()
-        # --- A: identity blocks, then -Fx, -Fu
-        A = _Pattern((self.neq, self.nz))
-        eye_r = np.arange(N + 1)[:, None] * ndx + np.arange(ndx)[None]
-        A.add("I", eye_r, self.ix[:, None] + np.arange(ndx)[None])
-        r, c = zip(*[_block((k + 1) * ndx, self.ix[k], ndx, ndx) for k in range(N)])
-        A.add("Fx", np.stack(r), np.stack(c))
-        r, c = zip(*[_block((k + 1) * ndx, self.iu[k], ndx, nu) for k in range(N)])
-        A.add("Fu", np.stack(r), np.stack(c))
-        self.A = A.finish()
-        self.A.values[self.A.slices["I"]] = 1.0
         # --- G: one block per constraint and knot, on the constraint's state support
-        self.con_rows = []
+        self.con_rows, self.supports = [], []
         G = _Pattern((0, self.nz))
         row = 0
-        self.supports = []
-        for ci, (c, ks) in enumerate(zip(problem.constraints, problem.knots)):
+        srows, scols, caps = [], [], []
+        for ci, (c, ks) in enumerate(cons):
             sup = c.x_support(ndx)
             self.supports.append(sup)
             mrows, K = c.nrows, len(ks)
@@ -113,47 +109,58 @@ class QPStructure:
                       self.iu[ks][:, None, None] + np.arange(nu)[None, None, :]
                       + 0 * rows[:, :, None])
             row += K * mrows
-            if soft and not c.uses_input:
-                soft_rows.append(rows.ravel())
-            elif soft == "all":
-                cap_rows.append((ci, rows.ravel()))
+            kind = slack_kind(c)
+            if kind:
+                cols = cursor[ks][:, None] + np.arange(mrows)[None]
+                cursor[ks] += mrows
+                srows.append(rows.ravel())
+                scols.append(cols.ravel())
+                if kind == "cap":
+                    caps.append((ci, cols.ravel()))
         self.nin = row
         self._caps = []
-        if soft:  # slack columns after the trajectory, rows −s ≤ 0 after the constraints
-            capped = [r for _, r in cap_rows]
-            srows = np.concatenate(soft_rows + capped) if soft_rows or capped else \
-                np.zeros(0, dtype=int)
-            ns = srows.size
-            scols = self.nz_base + np.arange(ns)
-            self.nz += ns
-            G.add("slack", srows, scols)
-            G.add("slack_pos", row + np.arange(ns), scols)
+        self.slack_cols = np.concatenate(scols) if scols else np.zeros(0, dtype=int)
+        if soft and self.slack_cols.size:  # G z − s ≤ h, then −s ≤ 0, then s ≤ β (inputs)
+            ns = self.slack_cols.size
+            G.add("slack", np.concatenate(srows), self.slack_cols)
+            G.add("slack_pos", row + np.arange(ns), self.slack_cols)
             row += ns
-            ncap = sum(r.size for r in capped)
-            if ncap:  # s ≤ β for the input rows (h filled with the back-offs)
-                ccols = scols[ns - ncap:]
-                G.add("slack_cap", row + np.arange(ncap), ccols)
-                start = row
-                for ci, r in cap_rows:
-                    self._caps.append((ci, np.arange(start, start + r.size)))
-                    start += r.size
-                row += ncap
-            P.shape = (self.nz, self.nz)
-            P.add("ss", scols, scols)
-            self.P = P.finish()
-            self.P.values[self.P.slices["ss"]] = 1e-8
-            self.A.shape = (self.neq, self.nz)
-            self.A = A.finish()
-            self.A.values[self.A.slices["I"]] = 1.0
+            if caps:
+                ccols = np.concatenate([c for _, c in caps])
+                G.add("slack_cap", row + np.arange(ccols.size), ccols)
+                for ci, c in caps:
+                    self._caps.append((ci, row + np.arange(c.size)))
+                    row += c.size
         G.shape = (row, self.nz)
         self.G = G.finish()
-        if soft:
+        if "slack" in self.G.slices:
             self.G.values[self.G.slices["slack"]] = -1.0
             self.G.values[self.G.slices["slack_pos"]] = -1.0
             if "slack_cap" in self.G.slices:
                 self.G.values[self.G.slices["slack_cap"]] = 1.0
+        # --- P: upper triangles of Hxx_k (k=0..N), Huu_k (k=0..N-1), a tiny slack diagonal
+        P = _Pattern((self.nz, self.nz))
+        tx, tu = np.triu_indices(ndx), np.triu_indices(nu)
+        self._tx, self._tu = tx, tu
+        P.add("xx", self.ix[:, None] + tx[0][None], self.ix[:, None] + tx[1][None])
+        P.add("uu", self.iu[:, None] + tu[0][None], self.iu[:, None] + tu[1][None])
+        if self.slack_cols.size:
+            P.add("ss", self.slack_cols, self.slack_cols)
+        self.P = P.finish()
+        if self.slack_cols.size:
+            self.P.values[self.P.slices["ss"]] = 1e-8
+        # --- A: identity blocks, then -Fx, -Fu
+        A = _Pattern((self.neq, self.nz))
+        eye_r = np.arange(N + 1)[:, None] * ndx + np.arange(ndx)[None]
+        A.add("I", eye_r, self.ix[:, None] + np.arange(ndx)[None])
+        r, c = zip(*[_block((k + 1) * ndx, self.ix[k], ndx, ndx) for k in range(N)])
+        A.add("Fx", np.stack(r), np.stack(c))
+        r, c = zip(*[_block((k + 1) * ndx, self.iu[k], ndx, nu) for k in range(N)])
+        A.add("Fu", np.stack(r), np.stack(c))
+        self.A = A.finish()
+        self.A.values[self.A.slices["I"]] = 1.0
         self.q = np.zeros(self.nz)
-        self.q[self.nz_base:] = penalty
+        self.q[self.slack_cols] = penalty
         self.b = np.zeros(self.neq)
         self.h = np.zeros(row)
 
@@ -198,7 +205,7 @@ class QPStructure:
 
     def slack(self, z):
         """Slack values (zero-length without ``soft``): how far state rows were relaxed."""
-        return z[self.nz_base:]
+        return z[self.slack_cols]
 
     def constraint_duals(self, zdual):
         """Per-constraint dual arrays (K_c, m_c) from the inequality multipliers."""
