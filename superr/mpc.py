@@ -28,7 +28,6 @@ import numpy as np
 
 from .exceptions import InputError
 from .problem import ShootingProblem
-from .qp.base import QPResult
 from .solver import PHASES, Solver
 from .types import Estimate, as_vector, check_delta
 
@@ -124,11 +123,6 @@ class MPC:
         self.xs, self.us, self.res = plan.xs, plan.us, plan.qp
         return plan
 
-    def _shifted_warm(self, res):
-        if res is None or res.x is None:
-            return None
-        return QPResult("solved", x=np.zeros_like(res.x), y=res.y, z=res.z)
-
     def step(self, estimate: Estimate, t: float | None = None) -> StepResult:
         """One MPC iteration from an :class:`~superr.Estimate`; returns the command and what
         happened."""
@@ -170,7 +164,8 @@ class MPC:
         u = us[0].copy()
         self.xs, self.us = pb.shift(xs, us, p, self.fraction,
                                     lin=ex.get("lin") if status != "shifted" else None)
-        self.res = self._shifted_warm(res) if status in OK + ("soft", "soft_inputs") else None
+        # the solver turns it into the warm start (zero step, these multipliers)
+        self.res = res if status in OK + ("soft", "soft_inputs") else None
         T["total"] = time.perf_counter() - t0
         return StepResult(u=u, status=status, qp_status=qp_status, iterations=it, xs=xs, us=us,
                           Sx=ex["Sx"], Su=ex["Su"], backoffs=ex["betas"] or [], timings=T)

@@ -173,7 +173,8 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
         if prepare is not None and i > 0:
             prepare(t, mpc, plant.x.copy())
         est = ukf.estimate(p=P_NOMINAL, Sp=Sp)
-        mpc.problem.cost.set_reference(x_ref=reference(t))
+        ref = reference(t)
+        mpc.problem.cost.set_reference(x_ref=ref)
         res = mpc.step(est, t=t)
         times.append(res.timings["total"])
         sens.append(res.timings["sensitivities"])
@@ -199,7 +200,7 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
         if hit is not None:
             outcome = hit
             break
-        if lost_control(x, reference(t)[0][2]):
+        if lost_control(x, ref[0][2]):
             outcome = "saturation"
             break
         if fails > 10:

@@ -138,8 +138,9 @@ class ObstacleScene:
         if t > self.last_t:
             self.tracker.step(t - self.last_t, self._measure(t))
             self.last_t = t
-        centres, _ = self.tracker.predict_horizon(mpc.problem.N, mpc.problem.model.dt)
-        self.constraint.set_prediction(centres[:, :2])
+        # every method plans around the tracked mean; SuperR's MPC re-prepares the same
+        # source at this instant and finds the prediction already made
+        self.source.prepare(mpc.problem, t)
         if self.record:
             self.log["centers"].append(np.round(obstacle_center(t, self.s), 5).tolist())
             self.log["centers_est"].append(np.round(self.tracker.position, 5).tolist())

@@ -164,7 +164,17 @@ class ObstacleEstimate(UncertaintySource):
         """Tracked mode: predicted centres and covariances at the knots from ``t``."""
         if self.tracker is None:
             return
-        centres, covs = self.tracker.predict_horizon(problem.N, problem.model.dt)
+        # several callers may prepare the same instant (an experiment hook, then the MPC):
+        # predict once per tracker state and horizon
+        tr = self.tracker
+        key = (problem.N, problem.model.dt, getattr(tr, "t", None))
+        state = (getattr(tr, "mean", None), getattr(tr, "cov", None))
+        memo = getattr(self, "_memo", None)
+        if (memo is not None and memo[0] == key and state[0] is not None
+                and np.array_equal(memo[1], state[0]) and np.array_equal(memo[2], state[1])):
+            self.constraint.set_prediction(memo[3])
+            return
+        centres, covs = tr.predict_horizon(problem.N, problem.model.dt)
         a = self.axes
         if a is not None:
             centres, covs = centres[:, a], covs[:, a[:, None], a[None, :]]
@@ -173,6 +183,7 @@ class ObstacleEstimate(UncertaintySource):
                              f"shape ({problem.N + 1}, {self.ne}, {self.ne})", str(covs.shape))
         self.constraint.set_prediction(centres)
         self._covs = covs
+        self._memo = (key, state[0], state[1], centres)
 
     def contribute(self, ctx: PropagationContext) -> Contribution:
         S = self._covs
