@@ -39,7 +39,6 @@ def _pct(x):
 def cmd_toy(a):
     from .experiments import toy
     from .experiments.campaign import to_jsonable
-    from .viz.plots import toy_figure
 
     r = toy.run(trials=a.trials, seed=a.seed, workers=a.workers, qp=a.qp,
                 progress=not a.quiet)
@@ -55,8 +54,13 @@ def cmd_toy(a):
     lf = r["lowest_feasible_delta"]
     print(f"lowest feasible delta: {lf if lf is None else round(lf, 4)}  (paper 0.048)")
     panels = [f for f in fig if f[0] == "D-TO" or abs(f[1].delta - 0.1) < 1e-12]
-    png = toy_figure(panels, toy.SETTINGS, os.path.join(a.out, "toy_fig2.png"))
-    print(f"wrote {png}")
+    try:
+        from .viz.plots import toy_figure
+
+        png = toy_figure(panels, toy.SETTINGS, os.path.join(a.out, "toy_fig2.png"))
+        print(f"wrote {png}")
+    except ImportError as exc:  # figures are optional output (extra "viz")
+        print(f"figure skipped: {exc}")
     _write_json(a.json_file, to_jsonable(r))
     return 0
 

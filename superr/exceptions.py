@@ -50,6 +50,15 @@ class RegistryError(SuperrError):
     """Two plugins registered under the same name, or a registration is malformed."""
 
 
+class MissingExtraError(SuperrError, ImportError):
+    """A feature needs an optional dependency that is not installed (an extra)."""
+
+    def __init__(self, feature: str, module: str, extra: str):
+        self.feature, self.module, self.extra = feature, module, extra
+        super().__init__(f"{feature} needs {module!r}, which is not installed: "
+                         f"pip install 'superr[{extra}]'")
+
+
 class QPError(SuperrError):
     """A QP subproblem could not be solved. Carries the backend's answer."""
 

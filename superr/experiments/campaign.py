@@ -215,9 +215,9 @@ def run_campaign(trial_fn, specs, results_path=None, *, workers=None, scheduler=
     out = {k: done[k] for k in by_key if k in done}
     todo = [s for s in norm if s["key"] not in out]
 
-    from tqdm.auto import tqdm
+    from ..optional import progress_bar
 
-    bar = tqdm(total=len(norm), initial=len(out), desc=desc, disable=not progress)
+    bar = progress_bar(total=len(norm), initial=len(out), desc=desc, disable=not progress)
     if path is not None and todo:
         path.parent.mkdir(parents=True, exist_ok=True)
     fh = open(path, "ab") if path is not None and todo else None
@@ -276,11 +276,9 @@ def _run_pool(trial_fn, todo, n, record) -> None:
 
 
 def _run_dask(trial_fn, todo, scheduler, record) -> None:
-    try:
-        import distributed
-    except ImportError as exc:
-        raise ImportError("run_campaign(scheduler=...) needs Dask distributed: "
-                          "pip install superr[cluster]") from exc
+    from ..optional import require
+
+    distributed = require("distributed", "run_campaign(scheduler=...)")
     own = not (hasattr(scheduler, "submit") and hasattr(scheduler, "gather"))
     client = distributed.Client(scheduler, set_as_default=False) if own else scheduler
     futs: dict = {}

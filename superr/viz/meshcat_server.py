@@ -18,16 +18,13 @@ import warnings
 
 
 def _meshcat():
-    try:
-        with warnings.catch_warnings():  # meshcat 0.3 imports the deprecated zmq.eventloop
-            warnings.simplefilter("ignore", DeprecationWarning)
-            import meshcat
-        import meshcat.animation  # noqa: F401
-        import meshcat.geometry  # noqa: F401
-        import meshcat.transformations  # noqa: F401
-    except ImportError as exc:  # pragma: no cover - meshcat is a dependency of superr
-        raise ImportError("superr.viz.meshcat needs meshcat: pip install 'meshcat>=0.3' "
-                          f"({exc})") from exc
+    from ..optional import require
+
+    with warnings.catch_warnings():  # meshcat 0.3 imports the deprecated zmq.eventloop
+        warnings.simplefilter("ignore", DeprecationWarning)
+        meshcat = require("meshcat", "the meshcat viewer")
+    for sub in ("animation", "geometry", "transformations"):
+        require(f"meshcat.{sub}", "the meshcat viewer")
     return meshcat
 
 

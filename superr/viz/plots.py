@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import os
 
-import matplotlib
+from ..optional import require
 
+matplotlib = require("matplotlib", "superr's figures")
 matplotlib.use("Agg", force=False)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
