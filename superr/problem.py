@@ -93,6 +93,19 @@ class ShootingProblem:
         for c in self.constraints:
             c.set_time(self.t0, self.model.dt)
 
+    def set_reference(self, x_ref=None, u_ref=None) -> None:
+        """Replace the cost's references for this problem (MPC tracking); None keeps one."""
+        self.cost.set_reference(x_ref, u_ref)
+
+    def set_prediction(self, constraint, centers) -> None:
+        """Predicted centres (N+1, dim) [m] of a moving constraint of this problem (an
+        obstacle) for the solves that follow; None goes back to the constraint's own."""
+        constraint.set_prediction(centers)
+
+    def predicted_centers(self, constraint) -> np.ndarray:
+        """Centres (N+1, dim) [m] the last solve planned around, knot by knot."""
+        return np.array(constraint.centers(np.arange(self.N + 1)))
+
     # -- evaluation --------------------------------------------------------------------------
     def rollout(self, x0, us, p=None) -> np.ndarray:
         """States (N+1, nx) from ``x0`` under ``us`` (open loop)."""
