@@ -16,7 +16,12 @@ from .exceptions import (
 )
 from .types import Estimate
 
-__version__ = "0.1.0"
+try:  # the installed distribution's version (pyproject.toml): one source of truth
+    from importlib.metadata import version as _dist_version
+
+    __version__ = _dist_version("superr")
+except ImportError:  # PackageNotFoundError: a source tree that was never installed
+    __version__ = "0+unknown"
 
 __all__ = [
     "CovarianceError",

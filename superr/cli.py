@@ -10,6 +10,7 @@ import argparse
 import json
 import os
 import sys
+from importlib.metadata import version as _dist_version
 
 from .exceptions import SuperrError
 
@@ -257,6 +258,7 @@ def cmd_backends(a):
 
 def build_parser():
     p = argparse.ArgumentParser(prog="superr", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"%(prog)s {_dist_version('superr')}")
     sub = p.add_subparsers(dest="command", required=True)
     t = sub.add_parser("toy", help="the paper's 2-D toy example (§VII-A, Fig. 2)")
     _common(t, 1000)
