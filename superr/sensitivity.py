@@ -14,20 +14,137 @@ Shapes: ``Fx`` (N, ndx, ndx), ``Fu`` (N, ndx, nu), ``Fp`` (N, ndx, npar), gains 
 
 State-estimate error is propagated open loop (eq. 17: feedback acts on the estimate, not on
 the unknown true state); parameter error through the closed loop ``F_x + F_u K``.
+
+Both are instances of one recursion, :func:`propagate` (Γ with a forcing term), which
+uncertainty sources and plugins reuse for their own disturbances instead of re-deriving it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .exceptions import InputError, ShapeError
+
+__all__ = ["propagate", "compute_psi", "compute_pi_theta", "propagate_noise",
+           "accumulate_noise", "sandwich"]
+
+
+def _recursion(Fx, forcing, Fu, K, G, Gu) -> None:
+    """The Γ loop, unchecked: ``G[0]`` is set, fills ``G[1:]`` and (if ``K``) ``Gu``.
+
+    ``forcing`` is None, one (ndx, m) matrix or stacked (N, ndx, m). The additions run in
+    the order ``F_x Γ + F_u Γ^u + forcing``, so every caller gets bit-identical results.
+    """
+    N = len(Fx)
+    if forcing is not None and forcing.ndim == 2:
+        forcing = np.broadcast_to(forcing, (N,) + forcing.shape)
+    if K is None:
+        if forcing is None:
+            for k in range(N):
+                np.matmul(Fx[k], G[k], out=G[k + 1])
+        else:
+            for k in range(N):
+                G[k + 1] = Fx[k] @ G[k] + forcing[k]
+    elif forcing is None:
+        for k in range(N):
+            np.matmul(K[k], G[k], out=Gu[k])
+            G[k + 1] = Fx[k] @ G[k] + Fu[k] @ Gu[k]
+    else:
+        for k in range(N):
+            np.matmul(K[k], G[k], out=Gu[k])
+            G[k + 1] = Fx[k] @ G[k] + Fu[k] @ Gu[k] + forcing[k]
+
+
+def _array(name, value, ndim, expected):
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(name, "a numeric array", type(value).__name__) from None
+    if a.ndim not in ndim:
+        raise ShapeError(name, expected, str(a.shape))
+    return a
+
+
+def _check(name, a, shape, expected):
+    if a.shape != shape:
+        raise ShapeError(name, expected, str(a.shape))
+
+
+def propagate(Fx, forcing=None, *, Fu=None, K=None, initial=None):
+    """Propagate a sensitivity ``Γ_k = ∂x_k/∂d`` along a plan, open or closed loop.
+
+    The one recursion behind eq. 17 (Ψ) and eq. 18-20 (Π, Θ): a quantity ``d`` (an initial
+    state error, a parameter, a disturbance) that enters the linearised dynamics through
+    ``forcing`` and is fed back through the gains ``u_k = ū_k + K_k δx_k``,
+
+    .. math::
+        \\Gamma_0 = \\Gamma_{\\mathrm{init}},\\qquad
+        \\Gamma^u_k = K_k \\Gamma_k,\\qquad
+        \\Gamma_{k+1} = F_{x,k} \\Gamma_k + F_{u,k} \\Gamma^u_k + B_k
+        \\qquad (17\\text{-}20)
+
+    ``Ψ`` is ``propagate(Fx, initial=I)`` (eq. 17); ``(Π, Θ)`` is
+    ``propagate(Fx, Fp, Fu=Fu, K=K)`` (eq. 20). The covariance a source with
+    ``d ~ N(0, Σ_d)`` adds is then ``Γ_k Σ_d Γ_kᵀ`` to Σ^x_k and ``Γ^u_k Σ_d Γ^{u T}_k``
+    to Σ^u_k (eq. 21-22; :func:`sandwich`).
+
+    Parameters
+    ----------
+    Fx : (N, ndx, ndx) state Jacobians ``F_{x,k}`` of the plan (tangent space).
+    forcing : ``B_k``: (N, ndx, m) per knot, (ndx, m) held over the horizon, or None (0).
+    Fu : (N, ndx, nu) input Jacobians; needed with ``K``, unused without.
+    K : (N, nu, ndx) feedback gains, or None for the open-loop plan (``K = 0``).
+    initial : (ndx, m) ``Γ_0``; default zeros. With ``forcing=None`` it is required.
+
+    Returns
+    -------
+    Gamma : (N+1, ndx, m), ``Γ_0 .. Γ_N``.
+    Gamma_u : (N, nu, m), ``Γ^u_k = K_k Γ_k = ∂u_k/∂d``, or None when ``K`` is None.
+
+    Both are new arrays the caller owns. Errors name the argument and the shapes
+    (:class:`superr.exceptions.ShapeError`).
+    """
+    Fx = _array("Fx", Fx, (3,), "shape (N, ndx, ndx)")
+    N, n = Fx.shape[0], Fx.shape[1]
+    _check("Fx", Fx, (N, n, n), "shape (N, ndx, ndx) with square blocks")
+    m = None
+    if forcing is not None:
+        forcing = _array("forcing", forcing, (2, 3), f"shape ({N}, {n}, m) or ({n}, m)")
+        m = forcing.shape[-1]
+        _check("forcing", forcing, (N, n, m) if forcing.ndim == 3 else (n, m),
+               f"shape ({N}, {n}, m) or ({n}, m)")
+    if initial is not None:
+        initial = _array("initial", initial, (2,), f"shape ({n}, m)")
+        m = initial.shape[1] if m is None else m
+        _check("initial", initial, (n, m), f"shape ({n}, {m})")
+    if m is None:
+        raise InputError("forcing", "an array when initial is None (nothing to propagate)",
+                         "None")
+    Gu = None
+    if K is not None:
+        if Fu is None:
+            raise InputError("Fu", f"shape ({N}, {n}, nu) when K is given", "None")
+        Fu = _array("Fu", Fu, (3,), f"shape ({N}, {n}, nu)")
+        nu = Fu.shape[2]
+        _check("Fu", Fu, (N, n, nu), f"shape ({N}, {n}, nu)")
+        K = _array("K", K, (3,), f"shape ({N}, {nu}, {n})")
+        _check("K", K, (N, nu, n), f"shape ({N}, {nu}, {n})")
+        Gu = np.empty((N, nu, m))
+    G = np.empty((N + 1, n, m))
+    G[0] = 0.0 if initial is None else initial
+    _recursion(Fx, forcing, Fu, K, G, Gu)
+    return G, Gu
+
 
 def compute_psi(Fx: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Ψ_k = ∂x_k/∂x_0 for k = 0..N (eq. 17). Returns (N+1, ndx, ndx)."""
+    """Ψ_k = ∂x_k/∂x_0 for k = 0..N (eq. 17). Returns (N+1, ndx, ndx).
+
+    :func:`propagate` with ``initial=I``, open loop, no forcing (unchecked hot path).
+    """
     N, n, _ = Fx.shape
     psi = np.empty((N + 1, n, n)) if out is None else out
     psi[0] = np.eye(n)
-    for k in range(N):
-        np.matmul(Fx[k], psi[k], out=psi[k + 1])
+    _recursion(Fx, None, None, None, psi, None)
     return psi
 
 
@@ -35,20 +152,15 @@ def compute_pi_theta(Fx, Fu, Fp, K=None):
     """Π_k = ∂x_k/∂p (k = 0..N) and Θ_k = ∂u_k/∂p (k = 0..N-1), eq. 18-20.
 
     ``K=None`` is the open-loop plan (K = 0, Θ = 0). Returns ``(Pi, Theta)`` of shapes
-    (N+1, ndx, npar) and (N, nu, npar).
+    (N+1, ndx, npar) and (N, nu, npar). :func:`propagate` with ``forcing=Fp`` (unchecked
+    hot path; Θ is zeros rather than None for the open-loop plan).
     """
     N, n, _ = Fx.shape
     nu, npar = Fu.shape[2], Fp.shape[2]
     Pi = np.empty((N + 1, n, npar))
     Theta = np.zeros((N, nu, npar))
     Pi[0] = 0.0
-    if K is None:
-        for k in range(N):
-            Pi[k + 1] = Fx[k] @ Pi[k] + Fp[k]
-        return Pi, Theta
-    for k in range(N):
-        np.matmul(K[k], Pi[k], out=Theta[k])
-        Pi[k + 1] = Fx[k] @ Pi[k] + Fu[k] @ Theta[k] + Fp[k]
+    _recursion(Fx, Fp, Fu, K, Pi, Theta)
     return Pi, Theta
 
 

@@ -1,10 +1,12 @@
 """Propagated covariances against Monte Carlo, and sensitivities against finite differences."""
 
 import numpy as np
+import pytest
 
-from superr.actions import ActionModelNumDiff, LinearToyModel
+import superr
+from superr.actions import ActionModelNumDiff, LinearToyModel, QuadrotorModel
 from superr.experiments import toy
-from superr.sensitivity import compute_pi_theta, compute_psi, propagate_noise
+from superr.sensitivity import compute_pi_theta, compute_psi, propagate, propagate_noise
 from superr.uncertainty import Parameters, ProcessNoise, PropagationContext, StateEstimate
 
 
@@ -105,3 +107,150 @@ def test_numdiff_twin_used_for_sensitivities(rng):
     m.calc_diff(d, x, u, m.p_nominal)
     nd.calc_diff(dn, x, u, m.p_nominal)
     np.testing.assert_allclose(d.Fp, dn.Fp, atol=1e-8)
+
+
+# ---------------------------------------------------------------------------------------------
+# the public recursion: propagate
+# ---------------------------------------------------------------------------------------------
+def _loop(Fx, forcing, Fu, K, initial):
+    """The Γ recursion written out plainly (Γ_{k+1} = Fx Γ + Fu K Γ + B_k)."""
+    N, n, _ = Fx.shape
+    G = [initial]
+    Gu = []
+    for k in range(N):
+        nxt = Fx[k] @ G[k]
+        if K is not None:
+            Gu.append(K[k] @ G[k])
+            nxt = nxt + Fu[k] @ Gu[k]
+        if forcing is not None:
+            nxt = nxt + (forcing if forcing.ndim == 2 else forcing[k])
+        G.append(nxt)
+    return np.array(G), (np.array(Gu) if K is not None else None)
+
+
+@pytest.mark.parametrize("closed", [False, True], ids=["open", "closed"])
+@pytest.mark.parametrize("kind", ["per_knot", "constant", "none"])
+def test_propagate_matches_a_hand_rolled_loop(rng, closed, kind):
+    N, n, nu, m = 9, 5, 2, 3
+    Fx = np.eye(n) + 0.2 * rng.normal(size=(N, n, n))
+    Fu = rng.normal(size=(N, n, nu))
+    K = 0.5 * rng.normal(size=(N, nu, n)) if closed else None
+    forcing = {"per_knot": rng.normal(size=(N, n, m)), "constant": rng.normal(size=(n, m)),
+               "none": None}[kind]
+    initial = rng.normal(size=(n, m)) if kind != "per_knot" else None
+    G, Gu = propagate(Fx, forcing, Fu=Fu, K=K, initial=initial)
+    G0 = np.zeros((n, m)) if initial is None else initial
+    ref, ref_u = _loop(Fx, forcing, Fu, K, G0)
+    assert G.shape == (N + 1, n, m)
+    np.testing.assert_allclose(G, ref, rtol=1e-13, atol=1e-13)
+    if closed:
+        assert Gu.shape == (N, nu, m)
+        np.testing.assert_allclose(Gu, ref_u, rtol=1e-13, atol=1e-13)
+    else:
+        assert Gu is None
+    if initial is not None:
+        assert not np.shares_memory(G, initial)
+
+
+def test_psi_and_pi_theta_are_propagate(rng):
+    """compute_psi / compute_pi_theta give exactly propagate's numbers (same loop)."""
+    N, n, nu, npar = 20, 12, 4, 4
+    Fx = np.eye(n) + 0.1 * rng.normal(size=(N, n, n))
+    Fu, Fp = rng.normal(size=(N, n, nu)), rng.normal(size=(N, n, npar))
+    K = rng.normal(size=(N, nu, n))
+    np.testing.assert_array_equal(compute_psi(Fx), propagate(Fx, initial=np.eye(n))[0])
+    Pi, Theta = compute_pi_theta(Fx, Fu, Fp, K)
+    G, Gu = propagate(Fx, Fp, Fu=Fu, K=K)
+    np.testing.assert_array_equal(Pi, G)
+    np.testing.assert_array_equal(Theta, Gu)
+    Pi, Theta = compute_pi_theta(Fx, Fu, Fp)
+    np.testing.assert_array_equal(Pi, propagate(Fx, Fp)[0])
+    assert Theta.shape == (N, nu, npar) and not Theta.any()  # open loop: Θ = 0
+
+
+def _closed_loop(model, x0, xbar, ubar, K, p):
+    """Rollout from x0 with u_k = ū_k + K_k (x_k ⊖ x̄_k) (K = None: open loop)."""
+    xs, x, d = [x0], x0, model.create_data()
+    for k in range(len(ubar)):
+        u = ubar[k] if K is None else ubar[k] + K[k] @ model.difference(xbar[k], x)
+        model.calc(d, x, u, p)
+        x = d.xnext.copy()
+        xs.append(x)
+    return xs
+
+
+def _fd_sensitivities(model, x0, ubar, K, p, h=1e-6):
+    """∂x_k/∂x_0 (tangent) and ∂x_k/∂p of the closed-loop rollout, by central differences."""
+    xbar = model.rollout(x0, ubar, p)
+
+    def dk(plus, minus, step):
+        return np.array([model.difference(b, a) - model.difference(b, c)
+                         for a, b, c in zip(plus, xbar, minus, strict=True)]) / (2 * step)
+
+    Psi = np.stack([dk(_closed_loop(model, model.integrate(x0, h * e), xbar, ubar, K, p),
+                       _closed_loop(model, model.integrate(x0, -h * e), xbar, ubar, K, p), h)
+                    for e in np.eye(model.ndx)], -1)
+    Pi = np.stack([dk(_closed_loop(model, x0, xbar, ubar, K, p + h * e),
+                      _closed_loop(model, x0, xbar, ubar, K, p - h * e), h)
+                   for e in np.eye(model.npar)], -1)
+    return xbar, Psi, Pi
+
+
+def _toy_case(rng):
+    model, N = LinearToyModel(0.01), 15
+    return model, np.array([0.0, 0.1]), rng.normal(size=(N, 2)), model.p_nominal, \
+        0.5 * rng.normal(size=(N, 2, 2))
+
+
+def _quadrotor_case(rng):
+    """A rotated, moving quadrotor with a CoM offset, rotors near hover, a loose PD law."""
+    model, N = QuadrotorModel(0.025), 10
+    q = np.array([0.9, 0.2, -0.3, 0.1])
+    x0 = np.concatenate([[0.1, -0.2, 1.0], [0.3, -0.1, 0.2], q / np.linalg.norm(q),
+                         [0.2, -0.4, 0.3]])
+    us = model.hover_input(1.1) + 100.0 * rng.normal(size=(N, 4))  # [rpm]
+    p = np.array([1.1, 0.01, -0.02, 0.015])
+    K = 20.0 * rng.normal(size=(N, 4, 12))  # [rpm per tangent unit]
+    return model, x0, us, p, K
+
+
+@pytest.mark.parametrize("make", [_toy_case, _quadrotor_case], ids=["toy", "quadrotor"])
+@pytest.mark.parametrize("closed", [False, True], ids=["open", "closed"])
+def test_propagate_against_finite_differences_of_a_rollout(rng, make, closed):
+    """Ψ = ∂x_k/∂x_0 and Π = ∂x_k/∂p of the rollout u_k = ū_k + K_k (x_k ⊖ x̄_k)."""
+    model, x0, us, p, K = make(rng)
+    K = K if closed else None
+    xbar, Psi_fd, Pi_fd = _fd_sensitivities(model, x0, us, K, p)
+    b = model.create_batch_data(len(us))
+    model.calc_diff_batch(b, xbar[:-1], us, p)
+    Psi, Psi_u = propagate(b.Fx, initial=np.eye(model.ndx), Fu=b.Fu, K=K)
+    Pi, Theta = propagate(b.Fx, b.Fp, Fu=b.Fu, K=K)
+    scale = max(1.0, np.abs(Psi_fd).max())
+    np.testing.assert_allclose(Psi, Psi_fd, rtol=1e-5, atol=1e-6 * scale)
+    np.testing.assert_allclose(Pi, Pi_fd, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(Pi_fd).max()))
+    if closed:  # Γ^u_k = K_k Γ_k is the input's sensitivity
+        np.testing.assert_allclose(Theta, np.einsum("kij,kjl->kil", K, Pi_fd[:-1]),
+                                   rtol=1e-5, atol=1e-6 * max(1.0, np.abs(Theta).max()))
+    else:
+        assert Psi_u is None and Theta is None
+        np.testing.assert_array_equal(Psi, compute_psi(b.Fx))
+
+
+@pytest.mark.parametrize("call, argument", [
+    (lambda F, B, U, K: propagate(F[0], B), "Fx"),
+    (lambda F, B, U, K: propagate(F[:, :, :2], B), "Fx"),
+    (lambda F, B, U, K: propagate(F, B[:, :2]), "forcing"),
+    (lambda F, B, U, K: propagate(F, B[:3]), "forcing"),
+    (lambda F, B, U, K: propagate(F), "forcing"),
+    (lambda F, B, U, K: propagate(F, B, initial=np.eye(3)), "initial"),
+    (lambda F, B, U, K: propagate(F, B, K=K), "Fu"),
+    (lambda F, B, U, K: propagate(F, B, Fu=U[1:], K=K), "Fu"),
+    (lambda F, B, U, K: propagate(F, B, Fu=U, K=K[:, :, :2]), "K"),
+    (lambda F, B, U, K: propagate(F, "big", Fu=U, K=K), "forcing"),
+])
+def test_propagate_bad_input_names_the_argument(rng, call, argument):
+    F, B = rng.normal(size=(5, 4, 4)), rng.normal(size=(5, 4, 2))
+    U, K = rng.normal(size=(5, 4, 3)), rng.normal(size=(5, 3, 4))
+    with pytest.raises(superr.InputError) as err:
+        call(F, B, U, K)
+    assert err.value.argument == argument, str(err.value)
