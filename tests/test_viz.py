@@ -215,9 +215,7 @@ def test_ellipsoid_is_the_chance_constraint_level_set():
     M = T[:3, :3]
     assert np.allclose(M @ M.T, chance_factor(0.02) ** 2 * S)  # unit sphere -> level set
     assert np.linalg.det(M) > 0 and np.allclose(T[:3, 3], [1, 2, 3])
-    x = np.zeros(13)
-    x[:3], x[6], x[9] = [1, 2, 3], np.cos(np.pi / 4), np.sin(np.pi / 4)  # yaw 90°
-    P = pose_matrix(x)
+    P = pose_matrix([1, 2, 3], [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])  # yaw 90°
     assert np.allclose(P[:3, :3] @ [1, 0, 0], [0, 1, 0]) and np.allclose(P[:3, 3], [1, 2, 3])
 
 

@@ -24,8 +24,9 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from ..exceptions import InputError
-from ..types import as_vector
+from ..validation import as_vector
 from .state import StateAbstract, StateVector
+from .visual import PoseNotImplementedError, Visual, stack_poses
 
 
 class ActionDataAbstract:
@@ -144,6 +145,25 @@ class ActionModelAbstract(ABC):
             xs[k + 1] = d.xnext
         return xs
 
+    # -- what a viewer draws (superr.viz reads these; no viewer is imported here) ----------
+    def pose(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """Where the robot is at state ``x`` (nx,): ``position`` (3,) [m] (world) and
+        ``quaternion`` (4,) (w, x, y, z), body → world.
+
+        There is no default (see :mod:`superr.actions.visual`): a model that a viewer shows
+        implements it; without it this raises :class:`PoseNotImplementedError`.
+        """
+        raise PoseNotImplementedError(type(self).__name__)
+
+    def poses(self, xs) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`pose` of every row of ``xs`` (K, nx): positions (K, 3) [m] and quaternions
+        (K, 4) (w, x, y, z). Loops over :meth:`pose`; override with a vectorised version."""
+        return stack_poses(self, xs)
+
+    def visual(self) -> Visual:
+        """How the robot looks (body frame); default a 5 cm sphere."""
+        return Visual()
+
     def __repr__(self):
         return (f"{type(self).__name__}(nx={self.nx}, ndx={self.ndx}, nu={self.nu}, "
                 f"npar={self.npar}, dt={self.dt})")
@@ -185,6 +205,11 @@ class DifferentialActionModelAbstract(ABC):
     def create_data(self):
         return DifferentialActionDataAbstract(self)
 
+    # the integrated model asks its differential model for these (same state, same pose)
+    pose = ActionModelAbstract.pose
+    poses = ActionModelAbstract.poses
+    visual = ActionModelAbstract.visual
+
 
 class _IntegratedData(ActionDataAbstract):
     def __init__(self, model, n_stages, **buffers):
@@ -205,6 +230,16 @@ class _IntegratedActionModel(ActionModelAbstract):
 
     def create_data(self, **buffers):
         return _IntegratedData(self, self.n_stages, **buffers)
+
+    def pose(self, x):
+        """The differential model's :meth:`~ActionModelAbstract.pose` (same state)."""
+        return self.differential.pose(x)
+
+    def poses(self, xs):
+        return self.differential.poses(xs)
+
+    def visual(self):
+        return self.differential.visual()
 
 
 class IntegratedActionModelEuler(_IntegratedActionModel):

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..exceptions import InputError
 from .base import DifferentialActionModelAbstract, IntegratedActionModelEuler
+from .visual import Visual, planar_poses
 
 
 class LinearToyDynamics(DifferentialActionModelAbstract):
@@ -44,6 +46,25 @@ class LinearToyModel(IntegratedActionModelEuler):
 
     def __init__(self, dt: float = 0.01, p_nominal=(0.1, 0.25)):
         super().__init__(LinearToyDynamics(p_nominal), dt)
+
+    def pose(self, x):
+        """The point ``(x, y, 0)`` [m] with the identity attitude (w, x, y, z) = (1, 0, 0, 0)."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (2,):
+            raise InputError("x", "shape (2,)", str(x.shape))
+        pos, quat = planar_poses(x[None])
+        return pos[0], quat[0]
+
+    def poses(self, xs):
+        """Positions (K, 3) ``(x, y, 0)`` [m] and identity quaternions (K, 4) of ``xs`` (K, 2)."""
+        xs = np.asarray(xs, dtype=float)
+        if xs.ndim != 2 or xs.shape[1] != 2:
+            raise InputError("xs", "states of shape (K, 2)", str(xs.shape))
+        return planar_poses(xs)
+
+    def visual(self):
+        """A 3 cm sphere (the paper's toy obstacle has a radius of 0.175 m)."""
+        return Visual("sphere", (0.03,))
 
     def calc_diff_batch(self, bdata, xs, us, p):
         A, dt = self.differential.A, self.dt

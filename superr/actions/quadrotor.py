@@ -29,8 +29,10 @@ from ..exceptions import InputError
 from .base import (DifferentialActionDataAbstract, DifferentialActionModelAbstract,
                    IntegratedActionModelRK4)
 from .rigid import _I3, _ROT, StateQuadrotor, _rodrigues, quat_to_rot, skew  # noqa: F401
+from .visual import Visual
 
-__all__ = ["StateQuadrotor", "QuadrotorDynamics", "QuadrotorModel", "display_mesh_path"]
+__all__ = ["StateQuadrotor", "QuadrotorDynamics", "QuadrotorModel", "display_mesh_path",
+           "quadrotor_visual"]
 
 _VECH = (np.array([0, 0, 1, 0, 1, 2]), np.array([0, 1, 1, 2, 2, 2]))  # Pinocchio's inertia order
 
@@ -46,6 +48,25 @@ def display_mesh_path() -> str | None:
     path = os.path.normpath(os.path.join(root, "hector_description/meshes/quadrotor/"
                                          "quadrotor_base.dae"))
     return path if os.path.isfile(path) else None
+
+
+def quadrotor_visual(mesh_path=None) -> Visual:
+    """The quadrotor's :class:`~superr.actions.visual.Visual`: the hector mesh (``mesh_path``
+    None: :func:`display_mesh_path`) or, if it is missing or ``mesh_path`` is False, a
+    0.2 m body with four arms and rotor discs at 0.23 m in the "+" layout."""
+    path = display_mesh_path() if mesh_path is None else (mesh_path or None)
+    if path and os.path.isfile(path):
+        return Visual("mesh", mesh_path=path)
+    parts = [Visual("box", (0.2, 0.2, 0.06))]
+    for ax, ay in QuadrotorDynamics.rotor_axes[:, :2]:
+        yaw = np.arctan2(ay, ax)
+        q = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+        a = QuadrotorDynamics.arm  # [m]
+        parts.append(Visual("box", (0.26, 0.02, 0.02), color=0x444444,
+                            position=(0.5 * a * ax, 0.5 * a * ay, 0.0), quaternion=q))
+        parts.append(Visual("cylinder", (0.1, 0.01), opacity=0.8,
+                            position=(a * ax, a * ay, 0.04)))
+    return Visual("group", parts=tuple(parts))
 
 
 def _to_pinocchio(x, R):
@@ -237,6 +258,29 @@ class QuadrotorModel(IntegratedActionModelRK4):
         D = self.differential
         self.u_min, self.u_max, self.mix = D.u_min, D.u_max, D.mix
         self.hover_rpm, self.hover_input = D.hover_rpm, D.hover_input
+
+    def pose(self, x):
+        """Position ``c`` (3,) [m] of O and attitude ``q`` (4,) (w, x, y, z), normalised."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.nx,):
+            raise InputError("x", f"shape ({self.nx},)", str(x.shape))
+        pos, quat = self.poses(x[None])
+        return pos[0], quat[0]
+
+    def poses(self, xs):
+        """Positions (K, 3) [m] and unit quaternions (K, 4) of states ``xs`` (K, 13)."""
+        xs = np.asarray(xs, dtype=float)
+        if xs.ndim != 2 or xs.shape[1] != self.nx:
+            raise InputError("xs", f"states of shape (K, {self.nx})", str(xs.shape))
+        q = xs[:, 6:10]
+        n = np.linalg.norm(q, axis=1, keepdims=True)
+        ok = n[:, 0] > 0
+        q = np.where(ok[:, None], q / np.where(n > 0, n, 1.0), [1.0, 0.0, 0.0, 0.0])
+        return xs[:, :3].copy(), q
+
+    def visual(self):
+        """The hector mesh if example-robot-data is installed, else a box-and-rotors cross."""
+        return quadrotor_visual()
 
     def _rk4(self, xs, us, p, jac):
         """RK4 over all knots: stage states forward, then every stage's Jacobian in one call."""

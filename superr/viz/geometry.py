@@ -68,21 +68,43 @@ def ellipsoids_mesh(centers, covs, delta):
     return verts.reshape(-1, 3), faces.reshape(-1, 3)
 
 
-def pose_matrix(x) -> np.ndarray:
-    """4×4 pose of a state ``x``: position ``x[0:3]``, quaternion (w, x, y, z) ``x[6:10]``."""
-    x = np.asarray(x, dtype=float).reshape(-1)
-    if x.size < 10:
-        raise InputError("x", "a state with position [0:3] and quaternion (w,x,y,z) [6:10]",
-                         f"{x.size} entries")
-    q = x[6:10]
+def pose_matrix(position, quaternion=(1.0, 0.0, 0.0, 0.0)) -> np.ndarray:
+    """4×4 pose of ``position`` (3,) [m] and unit ``quaternion`` (4,) (w, x, y, z), body →
+    world, as a model's ``pose(x)`` returns them (a zero quaternion means the identity)."""
+    p = np.asarray(position, dtype=float).reshape(-1)
+    q = np.asarray(quaternion, dtype=float).reshape(-1)
+    if p.size != 3 or q.size != 4:
+        raise InputError("pose", "a position (3,) and a quaternion (w, x, y, z) (4,)",
+                         f"{p.size} and {q.size} entries")
     n = np.linalg.norm(q)
     w, a, b, c = q / n if n > 0 else (1.0, 0.0, 0.0, 0.0)
     T = np.eye(4)
     T[:3, :3] = [[1 - 2 * (b * b + c * c), 2 * (a * b - c * w), 2 * (a * c + b * w)],
                  [2 * (a * b + c * w), 1 - 2 * (a * a + c * c), 2 * (b * c - a * w)],
                  [2 * (a * c - b * w), 2 * (b * c + a * w), 1 - 2 * (a * a + b * b)]]
-    T[:3, 3] = x[:3]
+    T[:3, 3] = p
     return T
+
+
+def as_positions(name, points) -> np.ndarray:
+    """Positions (K, 3) [m] from ``points`` (K, 3), or (K, 2) on the floor (z = 0)."""
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim == 2 and pts.shape[1] == 2:
+        pts = np.column_stack([pts, np.zeros(len(pts))])
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise InputError(name, "positions of shape (K, 3) or (K, 2) [m] (a state trajectory "
+                         "becomes positions by model.poses(xs)[0])", str(pts.shape))
+    return pts
+
+
+def as_position_covs(name, covs, k) -> np.ndarray:
+    """Position covariances (k, 3, 3) [m²] from (k, 3, 3) or planar (k, 2, 2) ones."""
+    S = np.asarray(covs, dtype=float)
+    if S.shape == (k, 2, 2):
+        S = np.pad(S, ((0, 0), (0, 1), (0, 1)))
+    if S.shape != (k, 3, 3):
+        raise InputError(name, f"shape ({k}, 3, 3) or ({k}, 2, 2)", str(S.shape))
+    return S
 
 
 def _translation(p) -> np.ndarray:

@@ -9,8 +9,11 @@ file opens with no network.
 
 Chance-constraint ellipsoids are the level sets the back-off uses: semi-axes
 ``erf⁻¹(1 − 2δ) √2 · √λ_i`` along the eigenvectors of the position covariance
-(:func:`superr.tightening.chance_factor`). States are ``x = [c(3), v(3), q(w, x, y, z), ω(3)]``.
-:class:`LiveViewer` updates a scene from inside an MPC loop and never raises into it.
+(:func:`superr.tightening.chance_factor`). The scene knows no state layout: it takes
+positions (K, 3) [m] and poses (position, quaternion (w, x, y, z)), which a model supplies
+with ``model.pose(x)`` / ``model.poses(xs)``, and draws a model's ``visual()``
+(:class:`superr.actions.visual.Visual`). :class:`LiveViewer` updates a scene from inside an
+MPC loop with a model's poses and never raises into it.
 """
 
 from __future__ import annotations
@@ -26,6 +29,17 @@ import numpy as np
 
 from ..exceptions import InputError
 from ..warnings import SuperrWarning
+from .geometry import (  # noqa: F401
+    _translation,
+    _tube,
+    _wall_dict,
+    as_position_covs,
+    as_positions,
+    ellipsoid_transform,
+    ellipsoids_mesh,
+    pose_matrix,
+)
+from .meshcat_server import _meshcat, _start_server, _stop_server
 
 __all__ = ["MeshcatScene", "LiveViewer", "COLORS"]
 
@@ -35,13 +49,10 @@ COLORS = {"robot": 0xF77F00, "plan": 0xF77F00, "ellipsoid": 0xF77F00, "wall": 0x
           "waypoint": 0x1F5FD0}
 
 
-from .geometry import (_translation, _tube, _wall_dict, ellipsoid_transform,  # noqa: F401
-                       ellipsoids_mesh, pose_matrix)
-from .meshcat_server import _meshcat, _start_server, _stop_server
 
 
 class MeshcatScene:
-    """The quadrotor's world in meshcat: robot, walls, obstacles, plan, path and waypoints.
+    """A robot's world in meshcat: robot, walls, obstacles, plan, path and waypoints.
 
     ``vis`` is an existing ``meshcat.Visualizer``; without one a local server is started on
     127.0.0.1 (and stopped by :meth:`close`). ``open`` opens the viewer in a browser.
@@ -97,43 +108,64 @@ class MeshcatScene:
                "line": self._g.LineBasicMaterial}[kind]
         return cls(color=color, opacity=opacity, transparent=opacity < 1.0, **kw)
 
-    def add_quadrotor(self, name="robot", mesh_path=None, color=COLORS["robot"]):
-        """The robot at ``name``: the hector mesh (``mesh_path`` None: from example-robot-data)
-        or, if it is missing or ``mesh_path`` is False, a box with four rotor discs."""
-        g, node = self._g, self.vis[name]
-        if mesh_path is None:
-            try:
-                from ..actions.quadrotor import display_mesh_path
+    def add_robot(self, robot=None, name="robot", *, color=COLORS["robot"]):
+        """Draw a robot at ``name``: ``robot`` is a model (its ``visual()`` is drawn), a
+        :class:`~superr.actions.visual.Visual`, or None (a 5 cm sphere). ``color`` is used
+        by the parts whose visual gives none. Place it with :meth:`set_robot_pose`."""
+        from ..actions.visual import Visual
 
-                mesh_path = display_mesh_path()
-            except ImportError:
-                mesh_path = None
-        node.delete()
-        loaders = {".dae": g.DaeMeshGeometry, ".stl": g.StlMeshGeometry,
-                   ".obj": g.ObjMeshGeometry}
-        ext = os.path.splitext(mesh_path)[1].lower() if mesh_path else ""
-        if ext in loaders and os.path.isfile(mesh_path):
-            node["body"].set_object(loaders[ext].from_file(mesh_path), self._mat(color))
-        else:  # primitives: a 0.2 m body and rotors on arms at 0.23 m, in the x-y plane
-            node["body"].set_object(g.Box([0.2, 0.2, 0.06]), self._mat(color))
-            rot_x = np.eye(4)
-            rot_x[1:3, 1:3] = [[0.0, -1.0], [1.0, 0.0]]  # meshcat cylinders run along y
-            for k, (sx, sy) in enumerate(((1, 1), (-1, 1), (-1, -1), (1, -1))):
-                d = 0.23 / np.sqrt(2.0)
-                node[f"arm{k}"].set_object(g.Box([0.26, 0.02, 0.02]), self._mat(0x444444))
-                yaw = np.arctan2(sy, sx)
-                T = np.eye(4)
-                T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-                T[:2, 3] = 0.5 * d * np.array([sx, sy])
-                node[f"arm{k}"].set_transform(T)
-                node[f"rotor{k}"].set_object(g.Cylinder(0.01, 0.1), self._mat(color, 0.8))
-                node[f"rotor{k}"].set_transform(_translation([sx * d, sy * d, 0.04]) @ rot_x)
+        visual = robot if isinstance(robot, Visual) else (
+            Visual() if robot is None else robot.visual())
+        if not isinstance(visual, Visual):
+            raise InputError("robot", "a model whose visual() returns a Visual, or a Visual",
+                             type(visual).__name__)
+        self.vis[name].delete()
+        self._draw(self.vis[name]["body"], visual, color)
         self._robots.add(name)
         return self
 
-    def set_robot_pose(self, x, name="robot") -> None:
-        """Place the robot at state ``x`` (position ``x[0:3]``, quaternion ``x[6:10]``)."""
-        self.vis[name].set_transform(pose_matrix(x))
+    def _draw(self, node, v, color) -> None:
+        """Draw the visual ``v`` at ``node`` (its offset becomes the node's transform)."""
+        g, color = self._g, color if v.color is None else v.color
+        T = pose_matrix(v.position, v.quaternion)
+        if v.kind == "group":
+            for k, part in enumerate(v.parts):
+                self._draw(node[f"part{k}"], part, color)
+        elif v.kind == "mesh":
+            loaders = {".dae": g.DaeMeshGeometry, ".stl": g.StlMeshGeometry,
+                       ".obj": g.ObjMeshGeometry}
+            ext = os.path.splitext(v.mesh_path)[1].lower()
+            if ext not in loaders or not os.path.isfile(v.mesh_path):
+                raise InputError("Visual.mesh_path", "an existing .dae, .stl or .obj file",
+                                 repr(v.mesh_path))
+            node.set_object(loaders[ext].from_file(v.mesh_path), self._mat(color, v.opacity))
+            T = T @ np.diag([*(v.size * 3 if v.size else (1.0,) * 3), 1.0])
+        elif v.kind == "cylinder":  # meshcat cylinders run along y: turn them to body z
+            node.set_object(g.Cylinder(v.size[1], v.size[0]), self._mat(color, v.opacity))
+            T = T @ np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
+        else:
+            geom = g.Sphere(v.size[0]) if v.kind == "sphere" else g.Box(list(v.size))
+            node.set_object(geom, self._mat(color, v.opacity))
+        node.set_transform(T)
+
+    def add_quadrotor(self, name="robot", mesh_path=None, color=COLORS["robot"]):
+        """The quadrotor at ``name``: the hector mesh (``mesh_path`` None: from
+        example-robot-data) or, if it is missing or ``mesh_path`` is False, a box with four
+        rotor discs (:func:`superr.actions.quadrotor.quadrotor_visual`)."""
+        from ..actions.quadrotor import quadrotor_visual
+
+        return self.add_robot(quadrotor_visual(mesh_path), name, color=color)
+
+    def set_robot_pose(self, position, quaternion=(1.0, 0.0, 0.0, 0.0), name="robot") -> None:
+        """Place the robot ``name`` at ``position`` (3,) [m] with attitude ``quaternion``
+        (4,) (w, x, y, z), body → world: what ``model.pose(x)`` returns."""
+        self.vis[name].set_transform(pose_matrix(position, quaternion))
+
+    def set_state(self, model, x, name="robot") -> None:
+        """Place the robot ``name`` at ``model.pose(x)``; draw ``model`` first if it is new."""
+        if name not in self._robots:
+            self.add_robot(model, name)
+        self.set_robot_pose(*model.pose(x), name=name)
 
     def add_walls(self, walls) -> None:
         """Vertical cylindrical walls (record dicts or CylinderWall objects), grey, translucent."""
@@ -195,31 +227,32 @@ class MeshcatScene:
         return ellipsoid_transform(c[:3] if c.size >= 3 else [*c[:2], 0.0], cov, delta)
 
     def _line(self, node, points, color, linewidth=2.0):
-        pts = np.asarray(points, dtype=np.float32)
-        if pts.ndim != 2 or pts.shape[1] < 3:
-            raise InputError("points", "an array (K, ≥3) of positions", str(pts.shape))
-        node.set_object(self._g.Line(self._g.PointsGeometry(pts[:, :3].T),
+        pts = as_positions("points", points).astype(np.float32)
+        node.set_object(self._g.Line(self._g.PointsGeometry(pts.T),
                                      self._mat(color, kind="line", linewidth=linewidth)))
 
-    def set_plan(self, xs, Sx_pos=None, delta=0.02) -> None:
-        """The planned states ``xs`` (N+1, ≥3) as an orange line and, if ``Sx_pos``
-        (N+1, 3, 3) is given, the δ chance-constraint ellipsoid at every knot (all knots in
-        one mesh: two messages per call, cheap enough for a live loop)."""
-        xs = np.asarray(xs, dtype=float)
+    def set_line(self, name, points, color=COLORS["path"], linewidth=2.0) -> None:
+        """A polyline ``name`` through ``points`` (K, 3) or (K, 2) (on the floor) [m]."""
+        self._line(self.vis["lines"][name], points, color, linewidth)
+
+    def set_plan(self, positions, Sx_pos=None, delta=0.02) -> None:
+        """The planned positions (N+1, 3) [m] (or (N+1, 2) on the floor; from states by
+        ``model.poses(xs)[0]``) as an orange line and, if ``Sx_pos`` (N+1, 3, 3) or planar
+        (N+1, 2, 2) [m²] is given, the δ chance-constraint ellipsoid at every knot (all knots
+        in one mesh: two messages per call, cheap enough for a live loop)."""
+        pos = as_positions("positions", positions)
         plan = self.vis["plan"]
-        self._line(plan["line"], xs, COLORS["plan"], 3.0)
+        self._line(plan["line"], pos, COLORS["plan"], 3.0)
         if Sx_pos is None or delta >= 0.5:
             plan["ellipsoids"].delete()
             return
-        S = np.asarray(Sx_pos, dtype=float)
-        if S.shape != (len(xs), 3, 3):
-            raise InputError("Sx_pos", f"shape ({len(xs)}, 3, 3)", str(S.shape))
-        verts, faces = ellipsoids_mesh(xs[:, :3], S, delta)
+        S = as_position_covs("Sx_pos", Sx_pos, len(pos))
+        verts, faces = ellipsoids_mesh(pos, S, delta)
         plan["ellipsoids"].set_object(self._g.TriangularMeshGeometry(verts, faces),
                                       self._mat(COLORS["ellipsoid"], 0.25, depthWrite=False))
 
     def set_path(self, points) -> None:
-        """The executed path (K, ≥3) as a blue line."""
+        """The executed path (K, 3) or (K, 2) [m] as a blue line."""
         if len(points) >= 2:
             self._line(self.vis["path"], points, COLORS["path"], 2.0)
 
@@ -264,33 +297,50 @@ class LiveViewer:
     """Feed a :class:`MeshcatScene` from an MPC loop: draws every ``every``-th call only, and
     never raises into the loop (the first error is warned about, later ones are dropped).
 
+    Parameters
+    ----------
+    scene : the scene to draw into.
+    every : draw on every ``every``-th :meth:`update` only (≥ 1).
+    delta : risk level of the plan's chance-constraint ellipsoids (≥ 0.5: none).
+    model : the action model whose ``pose`` / ``poses`` / ``visual`` place and draw the
+        robot; None: :class:`~superr.actions.quadrotor.QuadrotorModel` (the experiments').
+    trail : number of executed positions kept in the drawn path.
+    robot : the scene's name of the robot.
+
     ``obstacles`` passed to :meth:`update` are dicts ``{"center", "cov"?, "radius"?}``; an
     obstacle not yet in the scene needs a ``radius``.
     """
 
     def __init__(self, scene: MeshcatScene, every: int = 1, *, delta: float = 0.02,
-                 trail: int = 2000, robot: str = "robot"):
+                 model=None, trail: int = 2000, robot: str = "robot"):
         if int(every) < 1:
             raise InputError("every", "an integer ≥ 1", repr(every))
-        self.scene, self.every, self.delta = scene, int(every), float(delta)
+        if model is None:
+            from ..actions.quadrotor import QuadrotorModel
+
+            model = QuadrotorModel(0.01)  # only its pose and look are used
+        self.scene, self.every, self.delta, self.model = scene, int(every), float(delta), model
         self.trail, self.robot = int(trail), robot
         self.calls, self.failed = 0, False
         self._path = collections.deque(maxlen=self.trail)
 
     def update(self, x, plan_xs=None, Sx_pos=None, obstacles=None) -> None:
+        """Draw the robot at state ``x`` (nx,), its executed path, the planned states
+        ``plan_xs`` (N+1, nx) with position covariances ``Sx_pos`` (N+1, 3, 3) or
+        (N+1, 2, 2) [m²], and ``obstacles`` (dicts, see the class docstring)."""
         self.calls += 1
         if self.failed or (self.calls - 1) % self.every:
             return
         try:
             sc = self.scene
+            position, quaternion = self.model.pose(x)
             if self.robot not in sc._robots:
-                sc.add_quadrotor(self.robot)
-            x = np.asarray(x, dtype=float)
-            sc.set_robot_pose(x, self.robot)
-            self._path.append(x[:3].copy())
+                sc.add_robot(self.model, self.robot)
+            sc.set_robot_pose(position, quaternion, self.robot)
+            self._path.append(np.array(position, dtype=float))
             sc.set_path(np.asarray(self._path))
             if plan_xs is not None:
-                sc.set_plan(plan_xs, Sx_pos, self.delta)
+                sc.set_plan(self.model.poses(plan_xs)[0], Sx_pos, self.delta)
             for i, ob in enumerate(obstacles or ()):
                 if i in sc._obstacles:
                     sc.move_obstacle(i, ob["center"], ob.get("cov"))

@@ -1,13 +1,19 @@
 """Replay stored trials (``--out DIR`` records) in meshcat, live or as a static HTML file.
 
 A record is one JSON file per trial, ``DIR/<experiment>/<method>/trial_NNNN.json``, holding
-the true and estimated states ``x``/``x_est`` (T, 13) at times ``t``, the stored plans
-(``plans.k`` indices into ``t``, ``plans.xs`` (P, N+1, 13), ``plans.Sx_pos`` (P, N+1, 3, 3))
-and the scene (walls, obstacles with centres (T, 3) and covariances (T, 3, 3), the robot
-radius and the waypoints). An obstacle may add ``"shape"`` (``"cylinder"``, the default, a
-vertical cylinder from the ground, or ``"sphere"``) and ``"height"`` [m] (default 2); a
-record may flag ``"nominal": true``. ``superr viz DIR --trial N --html FILE`` writes one
-replay; without ``--html`` it serves it live on 127.0.0.1.
+the true and estimated states ``x``/``x_est`` (T, nx) at times ``t``, the stored plans
+(``plans.k`` indices into ``t``, ``plans.xs`` (P, N+1, nx), ``plans.Sx_pos`` (P, N+1, 3, 3)
+or planar (P, N+1, 2, 2)) and the scene (walls, obstacles with centres (T, 3) and
+covariances (T, 3, 3), the robot radius and the waypoints). An obstacle may add ``"shape"``
+(``"cylinder"``, the default, a vertical cylinder from the ground, or ``"sphere"``) and
+``"height"`` [m] (default 2); a record may flag ``"nominal": true``.
+
+The replay reads no state layout: positions and attitudes come from a model's
+``poses(xs)`` and the robot's look from its ``visual()``. A record may name its model
+(``"model"``: ``"quadrotor"``, the default when absent, or ``"linear_toy"``); any other
+model (an example's, a user's) is passed as ``model=`` to :func:`build_scene`, :func:`play`
+or :func:`record_to_html`. ``superr viz DIR --trial N --html FILE`` writes one replay;
+without ``--html`` it serves it live on 127.0.0.1.
 """
 
 from __future__ import annotations
@@ -21,43 +27,91 @@ import numpy as np
 
 from ..exceptions import InputError, SuperrError
 
-__all__ = ["load_record", "find_records", "find_record", "build_scene", "play",
-           "record_to_html", "add_parser", "cmd_viz"]
+__all__ = ["load_record", "as_record", "record_model", "find_records", "find_record",
+           "build_scene", "play", "record_to_html", "add_parser", "cmd_viz"]
 
 _REQUIRED = ("experiment", "method", "trial", "t", "x", "scene")
 _TRIAL = re.compile(r"trial_(\d+)\.json$")
 
 
 def load_record(path) -> dict:
-    """Read one trial record; the trajectories become float arrays.
-
-    Raises :class:`~superr.exceptions.InputError` if a required key is missing or ``x`` is
-    not (T, ≥10) with T = len(t).
-    """
+    """Read one trial record; the trajectories become float arrays (see :func:`as_record`)."""
     try:
         with open(path, encoding="utf-8") as f:
             rec = json.load(f)
     except (OSError, json.JSONDecodeError) as exc:
         raise InputError("record", "a readable trial JSON file", f"{path}: {exc}") from None
+    return as_record(rec, path)
+
+
+def as_record(rec: dict, source="record") -> dict:
+    """A record dict (as stored, or built in memory) with its trajectories as float arrays.
+
+    Raises :class:`~superr.exceptions.InputError` if a required key is missing or ``x`` is
+    not (T, nx) with T = len(t).
+    """
     missing = [k for k in _REQUIRED if k not in rec]
     if missing:
         raise InputError("record", f"the keys {', '.join(_REQUIRED)}",
-                         f"{path} without {', '.join(missing)}")
+                         f"{source} without {', '.join(missing)}")
+    rec = dict(rec)
     rec["t"] = np.asarray(rec["t"], dtype=float)
     rec["x"] = np.asarray(rec["x"], dtype=float)
-    if rec["x"].ndim != 2 or rec["x"].shape[0] != len(rec["t"]) or rec["x"].shape[1] < 10:
-        raise InputError("record x", f"shape ({len(rec['t'])}, 13)", str(rec["x"].shape))
+    if rec["x"].ndim != 2 or rec["x"].shape[0] != len(rec["t"]) or len(rec["t"]) == 0:
+        raise InputError("record x", f"shape ({len(rec['t'])}, nx)", str(rec["x"].shape))
     if "x_est" in rec:
         rec["x_est"] = np.asarray(rec["x_est"], dtype=float)
     plans = rec.get("plans") or {}
     rec["plans"] = {"k": np.asarray(plans.get("k", []), dtype=int),
                     "xs": np.asarray(plans.get("xs", []), dtype=float),
                     "Sx_pos": np.asarray(plans.get("Sx_pos", []), dtype=float)}
-    for ob in rec["scene"].get("obstacles", []):
+    rec["scene"] = dict(rec["scene"])
+    obstacles = [dict(ob) for ob in rec["scene"].get("obstacles", [])]
+    for ob in obstacles:
         ob["centers"] = np.asarray(ob["centers"], dtype=float)
         if ob.get("cov") is not None:
             ob["cov"] = np.asarray(ob["cov"], dtype=float)
+    rec["scene"]["obstacles"] = obstacles
     return rec
+
+
+def _known_models(dt):
+    from ..actions.linear import LinearToyModel
+    from ..actions.quadrotor import QuadrotorModel
+
+    return {"quadrotor": lambda: QuadrotorModel(dt), "linear_toy": lambda: LinearToyModel(dt)}
+
+
+def record_model(record, model=None):
+    """The model whose ``poses`` / ``visual`` replay ``record``: ``model`` if given, else
+    the one the record names (``"model"``; absent: the quadrotor of the experiments).
+
+    Raises :class:`~superr.exceptions.InputError` for a name superr does not know (pass
+    ``model=``) or a model whose ``nx`` is not the record's state size.
+    """
+    if model is None:
+        name = record.get("model") or "quadrotor"
+        known = _known_models(float(record.get("dt") or 0.01))
+        if name not in known:
+            raise InputError("record model", f"one of {', '.join(known)}, or the model "
+                             "passed as model= (e.g. record_to_html(path, html, model=m))",
+                             repr(name))
+        model = known[name]()
+    nx = np.shape(record["x"])[1]
+    if getattr(model, "nx", None) != nx:
+        raise InputError("model", f"a model with nx = {nx} (the record's states)",
+                         f"{type(model).__name__} with nx = {getattr(model, 'nx', None)}")
+    return model
+
+
+def _poses(record, model):
+    """Positions (T, 3), quaternions (T, 4) of the executed states and plan positions
+    (P, N+1, 3) [m], from ``model.poses``."""
+    pos, quat = model.poses(record["x"])
+    xs = record["plans"]["xs"]
+    plan = (model.poses(xs.reshape(-1, xs.shape[-1]))[0].reshape(*xs.shape[:2], 3)
+            if len(record["plans"]["k"]) else np.zeros((0, 0, 3)))
+    return pos, quat, plan
 
 
 def find_records(root) -> list[tuple[str, str, int, str]]:
@@ -117,11 +171,14 @@ def _obstacle_at(ob, i):
     return centers[j], (None if cov is None or len(cov) == 0 else cov[min(i, len(cov) - 1)])
 
 
-def build_scene(record, scene, *, at=-1):
-    """Draw a record's static world into ``scene``, with the robot, obstacles and plan at
-    sample ``at`` (default the last) and the whole executed path."""
-    sc, x, delta = record["scene"], record["x"], _delta(record)
-    i = at % len(x)
+def build_scene(record, scene, *, at=-1, model=None):
+    """Draw a record's static world into ``scene``, with the robot (``model``'s visual and
+    pose, see :func:`record_model`), obstacles and plan at sample ``at`` (default the last)
+    and the whole executed path."""
+    model = record_model(record, model)
+    pos, quat, plan = _poses(record, model)
+    sc, delta = record["scene"], _delta(record)
+    i = at % len(pos)
     scene.add_walls(sc.get("walls", []))
     if sc.get("waypoints"):
         scene.add_waypoints(sc["waypoints"])
@@ -129,15 +186,21 @@ def build_scene(record, scene, *, at=-1):
         c, S = _obstacle_at(ob, i)
         scene.add_obstacle(j, ob["radius"], c, S, delta, shape=ob.get("shape", "cylinder"),
                            height=ob.get("height", 2.0))
-    scene.add_quadrotor("robot")
-    scene.set_robot_pose(x[i])
-    scene.set_path(x[:, :3])
+    scene.add_robot(model, "robot")
+    scene.set_robot_pose(pos[i], quat[i])
+    scene.set_path(pos)
     P = record["plans"]
     if len(P["k"]):
         p = _plan_index(P, i)
         S = P["Sx_pos"][p] if len(P["Sx_pos"]) else None
-        scene.set_plan(P["xs"][p], S, delta)
-    pts = [x[:, :3]]
+        scene.set_plan(plan[p], S, delta)
+    _aim_camera(scene, pos, sc)
+    return scene
+
+
+def _aim_camera(scene, pos, sc) -> None:
+    """Look at the path, the waypoints and the walls from the south-east, above."""
+    pts = [pos]
     if sc.get("waypoints"):
         pts.append(np.asarray(sc["waypoints"], float).reshape(-1, 3))
     for w in sc.get("walls", []):  # the walls' bounding boxes at mid height
@@ -148,7 +211,6 @@ def build_scene(record, scene, *, at=-1):
     span = max(float(np.max(hi - lo)), 2.0)  # [m]
     mid = 0.5 * (lo + hi)
     scene.set_camera(mid, mid + np.array([0.5, -0.9, 0.8]) * span)
-    return scene
 
 
 def _key_transform(node, T) -> None:
@@ -170,19 +232,22 @@ def _plan_index(P, i) -> int:
     return max(int(np.searchsorted(P["k"], i, side="right")) - 1, 0)
 
 
-def play(record, scene, speed=1.0, fps=30):
-    """Load a meshcat animation of ``record`` into ``scene``: the robot pose, the obstacles
-    with their δ ellipsoids, and each stored plan (line, shown from its solve until the next
-    one, and the chance-constraint ellipsoid at every knot), at ``speed`` × real time.
-    When it ends it stays on the last frame, which is also the scene's static state."""
+def play(record, scene, speed=1.0, fps=30, *, model=None):
+    """Load a meshcat animation of ``record`` into ``scene``: the robot pose (from
+    ``model``, see :func:`record_model`), the obstacles with their δ ellipsoids, and each
+    stored plan (line, shown from its solve until the next one, and the chance-constraint
+    ellipsoid at every knot), at ``speed`` × real time. When it ends it stays on the last
+    frame, which is also the scene's static state."""
     if not speed > 0:
         raise InputError("speed", "a positive factor", repr(speed))
     from meshcat.animation import Animation
 
     from .meshcat import COLORS, ellipsoid_transform, pose_matrix
 
-    build_scene(record, scene)
-    t, x = record["t"] - record["t"][0], record["x"]
+    model = record_model(record, model)
+    build_scene(record, scene, model=model)
+    pos, quat, plan = _poses(record, model)
+    t = record["t"] - record["t"][0]
     sc, delta = record["scene"], _delta(record)
     obstacles, P, vis = sc.get("obstacles", []), record["plans"], scene.vis
     has_S = bool(len(P["k"]) and len(P["Sx_pos"]) and delta < 0.5)
@@ -198,7 +263,7 @@ def play(record, scene, speed=1.0, fps=30):
                 scene._g.Sphere(1.0), scene._mat(COLORS["ellipsoid"], 0.25, depthWrite=False))
     for f, i in enumerate(idx):
         with anim.at_frame(vis, f) as fr:
-            fr["robot"].set_transform(pose_matrix(x[i]))
+            fr["robot"].set_transform(pose_matrix(pos[i], quat[i]))
             for j, ob in enumerate(obstacles):
                 c, S = _obstacle_at(ob, i)
                 node = fr["obstacles"][f"obstacle{j}"]
@@ -207,14 +272,14 @@ def play(record, scene, speed=1.0, fps=30):
                     _key_transform(node["ellipsoid"], scene._ellipsoid_at(c, S, delta))
             if has_S:
                 p = _plan_index(P, i)
-                for k, (xk, Sk) in enumerate(zip(P["xs"][p], P["Sx_pos"][p])):
+                for k, (ck, Sk) in enumerate(zip(plan[p], P["Sx_pos"][p], strict=True)):
                     _key_transform(fr["plan"]["knots"][f"ellipsoid{k}"],
-                                   ellipsoid_transform(xk[:3], Sk, delta))
+                                   ellipsoid_transform(ck, Sk, delta))
     # one line per stored plan, visible from its solve until the next one
     starts = [float(t[min(k, len(t) - 1)]) / speed * fps for k in P["k"]] + [None]
-    for p, xs in enumerate(P["xs"] if len(P["k"]) else []):
+    for p, ps in enumerate(plan):
         name = f"plan{p:04d}"
-        scene._line(vis["plan"]["history"][name], xs, COLORS["plan"], 3.0)
+        scene._line(vis["plan"]["history"][name], ps, COLORS["plan"], 3.0)
         nxt = starts[p + 1]
         if nxt is not None and nxt <= starts[p]:  # superseded at once: never shown
             keys = [(0.0, False)]
@@ -228,15 +293,18 @@ def play(record, scene, speed=1.0, fps=30):
     return anim
 
 
-def record_to_html(record_path, html_path, *, speed=1.0, scene=None) -> str:
-    """Write a self-contained HTML replay of the record at ``record_path``."""
+def record_to_html(record, html_path, *, speed=1.0, scene=None, model=None) -> str:
+    """Write a self-contained HTML replay of ``record`` (a record file's path, or a record
+    dict) to ``html_path``; ``model`` places and draws the robot (see :func:`record_model`).
+    Without ``scene`` a local meshcat server is started for it and stopped after."""
     from .meshcat import MeshcatScene
 
-    rec = load_record(record_path)
+    rec = as_record(record) if isinstance(record, dict) else load_record(record)
+    model = record_model(rec, model)  # fail before starting a server
     own = scene is None
     scene = MeshcatScene() if own else scene
     try:
-        play(rec, scene, speed=speed)
+        play(rec, scene, speed=speed, model=model)
         return scene.save_html(html_path)
     finally:
         if own:
