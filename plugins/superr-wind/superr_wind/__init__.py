@@ -16,6 +16,8 @@ propagated like a model parameter through the closed loop ``u_k = ū_k + K_k δx
 
 ``K = None`` (an open-loop plan) drops the feedback term and adds nothing to Σ^u. Within
 one step the force is held constant and its effect on position (order Δt²) is neglected.
+The recursion is superr's own :func:`superr.sensitivity.propagate` with the constant
+forcing ``G``; the plugin only supplies ``G`` and ``Σ_d``.
 
 Assumptions: the model's tangent has the velocities (in the world frame) on the rows
 ``velocity_rows``; the mass is the model's first parameter when its ``parameter_names``
@@ -29,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from superr.exceptions import InputError
-from superr.sensitivity import sandwich
+from superr.sensitivity import propagate, sandwich
 from superr.uncertainty.base import Contribution, PropagationContext, UncertaintySource
 
 __all__ = ["WindGust", "propagate_disturbance"]
@@ -40,6 +42,9 @@ _MASS_NAMES = ("m", "mass")
 
 def propagate_disturbance(Fx, Fu, G, K=None):
     """Sensitivities of the states and inputs to a disturbance held constant over the horizon.
+
+    :func:`superr.sensitivity.propagate` with the constant forcing ``G``; kept for callers
+    of superr-wind 0.1.
 
     Parameters
     ----------
@@ -52,16 +57,9 @@ def propagate_disturbance(Fx, Fu, G, K=None):
     Gamma : (N+1, ndx, nd), ``Γ_k = ∂x_k/∂d`` with ``Γ_0 = 0``.
     KGamma : (N, nu, nd), ``K_k Γ_k = ∂u_k/∂d`` (zeros when ``K`` is None).
     """
-    N, n, _ = Fx.shape
-    nu, nd = Fu.shape[2], G.shape[1]
-    Gamma = np.empty((N + 1, n, nd))
-    KGamma = np.zeros((N, nu, nd))
-    Gamma[0] = 0.0
-    for k in range(N):
-        Gamma[k + 1] = Fx[k] @ Gamma[k] + G
-        if K is not None:
-            np.matmul(K[k], Gamma[k], out=KGamma[k])
-            Gamma[k + 1] += Fu[k] @ KGamma[k]
+    Gamma, KGamma = propagate(Fx, G, Fu=Fu, K=K)
+    if KGamma is None:
+        KGamma = np.zeros((Fx.shape[0], Fu.shape[2], G.shape[1]))
     return Gamma, KGamma
 
 
@@ -147,9 +145,9 @@ class WindGust(UncertaintySource):
 
     def contribute(self, ctx: PropagationContext) -> Contribution:
         G = self.input_matrix(ctx.problem.model, ctx.p)
-        Gamma, KGamma = propagate_disturbance(ctx.Fx, ctx.Fu, G, ctx.K)
+        Gamma, Gamma_u = propagate(ctx.Fx, G, Fu=ctx.Fu, K=ctx.K)  # Γ_{k+1} = Fx Γ + Fu K Γ + G
         return Contribution(Sx=sandwich(Gamma, self.Sd),
-                            Su=None if ctx.K is None else sandwich(KGamma, self.Sd))
+                            Su=None if Gamma_u is None else sandwich(Gamma_u, self.Sd))
 
     def __repr__(self):
         return (f"WindGust(sigma={self.sigma.tolist()}, axes={self.axes}, "
