@@ -8,13 +8,15 @@ from .exceptions import (
     CovarianceError,
     InfeasibleError,
     InputError,
+    MissingExtraError,
     QPError,
     RegistryError,
     ShapeError,
     SuperrError,
     UnknownNameError,
 )
-from .types import Estimate
+from .checks import DerivativeCheckError, DerivativeReport, check_derivatives
+from .estimate import Estimate
 
 try:  # the installed distribution's version (pyproject.toml): one source of truth
     from importlib.metadata import version as _dist_version
@@ -25,9 +27,12 @@ except ImportError:  # PackageNotFoundError: a source tree that was never instal
 
 __all__ = [
     "CovarianceError",
+    "DerivativeCheckError",
+    "DerivativeReport",
     "Estimate",
     "InfeasibleError",
     "InputError",
+    "MissingExtraError",
     "MPC",
     "Plan",
     "QPError",
@@ -37,6 +42,7 @@ __all__ = [
     "Solver",
     "SuperrError",
     "UnknownNameError",
+    "check_derivatives",
 ]
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from .actions.base import ActionModelAbstract
 from .actions.numdiff import ActionModelNumDiff
 from .exceptions import InputError, SuperrError
-from .types import as_vector
+from .validation import as_vector
 
 __all__ = ["BlockError", "DerivativeCheckError", "DerivativeReport", "check_derivatives"]
 

@@ -6,6 +6,10 @@
 
 (no factor ½, as in the paper). The SQP uses the Gauss-Newton Hessian ``2 Jᵀ Q J`` with
 ``J = ∂(x ⊖ x_ref)/∂x``.
+
+A :class:`QuadraticCost` is a description (weights and default references as given); the
+weights sized for one model, the references of one horizon and the stacked weight arrays
+live in the :class:`CostData` that :meth:`QuadraticCost.create_data` makes for a problem.
 """
 
 from __future__ import annotations
@@ -13,13 +17,16 @@ from __future__ import annotations
 import numpy as np
 
 from .exceptions import InputError, ShapeError
-from .types import as_matrix
+from .validation import as_matrix
 
 
 def _weight(name, W, n):
     if W is None:
         return np.zeros((n, n))
-    W = np.asarray(W, dtype=float)
+    try:
+        W = np.asarray(W, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(name, "a weight matrix, diagonal or scalar", repr(W)) from None
     if W.ndim == 0:
         W = float(W) * np.eye(n)
     elif W.ndim == 1:
@@ -30,69 +37,81 @@ def _weight(name, W, n):
     return 0.5 * (W + W.T)
 
 
-class QuadraticCost:
-    """Stage weights ``Q`` (ndx) and ``R`` (nu), terminal ``QT`` (ndx); references by knot.
+def _reference(name, value, rows, n):
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ShapeError(name, f"shape ({n},) or ({rows}, {n}), finite", repr(value)) from None
+    if a.shape == (n,):
+        a = np.tile(a, (rows, 1))
+    if a.shape != (rows, n) or not np.all(np.isfinite(a)):
+        raise ShapeError(name, f"shape ({n},) or ({rows}, {n}), finite", str(np.shape(value)))
+    return a
 
-    Weights accept a matrix, a diagonal vector or a scalar. ``x_ref`` is (nx,) or (N+1, nx)
-    (its last row is the terminal target), ``u_ref`` is (nu,) or (N, nu); both default to
-    zero / the model's origin and can be replaced with :meth:`set_reference` (MPC tracking).
-    """
 
-    def __init__(self, Q=None, R=None, QT=None, x_ref=None, u_ref=None):
-        self._Q, self._R, self._QT = Q, R, QT
-        self._x_ref_raw, self._u_ref_raw = x_ref, u_ref
-        self.model = None
+class CostData:
+    """One problem's cost: weights (ndx/nu-sized), references (N+1, nx) / (N, nu), stacked W."""
 
-    def bind(self, model, N: int) -> None:
-        self.model, self.N = model, N
-        self.Q = _weight("Q", self._Q, model.ndx)
-        self.R = _weight("R", self._R, model.nu)
-        self.QT = _weight("QT", self._QT, model.ndx)
+    def __init__(self, cost: "QuadraticCost", model, N: int):
+        self.cost, self.model, self.N = cost, model, N
+        self.Q = _weight("Q", cost.Q, model.ndx)
+        self.R = _weight("R", cost.R, model.nu)
+        self.QT = _weight("QT", cost.QT, model.ndx)
         self.euclidean = model.nx == model.ndx
         self.x_ref = np.tile(model.state.zero(), (N + 1, 1))
         self.u_ref = np.zeros((N, model.nu))
-        self.set_reference(self._x_ref_raw, self._u_ref_raw)
+        self.W = np.concatenate([np.broadcast_to(self.Q, (N,) + self.Q.shape), self.QT[None]])
+        self.Huu = np.broadcast_to(2.0 * self.R, (N,) + self.R.shape)
+        self.set_reference(cost.x_ref, cost.u_ref)
 
     def set_reference(self, x_ref=None, u_ref=None) -> None:
         """Replace the references (None keeps the current one)."""
         m, N = self.model, self.N
         if x_ref is not None:
-            x = np.asarray(x_ref, dtype=float)
-            if x.shape == (m.nx,):
-                x = np.tile(x, (N + 1, 1))
-            if x.shape != (N + 1, m.nx) or not np.all(np.isfinite(x)):
-                raise ShapeError("x_ref", f"shape ({m.nx},) or ({N + 1}, {m.nx}), finite",
-                                 str(np.shape(x_ref)))
-            self.x_ref[:] = x
+            self.x_ref[:] = _reference("x_ref", x_ref, N + 1, m.nx)
         if u_ref is not None:
-            u = np.asarray(u_ref, dtype=float)
-            if u.shape == (m.nu,):
-                u = np.tile(u, (N, 1))
-            if u.shape != (N, m.nu) or not np.all(np.isfinite(u)):
-                raise ShapeError("u_ref", f"shape ({m.nu},) or ({N}, {m.nu}), finite",
-                                 str(np.shape(u_ref)))
-            self.u_ref[:] = u
+            self.u_ref[:] = _reference("u_ref", u_ref, N, m.nu)
 
-    def _residuals(self, xs):
-        S = self.model.state
-        if self.euclidean:
-            return xs - self.x_ref, None
-        return S.difference_batch(self.x_ref, xs), S.Jdifference_batch(self.x_ref, xs)[1]
 
-    def value(self, xs, us) -> float:
+class QuadraticCost:
+    """Stage weights ``Q`` (ndx) and ``R`` (nu), terminal ``QT`` (ndx); references by knot.
+
+    Weights accept a matrix, a diagonal vector or a scalar. ``x_ref`` is (nx,) or (N+1, nx)
+    (its last row is the terminal target), ``u_ref`` is (nu,) or (N, nu); both default to
+    zero / the model's origin. A problem's references can be replaced with
+    :meth:`superr.ShootingProblem.set_reference` (MPC tracking); the cost object is never
+    changed, so one cost may serve problems of any ``N`` and model.
+    """
+
+    def __init__(self, Q=None, R=None, QT=None, x_ref=None, u_ref=None):
+        self.Q, self.R, self.QT = Q, R, QT
+        self.x_ref, self.u_ref = x_ref, u_ref
+
+    def create_data(self, model, N: int) -> CostData:
+        """Weights and references sized for ``model`` and a horizon ``N`` (checked here)."""
+        return CostData(self, model, N)
+
+    @staticmethod
+    def _residuals(data, xs):
+        if data.euclidean:
+            return xs - data.x_ref, None
+        S = data.model.state
+        return S.difference_batch(data.x_ref, xs), S.Jdifference_batch(data.x_ref, xs)[1]
+
+    def value(self, data: CostData, xs, us) -> float:
         """The cost ``J`` of a trajectory (eq. 29)."""
-        r = (xs - self.x_ref if self.euclidean
-             else self.model.state.difference_batch(self.x_ref, xs))
-        du = us - self.u_ref
+        r = (xs - data.x_ref if data.euclidean
+             else data.model.state.difference_batch(data.x_ref, xs))
+        du = us - data.u_ref
         rs = r[:-1]
-        return float(np.sum((rs @ self.Q) * rs) + np.sum((du @ self.R) * du)
-                     + r[-1] @ self.QT @ r[-1])
+        return float(np.sum((rs @ data.Q) * rs) + np.sum((du @ data.R) * du)
+                     + r[-1] @ data.QT @ r[-1])
 
-    def quadratic(self, xs, us):
+    def quadratic(self, data: CostData, xs, us):
         """Gauss-Newton model: gradients ``gx`` (N+1, ndx), ``gu`` (N, nu) and Hessians
         ``Hxx`` (N+1, ndx, ndx), ``Huu`` (N, nu, nu) of J in the tangent space."""
-        r, J = self._residuals(xs)
-        W = np.concatenate([np.broadcast_to(self.Q, (self.N,) + self.Q.shape), self.QT[None]])
+        r, J = self._residuals(data, xs)
+        W = data.W
         if J is None:
             gx = 2.0 * np.einsum("kij,kj->ki", W, r)
             Hxx = 2.0 * W
@@ -100,6 +119,5 @@ class QuadraticCost:
             WJ = W @ J
             gx = 2.0 * np.einsum("kji,kj->ki", WJ, r)
             Hxx = 2.0 * np.swapaxes(J, 1, 2) @ WJ
-        gu = 2.0 * (us - self.u_ref) @ self.R
-        Huu = np.broadcast_to(2.0 * self.R, (self.N,) + self.R.shape)
-        return gx, gu, Hxx, Huu
+        gu = 2.0 * (us - data.u_ref) @ data.R
+        return gx, gu, Hxx, data.Huu

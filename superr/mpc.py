@@ -1,22 +1,21 @@
 """Algorithm 1 (SuperR-MPC): warm start, real-time SQP step, send u0, shift, re-linearise.
 
-``MPC.reset`` solves the deterministic problem (SOLVEDETERMINISTIC) for the warm start; the
-first ``step`` calls it with its estimate if nobody did.
-Each ``MPC.step(estimate)`` then
+:meth:`MPC.reset` is lines 1-5 (SOLVEDETERMINISTIC: the deterministic solution is the warm
+start); the first :meth:`MPC.step` calls it with its estimate if nobody did. Each
+:meth:`MPC.step` is one pass of the loop, lines 6-12:
 
-1. hands the estimate's covariances to the sources and moves predicted obstacles,
-2. linearises at the shifted warm start, computes the feedback gains (COMPUTEGAINS) from the
-   previous multipliers, propagates every source (COMPUTESENSITIVITIES) and tightens,
-3. runs ``sqp_iter`` SQP iterations (real-time iteration: one by default) from the warm
-   start with the new ``x̂0``, and returns ``u0`` (SENDCOMMAND),
-4. shifts the solution for the next step (SHIFTSOLUTION).
+1. take the estimate ``x̂0, Σx0, p̂0, Σp0`` (the sources' data, for this step),
+2. prepare the horizon at the step's time (predicted obstacles),
+3. linearise at the shifted warm start, COMPUTEGAINS, COMPUTESENSITIVITIES, tighten and solve
+   the QP — ``sqp_iter`` real-time SQP iterations (one by default),
+4. SENDCOMMAND ``u0``,
+5. SHIFTSOLUTION for the next step.
 
 D-MPC, PS-MPC and SuperR-MPC are this class with no sources, ``[Parameters]`` and all
-sources. A failed QP never raises. By default every step solves the exact-penalty QP (ℓ1 slack on
-the state constraints; ``status="soft"`` when a slack is active); if that fails, input
-back-offs get a slack capped at the back-off (``status="soft_inputs"``: physical limits
-are never relaxed); if that fails too, the shifted previous plan is used
-(``status="shifted"``). Each step records what happened.
+sources. A failed QP never raises. By default every step solves the exact-penalty QP (ℓ1
+slack on the state constraints); if that fails, input back-offs get a slack capped at the
+back-off (physical limits are never relaxed); if that fails too, the shifted previous plan
+is used. :class:`StepResult` ``status`` says which happened.
 """
 
 from __future__ import annotations
@@ -26,23 +25,34 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .estimate import Estimate
 from .exceptions import InputError
 from .problem import ShootingProblem
-from .solver import PHASES, Solver
-from .types import Estimate, as_vector, check_delta
+from .solver import PHASES, Iteration, Solver
+from .validation import as_vector, check_delta
 
-OK = ("solved", "max_iter")
+#: step statuses: what the command came from
+STATUSES = ("converged", "rti", "soft", "soft_inputs", "shifted")
 
 
 @dataclass
 class StepResult:
-    """What one MPC step did. ``u`` is the command; ``status`` is ``solved``, ``max_iter``
-    (usable), ``soft`` (state constraints relaxed by slack this step), ``soft_inputs``
-    (input back-offs given up too, never the limits) or ``shifted`` (previous plan
-    reused)."""
+    """What one MPC step did. ``u`` is the command.
+
+    ``status`` is
+
+    - ``"rti"``: the step's ``sqp_iter`` real-time SQP iteration(s) ran, every QP solved, no
+      slack used (the normal case);
+    - ``"converged"``: the SQP converged within ``sqp_iter`` iterations;
+    - ``"soft"``: the exact-penalty QP had to relax state constraints (slack > 0);
+    - ``"soft_inputs"``: input back-offs were given up too (never the input limits);
+    - ``"shifted"``: no QP had a solution; the shifted previous plan was used.
+
+    ``qp_status`` is the first QP's own status; ``backoffs`` one array per constraint.
+    """
 
     u: np.ndarray
-    status: str  # see the class docstring
+    status: str
     qp_status: str
     iterations: int
     xs: np.ndarray
@@ -73,7 +83,7 @@ class MPC:
     Parameters
     ----------
     problem : the horizon (its model's ``dt`` is the knot spacing).
-    sources : uncertainty sources (empty: D-MPC).
+    sources : uncertainty sources (empty: D-MPC); bound to the problem once, here.
     delta : default risk level of every constraint.
     qp : backend name (see :func:`superr.qp.available_backends`).
     sqp_iter : SQP iterations per step (1 = real-time iteration).
@@ -96,12 +106,16 @@ class MPC:
         self.problem = problem
         self.solver = Solver(problem, qp=qp, feedback=feedback, qp_options=qp_options,
                              soft_penalty=soft_penalty)  # line search: reset only (RTI steps)
-        self.sources = self.solver._check_sources(sources)
+        self.bound = self.solver.bind(sources)
+        self.sources = [b.source for b in self.bound]
         self.delta = check_delta("delta", delta)
-        if not (isinstance(sqp_iter, int) and sqp_iter >= 1):
+        if isinstance(sqp_iter, bool) or not (isinstance(sqp_iter, int) and sqp_iter >= 1):
             raise InputError("sqp_iter", "a positive integer", repr(sqp_iter))
         self.sqp_iter, self.warm_iter = sqp_iter, int(warm_iter)
         self.soft = bool(soft)
+        # the QP variants tried in turn: (soft kind, status when it is the one that solved)
+        self._chain = ([("state", None), ("all", "soft_inputs")] if self.soft else
+                       [(False, None), ("state", "soft"), ("all", "soft_inputs")])
         dt = problem.model.dt
         self.control_dt = dt if control_dt is None else float(control_dt)
         if not (0 < self.control_dt <= dt + 1e-12):
@@ -111,61 +125,66 @@ class MPC:
         self.p = problem.model.p_nominal.copy()
         self.t = 0.0
 
+    # -- Algorithm 1 --------------------------------------------------------------------------
     def reset(self, x0, p0=None, *, t: float = 0.0, us=None):
-        """Warm start: the deterministic solution from ``x0`` (Algorithm 1, lines 1-5)."""
-        pb = self.problem
-        self.p = pb.check_p(p0)
+        """Lines 1-5: the deterministic solution from ``x0`` is the warm start."""
+        self.p = self.problem.check_p(p0)
         self.t = float(t)
-        pb.set_time(self.t)
-        for s in self.sources:
-            s.prepare(pb, self.t)
-        plan = self.solver.solve(x0, self.p, us=us, max_iter=self.warm_iter)
+        self.solver.prepare(self.bound, self.t)  # the warm start sees predicted obstacles
+        plan = self.solver.solve_bound(x0, self.p, [], 0.5, us=us, max_iter=self.warm_iter)
         self.xs, self.us, self.res = plan.xs, plan.us, plan.qp
         return plan
 
     def step(self, estimate: Estimate, t: float | None = None) -> StepResult:
-        """One MPC iteration from an :class:`~superr.Estimate`; returns the command and what
-        happened."""
-        pb, m = self.problem, self.problem.model
-        if not isinstance(estimate, Estimate):
-            estimate = Estimate(x=estimate)
-        x0 = as_vector("estimate.x", estimate.x, m.nx)
-        p = self.p if estimate.p is None else as_vector("estimate.p", estimate.p, m.npar)
-        if self.xs is None:  # Algorithm 1, lines 1-5: warm start from the first estimate
+        """Lines 6-12: one MPC iteration from an :class:`~superr.Estimate`; returns the
+        command and what happened."""
+        x0, p = self._read_estimate(estimate)
+        if self.xs is None:
             self.reset(x0, p, t=0.0 if t is None else t)
             t = self.t
         self.t = self.t + self.control_dt if t is None else float(t)
         T = dict.fromkeys(PHASES, 0.0)
         t0 = time.perf_counter()
-        pb.set_time(self.t)
-        for s in self.sources:
-            s.update(estimate)
-            s.prepare(pb, self.t)
-        # the QP variants tried in turn: (soft kind, status when it is the one that solved)
-        chain = ([("state", None), ("all", "soft_inputs")] if self.soft else
-                 [(False, None), ("state", "soft"), ("all", "soft_inputs")])
-        it, qp_status = 0, "none"
-        for i, (kind, label) in enumerate(chain):
-            xs, us, status, n, res, ex = self.solver.iterate(
-                x0, p, self.sources, self.delta, self.xs, self.us, max_iter=self.sqp_iter,
-                warm=self.res if i == 0 else None, timings=T, soft=kind)
-            it += n
-            if i == 0:
-                qp_status = res.status if res is not None else "none"
-            if status in OK:
-                if label is not None:
-                    status = label
-                elif kind == "state" and np.max(self.solver.soft("state")[0].slack(res.x),
-                                                initial=0.0) > 1e-6:
-                    status = "soft"  # the exact-penalty QP had to use slack
-                break
-        else:  # no QP solution at all: reuse the shifted previous plan
-            status, xs, us, res = "shifted", self.xs, self.us, None
-        u = us[0].copy()
-        self.xs, self.us = pb.shift(xs, us, p, self.fraction,
-                                    lin=ex.get("lin") if status != "shifted" else None)
-        # the solver turns it into the warm start (zero step, these multipliers)
-        self.res = res if status in OK + ("soft", "soft_inputs") else None
+        for b in self.bound:  # line 7: this step's covariances
+            b.source.update(b.data, estimate)
+        self.solver.prepare(self.bound, self.t)
+        it, status, qp_status, n = self._solve(x0, p, T)  # lines 8-10
+        xs, us = (it.xs, it.us) if status != "shifted" else (self.xs, self.us)
+        u = us[0].copy()  # line 11: SENDCOMMAND
+        self._shift(xs, us, p, it, status)  # line 12: SHIFTSOLUTION
         T["total"] = time.perf_counter() - t0
-        return StepResult(u=u, status=status, qp_status=qp_status, iterations=it, xs=xs, us=us,
-                          Sx=ex["Sx"], Su=ex["Su"], backoffs=ex["betas"] or [], timings=T)
+        unc = it.uncertainty
+        return StepResult(u=u, status=status, qp_status=qp_status, iterations=n, xs=xs, us=us,
+                          Sx=unc.Sx, Su=unc.Su, backoffs=unc.backoffs or [], timings=T)
+
+    # -- the pieces -----------------------------------------------------------------------------
+    def _read_estimate(self, estimate):
+        m = self.problem.model
+        if not isinstance(estimate, Estimate):
+            estimate = Estimate(x=estimate)
+        x0 = as_vector("estimate.x", estimate.x, m.nx)
+        p = self.p if estimate.p is None else as_vector("estimate.p", estimate.p, m.npar)
+        return x0, p
+
+    def _solve(self, x0, p, T) -> tuple[Iteration, str, str, int]:
+        """The QP variants in turn until one is solved: ``(iteration, status, qp_status, n)``."""
+        n, qp_status = 0, "none"
+        for i, (kind, label) in enumerate(self._chain):
+            it = self.solver.iterate(x0, p, self.bound, self.delta, self.xs, self.us,
+                                     max_iter=self.sqp_iter, warm=self.res if i == 0 else None,
+                                     timings=T, soft=kind)
+            n += it.iterations
+            if i == 0:
+                qp_status = it.qp.status if it.qp is not None else "none"
+            if it.usable:
+                if label is None:
+                    label = ("soft" if kind and it.slack > 1e-6 else
+                             "converged" if it.status == "solved" else "rti")
+                return it, label, qp_status, n
+        return it, "shifted", qp_status, n
+
+    def _shift(self, xs, us, p, it: Iteration, status: str) -> None:
+        """The warm start of the next step; its QP multipliers warm the next QP."""
+        self.xs, self.us = self.problem.shift(xs, us, p, self.fraction,
+                                              lin=it.lin if status != "shifted" else None)
+        self.res = it.qp if status != "shifted" else None

@@ -1,9 +1,13 @@
 """ShootingProblem: an action model over ``N`` knots, a cost and constraints.
 
-It owns the stacked buffers of the horizon and evaluates, at a trajectory ``(xs, us)``:
-dynamics and their Jacobians (``calc_diff``), gaps ``f(x_k, u_k) ⊖ x_{k+1}``, the cost's
-quadratic model and every constraint's values and Jacobians. It can ``rollout`` an input
-sequence and ``shift`` a solution for the next MPC step (Algorithm 1, SHIFTSOLUTION).
+It owns the data of the horizon — the cost's :class:`~superr.costs.CostData` (weights,
+references), one :class:`~superr.constraints.ConstraintData` per constraint (dimensions,
+knots, start time, predicted centres) and the model's batch buffers — and evaluates, at a
+trajectory ``(xs, us)``: dynamics and their Jacobians (``calc_diff``), gaps
+``f(x_k, u_k) ⊖ x_{k+1}``, the cost's quadratic model and every constraint's values and
+Jacobians. It can ``rollout`` an input sequence and ``shift`` a solution for the next MPC
+step (Algorithm 1, SHIFTSOLUTION). The cost, constraint and model objects it is built from
+are never changed, so they can be shared by any number of problems.
 """
 
 from __future__ import annotations
@@ -16,12 +20,13 @@ from .actions.base import ActionModelAbstract
 from .constraints.base import ConstraintAbstract, ConstraintValues
 from .costs import QuadraticCost
 from .exceptions import InputError, ShapeError
-from .types import as_vector
+from .validation import as_vector
 
 
 @dataclass
 class ProblemLinearization:
-    """Everything one QP needs, evaluated at a trajectory."""
+    """Everything one QP needs, evaluated at a trajectory; every array belongs to the caller
+    (nothing aliases the problem's buffers)."""
 
     xs: np.ndarray
     us: np.ndarray
@@ -53,29 +58,37 @@ class ShootingProblem:
                  constraints=()):
         if not isinstance(model, ActionModelAbstract):
             raise InputError("model", "an ActionModelAbstract", type(model).__name__)
-        if not (isinstance(N, (int, np.integer)) and N >= 1):
+        if isinstance(N, bool) or not (isinstance(N, (int, np.integer)) and N >= 1):
             raise InputError("N", "a positive integer", repr(N))
         self.model, self.N = model, int(N)
         self.cost = cost if cost is not None else QuadraticCost()
         if not isinstance(self.cost, QuadraticCost):
             raise InputError("cost", "a QuadraticCost", type(cost).__name__)
-        self.cost.bind(model, self.N)
+        if isinstance(constraints, ConstraintAbstract) or not hasattr(constraints, "__iter__"):
+            raise InputError("constraints", "a list of constraints", type(constraints).__name__)
         self.constraints = list(constraints)
         for i, c in enumerate(self.constraints):
             if not isinstance(c, ConstraintAbstract):
                 raise InputError(f"constraints[{i}]", "a ConstraintAbstract", type(c).__name__)
-            c.bind(model)
-        self.knots = [c.knots(self.N) for c in self.constraints]
+        self.cost_data = self.cost.create_data(model, self.N)
+        self.constraint_data = [c.create_data(model, self.N) for c in self.constraints]
         # N+1 rows: the last one is x_N under the repeated last input, for the shift
         self.bdata = model.create_batch_data(self.N + 1)
+        self._b1 = model.create_batch_data(1)
         self._us_ext = np.zeros((self.N + 1, model.nu))
         self.t0 = 0.0
 
+    @property
+    def knots(self) -> list[np.ndarray]:
+        """Knot indices of each constraint, in order."""
+        return [d.knots for d in self.constraint_data]
+
     # -- checked inputs --------------------------------------------------------------------
     def check_trajectory(self, xs, us):
+        """``(xs (N+1, nx), us (N, nu))`` as finite float arrays, or a ShapeError naming them."""
         m, N = self.model, self.N
-        xs = np.asarray(xs, dtype=float)
-        us = np.asarray(us, dtype=float)
+        xs = self._array("xs", xs)
+        us = self._array("us", us)
         if xs.shape != (N + 1, m.nx):
             raise ShapeError("xs", f"shape ({N + 1}, {m.nx})", str(xs.shape))
         if us.shape != (N, m.nu):
@@ -84,33 +97,86 @@ class ShootingProblem:
             raise InputError("xs/us", "finite values", "NaN or inf")
         return xs, us
 
+    @staticmethod
+    def _array(name, a):
+        try:
+            return np.asarray(a, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(name, "a numeric array", type(a).__name__) from None
+
     def check_p(self, p):
+        """Parameters ``p`` (npar,) checked, or the model's nominal ones for None."""
         return self.model.p_nominal.copy() if p is None else as_vector("p", p, self.model.npar)
 
+    # -- the problem's data ------------------------------------------------------------------
     def set_time(self, t0: float) -> None:
         """Start time of the horizon [s] (for moving obstacles and time-varying references)."""
-        self.t0 = float(t0)
-        for c in self.constraints:
-            c.set_time(self.t0, self.model.dt)
+        t0 = float(t0)
+        if not np.isfinite(t0):
+            raise InputError("t", "a finite time [s]", repr(t0))
+        self.t0 = t0
+        for d in self.constraint_data:
+            d.t0 = t0
 
     def set_reference(self, x_ref=None, u_ref=None) -> None:
-        """Replace the cost's references for this problem (MPC tracking); None keeps one."""
-        self.cost.set_reference(x_ref, u_ref)
+        """Replace this problem's references (MPC tracking); None keeps one. The cost object
+        is not changed."""
+        self.cost_data.set_reference(x_ref, u_ref)
+
+    @property
+    def x_ref(self) -> np.ndarray:
+        """State references (N+1, nx) of this problem (a copy)."""
+        return self.cost_data.x_ref.copy()
+
+    @property
+    def u_ref(self) -> np.ndarray:
+        """Input references (N, nu) of this problem (a copy)."""
+        return self.cost_data.u_ref.copy()
+
+    def data_of(self, constraint):
+        """The :class:`~superr.constraints.ConstraintData` of one of this problem's constraints."""
+        for c, d in zip(self.constraints, self.constraint_data):
+            if c is constraint:
+                return d
+        names = [c.name for c in self.constraints]
+        raise InputError("constraint", f"one of the problem's constraints {names}",
+                         f"{getattr(constraint, 'name', type(constraint).__name__)} "
+                         "(not in the problem)")
 
     def set_prediction(self, constraint, centers) -> None:
         """Predicted centres (N+1, dim) [m] of a moving constraint of this problem (an
         obstacle) for the solves that follow; None goes back to the constraint's own."""
-        constraint.set_prediction(centers)
+        d = self.data_of(constraint)
+        if not hasattr(constraint, "centers"):
+            raise InputError("constraint", "a constraint with a centre (sphere or cylinder)",
+                             type(constraint).__name__)
+        if centers is None:
+            d.prediction = None
+            return
+        c = self._array("centers", centers)
+        if c.shape != (self.N + 1, constraint.ne) or not np.all(np.isfinite(c)):
+            raise ShapeError("centers", f"finite, shape ({self.N + 1}, {constraint.ne})",
+                             str(c.shape))
+        d.prediction = c.copy()
 
     def predicted_centers(self, constraint) -> np.ndarray:
-        """Centres (N+1, dim) [m] the last solve planned around, knot by knot."""
-        return np.array(constraint.centers(np.arange(self.N + 1)))
+        """Centres (N+1, dim) [m] the last solve planned around, knot by knot (a copy)."""
+        return np.array(constraint.centers(self.data_of(constraint), np.arange(self.N + 1)))
+
+    def begin_solve(self) -> None:
+        """Forget what sources set for the previous solve (per-solve predictions)."""
+        for d in self.constraint_data:
+            d.solve_prediction = None
 
     # -- evaluation --------------------------------------------------------------------------
     def rollout(self, x0, us, p=None) -> np.ndarray:
         """States (N+1, nx) from ``x0`` under ``us`` (open loop)."""
         m = self.model
         p = self.check_p(p)
+        x0 = as_vector("x0", x0, m.nx)
+        us = self._array("us", us)
+        if us.shape != (self.N, m.nu):
+            raise ShapeError("us", f"shape ({self.N}, {m.nu})", str(us.shape))
         xs = np.empty((self.N + 1, m.nx))
         xs[0] = x0
         d = self.bdata.knots[0]
@@ -120,28 +186,31 @@ class ShootingProblem:
         return xs
 
     def evaluate_constraints(self, xs, us) -> list[ConstraintValues]:
-        m = self.model
+        """Every constraint's :class:`~superr.constraints.ConstraintValues` at its knots."""
         out = []
-        for c, ks in zip(self.constraints, self.knots):
-            out.append(c.evaluate(xs[ks], us[ks] if c.uses_input else None, ks, m.ndx, m.nu))
+        for c, d in zip(self.constraints, self.constraint_data):
+            ks = d.knots
+            out.append(c.evaluate(d, xs[ks], us[ks] if c.uses_input else None))
         return out
 
     def linearize(self, xs, us, p) -> ProblemLinearization:
-        """Dynamics, cost and constraints linearised at ``(xs, us, p)``."""
+        """Dynamics, cost and constraints linearised at ``(xs, us, p)``; arrays the caller owns."""
         m, b, N = self.model, self.bdata, self.N
         ue = self._us_ext
         ue[:N] = us
         ue[N] = us[-1]
         m.calc_diff_batch(b, xs, ue, p)  # one call, vectorised models pay ~nothing for row N
         gaps = m.state.difference_batch(xs[1:], b.xnext[:N])
-        gx, gu, Hxx, Huu = self.cost.quadratic(xs, us)
-        return ProblemLinearization(xs=xs, us=us, p=p, Fx=b.Fx[:N], Fu=b.Fu[:N], Fp=b.Fp[:N],
-                                    gaps=gaps, gx=gx, gu=gu, Hxx=Hxx, Huu=Huu,
+        gx, gu, Hxx, Huu = self.cost.quadratic(self.cost_data, xs, us)
+        return ProblemLinearization(xs=xs.copy(), us=us.copy(), p=p.copy(), Fx=b.Fx[:N].copy(),
+                                    Fu=b.Fu[:N].copy(), Fp=b.Fp[:N].copy(), gaps=gaps, gx=gx,
+                                    gu=gu, Hxx=Hxx, Huu=Huu,
                                     cons=self.evaluate_constraints(xs, us),
                                     tail=(b.xnext[N].copy(), b.Fx[N].copy(), b.Fu[N].copy()))
 
     def cost_value(self, xs, us) -> float:
-        return self.cost.value(xs, us)
+        """The cost ``J`` of a trajectory (eq. 29) with this problem's references."""
+        return self.cost.value(self.cost_data, xs, us)
 
     def max_violation(self, xs, us) -> float:
         """Largest deterministic constraint violation ``max(g, 0)`` along a trajectory."""
@@ -166,8 +235,6 @@ class ShootingProblem:
             last = S.integrate(f, Fx @ S.difference(lin.xs[-1], xs[-1])
                                + Fu @ (us[-1] - lin.us[-1]))[None]
         else:
-            if not hasattr(self, "_b1"):
-                self._b1 = m.create_batch_data(1)
             m.calc_batch(self._b1, xs[-1:], us[-1:], p)
             last = self._b1.xnext
         ext = np.vstack([xs, last])

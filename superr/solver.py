@@ -1,10 +1,19 @@
 """SQP solver for D-TO and SuperR-TO, with the covariance / back-off fixed point.
 
-Each iteration: linearise the problem at the current trajectory (derivatives), compute
-feedback gains (optional), propagate every uncertainty source (sensitivities), tighten the
-constraints, assemble the multiple-shooting QP in place and solve it with the chosen
-backend, then take the full step on the manifold. Covariances are recomputed at every
-iterate, so at convergence plan and back-offs are a fixed point of each other.
+One SQP iteration is a sequence of named steps, each a public method with a typed result:
+
+1. :meth:`Solver.linearize` — dynamics, cost and constraints at the iterate (derivatives),
+2. :meth:`Solver.gains` — feedback gains ``K_k`` from the LQ model (COMPUTEGAINS),
+3. :meth:`Solver.uncertainty` — every source's covariance along the plan (Ψ, Π, Θ, eq.
+   14-22), summed, and the back-off of every constraint row (eq. 25, 27): an
+   :class:`Uncertainty`,
+4. :meth:`Solver.build_qp` — the tightened multiple-shooting QP, filled in place,
+5. :meth:`Solver.solve_qp` — the chosen backend, warm-started,
+6. the step on the manifold, with an ℓ1-merit line search (:meth:`Solver.line_search`).
+
+Covariances are recomputed at every iterate, so at convergence plan and back-offs are a
+fixed point of each other. Sources are bound to the problem explicitly
+(:meth:`Solver.bind`); a solve binds its own, so nothing it learns reaches the next solve.
 """
 
 from __future__ import annotations
@@ -14,15 +23,74 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .exceptions import InputError
+from .exceptions import InfeasibleError, InputError, QPError
 from .gains import active_input_rows, compute_gains
-from .problem import ShootingProblem
+from .problem import ProblemLinearization, ShootingProblem
 from .qp import QPResult, QPStructure, make_backend
 from .tightening import constraint_back_offs
-from .types import as_vector, check_delta
-from .uncertainty.base import PropagationContext, UncertaintySource
+from .uncertainty.base import Contribution, PropagationContext, SourceData, UncertaintySource
+from .validation import as_vector, check_delta
 
 PHASES = ("derivatives", "gains", "sensitivities", "qp_build", "qp_solve")
+USABLE = ("solved", "max_iter")
+
+
+@dataclass
+class BoundSource:
+    """A source bound to one problem: the description and the data this binding owns."""
+
+    source: UncertaintySource
+    data: SourceData
+
+    @property
+    def name(self) -> str:
+        """The source's label in reports."""
+        return self.source.name or type(self.source).__name__
+
+
+@dataclass
+class Uncertainty:
+    """The summed covariances along a plan and the back-offs they give (eq. 21, 22, 25, 27).
+
+    Attributes
+    ----------
+    Sx : (N+1, ndx, ndx) state covariance, or None without state contributions.
+    Su : (N, nu, nu) input covariance, or None.
+    Se : constraint -> (N+1, ne, ne) exogenous (obstacle-centre) covariance.
+    contributions : source label -> its :class:`~superr.uncertainty.Contribution`.
+    backoffs : one (K_c, m_c) array per constraint [constraint units].
+    """
+
+    Sx: np.ndarray | None = None
+    Su: np.ndarray | None = None
+    Se: dict = field(default_factory=dict)
+    contributions: dict = field(default_factory=dict)
+    backoffs: list = field(default_factory=list)
+
+
+@dataclass
+class Iteration:
+    """What :meth:`Solver.iterate` did: the new iterate and the last linearisation's pieces.
+
+    ``status`` is ``"solved"`` (converged), ``"max_iter"`` (iterations used up, every QP
+    solved), ``"infeasible"`` or ``"failed"`` (a QP had no solution: the iterate is the one
+    before it). ``slack`` is the largest slack the last QP used (0 for a hard QP).
+    """
+
+    xs: np.ndarray
+    us: np.ndarray
+    status: str
+    iterations: int
+    qp: QPResult | None
+    lin: ProblemLinearization | None
+    uncertainty: Uncertainty
+    K: np.ndarray | None = None
+    slack: float = 0.0
+
+    @property
+    def usable(self) -> bool:
+        """Every QP was solved (converged or not)."""
+        return self.status in USABLE
 
 
 @dataclass
@@ -51,15 +119,29 @@ class Plan:
 
     @property
     def feasible(self) -> bool:
-        return self.status in ("solved", "max_iter")
+        """Every QP of the solve had a solution."""
+        return self.status in USABLE
 
     def __repr__(self):
         return (f"Plan(status={self.status!r}, delta={self.delta}, iterations={self.iterations},"
                 f" cost={self.cost:.6g})")
 
 
-def _sum(a, b):
+def _add(a, b):
     return b if a is None else (a if b is None else a + b)
+
+
+def _step_size(S, xs, us, dxs, dus) -> float:
+    """Largest step relative to the variables' size (tangent coordinates)."""
+    ref = np.abs(xs[:, : S.ndx]) if S.nx == S.ndx else 0.0
+    return max(np.max(np.abs(dxs) / (1.0 + ref), initial=0.0),
+               np.max(np.abs(dus) / (1.0 + np.abs(us)), initial=0.0))
+
+
+def _max_change(a, b) -> float:
+    if b is None:  # first iterate: only the step decides
+        return 0.0
+    return max((float(np.max(np.abs(x - y), initial=0.0)) for x, y in zip(a, b)), default=0.0)
 
 
 class Solver:
@@ -93,24 +175,16 @@ class Solver:
         self.structure = QPStructure(problem)
         self.backend.configure(self.structure)
         self._qp_spec = (qp, dict(qp_options or {}))
-        self._soft = None
+        self._soft = {}
         self.max_iter, self.tol, self.feedback = int(max_iter), float(tol), bool(feedback)
-        self.line_search = bool(line_search)
+        self.line_search_enabled = bool(line_search)
         if not (soft_penalty > 0):
             raise InputError("soft_penalty", "a positive number", repr(soft_penalty))
         self.soft_penalty = float(soft_penalty)
 
-    def merit(self, lin, betas, mu) -> float:
-        """ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` at a linearisation, back-offs fixed."""
-        viol = sum(float(np.sum(np.maximum(cv.g + b, 0.0))) for cv, b in zip(lin.cons, betas))
-        return (self.problem.cost_value(lin.xs, lin.us)
-                + mu * (float(np.sum(np.abs(lin.gaps))) + viol))
-
     def soft(self, kind="state"):
         """The slack twin ``(structure, backend)`` of the QP (``kind`` "state" or "all",
         see :class:`~superr.qp.QPStructure`), built on first use."""
-        if self._soft is None:
-            self._soft = {}
         if kind not in self._soft:
             qp, opts = self._qp_spec
             st = QPStructure(self.problem, soft=kind, penalty=self.soft_penalty)
@@ -119,10 +193,15 @@ class Solver:
             self._soft[kind] = (st, be)
         return self._soft[kind]
 
-    # -- checks -------------------------------------------------------------------------------
-    def _check_sources(self, sources):
+    # -- binding the uncertainty -----------------------------------------------------------------
+    def bind(self, sources) -> list[BoundSource]:
+        """Check ``sources`` against the problem and give each its own data (one solve or
+        one MPC owns the result; the source objects are not changed)."""
+        if isinstance(sources, (UncertaintySource, str)) or not hasattr(sources, "__iter__"):
+            raise InputError("sources", "a list of uncertainty sources",
+                             type(sources).__name__)
         out = []
-        for i, s in enumerate(sources or ()):
+        for i, s in enumerate(sources):
             if isinstance(s, str):
                 from .uncertainty import get_source
 
@@ -131,140 +210,191 @@ class Solver:
                                  repr(s))
             if not isinstance(s, UncertaintySource):
                 raise InputError(f"sources[{i}]", "an UncertaintySource", type(s).__name__)
-            s.validate(self.problem)
-            out.append(s)
+            out.append(BoundSource(s, s.create_data(self.problem)))
         return out
 
-    # -- covariance pipeline ---------------------------------------------------------------------
-    def propagate(self, lin, sources, K=None, timings=None):
-        """Sum every source's contribution at linearisation ``lin``: (Sx, Su, Se, per-source)."""
-        t = time.perf_counter()
-        ctx = PropagationContext(self.problem, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu, lin.Fp, K,
-                                 t0=self.problem.t0)
-        Sx = Su = None
-        Se, per = {}, {}
-        for s in sources:
-            c = s.contribute(ctx)
-            key = s.name or type(s).__name__
-            if key in per:  # two sources of one class: keep both
-                key = f"{key}#{sum(k.split('#')[0] == key for k in per) + 1}"
-            per[key] = c
-            Sx, Su = _sum(Sx, c.Sx), _sum(Su, c.Su)
+    def prepare(self, bound: list[BoundSource], t: float | None = None) -> None:
+        """Start a solve of the horizon at ``t`` [s] (default: the problem's time): forget the
+        last solve's predictions, then let every bound source prepare (predicted obstacles)."""
+        pb = self.problem
+        if t is not None:
+            pb.set_time(t)
+        pb.begin_solve()
+        for b in bound:
+            b.source.prepare(b.data, pb.t0)
+
+    # -- the steps of one SQP iteration ------------------------------------------------------------
+    def linearize(self, xs, us, p) -> ProblemLinearization:
+        """Step 1: the problem linearised at ``(xs, us, p)``."""
+        return self.problem.linearize(xs, us, p)
+
+    def gains(self, lin: ProblemLinearization, qp: QPResult | None,
+              structure: QPStructure) -> np.ndarray:
+        """Step 2: Riccati gains (N, nu, ndx) with the input rows active in the last QP."""
+        pb = self.problem
+        duals = (structure.constraint_duals(qp.z) if qp is not None and qp.ok
+                 else [None] * len(pb.constraints))
+        return compute_gains(lin.Fx, lin.Fu, lin.Hxx, lin.Huu, active_input_rows(pb, lin, duals))
+
+    def uncertainty(self, lin: ProblemLinearization, bound: list[BoundSource], delta: float,
+                    K: np.ndarray | None = None) -> Uncertainty:
+        """Step 3: every bound source's contribution at ``lin``, summed, and the back-offs."""
+        pb = self.problem
+        ctx = PropagationContext(pb, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu, lin.Fp, K, t0=pb.t0)
+        u = Uncertainty()
+        for b in bound:
+            c = b.source.contribute(ctx, b.data)
+            if not isinstance(c, Contribution):
+                raise InputError(f"{b.name}.contribute", "a Contribution", type(c).__name__)
+            key = b.name
+            if key in u.contributions:  # two sources of one class: keep both
+                key = f"{key}#{sum(k.split('#')[0] == key for k in u.contributions) + 1}"
+            u.contributions[key] = c
+            u.Sx, u.Su = _add(u.Sx, c.Sx), _add(u.Su, c.Su)
             for con, S in c.Se.items():
-                Se[con] = S if con not in Se else Se[con] + S
-        if timings is not None:
-            timings["sensitivities"] += time.perf_counter() - t
-        return Sx, Su, Se, per
+                u.Se[con] = S if con not in u.Se else u.Se[con] + S
+        u.backoffs = constraint_back_offs(lin.cons, pb.knots, pb.constraints, u.Sx, u.Su, u.Se,
+                                          delta)
+        return u
 
-    def iterate(self, x0, p, sources, delta, xs, us, *, max_iter, warm=None, K=None,
-                feedback=None, timings=None, soft=False, line_search=False):
-        """Run up to ``max_iter`` SQP iterations from ``(xs, us)``; the engine of solve and MPC.
+    def build_qp(self, structure: QPStructure, lin: ProblemLinearization, x0, backoffs):
+        """Step 4: the tightened QP ``(P, q, A, b, G, h)`` at ``lin`` from the estimate ``x0``."""
+        return structure.fill(lin, self.problem.model.state.difference(lin.xs[0], x0), backoffs)
 
-        Returns ``(xs, us, status, iterations, last QPResult, extras)`` where extras holds the
-        covariances, back-offs and gains of the last linearisation.
-        """
-        pb, S = self.problem, self.problem.model.state
+    @staticmethod
+    def solve_qp(backend, mats, previous: QPResult | None) -> QPResult:
+        """Step 5: solve, warm-started in delta form (zero step, the previous multipliers)."""
+        ws = None if previous is None or previous.x is None else QPResult(
+            "solved", x=np.zeros_like(previous.x), y=previous.y, z=previous.z)
+        return backend.solve(*mats, warm=ws)
+
+    def merit(self, lin, betas, mu) -> float:
+        """ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` at a linearisation, back-offs fixed."""
+        viol = sum(float(np.sum(np.maximum(cv.g + b, 0.0))) for cv, b in zip(lin.cons, betas))
+        return (self.problem.cost_value(lin.xs, lin.us)
+                + mu * (float(np.sum(np.abs(lin.gaps))) + viol))
+
+    def line_search(self, lin, p, last):
+        """Step 6: halve the last step while the merit rose; returns ``(xs, us, lin)``.
+
+        ``last`` is ``(xs, us, dxs, dus, merit, mu, backoffs)`` of the iterate the step left."""
+        pxs, pus, pdx, pdu, phi0, mu, pbeta = last
+        S, alpha = self.problem.model.state, 1.0
+        xs, us = lin.xs, lin.us
+        # a relative slack of 1e-8 lets the last, gap-closing steps through (Maratos)
+        while self.merit(lin, pbeta, mu) > phi0 + 1e-8 * (1.0 + abs(phi0)) and alpha > 1 / 64:
+            alpha *= 0.5
+            xs, us = S.integrate_batch(pxs, alpha * pdx), pus + alpha * pdu
+            lin = self.linearize(xs, us, p)
+        return xs, us, lin
+
+    # -- the loop ---------------------------------------------------------------------------------
+    def _uncertain(self, bound, delta) -> bool:
+        return bool(bound) and (delta < 0.5 or any(
+            c.delta is not None and c.delta < 0.5 for c in self.problem.constraints))
+
+    def iterate(self, x0, p, bound: list[BoundSource], delta: float, xs, us, *, max_iter: int,
+                warm: QPResult | None = None, K=None, feedback: bool | None = None,
+                timings: dict | None = None, soft=False, line_search: bool = False) -> Iteration:
+        """Up to ``max_iter`` SQP iterations from ``(xs, us)`` (sources already bound and
+        prepared); the engine of :meth:`solve` and of the MPC's real-time step."""
         st, backend = (self.soft("state" if soft is True else soft) if soft
                        else (self.structure, self.backend))
         if warm is not None and warm.x is not None and len(warm.x) != st.nz:
             warm = None
         feedback = self.feedback if feedback is None else feedback
         T = timings if timings is not None else dict.fromkeys(PHASES, 0.0)
-        uncertain = bool(sources) and (delta < 0.5 or any(
-            c.delta is not None and c.delta < 0.5 for c in pb.constraints))
-        status, res, prev_beta = "max_iter", warm, None
-        extras = dict(Sx=None, Su=None, Se={}, per={}, betas=None, K=K, lin=None)
-        it, prev = 0, None
+        uncertain = self._uncertain(bound, delta)
+        S = self.problem.model.state
+        out = Iteration(xs, us, "max_iter", 0, warm, None, Uncertainty(), K)
+        res, prev_beta, last = warm, None, None
         for it in range(1, max_iter + 1):
+            out.iterations = it
             t = time.perf_counter()
-            lin = pb.linearize(xs, us, p)
-            if prev is not None:  # backtrack while the merit rose (the step was taken)
-                pxs, pus, pdx, pdu, phi0, mu, pbeta = prev
-                alpha = 1.0
-                # a relative slack of 1e-8 lets the last, gap-closing steps through (Maratos)
-                while (self.merit(lin, pbeta, mu) > phi0 + 1e-8 * (1.0 + abs(phi0))
-                       and alpha > 1.0 / 64):
-                    alpha *= 0.5
-                    xs, us = S.integrate_batch(pxs, alpha * pdx), pus + alpha * pdu
-                    lin = pb.linearize(xs, us, p)
+            lin = self.linearize(xs, us, p)
+            if last is not None:
+                xs, us, lin = self.line_search(lin, p, last)
             T["derivatives"] += time.perf_counter() - t
-            if uncertain:
-                if feedback:
-                    t = time.perf_counter()
-                    duals = (st.constraint_duals(res.z) if res is not None and res.ok
-                             else [None] * len(pb.constraints))
-                    K = compute_gains(lin.Fx, lin.Fu, lin.Hxx, lin.Huu,
-                                      active_input_rows(pb, lin, duals))
-                    T["gains"] += time.perf_counter() - t
-                Sx, Su, Se, per = self.propagate(lin, sources, K, T)
-                t = time.perf_counter()
-                betas = constraint_back_offs(lin.cons, pb.knots, pb.constraints, Sx, Su, Se, delta)
-                T["sensitivities"] += time.perf_counter() - t  # tightening counts here too
-                extras.update(Sx=Sx, Su=Su, Se=Se, per=per, K=K)
-            else:
-                betas = [np.zeros_like(cv.g) for cv in lin.cons]
-            extras["betas"] = betas
-            extras["lin"] = lin
+            unc = self._timed_uncertainty(lin, bound, delta, res, st, feedback, uncertain, out, T)
             t = time.perf_counter()
-            mats = st.fill(lin, S.difference(xs[0], x0), betas)
+            mats = self.build_qp(st, lin, x0, unc.backoffs)
             T["qp_build"] += time.perf_counter() - t
             t = time.perf_counter()
-            # delta form: the step goes to zero, the multipliers to their optimum
-            ws = None if res is None or res.x is None else QPResult(
-                "solved", x=np.zeros_like(res.x), y=res.y, z=res.z)
-            res = backend.solve(*mats, warm=ws)
+            res = self.solve_qp(backend, mats, res)
             T["qp_solve"] += time.perf_counter() - t
+            out.qp, out.lin, out.uncertainty = res, lin, unc
             if not res.ok:  # a QP that stopped early is no solution either
-                status = "infeasible" if res.status == "infeasible" else "failed"
+                out.status = "infeasible" if res.status == "infeasible" else "failed"
                 break
             dxs, dus = st.split(res.x)
+            out.slack = float(np.max(st.slack(res.x), initial=0.0))
             if line_search:
                 mu = 10.0 * (1.0 + max(float(np.max(np.abs(res.y), initial=0.0)),
                                        float(np.max(np.abs(res.z), initial=0.0))))
-                prev = (xs, us, dxs, dus, self.merit(lin, betas, mu), mu, betas)
-            xs = S.integrate_batch(xs, dxs)
-            us = us + dus
-            step = max(np.max(np.abs(dxs) / (1.0 + np.abs(xs[:, : S.ndx] if S.nx == S.ndx
-                                                           else 0.0)), initial=0.0),
-                       np.max(np.abs(dus) / (1.0 + np.abs(us)), initial=0.0))
-            dbeta = (0.0 if prev_beta is None else
-                     max((float(np.max(np.abs(a - b), initial=0.0))
-                          for a, b in zip(betas, prev_beta)), default=0.0))
-            prev_beta = betas
+                last = (xs, us, dxs, dus, self.merit(lin, unc.backoffs, mu), mu, unc.backoffs)
+            xs, us = S.integrate_batch(xs, dxs), us + dus
+            step = _step_size(S, xs, us, dxs, dus)
+            dbeta, prev_beta = _max_change(unc.backoffs, prev_beta), unc.backoffs
             if step < self.tol and (not uncertain or dbeta < self.tol):
-                status = "solved"
+                out.status = "solved"
                 break
-        return xs, us, status, it, res, extras
+        out.xs, out.us = xs, us
+        return out
+
+    def _timed_uncertainty(self, lin, bound, delta, res, st, feedback, uncertain, out, T):
+        """Steps 2-3 with their timings; zero back-offs when nothing is uncertain."""
+        if not uncertain:
+            return Uncertainty(backoffs=[np.zeros_like(cv.g) for cv in lin.cons])
+        if feedback:
+            t = time.perf_counter()
+            out.K = self.gains(lin, res, st)
+            T["gains"] += time.perf_counter() - t
+        t = time.perf_counter()
+        unc = self.uncertainty(lin, bound, delta, out.K)
+        T["sensitivities"] += time.perf_counter() - t  # tightening counts here too
+        return unc
 
     # -- public -----------------------------------------------------------------------------------
     def solve(self, x0, p0=None, sources=(), delta: float = 0.5, *, xs=None, us=None,
-              max_iter: int | None = None) -> Plan:
+              max_iter: int | None = None, raise_on_failure: bool = False) -> Plan:
         """Solve D-TO (no sources or δ = 0.5) or SuperR-TO (sources, δ < 0.5).
 
-        ``xs``/``us`` warm-start the SQP (default: roll out zero inputs / ``u_ref``).
+        ``xs``/``us`` warm-start the SQP (default: roll out zero inputs / ``u_ref``). The
+        sources are bound for this solve only. With ``raise_on_failure``, a plan without a
+        solution raises :class:`~superr.InfeasibleError` (no QP solution at this δ) or
+        :class:`~superr.QPError` (the backend failed), carrying the plan.
         """
+        bound = self.bind(sources)
+        self.prepare(bound)
+        plan = self.solve_bound(x0, p0, bound, delta, xs=xs, us=us, max_iter=max_iter)
+        if raise_on_failure and not plan.feasible:
+            cls = InfeasibleError if plan.status == "infeasible" else QPError
+            info = getattr(plan.qp, "info", "") if plan.qp is not None else ""
+            raise cls(f"no plan: {plan.status} after {plan.iterations} SQP iterations "
+                      f"(δ={plan.delta}, backend {self.qp_name}: {info})", status=plan.status,
+                      problem=self.problem, result=plan)
+        return plan
+
+    def solve_bound(self, x0, p0, bound: list[BoundSource], delta: float = 0.5, *, xs=None,
+                    us=None, max_iter: int | None = None) -> Plan:
+        """:meth:`solve` with sources already bound and prepared (:meth:`bind`, :meth:`prepare`)."""
         pb, m = self.problem, self.problem.model
         x0 = as_vector("x0", x0, m.nx)
         p = pb.check_p(p0)
         delta = check_delta("delta", delta)
-        sources = self._check_sources(sources)
         if us is None:
-            us = pb.cost.u_ref.copy()
+            us = pb.u_ref
         if xs is None:
             xs = pb.rollout(x0, us, p)
         xs, us = pb.check_trajectory(xs, us)
         T = dict.fromkeys(PHASES, 0.0)
-        xs, us, status, it, res, ex = self.iterate(
-            x0, p, sources, delta, xs.copy(), us.copy(), max_iter=max_iter or self.max_iter,
-            timings=T, line_search=self.line_search)
-        if status in ("solved", "max_iter") and sources:
-            # covariances at the final trajectory, for reports and plots
-            lin = pb.linearize(xs, us, p)
-            Sx, Su, Se, per = self.propagate(lin, sources, ex["K"])
-            ex.update(Sx=Sx, Su=Su, Se=Se, per=per)
-            ex["betas"] = constraint_back_offs(lin.cons, pb.knots, pb.constraints, Sx, Su, Se,
-                                               delta)
-        return Plan(xs=xs, us=us, p=p, delta=delta, status=status, iterations=it,
-                    cost=pb.cost_value(xs, us), Sx=ex["Sx"], Su=ex["Su"], Se=ex["Se"],
-                    contributions=ex["per"], backoffs=ex["betas"] or [], K=ex["K"], qp=res,
-                    timings=T)
+        it = self.iterate(x0, p, bound, delta, xs.copy(), us.copy(),
+                          max_iter=max_iter or self.max_iter, timings=T,
+                          line_search=self.line_search_enabled)
+        unc = it.uncertainty
+        if it.usable and bound:  # covariances at the final trajectory, for reports and plots
+            unc = self.uncertainty(self.linearize(it.xs, it.us, p), bound, delta, it.K)
+        return Plan(xs=it.xs, us=it.us, p=p, delta=delta, status=it.status,
+                    iterations=it.iterations, cost=pb.cost_value(it.xs, it.us), Sx=unc.Sx,
+                    Su=unc.Su, Se=unc.Se, contributions=unc.contributions,
+                    backoffs=unc.backoffs, K=it.K, qp=it.qp, timings=T)

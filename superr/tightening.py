@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import erfinv
 
-from .types import check_delta
+from .validation import check_delta
 
 
 def chance_factor(delta: float) -> float:

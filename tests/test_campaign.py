@@ -16,7 +16,7 @@ import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))  # workers import it too
 import _campaign_worker as cw  # noqa: E402
-from superr.exceptions import InputError, SuperrError
+from superr.exceptions import InputError, MissingExtraError, SuperrError
 from superr.experiments import report
 from superr.experiments.campaign import (
     CampaignMismatchError,
@@ -210,7 +210,7 @@ def test_bad_inputs():
 
 def test_missing_distributed_says_how_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)
-    with pytest.raises(ImportError, match=r"pip install superr\[cluster\]"):
+    with pytest.raises(MissingExtraError, match=r"pip install 'superr\[cluster\]'"):
         run_campaign(cw.noisy_trial, cw.make_specs(2), scheduler="tcp://127.0.0.1:1",
                      progress=False)
 

@@ -26,7 +26,7 @@ def test_closed_loop_reaches_target_and_keeps_constraints():
     m = mpc.problem.model
     for i in range(150):
         r = mpc.step(superr.Estimate(x=x), t=i * m.dt)
-        assert r.status in ("solved", "max_iter")
+        assert r.status == "rti"  # one real-time iteration, QP solved, no slack
         assert np.all(np.abs(r.u) <= 6 + 1e-6)
         x = m.step(x, r.u)
         assert 0.0 <= x[1] <= 0.2

@@ -24,7 +24,7 @@ class ConstantState(UncertaintySource):
     def __init__(self, var):
         self.var = var
 
-    def contribute(self, ctx):
+    def contribute(self, ctx, data):
         return Contribution(Sx=np.broadcast_to(self.var * np.eye(ctx.problem.model.ndx),
                                                (ctx.N + 1, 2, 2)))
 
@@ -55,11 +55,11 @@ def test_predicted_covariance_matches_monte_carlo_through_the_source():
     wall = CylinderWall([5.0, 5.0], 0.3, side="outside", name="pillar")  # 3-D tracker -> x-y
     pb = toy_problem([wall])
     src = ObstacleEstimate(wall, tr)
-    src.validate(pb)
-    src.prepare(pb, 0.0)
-    Se = src.contribute(None).Se[wall]
+    data = src.create_data(pb)
+    src.prepare(data, 0.0)
+    Se = src.contribute(None, data).Se[wall]
     assert Se.shape == (N + 1, 2, 2)
-    centres = wall.centers(np.arange(N + 1))
+    centres = pb.predicted_centers(wall)
     # Monte Carlo of the constant-velocity model from the tracker's estimate
     rng, M = np.random.default_rng(1), 40000
     F, Q = constant_velocity_model(3, DT, tr.accel_psd)
@@ -142,7 +142,7 @@ def test_every_method_plans_around_the_tracked_mean():
                                     extra_sources=[scene.source])
         scene.prepare(0.0, mpc, None)
         mean, _ = scene.tracker.predict_horizon(N, DT)
-        np.testing.assert_allclose(scene.constraint.centers(np.arange(N + 1)), mean[:, :2])
+        np.testing.assert_allclose(mpc.problem.predicted_centers(scene.constraint), mean[:, :2])
         assert mean[-1, 1] < mean[0, 1] - 0.1  # the tracked robot moves along -y
         has_obstacle_source = any(isinstance(s, ObstacleEstimate) for s in mpc.sources)
         assert has_obstacle_source == (method == "SuperR-MPC")
@@ -167,7 +167,7 @@ def test_bad_input_names_the_argument():
         ObstacleEstimate(ball, covs=np.eye(3))
     src = ObstacleEstimate(ball, covs=np.tile(np.eye(2), (4, 1, 1)))  # 4 knots, N + 1 = 9
     with pytest.raises(superr.ShapeError, match="covs"):
-        src.validate(pb)
+        src.create_data(pb)
     with pytest.raises(superr.CovarianceError, match="covs"):
         ObstacleEstimate(ball, covs=[[1.0, 0.0], [0.0, -1.0]])
     with pytest.raises(superr.InputError, match="covs"):

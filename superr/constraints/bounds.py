@@ -5,41 +5,57 @@ from __future__ import annotations
 import numpy as np
 
 from ..exceptions import InputError
-from .base import ConstraintAbstract, ConstraintValues
+from .base import ConstraintAbstract, ConstraintData, ConstraintValues
 
 
 class InputBounds(ConstraintAbstract):
-    """Rows ``u - upper ≤ 0`` then ``lower - u ≤ 0`` (2·nu rows per knot)."""
+    """Rows ``u - upper ≤ 0`` then ``lower - u ≤ 0`` (2·nu rows per knot).
+
+    Scalar bounds apply to every input of whatever model the constraint is used with; vector
+    bounds must have one entry per input. The hard limits of the MPC's commands.
+    """
 
     def __init__(self, lower, upper, **kw):
-        lo = np.atleast_1d(np.asarray(lower, dtype=float))
-        up = np.atleast_1d(np.asarray(upper, dtype=float))
-        lo, up = np.broadcast_arrays(lo, up)
+        try:
+            lo = np.atleast_1d(np.asarray(lower, dtype=float))
+            up = np.atleast_1d(np.asarray(upper, dtype=float))
+            lo, up = np.broadcast_arrays(lo, up)
+        except (TypeError, ValueError):
+            raise InputError("lower/upper", "numeric vectors or scalars of one size",
+                             f"{lower!r} / {upper!r}") from None
         if lo.ndim != 1 or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(up))):
             raise InputError("lower/upper", "finite vectors or scalars", f"{lo} / {up}")
         if np.any(lo >= up):
             raise InputError("lower", "lower < upper elementwise", f"{lo} >= {up}")
         self.lower, self.upper = lo.copy(), up.copy()
+        self.lower.flags.writeable = self.upper.flags.writeable = False
         super().__init__(2 * lo.size, uses_input=True, **kw)
 
-    def bind(self, model):
+    def rows(self, model) -> int:
+        """``2 nu`` rows per knot."""
+        return 2 * model.nu
+
+    def limits(self, nu: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower (nu,), upper (nu,))`` for a model with ``nu`` inputs (scalars broadcast)."""
+        if self.lower.size == 1:
+            return np.full(nu, self.lower[0]), np.full(nu, self.upper[0])
+        if self.lower.size != nu:
+            raise InputError(f"{self.name}.lower", f"{nu} entries (the model's nu) or a scalar",
+                             str(self.lower.size))
+        return self.lower.copy(), self.upper.copy()
+
+    def create_data(self, model, N):
+        """Bounds sized for ``model.nu`` and the constant Jacobians."""
+        data = super().create_data(model, N)
         n = model.nu
-        if self.lower.size == 1 and n > 1:
-            self.lower = np.full(n, self.lower[0])
-            self.upper = np.full(n, self.upper[0])
-            self.nrows = 2 * n
-        if self.lower.size != n:
-            raise InputError("lower", f"{n} entries (nu)", str(self.lower.size))
-        self._Gu = np.vstack([np.eye(n), -np.eye(n)])
-        self._Gx = np.zeros((2 * n, model.ndx))
+        data.lower, data.upper = self.limits(n)
+        data.support = np.zeros(0, dtype=int)
+        data.Gu = np.vstack([np.eye(n), -np.eye(n)])
+        data.Gx = np.zeros((2 * n, model.ndx))
+        return data
 
-    def x_support(self, ndx):
-        return np.zeros(0, dtype=int)
-
-    def evaluate(self, xs, us, ks, ndx, nu):
-        K = len(ks)
-        g = np.hstack([us - self.upper, self.lower - us])
-        if getattr(self, "_JK", None) is None or len(self._JK[0]) != K:  # constant Jacobians
-            self._JK = (np.broadcast_to(self._Gx, (K,) + self._Gx.shape),
-                        np.broadcast_to(self._Gu, (K,) + self._Gu.shape))
-        return ConstraintValues(g=g, Gx=self._JK[0], Gu=self._JK[1])
+    def evaluate(self, data: ConstraintData, xs, us):
+        """``g = [u - upper, lower - u]`` with constant ``Gu``."""
+        g = np.hstack([us - data.upper, data.lower - us])
+        return ConstraintValues(g=g, Gx=data.broadcast("Gx", data.Gx),
+                                Gu=data.broadcast("Gu", data.Gu))

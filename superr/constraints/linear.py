@@ -4,39 +4,53 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..exceptions import InputError
-from ..types import as_vector
+from ..exceptions import InputError, ShapeError
+from ..validation import as_vector
 from .base import ConstraintAbstract, ConstraintValues, check_position_indices
 
 
 class HalfSpace(ConstraintAbstract):
     """``A @ x[indices] <= b`` with ``A`` (m, d) (a single ``a`` (d,) is one row).
 
+    ``indices`` are the state (and tangent) indices ``A``'s columns act on; default the first
+    ``d``.
+
     >>> HalfSpace([0, 1], 0.2)          # y <= 0.2 on a 2-D state
     >>> HalfSpace([[0, 1], [0, -1]], [0.2, 0.0])   # 0 <= y <= 0.2
     """
 
     def __init__(self, A, b, indices=None, **kw):
-        A = np.atleast_2d(np.asarray(A, dtype=float))
-        if A.ndim != 2 or not np.all(np.isfinite(A)):
+        try:
+            A = np.atleast_2d(np.asarray(A, dtype=float))
+        except (TypeError, ValueError):
+            raise InputError("A", "a finite (m, d) matrix or (d,) vector", repr(A)) from None
+        if A.ndim != 2 or A.size == 0 or not np.all(np.isfinite(A)):
             raise InputError("A", "a finite (m, d) matrix or (d,) vector", str(np.shape(A)))
         b = as_vector("b", np.atleast_1d(b), A.shape[0])
+        if indices is not None:
+            idx = np.asarray(indices)
+            if idx.ndim != 1 or idx.size != A.shape[1]:
+                raise ShapeError("indices", f"{A.shape[1]} indices (one per column of A)",
+                                 str(idx.shape))
         super().__init__(A.shape[0], **kw)
         self.A, self.b = A, b
-        self._indices = indices
+        self.A.flags.writeable = self.b.flags.writeable = False
+        self.indices = None if indices is None else np.asarray(indices, dtype=int)
 
-    def bind(self, model):
-        idx = (np.arange(self.A.shape[1]) if self._indices is None
-               else check_position_indices("indices", self._indices, model))
-        if idx.size != self.A.shape[1]:
-            raise InputError("A", f"{idx.size} columns (one per index)", str(self.A.shape[1]))
-        self.indices = idx
-        self._Gx = np.zeros((self.nrows, model.ndx))
-        self._Gx[:, idx] = self.A
+    def create_data(self, model, N):
+        """Checks ``A``'s columns against the model; the constant Jacobian ``Gx``."""
+        data = super().create_data(model, N)
+        idx = (np.arange(self.A.shape[1]) if self.indices is None
+               else check_position_indices("indices", self.indices, model))
+        if idx.max() >= model.ndx:
+            raise InputError("A", f"at most ndx={model.ndx} columns (one per state index)",
+                             str(self.A.shape[1]))
+        data.indices = data.support = idx
+        data.Gx = np.zeros((self.nrows, model.ndx))
+        data.Gx[:, idx] = self.A
+        return data
 
-    def evaluate(self, xs, us, ks, ndx, nu):
-        g = xs[:, self.indices] @ self.A.T - self.b
-        K = len(ks)
-        if getattr(self, "_GxK", None) is None or len(self._GxK) != K:  # constant Jacobian
-            self._GxK = np.broadcast_to(self._Gx, (K,) + self._Gx.shape)
-        return ConstraintValues(g=g, Gx=self._GxK)
+    def evaluate(self, data, xs, us):
+        """``g = A x[indices] - b`` with a constant ``Gx``."""
+        g = xs[:, data.indices] @ self.A.T - self.b
+        return ConstraintValues(g=g, Gx=data.broadcast("Gx", data.Gx))

@@ -6,6 +6,11 @@
 with ``r = r_obstacle + r_robot``. ``∂g/∂c_i = -âᵀ`` and ``∂g/∂c_j = +âᵀ``, so the back-off
 is ``erf⁻¹(1-2δ) √(2 âᵀ(Σ_i + Σ_j) â)``: Σ_i from the robot's Σ^x, Σ_j (``ne`` = dim) from an
 :class:`superr.uncertainty.ObstacleEstimate` attached to this constraint.
+
+The centre along the horizon is, in order of precedence: the prediction a source set for
+the current solve, the prediction set on the problem
+(:meth:`superr.ShootingProblem.set_prediction`), else ``center + t · velocity`` from the
+horizon's start time. All three live in the problem's :class:`ConstraintData`.
 """
 
 from __future__ import annotations
@@ -13,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..exceptions import InputError
-from ..types import as_matrix, as_vector
-from .base import ConstraintAbstract, ConstraintValues, check_position_indices
+from ..validation import as_matrix, as_vector
+from .base import ConstraintAbstract, ConstraintData, ConstraintValues, check_position_indices
 
 
 class _Radial(ConstraintAbstract):
@@ -27,59 +32,66 @@ class _Radial(ConstraintAbstract):
         self.position = position
         self.center = as_vector("center", center)
         self.dim = self.ne = self.center.size
-        self.radius = float(radius)
-        self.robot_radius = float(robot_radius)
-        if not (self.radius > 0 and self.robot_radius >= 0):
+        try:
+            self.radius, self.robot_radius = float(radius), float(robot_radius)
+        except (TypeError, ValueError):
+            raise InputError("radius", "numbers", f"{radius!r}, {robot_radius!r}") from None
+        if not (self.radius > 0 and self.robot_radius >= 0 and np.isfinite(self.radius)
+                and np.isfinite(self.robot_radius)):
             raise InputError("radius", "radius > 0 and robot_radius >= 0",
                              f"{radius}, {robot_radius}")
         self.velocity = (np.zeros(self.dim) if velocity is None
                          else as_vector("velocity", velocity, self.dim))
-        self._pred = None
-        self._t0, self._dt = 0.0, None
+        self.center.flags.writeable = self.velocity.flags.writeable = False
 
-    def bind(self, model):
+    def create_data(self, model, N):
+        """Checks the position indices against the model."""
+        data = super().create_data(model, N)
         idx = check_position_indices("position", self.position, model)
         if idx.size != self.dim:
             raise InputError("position", f"{self.dim} indices (the centre's dimension)",
                              str(idx.size))
-        self.indices = idx
-        self._dt = model.dt
+        data.indices = data.support = idx
+        return data
 
-    def set_time(self, t0, dt):
-        self._t0, self._dt = float(t0), float(dt)
+    def centers(self, data: ConstraintData, ks: np.ndarray) -> np.ndarray:
+        """Centre (K, dim) [m] at knots ``ks`` for the problem whose data this is."""
+        pred = data.solve_prediction if data.solve_prediction is not None else data.prediction
+        if pred is not None:
+            if ks.max() >= len(pred):
+                raise InputError("prediction", f"at least {ks.max() + 1} knots", str(len(pred)))
+            return pred[ks]
+        return self.center_at(data.t0 + ks * data.dt)
 
-    def set_prediction(self, centers) -> None:
-        """Predicted centres (N+1, dim) for the next solve (from a tracker); None clears it."""
-        self._pred = None if centers is None else np.asarray(centers, dtype=float)
-
-    def centers(self, ks: np.ndarray) -> np.ndarray:
-        """Centre at each knot: the prediction if set, else constant velocity from ``center``."""
-        if self._pred is not None:
-            if ks.max() >= len(self._pred):
-                raise InputError("prediction", f"at least {ks.max() + 1} knots",
-                                 str(len(self._pred)))
-            return self._pred[ks]
-        t = self._t0 + ks * (self._dt or 0.0)
+    def center_at(self, t) -> np.ndarray:
+        """The description's own centre at times ``t`` (K,) [s]: constant velocity."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
         return self.center[None, :] + t[:, None] * self.velocity[None, :]
 
     @property
     def clearance(self) -> float:
+        """Radius of the kept-out (or kept-in) disc: obstacle ± robot radius [m]."""
         return self.radius + self.sign * self.robot_radius
 
-    def evaluate(self, xs, us, ks, ndx, nu):
-        d = xs[:, self.indices] - self.centers(ks)
+    def evaluate(self, data, xs, us):
+        """``g = sign (clearance − ‖c_i − c_j‖)`` with its state and centre Jacobians."""
+        ks = data.knots
+        d = xs[:, data.indices] - self.centers(data, ks)
         dist = np.linalg.norm(d, axis=1)
         a = d / np.maximum(dist, 1e-12)[:, None]
         g = self.sign * (self.clearance - dist)
-        Gx = np.zeros((len(ks), 1, ndx))
-        Gx[:, 0, self.indices] = -self.sign * a
+        Gx = np.zeros((len(ks), 1, data.ndx))
+        Gx[:, 0, data.indices] = -self.sign * a
         Ge = (self.sign * a)[:, None, :]
         return ConstraintValues(g=g[:, None], Gx=Gx, Ge=Ge)
 
-    def signed_distance(self, positions: np.ndarray, ks=None) -> np.ndarray:
-        """Free distance (> 0 safe) of robot positions (K, dim), for collision checks."""
-        ks = np.zeros(len(positions), dtype=int) if ks is None else np.asarray(ks)
-        dist = np.linalg.norm(positions - self.centers(ks), axis=1)
+    def signed_distance(self, positions: np.ndarray, t=0.0, centers=None) -> np.ndarray:
+        """Free distance (> 0 safe) of robot positions (K, dim), for collision checks,
+        against ``centers`` (K, dim) or the description's centre at time(s) ``t`` [s]."""
+        positions = np.atleast_2d(np.asarray(positions, dtype=float))
+        c = self.center_at(np.broadcast_to(t, (len(positions),))) if centers is None \
+            else np.atleast_2d(centers)
+        dist = np.linalg.norm(positions - c, axis=1)
         return -self.sign * (self.clearance - dist)
 
 
@@ -92,7 +104,7 @@ class SphereObstacle(_Radial):
     """
 
     def __init__(self, center, radius, *, position=None, robot_radius=0.0, velocity=None, **kw):
-        c = np.atleast_1d(np.asarray(center, dtype=float))
+        c = as_vector("center", np.atleast_1d(center))
         super().__init__(c, radius, position=range(c.size) if position is None else position,
                          robot_radius=robot_radius, velocity=velocity, **kw)
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..actions.state import StateAbstract, StateVector
 from ..exceptions import InputError
-from ..types import as_covariance, as_vector
+from ..validation import as_covariance, as_vector
 
 __all__ = [
     "MeasurementModel",

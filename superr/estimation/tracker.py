@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..exceptions import InputError
-from ..types import as_covariance, as_vector
+from ..validation import as_covariance, as_vector
 
 __all__ = ["ObstacleTracker", "constant_velocity_model"]
 

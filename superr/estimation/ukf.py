@@ -17,7 +17,8 @@ import numpy as np
 from ..actions.base import ActionModelAbstract
 from ..actions.state import StateVector
 from ..exceptions import InputError, SuperrError
-from ..types import Estimate, as_covariance, as_vector
+from ..estimate import Estimate
+from ..validation import as_covariance, as_vector
 from .measurements import MeasurementModel
 
 __all__ = ["UnscentedKalmanFilter", "robust_sqrt"]

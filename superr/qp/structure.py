@@ -71,7 +71,7 @@ class QPStructure:
         ndx, nu = self.ndx, self.nu
         soft = "state" if soft is True else (soft or None)
         self.soft = soft
-        cons = list(zip(problem.constraints, problem.knots))
+        cons = [(c, d.knots, d) for c, d in zip(problem.constraints, problem.constraint_data)]
 
         def slack_kind(c):
             if soft and not c.uses_input:
@@ -80,9 +80,9 @@ class QPStructure:
 
         # --- layout: knot k owns [δx_k, δu_k, slacks of its rows]; the QP stays block-banded
         cnt = np.zeros(N + 1, dtype=int)
-        for c, ks in cons:
+        for c, ks, d in cons:
             if slack_kind(c):
-                np.add.at(cnt, ks, c.nrows)
+                np.add.at(cnt, ks, d.nrows)
         nus = np.r_[np.full(N, nu), 0]
         sizes = ndx + nus + cnt
         base = np.r_[0, np.cumsum(sizes)[:-1]]
@@ -95,10 +95,10 @@ class QPStructure:
         G = _Pattern((0, self.nz))
         row = 0
         srows, scols, caps = [], [], []
-        for ci, (c, ks) in enumerate(cons):
-            sup = c.x_support(ndx)
+        for ci, (c, ks, d) in enumerate(cons):
+            sup = np.asarray(d.support, dtype=int)
             self.supports.append(sup)
-            mrows, K = c.nrows, len(ks)
+            mrows, K = d.nrows, len(ks)
             rows = row + np.arange(K * mrows).reshape(K, mrows)
             self.con_rows.append(rows)
             if sup.size:

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..actions.base import ActionModelAbstract
 from ..exceptions import InputError
-from ..types import as_covariance, as_vector
+from ..validation import as_covariance, as_vector
 
 
 class Plant:

@@ -6,6 +6,13 @@ gains, and memoised sensitivities Ψ, Π, Θ) and returns a :class:`Contribution
 variables (an obstacle centre). Sources are independent, so contributions add. A source
 never touches the solver.
 
+A source object is a *description* (the covariance a user gave, a tracker to ask): solves
+never change it. Binding a source to a problem is an explicit step,
+:meth:`UncertaintySource.create_data`, which checks its dimensions and returns the
+:class:`SourceData` that one solve (or one MPC) owns: the covariance an estimate handed in,
+predicted obstacle covariances, caches. Every hook takes that data:
+``update(data, estimate)``, ``prepare(data, t)``, ``contribute(ctx, data)``.
+
 Register a source class by name with :func:`register_source`; the registry also reads the
 entry-point group ``superr.uncertainty`` on first lookup.
 """
@@ -101,6 +108,24 @@ class PropagationContext:
         return self._cache["pi"]
 
 
+class SourceData:
+    """What one binding of a source to a problem holds (attributes set by the source).
+
+    Attributes
+    ----------
+    source : the description it belongs to.
+    problem : the :class:`superr.ShootingProblem` it was bound to.
+    """
+
+    def __init__(self, source: "UncertaintySource", problem):
+        self.source = source
+        self.problem = problem
+
+    def __repr__(self):
+        keys = [k for k in vars(self) if k not in ("source", "problem")]
+        return f"SourceData({type(self.source).__name__}, {keys})"
+
+
 @dataclass
 class Contribution:
     """One source's share of the plan's covariances (None where it adds nothing)."""
@@ -111,22 +136,33 @@ class Contribution:
 
 
 class UncertaintySource(ABC):
-    """Base class of uncertainty sources. Subclasses set ``name`` and implement ``contribute``."""
+    """Base class of uncertainty sources. Subclasses set ``name`` and implement ``contribute``.
+
+    A subclass that needs per-problem values (a covariance sized for the model) computes them
+    in :meth:`create_data` and reads them from ``data`` in :meth:`contribute`; it never
+    stores them on ``self``.
+    """
 
     name: ClassVar[str] = ""
 
     @abstractmethod
-    def contribute(self, ctx: PropagationContext) -> Contribution:
+    def contribute(self, ctx: PropagationContext, data: SourceData) -> Contribution:
         """Return this source's covariance contributions along the plan."""
 
-    def validate(self, problem) -> None:
-        """Check the source against the problem's dimensions (raise a superr error)."""
+    def create_data(self, problem) -> SourceData:
+        """Check the source against ``problem`` (raise a superr error naming the argument)
+        and return its data for one solve or one MPC."""
+        return SourceData(self, problem)
 
-    def update(self, estimate) -> None:
-        """Take fresh covariances from an :class:`superr.Estimate` (MPC); default: keep."""
+    def update(self, data: SourceData, estimate) -> None:
+        """Take fresh covariances from an :class:`superr.Estimate` (MPC, once per step).
 
-    def prepare(self, problem, t: float) -> None:
-        """Called by the MPC before each solve (e.g. to move predicted obstacles)."""
+        Check first, then store into ``data``: a rejected estimate must leave ``data`` as it
+        was. Default: keep what ``data`` has."""
+
+    def prepare(self, data: SourceData, t: float) -> None:
+        """Called before each solve of the horizon starting at ``t`` [s] (e.g. to set
+        predicted obstacle centres for that solve through ``data.problem``)."""
 
     def __repr__(self):
         return f"{type(self).__name__}()"

@@ -2,10 +2,11 @@
 
 An :class:`ObstacleEstimate` is attached to one constraint with ``ne`` exogenous variables
 (the centre of a :class:`~superr.constraints.SphereObstacle` or
-:class:`~superr.constraints.CylinderWall`). Before each solve it sets the constraint's
-predicted centres along the horizon and, in :meth:`~ObstacleEstimate.contribute`, hands the
-tightening the centre covariances ``Σ_j,k`` (N+1, ne, ne); the constraint's ``Ge`` turns them
-into ``âᵀ Σ_j,k â``, which adds to the robot's ``âᵀ Σ_i,k â`` from Σ^x (eq. 27).
+:class:`~superr.constraints.CylinderWall`). Before each solve it sets that solve's predicted
+centres along the horizon (in the problem's data of the constraint, never on the constraint
+itself: the next solve starts without them) and, in :meth:`~ObstacleEstimate.contribute`,
+hands the tightening the centre covariances ``Σ_j,k`` (N+1, ne, ne); the constraint's ``Ge``
+turns them into ``âᵀ Σ_j,k â``, which adds to the robot's ``âᵀ Σ_i,k â`` from Σ^x (eq. 27).
 
 Two modes:
 
@@ -27,7 +28,7 @@ import numpy as np
 
 from ..constraints.base import ConstraintAbstract
 from ..exceptions import CovarianceError, InputError, ShapeError
-from ..types import as_covariance
+from ..validation import as_covariance
 from .base import Contribution, PropagationContext, UncertaintySource, register_source
 
 
@@ -83,7 +84,7 @@ class ObstacleEstimate(UncertaintySource):
         self.constraint, self.ne, self.tracker = constraint, ne, tracker
         # instance label: per-source contributions of several obstacles stay apart
         self.name = f"obstacle_estimate[{constraint.name}]"
-        can_move = hasattr(constraint, "set_prediction")
+        can_move = hasattr(constraint, "centers")
         if tracker is not None:
             if centers is not None or covs is not None:
                 raise InputError("centers/covs", "None when a tracker is given",
@@ -92,8 +93,8 @@ class ObstacleEstimate(UncertaintySource):
                 raise InputError("tracker", "an object with predict_horizon(N, dt)",
                                  type(tracker).__name__)
             if not can_move:
-                raise InputError("constraint", "a constraint with set_prediction (a sphere or "
-                                 "cylinder)", type(constraint).__name__)
+                raise InputError("constraint", "a constraint with a moving centre (a sphere "
+                                 "or cylinder)", type(constraint).__name__)
             d = getattr(tracker, "dim", None)
             self.axes = self._check_axes(axes, d)
         else:
@@ -103,12 +104,12 @@ class ObstacleEstimate(UncertaintySource):
             if axes is not None:
                 raise InputError("axes", "None without a tracker", repr(axes))
             if centers is not None and not can_move:
-                raise InputError("centers", "None for a constraint without set_prediction",
+                raise InputError("centers", "None for a constraint without a centre",
                                  type(constraint).__name__)
             self.axes = None
             self._check_fixed(centers, covs, None)
         self._raw = (centers, covs)
-        self._centers = self._covs = None
+        self._memo = None  # cache of predict(): a pure function of the tracker's state
 
     # -- checks ------------------------------------------------------------------------------
     def _check_axes(self, axes, d):
@@ -149,56 +150,56 @@ class ObstacleEstimate(UncertaintySource):
                 raise InputError("centers", "finite values", "NaN or inf")
         return C, S
 
-    def validate(self, problem) -> None:
-        if not any(c is self.constraint for c in problem.constraints):
-            names = [c.name for c in problem.constraints]
-            raise InputError("constraint", f"one of the problem's constraints {names}",
-                             f"{self.constraint.name} (not in the problem)")
+    def create_data(self, problem):
+        """Checks that the constraint is the problem's; fixed centres/covariances for its N."""
+        data = super().create_data(problem)
+        data.cdata = problem.data_of(self.constraint)
+        data.centers = data.covs = None
         if self.tracker is None:
-            self._centers, self._covs = self._check_fixed(*self._raw, problem.N + 1)
-            if self._centers is not None:
-                self.constraint.set_prediction(self._centers)
+            data.centers, data.covs = self._check_fixed(*self._raw, problem.N + 1)
+        return data
 
     # -- per step ----------------------------------------------------------------------------
-    def prepare(self, problem, t: float) -> None:
-        """Tracked mode: predicted centres and covariances at the knots from ``t``."""
+    def predict(self, N: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Tracked mode: predicted centres (N+1, ne) [m] and covariances (N+1, ne, ne) [m²]
+        at the knots of a horizon ``N`` with spacing ``dt`` [s] from the tracker's time.
+
+        A pure function of the tracker's state: the last answer is memoised, since an
+        experiment hook and the MPC may both ask at the same instant."""
         if self.tracker is None:
-            return
-        # several callers may prepare the same instant (an experiment hook, then the MPC):
-        # predict once per tracker state and horizon
+            raise InputError("tracker", "a tracker (predict is for tracked mode)", "None")
         tr = self.tracker
-        key = (problem.N, problem.model.dt, getattr(tr, "t", None))
+        key = (N, dt, getattr(tr, "t", None))
         state = (getattr(tr, "mean", None), getattr(tr, "cov", None))
-        memo = getattr(self, "_memo", None)
+        memo = self._memo
         if (memo is not None and memo[0] == key and state[0] is not None
                 and np.array_equal(memo[1], state[0]) and np.array_equal(memo[2], state[1])):
-            self.constraint.set_prediction(memo[3])
-            return
-        centres, covs = tr.predict_horizon(problem.N, problem.model.dt)
+            return memo[3], memo[4]
+        centres, covs = tr.predict_horizon(N, dt)
         a = self.axes
         if a is not None:
             centres, covs = centres[:, a], covs[:, a[:, None], a[None, :]]
-        if covs.shape != (problem.N + 1, self.ne, self.ne):
+        if covs.shape != (N + 1, self.ne, self.ne):
             raise ShapeError("tracker.predict_horizon covariances",
-                             f"shape ({problem.N + 1}, {self.ne}, {self.ne})", str(covs.shape))
-        self.constraint.set_prediction(centres)
-        self._covs = covs
-        self._memo = (key, state[0], state[1], centres)
+                             f"shape ({N + 1}, {self.ne}, {self.ne})", str(covs.shape))
+        self._memo = (key, np.copy(state[0]), np.copy(state[1]), centres, covs)
+        return centres, covs
 
-    def contribute(self, ctx: PropagationContext) -> Contribution:
-        S = self._covs
-        if S is None:  # tracked source used before any prepare(): predict now
-            if self.tracker is None:
-                self.validate(ctx.problem)
-            else:
-                self.prepare(ctx.problem, ctx.t0)
-            S = self._covs
-        return Contribution(Se={self.constraint: S})
+    def prepare(self, data, t: float) -> None:
+        """Set this solve's predicted centres and covariances (tracked, or fixed centres)."""
+        pb = data.problem
+        if self.tracker is not None:
+            centres, data.covs = self.predict(pb.N, pb.model.dt)
+            data.cdata.solve_prediction = centres
+        elif data.centers is not None:
+            data.cdata.solve_prediction = data.centers
 
-    @property
-    def covs(self) -> np.ndarray | None:
-        """(N+1, ne, ne) centre covariances of the last prepare/validate, or None."""
-        return self._covs
+    def contribute(self, ctx: PropagationContext, data) -> Contribution:
+        """Σ_j along the horizon for this source's constraint."""
+        if data.covs is None or (data.centers is not None
+                                 and data.cdata.solve_prediction is None):
+            self.prepare(data, ctx.t0)  # used without a prepare: predict now
+        return Contribution(Se={self.constraint: data.covs})
 
     def __repr__(self):
         mode = type(self.tracker).__name__ if self.tracker is not None else "fixed"

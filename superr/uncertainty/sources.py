@@ -6,30 +6,50 @@ import numpy as np
 
 from ..exceptions import InputError
 from ..sensitivity import accumulate_noise, propagate_noise, sandwich
-from ..types import as_covariance
-from .base import Contribution, PropagationContext, UncertaintySource, register_source
+from ..validation import as_covariance
+from .base import Contribution, PropagationContext, SourceData, UncertaintySource, register_source
 
 
 class _CovSource(UncertaintySource):
+    """A source given by one covariance of the model's ``_dim_attr`` dimension."""
+
     _dim_attr = "ndx"
     _arg = "Sigma"
+    _estimate_field = None  # Estimate attribute that replaces the covariance in the MPC
 
     def __init__(self, Sigma):
-        self._raw = Sigma
-        self.Sigma = None if np.isscalar(Sigma) else as_covariance(self._arg, Sigma,
-                                                                   np.shape(Sigma)[0])
+        if Sigma is None:
+            raise InputError(self._arg, "a covariance (matrix, diagonal or scalar)", "None")
+        try:
+            raw = np.asarray(Sigma, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(self._arg, "a covariance (matrix, diagonal or scalar)",
+                             type(Sigma).__name__) from None
+        if raw.ndim > 2 or (raw.ndim == 2 and raw.shape[0] != raw.shape[1]):
+            raise InputError(self._arg, "a square matrix, a diagonal or a scalar", str(raw.shape))
+        # a matrix or diagonal is checked now; a scalar (s·I) once the dimension is known
+        self.Sigma = (raw.item() if raw.ndim == 0 else as_covariance(self._arg, raw, raw.shape[0]))
+        if raw.ndim == 0:
+            as_covariance(self._arg, self.Sigma, 1)
 
-    def validate(self, problem):
-        n = getattr(problem.model, self._dim_attr)
-        self.Sigma = as_covariance(self._arg, self._raw if self.Sigma is None else self.Sigma, n)
+    def create_data(self, problem) -> SourceData:
+        """The covariance sized for the problem's model (``data.Sigma``)."""
+        data = super().create_data(problem)
+        data.n = int(getattr(problem.model, self._dim_attr))
+        data.Sigma = as_covariance(self._arg, self.Sigma, data.n)
+        return data
 
-    def _cov(self, ctx):
-        if self.Sigma is None or self.Sigma.shape[0] != getattr(ctx.problem.model, self._dim_attr):
-            self.validate(ctx.problem)
-        return self.Sigma
+    def update(self, data, estimate):
+        """The estimate's covariance replaces the prior, if it has one and it is valid."""
+        name = self._estimate_field
+        S = None if name is None else getattr(estimate, name, None)
+        if S is not None:
+            data.Sigma = as_covariance(f"estimate.{name}", S, data.n)  # raises before storing
 
     def __repr__(self):
-        return f"{type(self).__name__}({self._arg} diag={np.round(np.diag(self.Sigma), 8).tolist() if self.Sigma is not None else self._raw})"
+        S = self.Sigma
+        shown = S if np.isscalar(S) else np.round(np.diag(S), 8).tolist()
+        return f"{type(self).__name__}({self._arg} diag={shown})"
 
 
 @register_source(name="state_estimate")
@@ -41,36 +61,34 @@ class StateEstimate(_CovSource):
     """
 
     _arg = "Sx0"
+    _estimate_field = "Sx"
 
     def __init__(self, Sx0):
         super().__init__(Sx0)
 
-    def contribute(self, ctx: PropagationContext) -> Contribution:
-        return Contribution(Sx=sandwich(ctx.psi(), self._cov(ctx)))
-
-    def update(self, estimate):
-        if estimate.Sx is not None:
-            self.Sigma = as_covariance("estimate.Sx", estimate.Sx, np.shape(estimate.Sx)[0])
+    def contribute(self, ctx: PropagationContext, data) -> Contribution:
+        """Σ^x_k = Ψ_k Σ^x_0 Ψ_kᵀ."""
+        return Contribution(Sx=sandwich(ctx.psi(), data.Sigma))
 
 
 @register_source(name="parameters")
 class Parameters(_CovSource):
-    """Parameter error through the closed loop: Σ^x_k += Π Σ^p Πᵀ, Σ^u_k += Θ Σ^p Θᵀ (eq. 20-22)."""
+    """Parameter error through the closed loop: Σ^x_k += Π Σ^p Πᵀ, Σ^u_k += Θ Σ^p Θᵀ (eq. 20-22).
+
+    In the MPC ``Sp`` is replaced each step by the estimate's ``Sp`` when it has one.
+    """
 
     _dim_attr = "npar"
     _arg = "Sp"
+    _estimate_field = "Sp"
 
     def __init__(self, Sp):
         super().__init__(Sp)
 
-    def contribute(self, ctx: PropagationContext) -> Contribution:
-        S = self._cov(ctx)
+    def contribute(self, ctx: PropagationContext, data) -> Contribution:
+        """Σ^x_k = Π_k Σ^p Π_kᵀ and Σ^u_k = Θ_k Σ^p Θ_kᵀ."""
         Pi, Theta = ctx.pi_theta()
-        return Contribution(Sx=sandwich(Pi, S), Su=sandwich(Theta, S))
-
-    def update(self, estimate):
-        if estimate.Sp is not None:
-            self.Sigma = as_covariance("estimate.Sp", estimate.Sp, np.shape(estimate.Sp)[0])
+        return Contribution(Sx=sandwich(Pi, data.Sigma), Su=sandwich(Theta, data.Sigma))
 
 
 @register_source(name="process_noise")
@@ -90,7 +108,8 @@ class ProcessNoise(_CovSource):
             raise InputError("propagate", "True or False", repr(propagate))
         self.propagate = propagate
 
-    def contribute(self, ctx: PropagationContext) -> Contribution:
-        S = self._cov(ctx)
+    def contribute(self, ctx: PropagationContext, data) -> Contribution:
+        """Σ^x_k from the accumulated noise."""
+        S = data.Sigma
         Sx = propagate_noise(ctx.Fx, S) if self.propagate else accumulate_noise(ctx.N, S)
         return Contribution(Sx=Sx)

@@ -1,0 +1,90 @@
+"""Validation helpers for the public boundary.
+
+Shapes are checked once, where user data enters superr (Crocoddyl's habit), with messages
+like ``x0: expected shape (13,), got (12,)``. Hot loops inside superr trust their inputs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .exceptions import CovarianceError, InputError, ShapeError
+
+__all__ = [
+    "as_vector",
+    "as_matrix",
+    "as_covariance",
+    "check_delta",
+]
+
+
+def _finite(name: str, a: np.ndarray) -> np.ndarray:
+    if not np.all(np.isfinite(a)):
+        raise InputError(name, "finite values", "NaN or inf")
+    return a
+
+
+def as_vector(name: str, value, size: int | None = None) -> np.ndarray:
+    """Return ``value`` as a finite float vector, optionally of length ``size``."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(name, "a numeric vector", type(value).__name__) from None
+    if a.ndim == 0 and size == 1:
+        a = a.reshape(1)
+    if a.ndim != 1 or (size is not None and a.shape[0] != size):
+        exp = f"shape ({size},)" if size is not None else "a 1-D array"
+        raise ShapeError(name, exp, str(a.shape))
+    return _finite(name, a)
+
+
+def as_matrix(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    """Return ``value`` as a finite float array of exactly ``shape``."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(name, "a numeric array", type(value).__name__) from None
+    if a.shape != tuple(shape):
+        raise ShapeError(name, f"shape {tuple(shape)}", str(a.shape))
+    return _finite(name, a)
+
+
+def as_covariance(name: str, value, n: int, *, tol: float = 1e-10) -> np.ndarray:
+    """Return a symmetric PSD ``n x n`` covariance.
+
+    A scalar ``s`` means ``s * I`` and a vector means ``diag(v)``, as robotics configs often
+    write them. The matrix must be symmetric (to 1e-9 relative) and PSD (eigenvalues above
+    ``-tol * max(1, ||S||)``); it is returned exactly symmetrised.
+    """
+    a = np.asarray(value, dtype=float) if not np.isscalar(value) else np.asarray(float(value))
+    if a.ndim == 0:
+        a = float(a) * np.eye(n)
+    elif a.ndim == 1:
+        if a.shape[0] != n:
+            raise ShapeError(name, f"shape ({n}, {n}) or ({n},) or a scalar", str(a.shape))
+        a = np.diag(a)
+    if a.shape != (n, n):
+        raise ShapeError(name, f"shape ({n}, {n}) or ({n},) or a scalar", str(a.shape))
+    _finite(name, a)
+    scale = max(1.0, float(np.max(np.abs(a))) if a.size else 1.0)
+    if not np.allclose(a, a.T, rtol=1e-9, atol=1e-12 * scale):
+        raise CovarianceError(name, "a symmetric matrix", "an asymmetric one")
+    a = 0.5 * (a + a.T)
+    if n:
+        lam = float(np.linalg.eigvalsh(a)[0])
+        if lam < -tol * scale:
+            raise CovarianceError(
+                name, "a positive semi-definite matrix", f"smallest eigenvalue {lam:.3g}"
+            )
+    return a
+
+
+def check_delta(name: str, delta) -> float:
+    """Risk level: a float in (0, 0.5]; 0.5 means no back-off (the deterministic problem)."""
+    try:
+        d = float(delta)
+    except (TypeError, ValueError):
+        raise InputError(name, "a float in (0, 0.5]", repr(delta)) from None
+    if not (0.0 < d <= 0.5) or not np.isfinite(d):
+        raise InputError(name, "a float in (0, 0.5]", repr(delta))
+    return d
