@@ -41,7 +41,7 @@ def scratch_name():
 
 def _source_class():
     class Scratch(UncertaintySource):
-        def contribute(self, ctx):
+        def contribute(self, ctx, data):
             raise NotImplementedError
 
     return Scratch
@@ -215,10 +215,9 @@ def test_wind_covariance_matches_monte_carlo(wind, closed_loop):
         gains = np.hstack([-2.0 * np.eye(3), -3.0 * np.eye(3)])
         K = np.stack([gains * (1.0 + 0.05 * k) for k in range(N)])
     src = wind.WindGust(sigma=[0.5, 0.3])
-    src.validate(problem)
-    ctx = PropagationContext(problem, xs, us, model.p_nominal, lin.Fx.copy(), lin.Fu.copy(),
-                             lin.Fp.copy(), K)
-    c = src.contribute(ctx)
+    data = src.create_data(problem)
+    ctx = PropagationContext(problem, xs, us, model.p_nominal, lin.Fx, lin.Fu, lin.Fp, K)
+    c = src.contribute(ctx, data)
     assert c.Sx.shape == (N + 1, 6, 6) and np.all(c.Sx[0] == 0.0)
     G = src.input_matrix(model)
     assert G.shape == (6, 2) and np.allclose(G[[3, 4], [0, 1]], 0.1 / 1.5)
@@ -255,11 +254,11 @@ def test_wind_in_a_solve_tightens_the_plan(wind):
 def test_wind_validation(wind):
     toy = superr.ShootingProblem(LinearToyModel(), 5)
     with pytest.raises(superr.InputError, match="velocity_rows"):
-        wind.WindGust(0.1, mass=1.0).validate(toy)        # rows 3, 4 beyond ndx = 2
+        wind.WindGust(0.1, mass=1.0).create_data(toy)     # rows 3, 4 beyond ndx = 2
     with pytest.raises(superr.InputError, match="mass"):
-        wind.WindGust(0.1, velocity_rows=(0, 1)).validate(toy)   # no mass parameter
+        wind.WindGust(0.1, velocity_rows=(0, 1)).create_data(toy)   # no mass parameter
     src = wind.WindGust(0.1, velocity_rows=(0, 1), mass=2.0)
-    src.validate(toy)
+    src.create_data(toy)
     assert np.allclose(src.input_matrix(toy.model), 0.01 / 2.0 * np.eye(2))
     for bad in (dict(sigma=-1.0), dict(sigma=[0.1, 0.2, 0.3]), dict(sigma=0.1, axes=(0, 3)),
                 dict(sigma=0.1, axes=(0, 0)), dict(sigma=0.1, mass=0.0)):
@@ -273,7 +272,7 @@ def test_racetrack_uses_plugin_source_by_name(wind):
 import numpy as np
 from superr.experiments import racetrack as rt
 from superr.experiments.closed_loop import build_mpc, hover_state, P_NOMINAL
-from superr.types import Estimate
+from superr import Estimate
 extra = rt.extra_sources(["wind_gust:0.5"])
 assert type(extra[0]).__name__ == "WindGust"
 sig = []
@@ -281,7 +280,7 @@ for ex in ((), extra):
     mpc = build_mpc("SuperR-MPC", rt.walls(), N=20, dt=0.025, control_dt=0.01, delta=0.02,
                     Sp=5e-4 * np.eye(4), extra_sources=ex)
     x = hover_state([0, 0, 1])
-    mpc.problem.cost.set_reference(x_ref=rt.make_reference(20, 0.025)(0.0))
+    mpc.problem.set_reference(x_ref=rt.make_reference(20, 0.025)(0.0))
     mpc.reset(x, P_NOMINAL)
     r = mpc.step(Estimate(x=x, Sx=1e-4 * np.eye(12), p=P_NOMINAL), t=0.0)
     sig.append(r.Sx[-1, 0, 0])

@@ -36,9 +36,7 @@ def test_toy_covariance_matches_monte_carlo(rng):
     lin = problem.linearize(plan.xs, plan.us, problem.model.p_nominal)
     ctx = PropagationContext(problem, plan.xs, plan.us, lin.p, lin.Fx, lin.Fu, lin.Fp, None)
     srcs = {"x": StateEstimate(Sx0), "p": Parameters(Sp), "q": ProcessNoise(SQ)}
-    for s in srcs.values():
-        s.validate(problem)
-    parts = {k: s.contribute(ctx).Sx for k, s in srcs.items()}
+    parts = {k: s.contribute(ctx, s.create_data(problem)).Sx for k, s in srcs.items()}
     n = 40000
     cases = {"x": (Sx0, 0 * Sp, 0 * SQ), "p": (0 * Sx0, Sp, 0 * SQ), "q": (0 * Sx0, 0 * Sp, SQ)}
     for key, (a, b, c) in cases.items():

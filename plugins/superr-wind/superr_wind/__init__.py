@@ -135,15 +135,17 @@ class WindGust(UncertaintySource):
         G[list(self.rows), np.arange(len(self.axes))] = model.dt / self.mass_of(model, p)
         return G
 
-    def validate(self, problem) -> None:
+    def create_data(self, problem):
+        """Checks the velocity rows and the mass against the problem's model."""
         model = problem.model
         bad = [r for r in self.rows if r >= model.ndx]
         if bad:
             raise InputError("velocity_rows", f"tangent rows below ndx={model.ndx} of "
                              f"{type(model).__name__}", str(bad))
         self.mass_of(model)
+        return super().create_data(problem)
 
-    def contribute(self, ctx: PropagationContext) -> Contribution:
+    def contribute(self, ctx: PropagationContext, data) -> Contribution:
         G = self.input_matrix(ctx.problem.model, ctx.p)
         Gamma, Gamma_u = propagate(ctx.Fx, G, Fu=ctx.Fu, K=ctx.K)  # Γ_{k+1} = Fx Γ + Fu K Γ + G
         return Contribution(Sx=sandwich(Gamma, self.Sd),
