@@ -68,29 +68,41 @@ class QPStructure:
     def __init__(self, problem, soft=False, penalty: float = 1e3):
         m, N = problem.model, problem.N
         self.N, self.ndx, self.nu = N, m.ndx, m.nu
-        ndx, nu = self.ndx, self.nu
-        soft = "state" if soft is True else (soft or None)
-        self.soft = soft
+        self.soft = "state" if soft is True else (soft or None)
         cons = [(c, d.knots, d) for c, d in zip(problem.constraints, problem.constraint_data)]
+        cursor = self._layout(cons)
+        rows = self._inequalities(cons, cursor)
+        self._hessian()
+        self._dynamics()
+        self.q = np.zeros(self.nz)
+        self.q[self.slack_cols] = penalty
+        self.b = np.zeros(self.neq)
+        self.h = np.zeros(rows)
 
-        def slack_kind(c):
-            if soft and not c.uses_input:
-                return "state"
-            return "cap" if soft == "all" else None
+    def _slack_kind(self, c):
+        if self.soft and not c.uses_input:
+            return "state"
+        return "cap" if self.soft == "all" else None
 
-        # --- layout: knot k owns [δx_k, δu_k, slacks of its rows]; the QP stays block-banded
+    def _layout(self, cons):
+        """Knot k owns [δx_k, δu_k, slacks of its rows]: the QP stays block-banded."""
+        N, ndx, nu = self.N, self.ndx, self.nu
         cnt = np.zeros(N + 1, dtype=int)
         for c, ks, d in cons:
-            if slack_kind(c):
+            if self._slack_kind(c):
                 np.add.at(cnt, ks, d.nrows)
         nus = np.r_[np.full(N, nu), 0]
         sizes = ndx + nus + cnt
         base = np.r_[0, np.cumsum(sizes)[:-1]]
         self.ix, self.iu = base, base[:-1] + ndx
-        cursor = base + ndx + nus  # next free slack column of each knot
         self.nz = int(sizes.sum())
         self.neq = (N + 1) * ndx
-        # --- G: one block per constraint and knot, on the constraint's state support
+        return base + ndx + nus  # next free slack column of each knot
+
+    def _inequalities(self, cons, cursor) -> int:
+        """G: one block per constraint and knot on its state support, then the slack rows.
+        Returns the number of inequality rows."""
+        nu = self.nu
         self.con_rows, self.supports = [], []
         G = _Pattern((0, self.nz))
         row = 0
@@ -109,7 +121,7 @@ class QPStructure:
                       self.iu[ks][:, None, None] + np.arange(nu)[None, None, :]
                       + 0 * rows[:, :, None])
             row += K * mrows
-            kind = slack_kind(c)
+            kind = self._slack_kind(c)
             if kind:
                 cols = cursor[ks][:, None] + np.arange(mrows)[None]
                 cursor[ks] += mrows
@@ -118,19 +130,8 @@ class QPStructure:
                 if kind == "cap":
                     caps.append((ci, cols.ravel()))
         self.nin = row
-        self._caps = []
         self.slack_cols = np.concatenate(scols) if scols else np.zeros(0, dtype=int)
-        if soft and self.slack_cols.size:  # G z − s ≤ h, then −s ≤ 0, then s ≤ β (inputs)
-            ns = self.slack_cols.size
-            G.add("slack", np.concatenate(srows), self.slack_cols)
-            G.add("slack_pos", row + np.arange(ns), self.slack_cols)
-            row += ns
-            if caps:
-                ccols = np.concatenate([c for _, c in caps])
-                G.add("slack_cap", row + np.arange(ccols.size), ccols)
-                for ci, c in caps:
-                    self._caps.append((ci, row + np.arange(c.size)))
-                    row += c.size
+        row = self._slack_rows(G, row, srows, caps)
         G.shape = (row, self.nz)
         self.G = G.finish()
         if "slack" in self.G.slices:
@@ -138,7 +139,28 @@ class QPStructure:
             self.G.values[self.G.slices["slack_pos"]] = -1.0
             if "slack_cap" in self.G.slices:
                 self.G.values[self.G.slices["slack_cap"]] = 1.0
-        # --- P: upper triangles of Hxx_k (k=0..N), Huu_k (k=0..N-1), a tiny slack diagonal
+        return row
+
+    def _slack_rows(self, G, row, srows, caps) -> int:
+        """``G z − s ≤ h``, then ``−s ≤ 0``, then ``s ≤ β`` (inputs); returns the row count."""
+        self._caps = []
+        if not (self.soft and self.slack_cols.size):
+            return row
+        ns = self.slack_cols.size
+        G.add("slack", np.concatenate(srows), self.slack_cols)
+        G.add("slack_pos", row + np.arange(ns), self.slack_cols)
+        row += ns
+        if caps:
+            ccols = np.concatenate([c for _, c in caps])
+            G.add("slack_cap", row + np.arange(ccols.size), ccols)
+            for ci, c in caps:
+                self._caps.append((ci, row + np.arange(c.size)))
+                row += c.size
+        return row
+
+    def _hessian(self) -> None:
+        """P: upper triangles of Hxx_k (k=0..N), Huu_k (k=0..N-1), a tiny slack diagonal."""
+        ndx, nu = self.ndx, self.nu
         P = _Pattern((self.nz, self.nz))
         tx, tu = np.triu_indices(ndx), np.triu_indices(nu)
         self._tx, self._tu = tx, tu
@@ -149,7 +171,10 @@ class QPStructure:
         self.P = P.finish()
         if self.slack_cols.size:
             self.P.values[self.P.slices["ss"]] = 1e-8
-        # --- A: identity blocks, then -Fx, -Fu
+
+    def _dynamics(self) -> None:
+        """A: identity blocks, then -Fx, -Fu."""
+        N, ndx, nu = self.N, self.ndx, self.nu
         A = _Pattern((self.neq, self.nz))
         eye_r = np.arange(N + 1)[:, None] * ndx + np.arange(ndx)[None]
         A.add("I", eye_r, self.ix[:, None] + np.arange(ndx)[None])
@@ -159,10 +184,6 @@ class QPStructure:
         A.add("Fu", np.stack(r), np.stack(c))
         self.A = A.finish()
         self.A.values[self.A.slices["I"]] = 1.0
-        self.q = np.zeros(self.nz)
-        self.q[self.slack_cols] = penalty
-        self.b = np.zeros(self.neq)
-        self.h = np.zeros(row)
 
     # -- assembly ---------------------------------------------------------------------------
     def fill(self, lin, dx0, backoffs, reg: float = 0.0):
