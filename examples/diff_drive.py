@@ -17,7 +17,14 @@ knot. Both plans are open loop (K = 0); SuperR-TO uses δ = 0.05 per row and kno
 warm-started from D-TO. The cost pulls the wheels towards a 10 rad/s cruise (a well-posed
 SQP: with tiny input weights the full-step SQP can cycle).
 
-Run ``python examples/diff_drive.py`` (``--fast`` for a quick run, ``--viz`` for meshcat).
+The model supplies its pose (``(x, y, 0)`` and the heading θ as a quaternion) and its look
+(a box), so the standard viewer and replay show it: ``--viz`` serves a meshcat replay of
+SuperR-TO's plan (the robot driving it, its δ position ellipsoids, D-TO's plan in green, the
+obstacle with its centre's δ ellipsoid) on 127.0.0.1, ``--html FILE`` writes the same scene
+as a self-contained HTML file.
+
+Run ``python examples/diff_drive.py`` (``--fast`` for a quick run, ``--viz`` for meshcat,
+``--html FILE`` for a static page).
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ import numpy as np
 
 import superr
 from superr.actions import DifferentialActionModelAbstract, IntegratedActionModelRK4
+from superr.actions.visual import Visual, planar_poses
 from superr.constraints import InputBounds, SphereObstacle
 from superr.costs import QuadraticCost
 from superr.uncertainty import ObstacleEstimate, Parameters, StateEstimate
@@ -44,6 +52,7 @@ SX0 = np.diag([0.02, 0.02, 0.02]) ** 2        # initial-state estimate [m², m²
 OBSTACLE = np.array([1.0, 0.04])               # [m] estimated centre
 OBSTACLE_RADIUS, ROBOT_RADIUS = 0.2, 0.15      # [m]
 S_OBSTACLE = 0.03**2 * np.eye(2)               # [m²] centre estimate covariance
+D_TO_COLOR = 0x2CA02C                           # D-TO's plan in the viewer (green)
 
 
 class DiffDriveDynamics(DifferentialActionModelAbstract):
@@ -68,6 +77,22 @@ class DiffDriveDynamics(DifferentialActionModelAbstract):
         data.fx[0, 2], data.fx[1, 2] = -v * s, v * c
         data.fu[:] = ((0.5 * r * c, 0.5 * r * c), (0.5 * r * s, 0.5 * r * s), (-r / L, r / L))
         data.fp[:, 0] = (0.5 * (u[0] + u[1]) * c, 0.5 * (u[0] + u[1]) * s, (u[1] - u[0]) / L)
+
+    def pose(self, x):
+        """``(x, y, 0)`` [m] and the heading θ about z as a quaternion (w, x, y, z)."""
+        pos, quat = self.poses(np.asarray(x, dtype=float).reshape(1, 3))
+        return pos[0], quat[0]
+
+    def poses(self, xs):
+        """Positions (K, 3) [m] and quaternions (K, 4) of states ``xs`` (K, 3)."""
+        xs = np.asarray(xs, dtype=float)
+        if xs.ndim != 2 or xs.shape[1] != 3:
+            raise superr.InputError("xs", "states of shape (K, 3)", str(xs.shape))
+        return planar_poses(xs[:, :2], xs[:, 2])
+
+    def visual(self):
+        """A 26 × 30 × 10 cm box on the floor (the wheels are 0.3 m apart, along body y)."""
+        return Visual("box", (0.26, TRACK, 0.1), position=(0.0, 0.0, 0.05))
 
 
 def make_model(dt=DT):
@@ -107,62 +132,34 @@ def clearance(xs):
                  - OBSTACLE_RADIUS - ROBOT_RADIUS)
 
 
-def show(det, rob, delta):
-    """SuperR-TO's plan (orange, with its δ position ellipsoids), D-TO's (blue) and the
-    obstacle with its centre's δ ellipsoid, in meshcat on 127.0.0.1."""
-    try:
-        from superr.viz.meshcat import MeshcatScene
-    except ImportError:
-        return show_plain(det, rob)
+def replay_record(plan, delta):
+    """A replay record (:mod:`superr.viz.replay`) of a plan: the robot drives it nominally,
+    with the δ ellipsoids of its position covariance and of the obstacle's centre."""
+    return {"experiment": "diff_drive", "method": "SuperR-TO", "trial": 0,
+            "model": "diff_drive", "dt": DT, "delta": delta, "t": DT * np.arange(N + 1),
+            "x": plan.xs, "plans": {"k": [0], "xs": [plan.xs], "Sx_pos": [plan.Sx[:, :2, :2]]},
+            "scene": {"obstacles": [{"radius": OBSTACLE_RADIUS, "centers": [[*OBSTACLE, 0.0]],
+                                     "cov": [S_OBSTACLE], "height": 0.3}],
+                      "robot_radius": ROBOT_RADIUS}}
 
-    def on_floor(xs):  # [x, y, θ] -> positions in the plane z = 0
-        return np.column_stack([xs[:, :2], np.zeros(len(xs))])
 
-    S = np.zeros((N + 1, 3, 3))
-    S[:, :2, :2] = rob.Sx[:, :2, :2]
+def show(det, rob, delta, model, *, html=None, live=True):
+    """The replay of SuperR-TO's plan and D-TO's plan (green) in a meshcat scene served on
+    127.0.0.1: written to ``html`` (a path) if given, and shown ``live`` until Enter."""
+    from superr.viz.meshcat import MeshcatScene
+    from superr.viz.replay import play
+
     with MeshcatScene() as scene:
-        print(f"meshcat: {scene.url()}")
-        scene.add_obstacle(0, OBSTACLE_RADIUS, OBSTACLE, cov=S_OBSTACLE, delta=delta,
-                           height=0.3)
-        scene.set_plan(on_floor(rob.xs), S, delta=delta)
-        scene.set_path(on_floor(det.xs))
-        input("press Enter to quit ")
+        play(replay_record(rob, delta), scene, model=model)
+        scene.set_line("D-TO", model.poses(det.xs)[0], color=D_TO_COLOR)
+        if html:
+            print(f"wrote {scene.save_html(html)}")
+        if live:
+            print(f"meshcat: {scene.url()}")
+            input("press Enter to quit ")
 
 
-# meshcat's own server serves its web page on every interface: this one listens on 127.0.0.1 only
-_SERVER = ("import functools, tornado.web as w; w.Application.listen = functools.partialmethod("
-           "w.Application.listen, address='127.0.0.1'); "
-           "from meshcat.servers.zmqserver import main; main()")
-
-
-def show_plain(det, rob):
-    """The same with plain meshcat (no ellipsoids), for a superr without ``superr.viz.meshcat``."""
-    import subprocess
-    import sys
-
-    import meshcat
-    import meshcat.geometry as g
-    import meshcat.transformations as tf
-
-    server = subprocess.Popen([sys.executable, "-u", "-c", _SERVER], stdout=subprocess.PIPE,
-                              text=True)
-    try:
-        urls = dict(server.stdout.readline().strip().split("=", 1) for _ in range(2))
-        vis = meshcat.Visualizer(zmq_url=urls["zmq_url"])
-        vis["obstacle"].set_object(g.Cylinder(0.3, OBSTACLE_RADIUS),
-                                   g.MeshLambertMaterial(color=0x444444, opacity=0.8))
-        vis["obstacle"].set_transform(tf.translation_matrix([*OBSTACLE, 0.15])
-                                      @ tf.rotation_matrix(np.pi / 2, [1, 0, 0]))
-        for label, plan, color in (("D-TO", det, 0x1F5FD0), ("SuperR-TO", rob, 0xF77F00)):
-            pts = np.vstack([plan.xs[:, 0], plan.xs[:, 1], np.zeros(N + 1)])
-            vis[label].set_object(g.Line(g.PointsGeometry(pts), g.LineBasicMaterial(color=color)))
-        input("press Enter to quit ")
-    finally:
-        server.terminate()
-        server.wait()
-
-
-def main(fast=False, viz=False, seed=0):
+def main(fast=False, viz=False, seed=0, html=None):
     problem, solver, sources = build()
     model = problem.model
     det = solver.solve(X0)                                      # D-TO: no uncertainty
@@ -178,8 +175,8 @@ def main(fast=False, viz=False, seed=0):
         print(f"{label:10s} status {plan.status:9s} cost {plan.cost:8.3f} "
               f"clearance {100 * out[label]['clearance']:5.1f} cm  "
               f"success {100 * rate:5.1f}% of {n} rollouts")
-    if viz:
-        show(det, rob, delta)
+    if viz or html:
+        show(det, rob, delta, model, html=html, live=viz)
     return out
 
 
@@ -187,5 +184,7 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fast", action="store_true", help="200 rollouts instead of 1000")
     ap.add_argument("--viz", action="store_true", help="show the plans in meshcat")
+    ap.add_argument("--html", metavar="FILE", default=None,
+                    help="write the scene as a self-contained HTML file")
     a = ap.parse_args()
-    main(fast=a.fast, viz=a.viz)
+    main(fast=a.fast, viz=a.viz, html=a.html)

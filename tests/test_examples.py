@@ -64,6 +64,34 @@ def test_diff_drive_superr_beats_dto(diff_drive, capsys):
                                               "obstacle_estimate[obstacle]"}
 
 
+def test_diff_drive_html_through_the_standard_viewer(diff_drive, tmp_path, capsys):
+    """``--html FILE``: the standard scene and replay draw the robot's box, both plans and
+    the obstacle with its δ ellipsoid; no second server, same success numbers."""
+    import base64
+    import re
+
+    import umsgpack
+
+    pytest.importorskip("meshcat")
+    html = tmp_path / "diff_drive.html"
+    out = diff_drive["main"](fast=True, html=str(html))
+    printed = capsys.readouterr().out
+    assert f"wrote {html}" in printed
+    assert "success  40.0% of 200" in printed and "success  95.0% of 200" in printed
+    text = html.read_text(encoding="utf-8")
+    blobs = re.findall(r'base64,([A-Za-z0-9+/=]+)"\)', text)
+    cmds = [umsgpack.unpackb(base64.b64decode(b)) for b in blobs]
+    objs = {c["path"]: c["object"]["geometries"][0]["type"] for c in cmds
+            if c["type"] == "set_object" and c["object"].get("geometries")}
+    assert objs["/meshcat/robot/body"] == "BoxGeometry"
+    assert {"/meshcat/lines/D-TO", "/meshcat/plan/history/plan0000",
+            "/meshcat/obstacles/obstacle0/body",
+            "/meshcat/obstacles/obstacle0/ellipsoid"} <= set(objs)
+    assert any(c["type"] == "set_animation" for c in cmds)
+    assert "_SERVER" not in diff_drive and "show_plain" not in diff_drive
+    assert out["SuperR-TO"]["success"] == 0.95
+
+
 def test_diff_drive_obstacle_source_validates(diff_drive):
     problem, solver, sources = diff_drive["build"]()
     stray = diff_drive["ObstacleEstimate"](SphereObstacle([0.0, 0.0], 0.1), covs=1e-4)

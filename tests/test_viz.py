@@ -290,6 +290,160 @@ def test_live_scene_listens_on_loopback_only_and_shuts_down(tmp_path):
     assert not psutil.pid_exists(pid) or psutil.Process(pid).status() == psutil.STATUS_ZOMBIE
 
 
+# -- models supply their pose and look; the scene and the replay use them --------------------
+@pytest.fixture(scope="module")
+def diff_drive():
+    import runpy
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "diff_drive.py"
+    return runpy.run_path(str(path), run_name="diff_drive_example")
+
+
+def _objects(cmds):
+    """``{path: geometry type}`` of the ``set_object`` commands, and ``{path: 4×4}`` of the
+    ``set_transform`` ones (meshcat's matrices are column-major)."""
+    objs = {c["path"]: c["object"]["geometries"][0] for c in cmds
+            if c["type"] == "set_object" and c["object"].get("geometries")}
+    tfs = {c["path"]: np.asarray(c["matrix"]).reshape(4, 4).T for c in cmds
+           if c["type"] == "set_transform"}
+    return objs, tfs
+
+
+def test_models_supply_their_poses(diff_drive, rng):
+    from superr.actions import ActionModelNumDiff, IntegratedActionModelEuler, LinearToyModel
+    from superr.actions.linear import LinearToyDynamics
+    from superr.actions.quadrotor import QuadrotorModel, quat_to_rot
+    from superr.actions.visual import PoseNotImplementedError, Visual
+    from superr.exceptions import InputError
+    from superr.viz.geometry import pose_matrix
+
+    quad = QuadrotorModel(0.01)
+    xs = np.array([quad.state.integrate(quad.state.zero(), rng.normal(size=12))
+                   for _ in range(5)])
+    xs[:, 6:10] *= 2.0  # not unit: the pose normalises
+    pos, quat = quad.poses(xs)
+    assert np.allclose(pos, xs[:, :3]) and np.allclose(np.linalg.norm(quat, axis=1), 1.0)
+    for x, p, q in zip(xs, pos, quat, strict=True):
+        T = pose_matrix(*quad.pose(x))
+        assert np.allclose(T[:3, :3], quat_to_rot(x[6:10] / 2.0)) and np.allclose(T[:3, 3], p)
+        assert np.allclose(quad.pose(x)[1], q)
+    with pytest.raises(InputError, match=r"x: expected shape \(13,\)"):
+        quad.pose(xs[0, :12])
+    assert quad.visual().kind in ("mesh", "group")
+
+    toy = LinearToyModel()
+    p, q = toy.pose([0.3, -0.2])
+    assert np.allclose(p, [0.3, -0.2, 0.0]) and np.allclose(q, [1, 0, 0, 0])
+    P, Q = toy.poses(np.array([[0.0, 1.0], [2.0, 3.0]]))
+    assert np.allclose(P, [[0, 1, 0], [2, 3, 0]]) and np.allclose(Q, [[1, 0, 0, 0]] * 2)
+    assert toy.visual() == Visual("sphere", (0.03,))
+
+    dd = diff_drive["make_model"](0.1)
+    for th in (0.0, 0.7, np.pi / 2, -2.5, 7.0):  # θ unwrapped
+        T = pose_matrix(*dd.pose([1.0, 2.0, th]))
+        assert np.allclose(T[:3, 0], [np.cos(th), np.sin(th), 0.0])  # body x = heading
+        assert np.allclose(T[:3, 3], [1.0, 2.0, 0.0])
+    X = rng.normal(size=(6, 3))
+    loop = [dd.pose(x) for x in X]
+    assert np.allclose(dd.poses(X)[0], [a for a, _ in loop])
+    assert np.allclose(dd.poses(X)[1], [b for _, b in loop])
+    euler = IntegratedActionModelEuler(diff_drive["DiffDriveDynamics"](), 0.1)
+    assert np.allclose(euler.pose([1.0, 2.0, 0.5])[1], dd.pose([1.0, 2.0, 0.5])[1])
+    assert dd.visual().kind == "box"
+
+    with pytest.raises(PoseNotImplementedError, match="LinearToyDynamics does not define"):
+        IntegratedActionModelEuler(LinearToyDynamics(), 0.01).poses(np.zeros((2, 2)))
+    with pytest.raises(NotImplementedError, match="Implement `def pose"):
+        ActionModelNumDiff(toy).pose([0.0, 0.0])
+    with pytest.raises(InputError, match="Visual"):
+        Visual("box", (0.1, 0.2))
+    with pytest.raises(InputError, match="mesh_path"):
+        Visual("mesh")
+
+
+@pytest.fixture(scope="module")
+def scene():
+    from superr.viz.meshcat import MeshcatScene
+
+    with MeshcatScene() as sc:
+        yield sc
+
+
+def test_scene_draws_a_toy_plan_and_a_diff_drive_robot(scene, diff_drive):
+    from superr.actions import LinearToyModel
+    from superr.viz.meshcat import LiveViewer
+
+    toy = LinearToyModel()
+    xs = np.stack([np.linspace(0.0, 1.0, 11), np.full(11, 0.1)], 1)
+    S = np.tile(np.diag([1e-3, 4e-4]), (11, 1, 1))  # planar covariances
+    live = LiveViewer(scene, every=1, delta=0.1, model=toy, robot="toy")
+    live.update(xs[3], xs, S, [{"center": [0.5, 0.2], "radius": 0.175, "cov": S[0]}])
+    assert not live.failed
+    dd = diff_drive["make_model"](0.1)
+    scene.set_state(dd, [1.0, -1.0, np.pi / 2], name="dd")
+    objs, tfs = _objects(_commands(scene.static_html()))
+    assert objs["/meshcat/toy/body"]["type"] == "SphereGeometry"
+    assert objs["/meshcat/toy/body"]["radius"] == pytest.approx(0.03)
+    assert np.allclose(tfs["/meshcat/toy"][:3, 3], [0.0 + 0.3, 0.1, 0.0])
+    assert "/meshcat/plan/line" in objs and "/meshcat/plan/ellipsoids" in objs
+    assert "/meshcat/obstacles/obstacle0/body" in objs
+    box = objs["/meshcat/dd/body"]
+    assert box["type"] == "BoxGeometry"
+    assert (box["width"], box["height"], box["depth"]) == pytest.approx((0.26, 0.3, 0.1))
+    T = tfs["/meshcat/dd"]
+    assert np.allclose(T[:3, 3], [1.0, -1.0, 0.0]) and np.allclose(T[:3, 0], [0, 1, 0])
+    from superr.exceptions import InputError
+
+    with pytest.raises(InputError, match=r"positions of shape \(K, 3\)"):
+        scene.set_plan(np.zeros((11, 13)))  # states are not positions: model.poses(xs)[0]
+
+
+def _diff_drive_record(model, T=25):
+    us = np.tile([9.0, 11.0], (T - 1, 1))  # a left turn
+    xs = model.rollout([0.0, 0.0, 0.0], us)
+    S = np.tile(np.diag([4e-4, 1e-4]), (T, 1, 1))
+    return {"experiment": "diff_drive", "method": "SuperR-TO", "trial": 0, "model": "diff_drive",
+            "dt": 0.1, "delta": 0.05, "t": 0.1 * np.arange(T), "x": xs,
+            "plans": {"k": [0, 10], "xs": [xs[:11], xs[10:21]], "Sx_pos": [S[:11], S[:11]]},
+            "scene": {"obstacles": [{"radius": 0.2, "centers": [[1.0, 0.5, 0.0]],
+                                     "cov": [0.03**2 * np.eye(2)], "height": 0.3}]}}
+
+
+def test_replay_of_a_diff_drive_record_to_html(tmp_path, diff_drive, scene):
+    from superr.exceptions import InputError
+    from superr.viz.replay import record_to_html
+
+    model = diff_drive["make_model"](0.1)
+    rec = _diff_drive_record(model)
+    with pytest.raises(InputError, match="model="):  # not a model superr knows by name
+        record_to_html(rec, tmp_path / "no.html", scene=scene)
+    with pytest.raises(InputError, match="nx = 3"):
+        record_to_html(rec, tmp_path / "no.html", scene=scene, model=_toy())
+    html = record_to_html(rec, tmp_path / "dd.html", model=model)
+    cmds = _commands(open(html, encoding="utf-8").read())
+    objs, _ = _objects(cmds)
+    assert objs["/meshcat/robot/body"]["type"] == "BoxGeometry"
+    assert "/meshcat/obstacles/obstacle0/ellipsoid" in objs
+    assert {"/meshcat/plan/history/plan0000", "/meshcat/plan/history/plan0001"} <= set(objs)
+    anim = next(c for c in cmds if c["type"] == "set_animation")["animations"]
+    robot = next(a for a in anim if a["path"] == "/meshcat/robot")["clip"]["tracks"]
+    pos = next(t for t in robot if t["name"] == ".position")
+    quat = next(t for t in robot if t["name"] == ".quaternion")
+    last = np.asarray(pos["keys"][-1]["value"])
+    assert np.allclose(last, [*rec["x"][-1, :2], 0.0], atol=1e-6)
+    qx, qy, qz, qw = quat["keys"][-1]["value"]  # three.js order
+    assert np.isclose(2 * np.arctan2(qz, qw), rec["x"][-1, 2]) and abs(qx) + abs(qy) < 1e-9
+    knots = [a["path"] for a in anim if a["path"].startswith("/meshcat/plan/knots/")]
+    assert len(knots) == 11  # the δ ellipsoid at every knot of a plan
+
+
+def _toy():
+    from superr.actions import LinearToyModel
+
+    return LinearToyModel()
+
+
 # -- the static HTML in a real browser -------------------------------------------------------
 @pytest.mark.skipif(not os.access(CHROMIUM, os.X_OK),
                     reason=f"{CHROMIUM} not installed (run .ci/setup-chromium as root)")
@@ -315,27 +469,36 @@ def test_static_html_renders_in_headless_chromium(tmp_path):
 
 
 def test_live_hook_follows_a_closed_loop_trial():
-    """`--viz`: the live hook draws a short racetrack trial; the server is loopback-only."""
-    from superr.experiments import closed_loop, racetrack as rt
-    from superr.viz.live import make_live_hook
+    """`--viz`: the live hook draws short trials; the server is loopback-only; a viewer error
+    never reaches the loop."""
+    from superr.experiments import obstacle, racetrack as rt
+    from superr.viz.live import LiveHook
+    from superr.warnings import SuperrWarning
 
-    hook, scene = make_live_hook(every=5)
+    hook = LiveHook(every=5)
+    scene = hook.scene
     empty = len(scene.static_html())
-    calls = []
-
-    def spy(event, **info):
-        calls.append(event)
-        hook(event, **info)
-
-    closed_loop.set_live_hook(spy)
     try:
-        out = rt.trial(rt.specs(trials=1, methods=["SuperR-MPC"], settings={"T": 0.3})[0])
+        out = rt.trial(rt.specs(trials=1, methods=["SuperR-MPC"], settings={"T": 0.3})[0],
+                       hooks=[hook])
         assert out["success"]
-        assert calls[0] == "start" and calls.count("step") == 30
-        viewer = hook.state["viewer"]
-        assert viewer.calls == 30 and not viewer.failed
+        viewer = hook.viewer
+        assert viewer.calls == 30 and not viewer.failed and not hook.failed
         assert len(scene.static_html()) > empty + 5000  # robot, plan, ellipsoids, walls
         assert scene.url().startswith("http://127.0.0.1:")
+        spec = obstacle.specs(trials=1, methods=["SuperR-MPC"], settings={"T": 0.1})[0]
+        assert obstacle.trial(spec, hooks=[hook])["success"]
+        assert hook.viewer is not viewer and hook.viewer.calls == 5
+        assert 0 in scene._obstacles  # drawn where the plan predicted it
     finally:
-        closed_loop.set_live_hook(None)
         scene.close()
+
+    class Broken:  # a scene that fails: warned once, the trial goes on
+        def add_walls(self, walls):
+            raise RuntimeError("no display")
+
+    bad = LiveHook(every=1, scene=Broken())
+    with pytest.warns(SuperrWarning, match="no display"):
+        out = rt.trial(rt.specs(trials=1, methods=["D-MPC"], settings={"T": 0.05})[0],
+                       hooks=[bad])
+    assert out["success"] and bad.failed and bad.viewer is None

@@ -172,9 +172,10 @@ def _obstacle_at(ob, i):
 
 
 def build_scene(record, scene, *, at=-1, model=None):
-    """Draw a record's static world into ``scene``, with the robot (``model``'s visual and
+    """Draw a record's (a dict, see :func:`as_record`) static world into ``scene``, with the robot (``model``'s visual and
     pose, see :func:`record_model`), obstacles and plan at sample ``at`` (default the last)
     and the whole executed path."""
+    record = as_record(record)
     model = record_model(record, model)
     pos, quat, plan = _poses(record, model)
     sc, delta = record["scene"], _delta(record)
@@ -244,6 +245,7 @@ def play(record, scene, speed=1.0, fps=30, *, model=None):
 
     from .meshcat import COLORS, ellipsoid_transform, pose_matrix
 
+    record = as_record(record)
     model = record_model(record, model)
     build_scene(record, scene, model=model)
     pos, quat, plan = _poses(record, model)
