@@ -85,8 +85,9 @@ def load_records(out_dir, experiment):
     return by
 
 
-def run_mpc_experiment(name, a, *, quick=False):
-    """Run one closed-loop experiment campaign; returns (rows, text)."""
+def run_mpc_experiment(name, a, *, quick=False, hooks=()):
+    """Run one closed-loop experiment campaign; returns (rows, text, module). ``hooks``
+    (:class:`superr.sim.ClosedLoop` hooks) run the trials in this process."""
     import importlib
 
     from .experiments.report import format_mpc_rows, mpc_rows
@@ -100,6 +101,8 @@ def run_mpc_experiment(name, a, *, quick=False):
               scheduler=getattr(a, "scheduler", None))
     if getattr(a, "source", None):
         kw["sources"] = a.source
+    if hooks:
+        kw["hooks"] = list(hooks)
     recs = mod.run(**kw)
     methods = list(dict.fromkeys(r["spec"]["method"] for r in recs))
     rows = mpc_rows(recs, mod.PAPER, methods)
@@ -112,15 +115,14 @@ def cmd_mpc(a):
     from .experiments.campaign import to_jsonable
 
     name = a.command
-    if a.viz:  # live meshcat: trials in this process, so the hook sees every step
-        from .experiments.closed_loop import set_live_hook
-        from .viz.live import make_live_hook
+    hooks = []
+    if a.viz:  # live meshcat: a hook on every trial's loop, trials in this process
+        from .viz.live import LiveHook
 
-        hook, scene = make_live_hook()
-        set_live_hook(hook)
+        hooks.append(LiveHook())
         a.workers = 1
-        print(f"meshcat: open {scene.url()}")
-    rows, text, mod = run_mpc_experiment(name, a)
+        print(f"meshcat: open {hooks[0].scene.url()}")
+    rows, text, mod = run_mpc_experiment(name, a, hooks=hooks)
     print(text)
     if a.record:
         try:

@@ -2,6 +2,7 @@
 form, several obstacles at once, a moving obstacle avoided in closed loop, bad input."""
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -140,7 +141,7 @@ def test_every_method_plans_around_the_tracked_mean():
         mpc = closed_loop.build_mpc(method, [scene.constraint], N=N, dt=DT, control_dt=0.02,
                                     delta=0.02, Sp=5e-4 * np.eye(4), hardware=True,
                                     extra_sources=[scene.source])
-        scene.prepare(0.0, mpc, None)
+        scene.prepare(0.0, SimpleNamespace(mpc=mpc))  # as the ClosedLoop calls it
         mean, _ = scene.tracker.predict_horizon(N, DT)
         np.testing.assert_allclose(mpc.problem.predicted_centers(scene.constraint), mean[:, :2])
         assert mean[-1, 1] < mean[0, 1] - 0.1  # the tracked robot moves along -y

@@ -16,13 +16,19 @@ Choices fixed across D-MPC, PS-MPC and SuperR-MPC (the paper is silent):
 - Outcomes: ``wall``/``obstacle`` (true state inside a keep-out set), ``saturation``
   (loss of control: tilt over 60° or altitude off by 0.75 m, or rotors pinned at a limit
   while falling), ``qp_failure`` (more than 10 consecutive fallback steps), else success.
-- Exogenous objects (obstacles) are driven by the experiment through the ``prepare`` hook
-  of :func:`run_trial`, called once per control instant before the MPC plans: it moves the
-  true obstacle, feeds its noisy measurement to a tracker and sets the predicted centres
-  of every method's constraint (D- and PS-MPC plan around the tracked mean too).
+- Exogenous objects (obstacles) are driven by the experiment through the ``prepare``
+  callback of :func:`run_trial` (``prepare(t, loop)`` of :class:`~superr.sim.ClosedLoop`),
+  called once per control instant before the MPC plans: it moves the true obstacle, feeds
+  its noisy measurement to a tracker and sets the predicted centres of every method's
+  constraint (D- and PS-MPC plan around the tracked mean too).
+- The loop itself is :class:`superr.sim.ClosedLoop`; :func:`run_trial` only builds it
+  (plant, UKF, MPC) and classifies the outcome. Hooks (``--viz``) are passed down by the
+  experiments' ``run(hooks=...)`` and force the trials into this process (:func:`in_process`).
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -34,7 +40,7 @@ from ..estimation import (FullStateMeasurement, PoseMeasurement, UnscentedKalman
 from ..exceptions import InputError
 from ..mpc import MPC
 from ..problem import ShootingProblem
-from ..sim import Plant
+from ..sim import ClosedLoop, FilterEstimator, Plant
 from ..uncertainty import Parameters, ProcessNoise, StateEstimate
 
 METHODS = ("D-MPC", "PS-MPC", "SuperR-MPC")
@@ -112,31 +118,70 @@ def initial_estimate(meas, z, model):
     return x, P
 
 
-_LIVE = None  # optional live hook (``--viz``): fn(event, **info); see superr.viz.live
+class TrajectoryRecorder:
+    """Hook: the trajectory record of :mod:`superr.viz.replay` (``t``, ``x``, ``x_est`` every
+    step; the plan ``xs`` and its position covariances ``Sx_pos`` every ``plan_every``)."""
+
+    def __init__(self, N: int, plan_every: int = 10):
+        self.N, self.plan_every = N, plan_every
+        self.rec = {"t": [], "x": [], "x_est": [], "plans": {"k": [], "xs": [], "Sx_pos": []}}
+
+    def step(self, loop, info) -> None:
+        rec, res = self.rec, info.result
+        i = len(rec["t"])
+        rec["t"].append(info.t)
+        rec["x"].append(info.x_true.tolist())
+        rec["x_est"].append(info.estimate.x.tolist())
+        if i % self.plan_every == 0:
+            rec["plans"]["k"].append(i)
+            rec["plans"]["xs"].append(np.round(res.xs, 5).tolist())
+            S = res.Sx[:, :3, :3] if res.Sx is not None else np.zeros((self.N + 1, 3, 3))
+            rec["plans"]["Sx_pos"].append(np.round(S, 9).tolist())
 
 
-def set_live_hook(fn) -> None:
-    """Install (or with None remove) a hook called as ``fn("start", scene=, mpc=)`` and
-    ``fn("step", x=, res=, t=, mpc=)`` by every trial in this process."""
-    global _LIVE
-    _LIVE = fn
+def make_estimator(measurement, meas_cov, model, x0, rng, Sp, *, warmup=0.0):
+    """The robot's UKF and sensor (:class:`~superr.sim.FilterEstimator`), started from a first
+    measurement of ``x0`` and run ``warmup`` [s] on the robot hovering at ``x0``'s pose."""
+    scale = model.dt / NOISE_DT
+    meas = robot_measurement(measurement, model.state, meas_cov)
+    xhat0, P0 = initial_estimate(meas, sample_measurement(meas, x0, rng), model)
+    ukf = UnscentedKalmanFilter(model, Q_UKF * scale, xhat0, P0, meas)
+    x_hold = hover_state(x0[:3])
+    x_hold[6:10] = x0[6:10]
+    for _ in range(int(round(warmup / model.dt))):
+        ukf.step(model.hover_input(), P_NOMINAL, sample_measurement(meas, x_hold, rng))
+    return FilterEstimator(ukf, meas, rng, p=P_NOMINAL, Sp=Sp)
+
+
+def in_process(trial_fn, hooks, workers, scheduler):
+    """``(trial_fn, workers)`` for a campaign whose trials call ``hooks``: hooks live in this
+    process (a viewer cannot be pickled to workers), so the trials run here, one by one."""
+    if not hooks:
+        return trial_fn, workers
+    if workers not in (None, 1) or scheduler is not None:
+        raise InputError("hooks", "workers=1 and no scheduler (hooks run in this process)",
+                         f"workers={workers!r}, scheduler={scheduler!r}")
+    return functools.partial(trial_fn, hooks=tuple(hooks)), 1
 
 
 def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta, Sp, p_true,
               x0, rng, qp="piqp", meas_cov=5e-3, hardware=False, extra_sources=(),
-              constraints=(), on_step=None, record=False, plan_every=10, obstacles=None,
-              prepare=None, measurement="full", ukf_warmup=0.0):
-    """One closed-loop run. ``reference(t) -> (x_ref (N+1, 13))`` for the knots from ``t``;
-    ``keepout(x, t) -> outcome or None`` checks the true state.
+              constraints=(), hooks=(), record=False, plan_every=10, prepare=None,
+              measurement="full", ukf_warmup=0.0):
+    """One closed-loop run (a :class:`~superr.sim.ClosedLoop`): the true plant, the UKF of
+    :func:`make_estimator`, the MPC of :func:`build_mpc`, and the outcome.
 
-    ``prepare(t, mpc, x_true)``, if given, is called once per control instant ``t`` before
-    the MPC plans there (before the warm start at ``t = 0``, then before each step): the
-    place to move exogenous objects, update their trackers and set every method's
-    predicted obstacle centres. ``measurement`` is ``"full"`` or ``"pose"`` (see
+    ``reference(t) -> (x_ref (N+1, 13))`` for the knots from ``t``; ``keepout(x, t) ->
+    outcome or None`` checks the true state. ``prepare(t, loop)``, if given, is called once
+    per control instant ``t`` before the MPC plans there (before the warm start at
+    ``t = 0``, then before each step): the place to move exogenous objects, update their
+    trackers and set every method's predicted obstacle centres (``loop.mpc.problem``).
+    ``hooks`` are :class:`~superr.sim.ClosedLoop` hooks (e.g. the live viewer); ``scene``
+    is what they and the record draw. ``measurement`` is ``"full"`` or ``"pose"`` (see
     :func:`robot_measurement`); ``extra_sources`` are SuperR-MPC's only. ``ukf_warmup`` [s]
-    runs the UKF that long before ``t = 0`` on measurements of the robot hovering at ``x0``'s
-    pose (at rest; as when it takes off and waits for the start), so the run starts from a
-    converged estimate. ``obstacles`` is unused (kept for compatibility).
+    runs the UKF that long before ``t = 0`` on measurements of the robot hovering at
+    ``x0``'s pose (at rest; as when it takes off and waits for the start), so the run
+    starts from a converged estimate.
 
     Returns a dict with ``success``, ``outcome``, timings, ``x_final``, ``fallback_steps``
     (steps without a QP solution, on the shifted plan), ``relaxed_steps`` (steps whose QP
@@ -146,74 +191,32 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     mpc = build_mpc(method, constraints, N=N, dt=dt, control_dt=control_dt, delta=delta,
                     Sp=Sp, qp=qp, hardware=hardware, extra_sources=extra_sources)
     sim_model = QuadrotorModel(control_dt)
-    scale = control_dt / NOISE_DT
-    plant = Plant(sim_model, x0, p_true, Q=Q_PLANT * scale, u_min=sim_model.u_min,
-                  u_max=sim_model.u_max, rng=rng)
-    meas = robot_measurement(measurement, sim_model.state, meas_cov)
-    z = sample_measurement(meas, x0, rng)
-    xhat0, P0 = initial_estimate(meas, z, sim_model)
-    ukf = UnscentedKalmanFilter(sim_model, Q_UKF * scale, xhat0, P0, meas)
-    x_hold = hover_state(x0[:3])
-    x_hold[6:10] = x0[6:10]
-    for _ in range(int(round(ukf_warmup / control_dt))):
-        ukf.step(sim_model.hover_input(), P_NOMINAL, sample_measurement(meas, x_hold, rng))
-    mpc.problem.cost.set_reference(x_ref=reference(0.0))
-    if prepare is not None:
-        prepare(0.0, mpc, plant.x.copy())
-    mpc.reset(ukf.x, P_NOMINAL)
-    live = _LIVE
-    if live is not None:
-        live("start", scene=scene, mpc=mpc)
-    steps = int(round(T / control_dt))
-    outcome, fails, times, sens, n_fallback, n_relaxed = "success", 0, [], [], 0, 0
-    rec = {"t": [], "x": [], "x_est": [], "plans": {"k": [], "xs": [], "Sx_pos": []}}
-    u = sim_model.hover_input()
-    for i in range(steps):
-        t = i * control_dt
-        if prepare is not None and i > 0:
-            prepare(t, mpc, plant.x.copy())
-        est = ukf.estimate(p=P_NOMINAL, Sp=Sp)
-        ref = reference(t)
-        mpc.problem.cost.set_reference(x_ref=ref)
-        res = mpc.step(est, t=t)
-        times.append(res.timings["total"])
-        sens.append(res.timings["sensitivities"])
-        fails = fails + 1 if res.fallback else 0
-        n_fallback += bool(res.fallback)
-        n_relaxed += bool(getattr(res, "relaxed", False))
-        u = res.u
-        if record:
-            rec["t"].append(t)
-            rec["x"].append(plant.x.tolist())
-            rec["x_est"].append(ukf.x.tolist())
-            if i % plan_every == 0:
-                rec["plans"]["k"].append(i)
-                rec["plans"]["xs"].append(np.round(res.xs, 5).tolist())
-                S = res.Sx[:, :3, :3] if res.Sx is not None else np.zeros((N + 1, 3, 3))
-                rec["plans"]["Sx_pos"].append(np.round(S, 9).tolist())
-        if on_step is not None:
-            on_step(plant.x, res, t)
-        if live is not None:
-            live("step", x=plant.x, res=res, t=t, mpc=mpc)
-        x = plant.step(u)
-        hit = keepout(x, t + control_dt)
-        if hit is not None:
-            outcome = hit
-            break
-        if lost_control(x, ref[0][2]):
-            outcome = "saturation"
-            break
-        if fails > 10:
-            outcome = "qp_failure"
-            break
-        ukf.step(u, P_NOMINAL, sample_measurement(meas, x, rng))
-    out = {"success": outcome == "success", "outcome": outcome, "steps": i + 1,
+    plant = Plant(sim_model, x0, p_true, Q=Q_PLANT * (control_dt / NOISE_DT),
+                  u_min=sim_model.u_min, u_max=sim_model.u_max, rng=rng)
+    estimator = make_estimator(measurement, meas_cov, sim_model, x0, rng, Sp,
+                               warmup=ukf_warmup)
+    recorder = TrajectoryRecorder(N, plan_every) if record else None
+
+    def check(x, t):  # keep-out, then loss of control against the step's reference
+        hit = keepout(x, t)
+        if hit is None and lost_control(x, loop.x_ref[0][2]):
+            hit = "saturation"
+        return hit
+
+    loop = ClosedLoop(plant, estimator, mpc, reference=reference, prepare=prepare,
+                      keepout=check, max_fallbacks=10, scene=scene,
+                      hooks=([recorder] if record else []) + list(hooks))
+    res = loop.run(int(round(T / control_dt)))
+    times = res.timings["total"]
+    sens = res.timings.get("sensitivities", np.zeros_like(times))
+    outcome = "success" if res.completed else res.outcome
+    out = {"success": outcome == "success", "outcome": outcome, "steps": res.steps,
            "iteration_ms": float(np.mean(times) * 1e3), "iteration_ms_median":
            float(np.median(times) * 1e3), "sensitivity_ms": float(np.mean(sens) * 1e3),
-           "iteration_samples_ms": np.round(np.asarray(times) * 1e3, 4).tolist(),
-           "x_final": plant.x.tolist(), "fallback_steps": n_fallback,
-           "relaxed_steps": n_relaxed}
+           "iteration_samples_ms": np.round(times * 1e3, 4).tolist(),
+           "x_final": res.x_final.tolist(), "fallback_steps": res.fallback_steps,
+           "relaxed_steps": res.relaxed_steps}
     if record:
-        rec.update(scene=scene, dt=control_dt, delta=delta, method=method)
-        out["record"] = rec
+        recorder.rec.update(scene=scene, dt=control_dt, delta=delta, method=method)
+        out["record"] = recorder.rec
     return out

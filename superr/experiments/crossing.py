@@ -24,7 +24,7 @@ Choices (fixed for all methods; the paper is silent):
 from __future__ import annotations
 
 from .campaign import run_campaign
-from .closed_loop import METHODS
+from .closed_loop import METHODS, in_process
 from .obstacle import SETTINGS as OBSTACLE_SETTINGS
 from .obstacle import run_obstacle_trial, specs
 
@@ -35,13 +35,15 @@ SETTINGS = {**OBSTACLE_SETTINGS,
             "obstacle": [0.75, SPEED * T_CROSS, 1.0], "obstacle_velocity": [0.0, -SPEED, 0.0]}
 
 
-def trial(spec: dict) -> dict:
+def trial(spec: dict, hooks=()) -> dict:
     """Campaign trial: one method, one seed (initial state, noise)."""
-    return run_obstacle_trial(spec, SETTINGS, "crossing")
+    return run_obstacle_trial(spec, SETTINGS, "crossing", hooks)
 
 
 def run(trials=20, seed=0, workers=None, qp="piqp", progress=True, out=None,
-        results_path=None, methods=METHODS, settings=None, scheduler=None):
-    return run_campaign(trial, specs(trials, seed, methods, qp, out, settings), results_path,
+        results_path=None, methods=METHODS, settings=None, scheduler=None, hooks=()):
+    """Run the campaign; ``hooks`` run every trial in this process (see racetrack.run)."""
+    fn, workers = in_process(trial, hooks, workers, scheduler)
+    return run_campaign(fn, specs(trials, seed, methods, qp, out, settings), results_path,
                         workers=workers, progress=progress, desc="crossing",
                         scheduler=scheduler)

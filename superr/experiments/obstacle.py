@@ -52,7 +52,7 @@ from ..estimation import ObstacleTracker
 from ..exceptions import InputError
 from ..uncertainty.obstacle import ObstacleEstimate
 from .campaign import run_campaign, trial_seeds
-from .closed_loop import METHODS, P_NOMINAL, hover_state, run_trial
+from .closed_loop import METHODS, P_NOMINAL, hover_state, in_process, run_trial
 
 PAPER = {"D-MPC": 11 / 20, "PS-MPC": 17 / 20, "SuperR-MPC": 20 / 20, "iteration_ms": 13.57}
 EXTRA_MASS, ARM, ROPE = 0.046, 0.23, 0.12  # [kg], [m], [m]
@@ -110,9 +110,10 @@ def make_tracker(z0, t0, s=SETTINGS):
 class ObstacleScene:
     """The true obstacle, its noisy measurements and tracker, and the ``prepare`` hook.
 
-    One instance per trial; :meth:`prepare` is :func:`run_trial`'s hook: it measures the
-    true centre at ``t``, updates the tracker and sets the tracked mean as the constraint's
-    predicted centres (for every method).
+    One instance per trial; :meth:`prepare` is the ``prepare(t, loop)`` callback of the
+    trial's :class:`~superr.sim.ClosedLoop`: it measures the true centre at ``t``, updates
+    the tracker and sets the tracked mean as the constraint's predicted centres (for every
+    method).
     """
 
     def __init__(self, s, rng: np.random.Generator, record: bool = False):
@@ -133,14 +134,17 @@ class ObstacleScene:
     def _measure(self, t):
         return obstacle_center(t, self.s) + self._L @ self.rng.standard_normal(3)
 
-    def prepare(self, t, mpc, x_true):
-        """Measure at ``t``, update the tracker, set the predicted centres (every method)."""
+    def prepare(self, t, loop):
+        """Measure at ``t``, update the tracker, set the predicted centres (every method) on
+        ``loop.mpc``'s problem."""
+        mpc = loop.mpc
         if t > self.last_t:
             self.tracker.step(t - self.last_t, self._measure(t))
             self.last_t = t
-        # every method plans around the tracked mean; SuperR's MPC re-prepares the same
-        # source at this instant and finds the prediction already made
-        self.source.prepare(mpc.problem, t)
+        # every method plans around the tracked mean; SuperR-MPC's own ObstacleEstimate
+        # predicts the same instant again for its solve and finds the prediction memoised
+        pb = mpc.problem
+        pb.set_prediction(self.constraint, self.source.predict(pb.N, pb.model.dt)[0])
         if self.record:
             self.log["centers"].append(np.round(obstacle_center(t, self.s), 5).tolist())
             self.log["centers_est"].append(np.round(self.tracker.position, 5).tolist())
@@ -154,8 +158,9 @@ class ObstacleScene:
         return "obstacle" if free < 0.0 else None
 
 
-def run_obstacle_trial(spec: dict, settings: dict, experiment: str) -> dict:
-    """One trial of the obstacle or crossing experiment (shared by both)."""
+def run_obstacle_trial(spec: dict, settings: dict, experiment: str, hooks=()) -> dict:
+    """One trial of the obstacle or crossing experiment (shared by both); ``hooks`` are
+    :class:`~superr.sim.ClosedLoop` hooks (in-process runs only)."""
     s = {**settings, **spec.get("settings", {})}
     rng_x0, rng_obs, rng_run = (np.random.default_rng(c) for c in
                                 np.random.SeedSequence(spec["seed"]).spawn(3))
@@ -174,7 +179,7 @@ def run_obstacle_trial(spec: dict, settings: dict, experiment: str) -> dict:
                     meas_cov=s["meas_cov"], hardware=True, extra_sources=extra,
                     constraints=[scene.constraint], record=record, plan_every=5,
                     prepare=scene.prepare, measurement=s["measurement"],
-                    ukf_warmup=s["warmup"])
+                    ukf_warmup=s["warmup"], hooks=hooks)
     xf = np.asarray(out["x_final"])
     out["goal_error"] = float(np.linalg.norm(xf[:3] - np.asarray(s["goal"], float)))
     out["min_clearance"] = scene.min_clearance
@@ -192,9 +197,9 @@ def run_obstacle_trial(spec: dict, settings: dict, experiment: str) -> dict:
     return out
 
 
-def trial(spec: dict) -> dict:
+def trial(spec: dict, hooks=()) -> dict:
     """Campaign trial: one method, one seed (initial state, noise)."""
-    return run_obstacle_trial(spec, SETTINGS, "obstacle")
+    return run_obstacle_trial(spec, SETTINGS, "obstacle", hooks)
 
 
 def specs(trials=20, seed=0, methods=METHODS, qp="piqp", out=None, settings=None):
@@ -205,8 +210,10 @@ def specs(trials=20, seed=0, methods=METHODS, qp="piqp", out=None, settings=None
 
 
 def run(trials=20, seed=0, workers=None, qp="piqp", progress=True, out=None,
-        results_path=None, methods=METHODS, settings=None, scheduler=None):
-    return run_campaign(trial, specs(trials, seed, methods, qp, out, settings), results_path,
+        results_path=None, methods=METHODS, settings=None, scheduler=None, hooks=()):
+    """Run the campaign; ``hooks`` run every trial in this process (see racetrack.run)."""
+    fn, workers = in_process(trial, hooks, workers, scheduler)
+    return run_campaign(fn, specs(trials, seed, methods, qp, out, settings), results_path,
                         workers=workers, progress=progress, desc="obstacle",
                         scheduler=scheduler)
 

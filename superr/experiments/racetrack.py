@@ -22,7 +22,7 @@ import numpy as np
 from ..constraints import CylinderWall
 from ..exceptions import InputError
 from .campaign import run_campaign, trial_seeds
-from .closed_loop import METHODS, P_NOMINAL, hover_state, run_trial
+from .closed_loop import METHODS, P_NOMINAL, hover_state, in_process, run_trial
 
 PAPER = {"D-MPC": 0.52, "PS-MPC": 0.70, "SuperR-MPC": 0.93, "iteration_ms": 8.48,
          "sensitivity_ms": 4.21, "platform": "C++, Intel i7"}
@@ -56,8 +56,9 @@ def walls(s=SETTINGS):
             CylinderWall(CENTER, s["outer"], side="inside", name="outer_wall")]
 
 
-def trial(spec: dict) -> dict:
-    """Campaign trial: one method, one parameter set, one noise seed."""
+def trial(spec: dict, hooks=()) -> dict:
+    """Campaign trial: one method, one parameter set, one noise seed; ``hooks`` are
+    :class:`~superr.sim.ClosedLoop` hooks (in-process runs only)."""
     s = {**SETTINGS, **spec.get("settings", {})}
     prng = np.random.default_rng(spec["param_seed"])
     p_true = prng.multivariate_normal(P_NOMINAL, s["Sp"] * np.eye(4))
@@ -83,7 +84,7 @@ def trial(spec: dict) -> dict:
                     control_dt=s["control_dt"], delta=s["delta"], Sp=s["Sp"] * np.eye(4),
                     p_true=p_true, x0=x0, rng=rng, qp=spec.get("qp", "piqp"), constraints=ws,
                     record=bool(spec.get("out")), extra_sources=extra,
-                    meas_cov=1e-10 if nominal else 5e-3)
+                    meas_cov=1e-10 if nominal else 5e-3, hooks=hooks)
     out["p_true"] = p_true.tolist()
     if spec.get("out"):
         import json
@@ -141,11 +142,14 @@ def specs(trials=100, seed=0, methods=METHODS, qp="piqp", out=None, settings=Non
 
 
 def run(trials=100, seed=0, workers=None, qp="piqp", progress=True, out=None,
-        results_path=None, methods=METHODS, settings=None, scheduler=None, sources=()):
-    """Run the campaign; returns the campaign records (``{"key", "spec", "result"}``)."""
+        results_path=None, methods=METHODS, settings=None, scheduler=None, sources=(),
+        hooks=()):
+    """Run the campaign; returns the campaign records (``{"key", "spec", "result"}``).
+
+    ``hooks`` (:class:`~superr.sim.ClosedLoop` hooks, e.g. the live viewer) run every
+    trial in this process (``workers`` None or 1, no ``scheduler``)."""
     extra_sources(sources)  # fail fast on an unknown name, before any worker starts
-    recs = run_campaign(trial, specs(trials, seed, methods, qp, out, settings, sources),
-                        results_path,
-                        workers=workers, progress=progress, desc="racetrack",
+    fn, workers = in_process(trial, hooks, workers, scheduler)
+    return run_campaign(fn, specs(trials, seed, methods, qp, out, settings, sources),
+                        results_path, workers=workers, progress=progress, desc="racetrack",
                         scheduler=scheduler)
-    return recs
