@@ -1,7 +1,11 @@
 """``superr bench``: wall-time medians and p90 of solves, split by phase (never a test).
 
-Timings use ``time.perf_counter`` around whole solves; the phase split comes from the
-solver's own accounting (derivatives, gains, sensitivities, QP build, QP solve).
+Trajectory optimisation (``toy``) is timed with ``time.perf_counter`` around whole solves;
+MPC steps (``quadrotor``, ``obstacle``) run in a :class:`superr.sim.ClosedLoop` and are
+timed by the step's own ``timings["total"]``. The phase split comes from the solver's own
+accounting (derivatives, gains, sensitivities, QP build, QP solve) plus ``other``, the rest
+of each step or solve, so that the phases add up to the total (each phase's column is the
+median of its per-step values).
 """
 
 from __future__ import annotations
@@ -19,6 +23,36 @@ def _stats(samples):
             "mean_ms": float(a.mean()), "n": int(a.size)}
 
 
+def _phases_ms(total, phases) -> dict:
+    """Median [ms] of each phase and of ``other = total - sum(phases)``, per step (s arrays)."""
+    out = {k: float(np.median(phases[k]) * 1e3) for k in PHASES}
+    out["other"] = float(np.median(total - sum(phases[k] for k in PHASES)) * 1e3)
+    return out
+
+
+def _loop_row(results, warmup: int) -> dict:
+    """Statistics of the MPC steps of closed-loop runs (:class:`~superr.sim.LoopResult`),
+    the first ``warmup`` steps left out."""
+    def cat(k):
+        return np.concatenate([r.timings.get(k, np.zeros(r.steps)) for r in results])[warmup:]
+
+    total = cat("total")
+    st = _stats(total)
+    return {"median_ms": st["median_ms"], "p90_ms": st["p90_ms"], "mean_ms": st["mean_ms"],
+            "phases_ms": _phases_ms(total, {k: cat(k) for k in PHASES})}
+
+
+def _nominal_loop(mpc, x0, reference, control_dt):
+    """The bench's loop: the nominal plant, no noise, no saturation, perfect estimation."""
+    from .actions.quadrotor import QuadrotorModel
+    from .experiments.closed_loop import P_NOMINAL
+    from .sim import ClosedLoop, PerfectEstimator, Plant
+
+    plant = Plant(QuadrotorModel(control_dt), x0, P_NOMINAL)
+    est = PerfectEstimator(plant, Sx=1e-4 * np.eye(12), p=P_NOMINAL)
+    return ClosedLoop(plant, est, mpc, reference=reference)
+
+
 def _timed(fn, repeats, warmup=3):
     for _ in range(warmup):
         fn()
@@ -30,7 +64,7 @@ def _timed(fn, repeats, warmup=3):
         for k in PHASES:
             phases[k].append(plan.timings.get(k, 0.0))
     out = _stats(wall)
-    out["phases_ms"] = {k: float(np.median(v) * 1e3) for k, v in phases.items()}
+    out["phases_ms"] = _phases_ms(np.asarray(wall), {k: np.asarray(v) for k, v in phases.items()})
     out["iterations"] = int(plan.iterations)
     out["status"] = plan.status
     return out
@@ -73,57 +107,39 @@ def format_rows(result: dict) -> str:
 
 
 def bench_quadrotor(repeats: int = 300, qp: str = "piqp", Ns=(8, 20, 40, 80),
-                    methods=("D-MPC", "SuperR-MPC")) -> dict:
+                    methods=("D-MPC", "SuperR-MPC"), warmup: int = 20) -> dict:
     """MPC iterations on the racetrack, closed loop on the nominal plant, by N and method.
 
-    Each row: median / p90 of ``MPC.step`` wall time over ``repeats`` consecutive steps
-    (after 20 warm-up steps), and the median of each phase.
+    Each row: median / p90 of the step time (``timings["total"]``) over ``repeats``
+    consecutive steps (after ``warmup`` steps), and the median of each phase.
     """
     from .experiments import racetrack as rt
-    from .experiments.closed_loop import P_NOMINAL, build_mpc, hover_state
-    from .actions.quadrotor import QuadrotorModel
-    from .types import Estimate
+    from .experiments.closed_loop import build_mpc, hover_state
 
     rows = []
     for N in Ns:
         for method in methods:
             mpc = build_mpc(method, rt.walls(), N=N, dt=0.025, control_dt=0.01, delta=0.02,
                             Sp=5e-4 * np.eye(4), qp=qp)
-            ref = rt.make_reference(N, 0.025)
-            sim = QuadrotorModel(0.01)
-            x = hover_state([0, 0, 1])
-            mpc.problem.cost.set_reference(x_ref=ref(0.0))
-            mpc.reset(x, P_NOMINAL)
-            b = sim.create_batch_data(1)
-            wall, phases = [], {k: [] for k in PHASES}
-            for i in range(repeats + 20):
-                t = i * 0.01
-                mpc.problem.cost.set_reference(x_ref=ref(t))
-                t0 = time.perf_counter()
-                res = mpc.step(Estimate(x=x, Sx=1e-4 * np.eye(12), p=P_NOMINAL), t=t)
-                dt = time.perf_counter() - t0
-                sim.calc_batch(b, x[None], res.u[None], P_NOMINAL)
-                x = b.xnext[0].copy()
-                if i >= 20:
-                    wall.append(dt)
-                    for k in PHASES:
-                        phases[k].append(res.timings[k])
-            st = _stats(wall)
-            rows.append({"method": method, "N": N, "median_ms": st["median_ms"],
-                         "p90_ms": st["p90_ms"], "mean_ms": st["mean_ms"],
-                         "phases_ms": {k: float(np.median(v) * 1e3) for k, v in phases.items()}})
+            loop = _nominal_loop(mpc, hover_state([0, 0, 1]), rt.make_reference(N, 0.025),
+                                 0.01)
+            rows.append({"method": method, "N": N,
+                         **_loop_row([loop.run(repeats + warmup)], warmup)})
     return {"benchmark": "quadrotor", "qp": qp, "repeats": repeats, "rows": rows}
 
 
 def bench_obstacle(repeats: int = 300, qp: str = "piqp", counts=(1, 10),
-                   methods=("D-MPC", "SuperR-MPC")) -> dict:
+                   methods=("D-MPC", "SuperR-MPC"), warmup: int = 20,
+                   episode: int = 200) -> dict:
     """MPC iterations of the obstacle experiment (N 8, Δt 0.05, 50 Hz) with 1 and 10
-    uncertain obstacles (fixed 5e-3 I centre covariance), closed loop on the nominal plant."""
-    from .actions.quadrotor import QuadrotorModel
+    uncertain obstacles (fixed 5e-3 I centre covariance), closed loop on the nominal plant.
+
+    The robot flies the line in episodes of ``episode`` steps (4 s), each from the start
+    with a fresh warm start, so the steps keep passing the obstacle.
+    """
     from .constraints import CylinderWall
     from .experiments import obstacle as ob
-    from .experiments.closed_loop import P_NOMINAL, build_mpc, hover_state
-    from .types import Estimate
+    from .experiments.closed_loop import build_mpc, hover_state
     from .uncertainty import ObstacleEstimate
 
     s = ob.SETTINGS
@@ -140,28 +156,13 @@ def bench_obstacle(repeats: int = 300, qp: str = "piqp", counts=(1, 10),
             mpc = build_mpc(method, cons, N=s["N"], dt=s["dt"], control_dt=s["control_dt"],
                             delta=s["delta"], Sp=s["Sp"] * np.eye(4), qp=qp, hardware=True,
                             extra_sources=extra)
-            ref = ob.make_reference(s["N"], s["dt"])
-            sim = QuadrotorModel(s["control_dt"])
-            b = sim.create_batch_data(1)
-            x = hover_state(s["start"])
-            mpc.problem.cost.set_reference(x_ref=ref(0.0))
-            mpc.reset(x, P_NOMINAL)
-            wall, phases = [], {k: [] for k in PHASES}
-            for i in range(repeats + 20):
-                t = (i % 200) * s["control_dt"]
-                mpc.problem.cost.set_reference(x_ref=ref(t))
-                t0 = time.perf_counter()
-                res = mpc.step(Estimate(x=x, Sx=1e-4 * np.eye(12), p=P_NOMINAL), t=t)
-                dt = time.perf_counter() - t0
-                sim.calc_batch(b, x[None], res.u[None], P_NOMINAL)
-                x = b.xnext[0].copy() if i % 200 != 199 else hover_state(s["start"])
-                if i >= 20:
-                    wall.append(dt)
-                    for k in PHASES:
-                        phases[k].append(res.timings[k])
-            st = _stats(wall)
+            loop = _nominal_loop(mpc, hover_state(s["start"]),
+                                 ob.make_reference(s["N"], s["dt"]), s["control_dt"])
+            results, left = [], repeats + warmup
+            while left > 0:
+                loop.plant.x, loop.plant.t = hover_state(s["start"]), 0.0
+                results.append(loop.run(min(episode, left)))
+                left -= results[-1].steps
             rows.append({"method": f"{method} ({n} obstacle{'s' if n > 1 else ''})",
-                         "N": s["N"], "obstacles": n, "median_ms": st["median_ms"],
-                         "p90_ms": st["p90_ms"], "mean_ms": st["mean_ms"],
-                         "phases_ms": {k: float(np.median(v) * 1e3) for k, v in phases.items()}})
+                         "N": s["N"], "obstacles": n, **_loop_row(results, warmup)})
     return {"benchmark": "obstacle", "qp": qp, "repeats": repeats, "rows": rows}

@@ -41,7 +41,8 @@ def test_bench_json_contract(fn, kw):
     for row in r["rows"]:
         assert {"method", "median_ms", "p90_ms", "phases_ms"} <= set(row)
         assert set(row["phases_ms"]) == {"derivatives", "gains", "sensitivities", "qp_build",
-                                         "qp_solve"}
+                                         "qp_solve", "other"}
+        assert row["phases_ms"]["other"] >= 0.0  # the rest of each step: phases add up
         assert row["p90_ms"] >= row["median_ms"] > 0
     print(bench.format_rows(r))
 
