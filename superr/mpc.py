@@ -11,8 +11,18 @@ start); the first :meth:`MPC.step` calls it with its estimate if nobody did. Eac
 4. SENDCOMMAND ``u0``,
 5. SHIFTSOLUTION for the next step.
 
+The step's contract (tested):
+
+- a bad part of one estimate (wrong shape, NaN, a non-PSD covariance, a time that is not
+  finite or goes backwards) raises a :class:`~superr.SuperrError` naming it, for that step
+  only: nothing of it is kept, and the next good estimate is planned as if it never came;
+- the command sent always lies inside the hard input bounds (the model's ``u_min``/``u_max``
+  if it has them, and every :class:`~superr.constraints.InputBounds` of the problem),
+  whatever the QP returned: it is projected, and ``status="projected"`` says so;
+- a failed QP never raises.
+
 D-MPC, PS-MPC and SuperR-MPC are this class with no sources, ``[Parameters]`` and all
-sources. A failed QP never raises. By default every step solves the exact-penalty QP (ℓ1
+sources. By default every step solves the exact-penalty QP (ℓ1
 slack on the state constraints); if that fails, input back-offs get a slack capped at the
 back-off (physical limits are never relaxed); if that fails too, the shifted previous plan
 is used. :class:`StepResult` ``status`` says which happened.
@@ -29,10 +39,43 @@ from .estimate import Estimate
 from .exceptions import InputError
 from .problem import ShootingProblem
 from .solver import PHASES, Iteration, Solver
-from .validation import as_vector, check_delta
+from .validation import as_covariance, as_vector, check_delta
+
+def hard_input_bounds(problem):
+    """``(lower, upper)`` (nu,) the commands must respect: the model's ``u_min``/``u_max``
+    (if it has them) intersected with every input-bounds constraint acting at knot 0; or
+    ``(None, None)`` when nothing bounds the inputs."""
+    nu = problem.model.nu
+    lo, hi = np.full(nu, -np.inf), np.full(nu, np.inf)
+    m = problem.model
+    if getattr(m, "u_min", None) is not None and getattr(m, "u_max", None) is not None:
+        lo, hi = np.maximum(lo, m.u_min), np.minimum(hi, m.u_max)
+    for c, d in zip(problem.constraints, problem.constraint_data):
+        if hasattr(c, "limits") and c.uses_input and 0 in d.knots:
+            a, b = c.limits(nu)
+            lo, hi = np.maximum(lo, a), np.minimum(hi, b)
+    if not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
+        return None, None
+    lo = np.where(np.isfinite(lo), lo, np.minimum(hi, 0.0) - 1e300)
+    hi = np.where(np.isfinite(hi), hi, np.maximum(lo, 0.0) + 1e300)
+    return lo, hi
+
+
+def _check_time(t, last):
+    """A finite time [s], not before ``last``."""
+    try:
+        t = float(t)
+    except (TypeError, ValueError):
+        raise InputError("t", "a finite time [s]", repr(t)) from None
+    if not np.isfinite(t):
+        raise InputError("t", "a finite time [s]", repr(t))
+    if last is not None and t < last - 1e-9:
+        raise InputError("t", f"a time not before the last step's t={last:.6g} s", repr(t))
+    return t
+
 
 #: step statuses: what the command came from
-STATUSES = ("converged", "rti", "soft", "soft_inputs", "shifted")
+STATUSES = ("converged", "rti", "soft", "soft_inputs", "shifted", "projected")
 
 
 @dataclass
@@ -46,9 +89,12 @@ class StepResult:
     - ``"converged"``: the SQP converged within ``sqp_iter`` iterations;
     - ``"soft"``: the exact-penalty QP had to relax state constraints (slack > 0);
     - ``"soft_inputs"``: input back-offs were given up too (never the input limits);
-    - ``"shifted"``: no QP had a solution; the shifted previous plan was used.
+    - ``"shifted"``: no QP had a solution; the shifted previous plan was used;
+    - ``"projected"``: the command (from any of the above, see ``plan_status``) left the hard
+      input bounds and was projected onto them.
 
-    ``qp_status`` is the first QP's own status; ``backoffs`` one array per constraint.
+    ``plan_status`` is the status before projection; ``qp_status`` the first QP's own status;
+    ``backoffs`` one array per constraint.
     """
 
     u: np.ndarray
@@ -61,6 +107,7 @@ class StepResult:
     Su: np.ndarray | None
     backoffs: list
     timings: dict = field(default_factory=dict)
+    plan_status: str = ""
 
     def __array__(self, dtype=None, copy=None):
         """The command: ``u = mpc.step(estimate)`` can be sent as it is (``np.asarray``)."""
@@ -69,12 +116,17 @@ class StepResult:
     @property
     def fallback(self) -> bool:
         """No QP of this step had a solution: the shifted previous plan was used."""
-        return self.status == "shifted"
+        return (self.plan_status or self.status) == "shifted"
 
     @property
     def relaxed(self) -> bool:
         """The step's QP needed slack (back-offs or state constraints given up somewhere)."""
-        return self.status in ("soft", "soft_inputs")
+        return (self.plan_status or self.status) in ("soft", "soft_inputs")
+
+    @property
+    def projected(self) -> bool:
+        """The command was projected onto the hard input bounds."""
+        return self.status == "projected"
 
 
 class MPC:
@@ -121,6 +173,7 @@ class MPC:
         if not (0 < self.control_dt <= dt + 1e-12):
             raise InputError("control_dt", f"a period in (0, dt={dt}]", repr(control_dt))
         self.fraction = self.control_dt / dt
+        self.u_lower, self.u_upper = hard_input_bounds(problem)
         self.xs = self.us = self.res = None
         self.p = problem.model.p_nominal.copy()
         self.t = 0.0
@@ -129,7 +182,7 @@ class MPC:
     def reset(self, x0, p0=None, *, t: float = 0.0, us=None):
         """Lines 1-5: the deterministic solution from ``x0`` is the warm start."""
         self.p = self.problem.check_p(p0)
-        self.t = float(t)
+        self.t = _check_time(t, None)
         self.solver.prepare(self.bound, self.t)  # the warm start sees predicted obstacles
         plan = self.solver.solve_bound(x0, self.p, [], 0.5, us=us, max_iter=self.warm_iter)
         self.xs, self.us, self.res = plan.xs, plan.us, plan.qp
@@ -138,33 +191,52 @@ class MPC:
     def step(self, estimate: Estimate, t: float | None = None) -> StepResult:
         """Lines 6-12: one MPC iteration from an :class:`~superr.Estimate`; returns the
         command and what happened."""
-        x0, p = self._read_estimate(estimate)
+        estimate, x0, p = self._read_estimate(estimate)  # line 7, checked before it is used
+        if t is not None:
+            t = _check_time(t, self.t if self.xs is not None else None)
         if self.xs is None:
             self.reset(x0, p, t=0.0 if t is None else t)
             t = self.t
-        self.t = self.t + self.control_dt if t is None else float(t)
         T = dict.fromkeys(PHASES, 0.0)
         t0 = time.perf_counter()
-        for b in self.bound:  # line 7: this step's covariances
+        for b in self.bound:  # this step's covariances (each source checks before storing)
             b.source.update(b.data, estimate)
+        self.t = self.t + self.control_dt if t is None else t
         self.solver.prepare(self.bound, self.t)
         it, status, qp_status, n = self._solve(x0, p, T)  # lines 8-10
         xs, us = (it.xs, it.us) if status != "shifted" else (self.xs, self.us)
-        u = us[0].copy()  # line 11: SENDCOMMAND
-        self._shift(xs, us, p, it, status)  # line 12: SHIFTSOLUTION
+        u, plan_status = self._command(us[0]), status  # line 11: SENDCOMMAND
+        if not np.array_equal(u, us[0]):
+            status = "projected"
+        self._shift(xs, us, p, it, plan_status)  # line 12: SHIFTSOLUTION
         T["total"] = time.perf_counter() - t0
         unc = it.uncertainty
         return StepResult(u=u, status=status, qp_status=qp_status, iterations=n, xs=xs, us=us,
-                          Sx=unc.Sx, Su=unc.Su, backoffs=unc.backoffs or [], timings=T)
+                          Sx=unc.Sx, Su=unc.Su, backoffs=unc.backoffs or [], timings=T,
+                          plan_status=plan_status)
 
     # -- the pieces -----------------------------------------------------------------------------
     def _read_estimate(self, estimate):
+        """A checked copy of the estimate, ``x̂0`` and ``p̂0``; raises before anything is kept."""
         m = self.problem.model
         if not isinstance(estimate, Estimate):
             estimate = Estimate(x=estimate)
         x0 = as_vector("estimate.x", estimate.x, m.nx)
         p = self.p if estimate.p is None else as_vector("estimate.p", estimate.p, m.npar)
-        return x0, p
+        Sx = None if estimate.Sx is None else as_covariance("estimate.Sx", estimate.Sx, m.ndx)
+        Sp = None if estimate.Sp is None else as_covariance("estimate.Sp", estimate.Sp, m.npar)
+        checked = Estimate(x=x0, Sx=Sx, p=None if estimate.p is None else p, Sp=Sp,
+                           t=estimate.t, obstacles=estimate.obstacles)
+        checked.checked = True  # sources need not check these covariances again
+        return checked, x0, p
+
+    def _command(self, u):
+        """``u`` projected onto the hard input bounds (non-finite entries: the bound's middle)."""
+        lo, hi = self.u_lower, self.u_upper
+        if lo is None:
+            return u.copy()
+        u = np.where(np.isfinite(u), u, 0.5 * (lo + hi))
+        return np.minimum(np.maximum(u, lo), hi)
 
     def _solve(self, x0, p, T) -> tuple[Iteration, str, str, int]:
         """The QP variants in turn until one is solved: ``(iteration, status, qp_status, n)``."""

@@ -212,6 +212,18 @@ class ShootingProblem:
         """The cost ``J`` of a trajectory (eq. 29) with this problem's references."""
         return self.cost.value(self.cost_data, xs, us)
 
+    def defects(self, xs, us, p) -> np.ndarray:
+        """Dynamics gaps ``f(x_k, u_k, p) ⊖ x_{k+1}`` (N, ndx) of a trajectory."""
+        b = self._bN if hasattr(self, "_bN") else self.model.create_batch_data(self.N)
+        self._bN = b
+        self.model.calc_batch(b, xs[:-1], us, p)
+        return self.model.state.difference_batch(xs[1:], b.xnext)
+
+    def violation(self, xs, us, p) -> float:
+        """Largest deterministic constraint violation or dynamics gap of a trajectory."""
+        return max(self.max_violation(xs, us),
+                   float(np.max(np.abs(self.defects(xs, us, p)), initial=0.0)))
+
     def max_violation(self, xs, us) -> float:
         """Largest deterministic constraint violation ``max(g, 0)`` along a trajectory."""
         v = [float(np.max(cv.g, initial=0.0)) for cv in self.evaluate_constraints(xs, us)]

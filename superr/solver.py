@@ -97,8 +97,13 @@ class Iteration:
 class Plan:
     """A solution: trajectory, covariances, back-offs, gains, status and timings.
 
-    ``status`` is ``"solved"`` (converged), ``"max_iter"`` (usable, not converged),
-    ``"infeasible"`` (no QP solution at this δ) or ``"failed"`` (backend failure).
+    ``status`` is ``"solved"`` (converged), ``"max_iter"`` (iterations used up, every QP
+    solved), ``"infeasible"`` (no solution at this δ: the backend certified it, or the
+    exact-penalty twin of the QP needed slack) or ``"failed"`` (the backend failed on a QP
+    that has a solution). ``reason`` keeps the backend's own words for the last QP;
+    ``violation`` is the largest deterministic constraint violation or dynamics gap of the
+    returned trajectory. ``feasible`` needs both: every QP solved and ``violation`` within
+    the solver's ``feasibility_tol``.
     """
 
     xs: np.ndarray
@@ -116,15 +121,34 @@ class Plan:
     K: np.ndarray | None = None
     qp: object = None
     timings: dict = field(default_factory=dict)
+    reason: str = ""
+    violation: float = 0.0
+    feasibility_tol: float = 1e-6
 
     @property
     def feasible(self) -> bool:
-        """Every QP of the solve had a solution."""
-        return self.status in USABLE
+        """Every QP of the solve had a solution and the deterministic constraints hold."""
+        return self.status in USABLE and self.violation <= self.feasibility_tol
 
     def __repr__(self):
         return (f"Plan(status={self.status!r}, delta={self.delta}, iterations={self.iterations},"
                 f" cost={self.cost:.6g})")
+
+
+def _check_count(name, n) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise InputError(name, "a positive integer", repr(n))
+    return int(n)
+
+
+def _positive(name, v) -> float:
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        raise InputError(name, "a finite positive number", repr(v)) from None
+    if not (np.isfinite(v) and v > 0):
+        raise InputError(name, "a finite positive number", repr(v))
+    return v
 
 
 def _add(a, b):
@@ -142,6 +166,39 @@ def _max_change(a, b) -> float:
     if b is None:  # first iterate: only the step decides
         return 0.0
     return max((float(np.max(np.abs(x - y), initial=0.0)) for x, y in zip(a, b)), default=0.0)
+
+
+def _check_stack(where: str, S, shape) -> None:
+    """A stack of covariances: shape, finite, non-negative diagonal (cheap: every iteration)."""
+    from .exceptions import CovarianceError, ShapeError
+
+    if not isinstance(S, np.ndarray) or S.shape != shape:
+        raise ShapeError(where, f"shape {shape}", str(getattr(S, "shape", type(S).__name__)))
+    if not np.all(np.isfinite(S)):
+        raise CovarianceError(where, "finite covariances", "NaN or inf")
+    d = np.diagonal(S, axis1=1, axis2=2)
+    scale = max(1.0, float(np.max(np.abs(d), initial=0.0)))
+    if np.any(d < -1e-12 * scale):
+        k = int(np.argmin(np.min(d, axis=1)))
+        raise CovarianceError(where, "a non-negative diagonal", f"{float(d.min()):.3g} at knot {k}")
+
+
+def check_contribution(name: str, c, problem) -> Contribution:
+    """A source's :class:`~superr.uncertainty.Contribution`, checked (errors name the source)."""
+    if not isinstance(c, Contribution):
+        raise InputError(f"{name}.contribute", "a Contribution", type(c).__name__)
+    m, N = problem.model, problem.N
+    if c.Sx is not None:
+        _check_stack(f"{name}: Sx", c.Sx, (N + 1, m.ndx, m.ndx))
+    if c.Su is not None:
+        _check_stack(f"{name}: Su", c.Su, (N, m.nu, m.nu))
+    for con, S in c.Se.items():
+        ne = int(getattr(con, "ne", 0))
+        if ne < 1 or not any(con is k for k in problem.constraints):
+            raise InputError(f"{name}: Se", "keys that are the problem's uncertain-centre "
+                             "constraints", getattr(con, "name", repr(con)))
+        _check_stack(f"{name}: Se[{con.name}]", np.asarray(S), (N + 1, ne, ne))
+    return c
 
 
 class Solver:
@@ -162,13 +219,21 @@ class Solver:
     line_search : backtrack on the ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` (μ above
         the QP multipliers) so full SQP steps cannot cycle; the MPC's real-time iterations
         take full steps.
+    feasibility_tol : largest deterministic constraint violation or dynamics gap
+        [constraint units] a plan may have and still be ``feasible``.
     """
 
     def __init__(self, problem: ShootingProblem, qp="piqp", *, max_iter: int = 50,
                  tol: float = 1e-6, feedback: bool = False, qp_options=None,
-                 line_search: bool = True, soft_penalty: float = 1e3):
+                 line_search: bool = True, soft_penalty: float = 1e3,
+                 feasibility_tol: float = 1e-6):
         if not isinstance(problem, ShootingProblem):
             raise InputError("problem", "a ShootingProblem", type(problem).__name__)
+        max_iter = _check_count("max_iter", max_iter)
+        tol, feasibility_tol = _positive("tol", tol), _positive("feasibility_tol", feasibility_tol)
+        soft_penalty = _positive("soft_penalty", soft_penalty)
+        if qp_options is not None and not isinstance(qp_options, dict):
+            raise InputError("qp_options", "a dict of backend options", type(qp_options).__name__)
         self.problem = problem
         self.backend = make_backend(qp, **(qp_options or {}))
         self.qp_name = qp if isinstance(qp, str) else self.backend.name
@@ -178,9 +243,7 @@ class Solver:
         self._soft = {}
         self.max_iter, self.tol, self.feedback = int(max_iter), float(tol), bool(feedback)
         self.line_search_enabled = bool(line_search)
-        if not (soft_penalty > 0):
-            raise InputError("soft_penalty", "a positive number", repr(soft_penalty))
-        self.soft_penalty = float(soft_penalty)
+        self.soft_penalty, self.feasibility_tol = soft_penalty, feasibility_tol
 
     def soft(self, kind="state"):
         """The slack twin ``(structure, backend)`` of the QP (``kind`` "state" or "all",
@@ -243,9 +306,7 @@ class Solver:
         ctx = PropagationContext(pb, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu, lin.Fp, K, t0=pb.t0)
         u = Uncertainty()
         for b in bound:
-            c = b.source.contribute(ctx, b.data)
-            if not isinstance(c, Contribution):
-                raise InputError(f"{b.name}.contribute", "a Contribution", type(c).__name__)
+            c = check_contribution(b.name, b.source.contribute(ctx, b.data), pb)
             key = b.name
             if key in u.contributions:  # two sources of one class: keep both
                 key = f"{key}#{sum(k.split('#')[0] == key for k in u.contributions) + 1}"
@@ -391,10 +452,27 @@ class Solver:
         it = self.iterate(x0, p, bound, delta, xs.copy(), us.copy(),
                           max_iter=max_iter or self.max_iter, timings=T,
                           line_search=self.line_search_enabled)
-        unc = it.uncertainty
+        unc, status = it.uncertainty, it.status
         if it.usable and bound:  # covariances at the final trajectory, for reports and plots
             unc = self.uncertainty(self.linearize(it.xs, it.us, p), bound, delta, it.K)
-        return Plan(xs=it.xs, us=it.us, p=p, delta=delta, status=it.status,
+        if status == "failed":
+            status = self.classify_failure(it, x0)
+        return Plan(xs=it.xs, us=it.us, p=p, delta=delta, status=status,
                     iterations=it.iterations, cost=pb.cost_value(it.xs, it.us), Sx=unc.Sx,
                     Su=unc.Su, Se=unc.Se, contributions=unc.contributions,
-                    backoffs=unc.backoffs, K=it.K, qp=it.qp, timings=T)
+                    backoffs=unc.backoffs, K=it.K, qp=it.qp, timings=T,
+                    reason=getattr(it.qp, "info", "") or "",
+                    violation=pb.violation(it.xs, it.us, p),
+                    feasibility_tol=self.feasibility_tol)
+
+    def classify_failure(self, it: Iteration, x0) -> str:
+        """``"infeasible"`` or ``"failed"`` for a QP the backend did not solve nor certify:
+        its exact-penalty twin (slack on every row, input back-offs capped) at the same
+        linearisation is always feasible; if it needs slack, the hard QP had no solution."""
+        if it.lin is None:
+            return "failed"
+        st, be = self.soft("all")
+        res = be.solve(*self.build_qp(st, it.lin, x0, it.uncertainty.backoffs))
+        if res.ok and float(np.max(st.slack(res.x), initial=0.0)) > 1e-6:
+            return "infeasible"
+        return "failed"

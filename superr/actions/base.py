@@ -76,7 +76,10 @@ class ActionModelAbstract(ABC):
         self.ndx = self.state.ndx
         self.nu = int(nu)
         self.npar = int(npar)
-        dt = float(dt)
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise InputError("dt", "a positive time step [s]", repr(dt)) from None
         if not (dt > 0 and np.isfinite(dt)):
             raise InputError("dt", "a positive time step [s]", repr(dt))
         self.dt = dt

@@ -43,7 +43,11 @@ class _CovSource(UncertaintySource):
         """The estimate's covariance replaces the prior, if it has one and it is valid."""
         name = self._estimate_field
         S = None if name is None else getattr(estimate, name, None)
-        if S is not None:
+        if S is None:
+            return
+        if getattr(estimate, "checked", False) and np.shape(S) == (data.n, data.n):
+            data.Sigma = S  # the MPC checked it already
+        else:
             data.Sigma = as_covariance(f"estimate.{name}", S, data.n)  # raises before storing
 
     def __repr__(self):
