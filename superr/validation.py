@@ -56,7 +56,11 @@ def as_covariance(name: str, value, n: int, *, tol: float = 1e-10) -> np.ndarray
     write them. The matrix must be symmetric (to 1e-9 relative) and PSD (eigenvalues above
     ``-tol * max(1, ||S||)``); it is returned exactly symmetrised.
     """
-    a = np.asarray(value, dtype=float) if not np.isscalar(value) else np.asarray(float(value))
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(name, f"a covariance: ({n}, {n}), ({n},) or a scalar",
+                         type(value).__name__) from None
     if a.ndim == 0:
         a = float(a) * np.eye(n)
     elif a.ndim == 1:
