@@ -3,7 +3,7 @@
 Every module and subpackage of ``superr`` whose path has no part starting with ``_`` must be
 the target of a ``::: superr.NAME`` directive on a page under ``docs/api/``. A module left
 out (a new file, a rename) is logged as a warning, which ``mkdocs build --strict`` turns
-into a failed build, so the reference stays complete.
+into a failed build, so the reference stays complete. ``EXEMPT`` names the exceptions.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from pathlib import Path
 
 log = logging.getLogger("mkdocs.hooks.api_coverage")
 ROOT = Path(__file__).resolve().parents[1]
+#: modules the reference leaves out on purpose
+EXEMPT = {"superr.types"}  # transitional alias of superr.validation, removed before 0.2.0
 DIRECTIVE = re.compile(r"^:::\s+(superr(?:\.[A-Za-z_][\w]*)*)\s*$", re.M)
 
 
@@ -36,7 +38,7 @@ def documented(api_dir: Path) -> set[str]:
 
 def on_files(files, config):
     targets = documented(Path(config["docs_dir"]) / "api")
-    missing = [m for m in public_modules() if m not in targets]
+    missing = [m for m in public_modules() if m not in targets and m not in EXEMPT]
     for m in missing:
         log.warning(f"API reference: no page documents {m} (add '::: {m}' under docs/api/)")
     return files
