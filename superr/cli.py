@@ -12,13 +12,23 @@ import os
 import sys
 from importlib.metadata import version as _dist_version
 
+from . import cli_args as ca
 from .exceptions import SuperrError
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the house error format: one line ``superr: error: …``, exit 2."""
+
+    def error(self, message):
+        self.exit(2, f"superr: error: {message} (see `{self.prog} --help`)\n")
+
+
 def _common(p, trials):
-    p.add_argument("--trials", type=int, default=trials, help=f"Monte Carlo trials (default {trials})")
-    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--trials", type=ca.positive_int, default=trials,
+                   help=f"Monte Carlo trials (default {trials})")
+    p.add_argument("--seed", type=ca.seed, default=0, help="base seed (default 0)")
+    p.add_argument("--workers", type=ca.positive_int, default=None,
+                   help="worker processes (default: all cores)")
     p.add_argument("--qp", default="piqp", help="QP backend (see `superr backends`)")
     p.add_argument("--out", default="results", help="output directory (figures, trials)")
     p.add_argument("--json", dest="json_file", default=None, help="write results as JSON here")
@@ -37,12 +47,27 @@ def _pct(x):
     return "   n/a" if x is None else f"{100 * x:5.1f}%"
 
 
+def _toy_dir(a):
+    """Where the toy's campaign keeps its per-chunk JSONL (resumable)."""
+    return os.path.join(a.out, f"toy_{a.seed}_{a.trials}_{a.qp}")
+
+
+def _trial_errors(records) -> int:
+    """Print the first errored trial of a campaign; the number that errored."""
+    bad = [r for r in records if "error" in r["result"]]
+    if bad:
+        first = bad[0]
+        print(f"superr: error: {len(bad)} of {len(records)} trials failed; first "
+              f"({first['key']}): {first['result']['error']}", file=sys.stderr)
+    return len(bad)
+
+
 def cmd_toy(a):
     from .experiments import toy
     from .experiments.campaign import to_jsonable
 
     r = toy.run(trials=a.trials, seed=a.seed, workers=a.workers, qp=a.qp,
-                progress=not a.quiet)
+                progress=not a.quiet, results_dir=_toy_dir(a))
     fig = r.pop("_figure")
     paper = {0.5: "nearly half fail", 0.1: "88.4%", 0.048: "90.4%"}
     print(f"\nsuperr toy — {a.trials} perturbed rollouts per plan, seed {a.seed}, qp {a.qp}")
@@ -104,6 +129,7 @@ def run_mpc_experiment(name, a, *, quick=False, hooks=()):
     if hooks:
         kw["hooks"] = list(hooks)
     recs = mod.run(**kw)
+    a.errored = getattr(a, "errored", 0) + _trial_errors(recs)
     methods = list(dict.fromkeys(r["spec"]["method"] for r in recs))
     rows = mpc_rows(recs, mod.PAPER, methods)
     text = format_mpc_rows(f"\n{title} — {a.trials} trials per method, seed {a.seed}, qp {a.qp}",
@@ -138,7 +164,7 @@ def cmd_mpc(a):
     _write_json(a.json_file, to_jsonable({"experiment": name, "trials": a.trials,
                                           "seed": a.seed, "qp": a.qp, "results": rows,
                                           "paper": mod.PAPER}))
-    return 0
+    return 1 if a.errored else 0
 
 
 def cmd_bench(a):
@@ -172,7 +198,8 @@ def cmd_reproduce(a):
     counts = QUICK if a.quick else FULL
     table, per = [], {}
     r = toy.run(trials=counts["toy"], seed=a.seed, workers=a.workers, qp=a.qp,
-                progress=not a.quiet, scheduler=a.scheduler)
+                progress=not a.quiet, scheduler=a.scheduler,
+                results_dir=os.path.join(a.out, f"toy_{a.seed}_{counts['toy']}_{a.qp}"))
     r.pop("_figure")
     per["toy"] = r
     paper_toy = {0.5: "nearly half fail", 0.1: 0.884, 0.048: 0.904}
@@ -194,6 +221,7 @@ def cmd_reproduce(a):
                                 quiet=a.quiet, out=a.out, record=False,
                                 scheduler=a.scheduler)
         rows, text, mod = run_mpc_experiment(name, ns)
+        a.errored = getattr(a, "errored", 0) + ns.errored
         per[name] = {"results": rows, "paper": mod.PAPER}
         for row in rows:
             table.append({"experiment": name, "method": row["method"],
@@ -224,7 +252,7 @@ def cmd_reproduce(a):
           " ours: Python, one core per worker process.")
     _write_json(a.json_file, to_jsonable({"mode": mode, "counts": counts, "table": table,
                                           "experiments": per}))
-    return 0
+    return 1 if getattr(a, "errored", 0) else 0
 
 
 def cmd_sources(a):
@@ -259,7 +287,7 @@ def cmd_backends(a):
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog="superr", description=__doc__.splitlines()[0])
+    p = _Parser(prog="superr", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"%(prog)s {_dist_version('superr')}")
     sub = p.add_subparsers(dest="command", required=True)
     t = sub.add_parser("toy", help="the paper's 2-D toy example (§VII-A, Fig. 2)")
@@ -279,15 +307,16 @@ def build_parser():
                            help="extra registered source for SuperR-MPC, NAME or NAME:ARG")
         e.set_defaults(fn=cmd_mpc)
     b = sub.add_parser("bench", help="timing medians of solves, by phase")
-    b.add_argument("target", help="toy, quadrotor or obstacle")
-    b.add_argument("--repeats", type=int, default=200)
+    b.add_argument("target", choices=("toy", "quadrotor", "obstacle"),
+                   help="toy, quadrotor or obstacle")
+    b.add_argument("--repeats", type=ca.positive_int, default=200)
     b.add_argument("--qp", default="piqp")
     b.add_argument("--json", dest="json_file", default=None)
     b.set_defaults(fn=cmd_bench)
     r = sub.add_parser("reproduce", help="all four experiments, ours beside the paper's")
     r.add_argument("--quick", action="store_true", help="few trials (what `make run` runs)")
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--workers", type=int, default=None)
+    r.add_argument("--seed", type=ca.seed, default=0)
+    r.add_argument("--workers", type=ca.positive_int, default=None)
     r.add_argument("--qp", default="piqp")
     r.add_argument("--out", default="results")
     r.add_argument("--json", dest="json_file", default=None)
@@ -306,12 +335,26 @@ def build_parser():
 
 
 def main(argv=None) -> int:
+    """The ``superr`` command. Exit 0 on success, 1 if trials errored, 2 on a bad argument or
+    a superr error, 130 when interrupted; errors are one line (``SUPERR_DEBUG=1`` re-raises)."""
     args = build_parser().parse_args(argv)
     try:
+        ca.check_common(args)
         return int(args.fn(args) or 0)
     except SuperrError as exc:
+        if os.environ.get("SUPERR_DEBUG"):
+            raise
         print(f"superr: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("superr: interrupted (finished trials are kept; rerun to resume)", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - a command never ends in a traceback
+        if os.environ.get("SUPERR_DEBUG"):
+            raise
+        print(f"superr: error: internal error {type(exc).__name__}: {exc} "
+              "(SUPERR_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

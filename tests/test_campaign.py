@@ -158,7 +158,7 @@ def test_corrupt_last_line_is_dropped_and_rewritten(tmp_path, reference):
     good = path.read_bytes()
     with open(path, "ab") as f:
         f.write(b'{"key":"t006","spec":{"key":"t0')
-    with pytest.warns(SuperrWarning, match="truncated last line"):
+    with pytest.warns(SuperrWarning, match=r"line\(s\) \[7\].*rerun"):
         out = run_campaign(cw.noisy_trial, specs[:8], path, workers=1, progress=False)
     assert path.read_bytes().startswith(good)
     assert [r["key"] for r in _lines(path)] == [s["key"] for s in specs[:8]]
@@ -170,16 +170,38 @@ def test_corrupt_last_line_is_dropped_and_rewritten(tmp_path, reference):
     assert out == reference[:9]
 
 
-def test_corrupt_middle_line_and_mismatched_spec_raise(tmp_path):
+def test_mismatched_spec_raises(tmp_path):
     path = tmp_path / "r.jsonl"
     run_campaign(cw.noisy_trial, cw.make_specs(3, seed=1), path, workers=1, progress=False)
     with pytest.raises(CampaignMismatchError, match="different campaign") as info:
         run_campaign(cw.noisy_trial, cw.make_specs(3, seed=2), path, workers=1, progress=False)
     assert isinstance(info.value, SuperrError) and isinstance(info.value, ValueError)
+
+
+def test_corrupt_middle_line_is_reported_and_its_trial_rerun(tmp_path, reference):
+    """0.1: a corrupt record in the middle crashed every cached rerun."""
+    path = tmp_path / "r.jsonl"
+    specs = cw.make_specs(24)
+    run_campaign(cw.noisy_trial, specs[:3], path, workers=1, progress=False)
     lines = path.read_text().splitlines()
-    path.write_text("\n".join([lines[0], "garbage", lines[2]]) + "\n")
-    with pytest.raises(SuperrError, match="line 2"):
-        run_campaign(cw.noisy_trial, cw.make_specs(3, seed=1), path, progress=False)
+    path.write_text("\n".join([lines[0], lines[1][:40] + "garbage", lines[2]]) + "\n")
+    with pytest.warns(SuperrWarning, match=r"line\(s\) \[2\].*rerun"):
+        out = run_campaign(cw.noisy_trial, specs[:3], path, workers=1, progress=False)
+    assert out == reference[:3]
+    assert sorted(r["key"] for r in _lines(path)) == [s["key"] for s in specs[:3]]
+
+
+def test_moved_results_folder_still_resumes(tmp_path):
+    """0.1: the campaign identity stored the --out path, so a moved folder did not resume."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    specs = [dict(s, out=str(a)) for s in cw.make_specs(4)]
+    first = run_campaign(cw.noisy_trial, specs, a / "r.jsonl", workers=1, progress=False)
+    a.rename(b)
+    moved = [dict(s, out=str(b)) for s in cw.make_specs(4)]
+    calls = []
+    again = run_campaign(lambda s: calls.append(s) or {}, moved, b / "r.jsonl", workers=1,
+                         progress=False)
+    assert calls == [] and [r["result"] for r in again] == [r["result"] for r in first]
 
 
 def test_failing_trial_is_recorded(tmp_path):

@@ -106,35 +106,42 @@ def _worker_init() -> None:  # pragma: no cover - runs in pool workers
             ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
+def _parse(raw: bytes):
+    """One campaign record from a line, or None if the line is not one."""
+    try:
+        rec = json.loads(raw)
+    except ValueError:
+        return None
+    if not (isinstance(rec, dict) and isinstance(rec.get("key"), str)
+            and isinstance(rec.get("spec"), dict) and isinstance(rec.get("result"), dict)):
+        return None
+    return rec
+
+
 def _load(path: pathlib.Path, repair: bool = True) -> dict[str, dict]:
-    """Read a results file; ignore a damaged last line (and truncate it away if ``repair``)."""
+    """Read a results file. Lines that are not campaign records (a run killed while writing
+    its last line, a damaged disk, a hand edit) are reported and skipped, so their trials
+    are rerun; with ``repair`` the file is rewritten without them."""
     data = path.read_bytes() if path.exists() else b""
-    lines, records, pos, good_end = data.split(b"\n"), {}, 0, 0
-    for i, raw in enumerate(lines):
-        last = i == len(lines) - 1 or (i == len(lines) - 2 and lines[-1] == b"")
-        end = pos + len(raw) + (1 if i < len(lines) - 1 else 0)
-        if raw.strip():
-            try:
-                rec = json.loads(raw)
-                if not (isinstance(rec, dict) and isinstance(rec.get("key"), str)
-                        and "spec" in rec and "result" in rec):
-                    raise ValueError("not a campaign record")
-            except ValueError:
-                if last:
-                    break
-                raise CampaignFileError(
-                    f"{path}: line {i + 1} is not a campaign record; only the last line "
-                    "of a results file may be damaged (by a killed run)") from None
-            records.setdefault(rec["key"], rec)
-        pos = good_end = end
-    if not repair:
-        return records
-    if good_end < len(data):
-        warnings.warn(f"{path}: discarded a truncated last line (a run was killed while "
-                      "writing it); that trial will be rerun", SuperrWarning, stacklevel=3)
-        with open(path, "r+b") as f:
-            f.truncate(good_end)
-    elif data and not data.endswith(b"\n"):
+    records, bad, good = {}, [], []
+    for i, raw in enumerate(data.split(b"\n")):
+        if not raw.strip():
+            continue
+        rec = _parse(raw)
+        if rec is None:
+            bad.append(i + 1)
+            continue
+        good.append(raw)
+        records.setdefault(rec["key"], rec)
+    if bad:
+        warnings.warn(f"{path}: line(s) {bad[:10]} are not campaign records (corrupt or "
+                      "truncated by a killed run); skipped, their trials will be rerun",
+                      SuperrWarning, stacklevel=3)
+    if repair and bad:
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_bytes(b"".join(g + b"\n" for g in good))
+        os.replace(tmp, path)
+    elif repair and data and not data.endswith(b"\n"):
         with open(path, "ab") as f:  # complete record killed before its newline
             f.write(b"\n")
     return records
@@ -143,10 +150,18 @@ def _load(path: pathlib.Path, repair: bool = True) -> dict[str, dict]:
 def load_results(path) -> list[dict]:
     """The records ``{"key", "spec", "result"}`` of a results file, in file order.
 
-    Read-only: a damaged last line is skipped, not repaired; a key appearing twice keeps
-    its first record.
+    Read-only: damaged lines are skipped (with a warning), not repaired; a key appearing
+    twice keeps its first record.
     """
     return list(_load(pathlib.Path(path), repair=False).values())
+
+
+#: spec entries that say where a trial writes, not what it computes: not part of its identity
+LOCAL_KEYS = ("out",)
+
+
+def _identity(spec: dict) -> str:
+    return _dumps({k: v for k, v in spec.items() if k not in LOCAL_KEYS}, True)
 
 
 def run_campaign(trial_fn, specs, results_path=None, *, workers=None, scheduler=None,
@@ -165,8 +180,10 @@ def run_campaign(trial_fn, specs, results_path=None, *, workers=None, scheduler=
         JSON-serialisable specs with a unique string ``"key"``.
     results_path : path-like, optional
         JSON-lines file, one ``{"key", "spec", "result"}`` record per finished trial,
-        flushed and fsync'ed as each finishes. Keys already in it are skipped; a truncated
-        last line is discarded. ``None`` keeps everything in memory.
+        flushed and fsync'ed as each finishes. Keys already in it are skipped; lines that
+        are not records are reported and dropped (their trials rerun). A spec's identity
+        leaves out :data:`LOCAL_KEYS` (where trials write), so a moved folder still resumes.
+        ``None`` keeps everything in memory.
     workers : int, optional
         Local processes (default ``os.cpu_count()``); 1 runs in-process, without a pool.
     scheduler : str or distributed.Client, optional
@@ -207,7 +224,7 @@ def run_campaign(trial_fn, specs, results_path=None, *, workers=None, scheduler=
     path = pathlib.Path(results_path) if results_path is not None else None
     done = _load(path) if path is not None else {}
     for key, rec in done.items():
-        if key in by_key and _dumps(rec["spec"], True) != _dumps(by_key[key], True):
+        if key in by_key and _identity(rec["spec"]) != _identity(by_key[key]):
             raise CampaignMismatchError(
                 f"{path} belongs to a different campaign: key {key!r} was recorded with spec "
                 f"{_dumps(rec['spec'])[:200]} but is now {_dumps(by_key[key])[:200]}; "
