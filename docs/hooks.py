@@ -15,7 +15,7 @@ from pathlib import Path
 log = logging.getLogger("mkdocs.hooks.api_coverage")
 ROOT = Path(__file__).resolve().parents[1]
 #: modules the reference leaves out on purpose
-EXEMPT = {"superr.types"}  # transitional alias of superr.validation, removed before 0.2.0
+EXEMPT: set[str] = set()  # modules the API-coverage hook skips
 DIRECTIVE = re.compile(r"^:::\s+(superr(?:\.[A-Za-z_][\w]*)*)\s*$", re.M)
 
 
