@@ -12,6 +12,7 @@ from .base import (
 from .linear import LinearToyDynamics, LinearToyModel
 from .numdiff import ActionModelNumDiff
 from .state import StateAbstract, StateVector
+from .visual import PoseNotImplementedError, Visual
 
 __all__ = [
     "ActionBatchData",
@@ -24,9 +25,11 @@ __all__ = [
     "IntegratedActionModelRK4",
     "LinearToyDynamics",
     "LinearToyModel",
+    "PoseNotImplementedError",
     "QuadrotorModel",
     "StateAbstract",
     "StateVector",
+    "Visual",
 ]
 
 

@@ -54,3 +54,15 @@ class ActionModelNumDiff(ActionModelAbstract):
             fp_ = self._f(data, x, u, p + e)
             fm_ = self._f(data, x, u, p - e)
             data.Fp[:, i] = (S.difference(f0, fp_) - S.difference(f0, fm_)) / (2 * e[i])
+
+    def pose(self, x):
+        """The wrapped model's pose (finite differences change nothing about where it is)."""
+        return self.model.pose(x)
+
+    def poses(self, xs):
+        """The wrapped model's poses."""
+        return self.model.poses(xs)
+
+    def visual(self):
+        """The wrapped model's look."""
+        return self.model.visual()
