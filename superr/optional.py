@@ -55,6 +55,9 @@ class _NoBar:
     def update(self, n=1):
         pass
 
+    def set_postfix(self, *a, **k):
+        pass
+
     def close(self):
         pass
 

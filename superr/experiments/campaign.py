@@ -164,6 +164,34 @@ def _identity(spec: dict) -> str:
     return _dumps({k: v for k, v in spec.items() if k not in LOCAL_KEYS}, True)
 
 
+def _normalise(specs) -> dict[str, dict]:
+    """Specs JSON round-tripped, by key (keys unique strings)."""
+    by_key: dict[str, dict] = {}
+    for i, spec in enumerate(specs):
+        try:
+            spec = json.loads(_dumps(to_jsonable(spec, f"specs[{i}]")))
+        except TypeError as exc:
+            raise InputError(f"specs[{i}]", "a JSON-serialisable dict", str(exc)) from None
+        if not isinstance(spec, dict) or not isinstance(spec.get("key"), str):
+            raise InputError(f"specs[{i}]", "a dict with a string 'key'", repr(spec)[:80])
+        if spec["key"] in by_key:
+            raise InputError("specs", "unique 'key' values", f"{spec['key']!r} more than once")
+        by_key[spec["key"]] = spec
+    return by_key
+
+
+def _finished(path, by_key) -> dict[str, dict]:
+    """Records already in the results file for these specs (another campaign's: an error)."""
+    done = _load(path) if path is not None else {}
+    for key, rec in done.items():
+        if key in by_key and _identity(rec["spec"]) != _identity(by_key[key]):
+            raise CampaignMismatchError(
+                f"{path} belongs to a different campaign: key {key!r} was recorded with spec "
+                f"{_dumps(rec['spec'])[:200]} but is now {_dumps(by_key[key])[:200]}; "
+                "use another results_path or delete the file")
+    return {k: done[k] for k in by_key if k in done}
+
+
 def run_campaign(trial_fn, specs, results_path=None, *, workers=None, scheduler=None,
                  progress=True, desc="trials") -> list[dict]:
     """Run ``trial_fn`` on every spec, resumably; return the records ordered as ``specs``.
@@ -208,28 +236,10 @@ def run_campaign(trial_fn, specs, results_path=None, *, workers=None, scheduler=
     n = (os.cpu_count() or 1) if workers is None else workers
     if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
         raise InputError("workers", "a positive int or None", repr(workers))
-    by_key: dict[str, dict] = {}
-    for i, spec in enumerate(specs):
-        try:
-            spec = json.loads(_dumps(to_jsonable(spec, f"specs[{i}]")))
-        except TypeError as exc:
-            raise InputError(f"specs[{i}]", "a JSON-serialisable dict", str(exc)) from None
-        if not isinstance(spec, dict) or not isinstance(spec.get("key"), str):
-            raise InputError(f"specs[{i}]", "a dict with a string 'key'", repr(spec)[:80])
-        if spec["key"] in by_key:
-            raise InputError("specs", "unique 'key' values", f"{spec['key']!r} more than once")
-        by_key[spec["key"]] = spec
+    by_key = _normalise(specs)
     norm = list(by_key.values())
-
     path = pathlib.Path(results_path) if results_path is not None else None
-    done = _load(path) if path is not None else {}
-    for key, rec in done.items():
-        if key in by_key and _identity(rec["spec"]) != _identity(by_key[key]):
-            raise CampaignMismatchError(
-                f"{path} belongs to a different campaign: key {key!r} was recorded with spec "
-                f"{_dumps(rec['spec'])[:200]} but is now {_dumps(by_key[key])[:200]}; "
-                "use another results_path or delete the file")
-    out = {k: done[k] for k in by_key if k in done}
+    out = _finished(path, by_key)
     todo = [s for s in norm if s["key"] not in out]
 
     from ..optional import progress_bar
