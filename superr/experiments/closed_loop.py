@@ -24,6 +24,24 @@ Choices fixed across D-MPC, PS-MPC and SuperR-MPC (the paper is silent):
 - The loop itself is :class:`superr.sim.ClosedLoop`; :func:`run_trial` only builds it
   (plant, UKF, MPC) and classifies the outcome. Hooks (``--viz``) are passed down by the
   experiments' ``run(hooks=...)`` and force the trials into this process (:func:`in_process`).
+
+Beyond the paper (:data:`ALL_METHODS`, the experiments' default):
+
+- **Adaptive-SuperR-MPC** is SuperR-MPC's sources with a joint state–parameter estimator
+  (:class:`~superr.estimation.JointUKF`, random-walk intensity :data:`PARAM_RW_EXPERIMENT`)
+  instead of the UKF: every step it plans with the current ``p̂`` and its
+  :class:`~superr.uncertainty.Parameters` source takes the current ``Σp``. The joint
+  filter's state noise is the plant's ``Q_PLANT`` (:data:`Q_JOINT`): it models the CoM
+  torque that ``Q_UKF`` is inflated to cover. A UKF warm-up (obstacle, crossing) runs the
+  plain UKF; the joint filter starts from its state estimate and the prior ``(p̂, Σp)``
+  (the parameters are not learnt from the robot standing still).
+- ``closed_loop_sources=True`` (:func:`run_trial`, :func:`build_mpc`) propagates the
+  state-estimate and process-noise sources through the closed loop ``F_x + F_u K`` and adds
+  ``K Σx Kᵀ`` to ``Σu`` (default False: the paper's open-loop model).
+- Every trial reports ``mean_backoff`` [m]: the mean over its steps of the mean back-off of
+  every state-constraint row at knot 1 (the first knot they act on: walls, obstacle; all in
+  metres; input bounds are not included), and ``tracking_rmse`` [m]: the RMS over its
+  steps of the distance from the true position to the reference position at that step.
 """
 
 from __future__ import annotations
@@ -37,19 +55,33 @@ from ..constraints import InputBounds
 from ..costs import QuadraticCost
 from ..estimation import (FullStateMeasurement, PoseMeasurement, UnscentedKalmanFilter,
                           sample_measurement)
+from ..estimation.joint import JointUKF
 from ..exceptions import InputError
 from ..mpc import MPC
 from ..problem import ShootingProblem
 from ..sim import ClosedLoop, FilterEstimator, Plant
 from ..uncertainty import Parameters, ProcessNoise, StateEstimate
 
-METHODS = ("D-MPC", "PS-MPC", "SuperR-MPC")
+METHODS = ("D-MPC", "PS-MPC", "SuperR-MPC")  # the paper's three
+ADAPTIVE = "Adaptive-SuperR-MPC"
+ALL_METHODS = METHODS + (ADAPTIVE,)  # what the experiments run by default
 P_NOMINAL = np.array([1.088, 0.0, 0.0, 0.0])
 Q_PLANT = np.diag([1e-8] * 3 + [4e-6] * 3 + [1e-7] * 3 + [4e-5] * 3)   # per 0.01 s
 NOISE_DT = 0.01  # [s] period Q_PLANT and Q_UKF are given for (scaled linearly to others)
 #: UKF process noise per 0.01 s: covers the unmodelled CoM torque of the parameter spread
 #: (NEES ≈ 12 = ndx on simulated runs; with Q_PLANT alone the NEES is ≈ 750)
 Q_UKF = np.diag([1e-6] * 3 + [1e-4] * 3 + [1e-5] * 3 + [1e-2] * 3)
+#: joint state-parameter filter's state noise per 0.01 s: the plant's (the model is exact
+#: once the parameters are estimated)
+Q_JOINT = Q_PLANT
+#: random-walk intensity of the parameters in the joint filter [units²/s] (see
+#: :mod:`superr.estimation.joint`)
+PARAM_RW_EXPERIMENT = 1e-6
+
+
+def uses_superr_sources(method) -> bool:
+    """SuperR-MPC and Adaptive-SuperR-MPC: every source (extra ones included)."""
+    return method in ("SuperR-MPC", ADAPTIVE)
 
 
 def table1_weights(hardware: bool = False):
@@ -65,25 +97,29 @@ def hover_state(pos):
     return x
 
 
-def make_sources(method, Sp, SQ_knot, Sx0=1e-4, extra=()):
-    """The method's source list: D none, PS parameters, SuperR everything."""
+def make_sources(method, Sp, SQ_knot, Sx0=1e-4, extra=(), closed_loop=False):
+    """The method's source list: D none, PS parameters, SuperR (and Adaptive-SuperR)
+    everything; ``closed_loop`` propagates the state-estimate and process-noise terms
+    through the feedback (see :class:`~superr.uncertainty.StateEstimate`)."""
     if method == "D-MPC":
         return []
     if method == "PS-MPC":
         return [Parameters(Sp)]
-    if method == "SuperR-MPC":
-        return [StateEstimate(Sx0), Parameters(Sp), ProcessNoise(SQ_knot), *extra]
-    raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+    if uses_superr_sources(method):
+        return [StateEstimate(Sx0, closed_loop=closed_loop), Parameters(Sp),
+                ProcessNoise(SQ_knot, closed_loop=closed_loop), *extra]
+    raise InputError("method", f"one of {ALL_METHODS}", repr(method))
 
 
 def build_mpc(method, constraints, *, N, dt, control_dt, delta, Sp, qp="piqp", hardware=False,
-              extra_sources=()):
+              extra_sources=(), closed_loop_sources=False):
     model = QuadrotorModel(dt)
     W = table1_weights(hardware)
     cost = QuadraticCost(Q=W, QT=W, R=1e-6, u_ref=model.hover_input())
     cons = list(constraints) + [InputBounds(model.u_min, model.u_max, name="rotor_speeds")]
     problem = ShootingProblem(model, N, cost, cons)
-    sources = make_sources(method, Sp, Q_PLANT * (dt / NOISE_DT), extra=extra_sources)
+    sources = make_sources(method, Sp, Q_PLANT * (dt / NOISE_DT), extra=extra_sources,
+                           closed_loop=closed_loop_sources)
     return MPC(problem, sources, delta=delta, qp=qp, control_dt=control_dt)
 
 
@@ -139,9 +175,15 @@ class TrajectoryRecorder:
             rec["plans"]["Sx_pos"].append(np.round(S, 9).tolist())
 
 
-def make_estimator(measurement, meas_cov, model, x0, rng, Sp, *, warmup=0.0):
+def make_estimator(measurement, meas_cov, model, x0, rng, Sp, *, warmup=0.0, joint=False,
+                   param_rw=PARAM_RW_EXPERIMENT):
     """The robot's UKF and sensor (:class:`~superr.sim.FilterEstimator`), started from a first
-    measurement of ``x0`` and run ``warmup`` [s] on the robot hovering at ``x0``'s pose."""
+    measurement of ``x0`` and run ``warmup`` [s] on the robot hovering at ``x0``'s pose.
+
+    ``joint=True``: then a :class:`~superr.estimation.JointUKF` (state noise
+    :data:`Q_JOINT`, random-walk intensity ``param_rw``) takes over from the warmed-up
+    state estimate with the prior ``(P_NOMINAL, Sp)``; it hands ``p̂, Σp`` to the planner.
+    The random numbers drawn are the same either way."""
     scale = model.dt / NOISE_DT
     meas = robot_measurement(measurement, model.state, meas_cov)
     xhat0, P0 = initial_estimate(meas, sample_measurement(meas, x0, rng), model)
@@ -150,7 +192,40 @@ def make_estimator(measurement, meas_cov, model, x0, rng, Sp, *, warmup=0.0):
     x_hold[6:10] = x0[6:10]
     for _ in range(int(round(warmup / model.dt))):
         ukf.step(model.hover_input(), P_NOMINAL, sample_measurement(meas, x_hold, rng))
+    if joint:
+        jf = JointUKF(model, Q_JOINT * scale, ukf.x, ukf.P, P_NOMINAL, Sp, meas,
+                      param_rw=param_rw)
+        return FilterEstimator(jf, meas, rng)
     return FilterEstimator(ukf, meas, rng, p=P_NOMINAL, Sp=Sp)
+
+
+class TrialMetrics:
+    """Hook: per step, the knot-1 back-off of the state constraints, the tracking error and
+    the parameter estimate (see the module docstring for the definitions)."""
+
+    def __init__(self, problem):
+        self.rows = []  # (constraint index, row of knot 1 in its back-off array)
+        for i, (c, d) in enumerate(zip(problem.constraints, problem.constraint_data)):
+            ks = np.asarray(d.knots)
+            if not c.uses_input and np.any(ks == 1):
+                self.rows.append((i, int(np.flatnonzero(ks == 1)[0])))
+        self.backoff, self.err2, self.p, self.Sp = [], [], [], []
+
+    def step(self, loop, info) -> None:
+        b = info.result.backoffs
+        vals = [np.ravel(b[i][j]) for i, j in self.rows] if len(b) else []
+        self.backoff.append(float(np.mean(np.concatenate(vals))) if vals else np.nan)
+        if info.x_ref is not None:
+            e = info.x_true[:3] - np.asarray(info.x_ref[0][:3])
+            self.err2.append(float(e @ e))
+        est = info.estimate
+        self.p.append(None if est.p is None else np.asarray(est.p, float).copy())
+        self.Sp.append(None if est.Sp is None else np.asarray(est.Sp, float).copy())
+
+    def summary(self) -> dict:
+        bo = np.asarray(self.backoff, float)
+        return {"mean_backoff": float(np.nanmean(bo)) if np.any(np.isfinite(bo)) else None,
+                "tracking_rmse": float(np.sqrt(np.mean(self.err2))) if self.err2 else None}
 
 
 def in_process(trial_fn, hooks, workers, scheduler):
@@ -167,7 +242,8 @@ def in_process(trial_fn, hooks, workers, scheduler):
 def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta, Sp, p_true,
               x0, rng, qp="piqp", meas_cov=5e-3, hardware=False, extra_sources=(),
               constraints=(), hooks=(), record=False, plan_every=10, prepare=None,
-              measurement="full", ukf_warmup=0.0):
+              measurement="full", ukf_warmup=0.0, closed_loop_sources=False,
+              param_rw=PARAM_RW_EXPERIMENT):
     """One closed-loop run (a :class:`~superr.sim.ClosedLoop`): the true plant, the UKF of
     :func:`make_estimator`, the MPC of :func:`build_mpc`, and the outcome.
 
@@ -181,21 +257,30 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     :func:`robot_measurement`); ``extra_sources`` are SuperR-MPC's only. ``ukf_warmup`` [s]
     runs the UKF that long before ``t = 0`` on measurements of the robot hovering at
     ``x0``'s pose (at rest; as when it takes off and waits for the start), so the run
-    starts from a converged estimate.
+    starts from a converged estimate. Adaptive-SuperR-MPC estimates the parameters with a
+    :class:`~superr.estimation.JointUKF` (``param_rw`` its random-walk intensity);
+    ``closed_loop_sources`` propagates the state-estimate and process-noise sources through
+    the feedback.
 
     Returns a dict with ``success``, ``outcome``, timings, ``x_final``, ``fallback_steps``
     (steps without a QP solution, on the shifted plan), ``relaxed_steps`` (steps whose QP
-    needed slack) and, if ``record``,
-    the trajectory record of ``superr.viz.replay`` (``t``, ``x``, ``x_est``, ``plans``).
+    needed slack), ``mean_backoff`` [m] and ``tracking_rmse`` [m] (module docstring),
+    ``p_est_final`` / ``Sp_final`` (the planner's last ``p̂``, ``Σp``: the prior for the
+    paper's methods) and, if ``record``, the trajectory record of ``superr.viz.replay``
+    (``t``, ``x``, ``x_est``, ``plans``; plus ``p_true``, ``p_est``, ``Sp_diag`` per step).
     """
+    if method not in ALL_METHODS:
+        raise InputError("method", f"one of {ALL_METHODS}", repr(method))
     mpc = build_mpc(method, constraints, N=N, dt=dt, control_dt=control_dt, delta=delta,
-                    Sp=Sp, qp=qp, hardware=hardware, extra_sources=extra_sources)
+                    Sp=Sp, qp=qp, hardware=hardware, extra_sources=extra_sources,
+                    closed_loop_sources=closed_loop_sources)
     sim_model = QuadrotorModel(control_dt)
     plant = Plant(sim_model, x0, p_true, Q=Q_PLANT * (control_dt / NOISE_DT),
                   u_min=sim_model.u_min, u_max=sim_model.u_max, rng=rng)
     estimator = make_estimator(measurement, meas_cov, sim_model, x0, rng, Sp,
-                               warmup=ukf_warmup)
+                               warmup=ukf_warmup, joint=method == ADAPTIVE, param_rw=param_rw)
     recorder = TrajectoryRecorder(N, plan_every) if record else None
+    metrics = TrialMetrics(mpc.problem)
 
     def check(x, t):  # keep-out, then loss of control against the step's reference
         hit = keepout(x, t)
@@ -205,7 +290,7 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
 
     loop = ClosedLoop(plant, estimator, mpc, reference=reference, prepare=prepare,
                       keepout=check, max_fallbacks=10, scene=scene,
-                      hooks=([recorder] if record else []) + list(hooks))
+                      hooks=[metrics] + ([recorder] if record else []) + list(hooks))
     res = loop.run(int(round(T / control_dt)))
     times = res.timings["total"]
     sens = res.timings.get("sensitivities", np.zeros_like(times))
@@ -215,8 +300,17 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
            float(np.median(times) * 1e3), "sensitivity_ms": float(np.mean(sens) * 1e3),
            "iteration_samples_ms": np.round(times * 1e3, 4).tolist(),
            "x_final": res.x_final.tolist(), "fallback_steps": res.fallback_steps,
-           "relaxed_steps": res.relaxed_steps}
+           "relaxed_steps": res.relaxed_steps, **metrics.summary()}
+    p_last = metrics.p[-1] if metrics.p and metrics.p[-1] is not None else P_NOMINAL
+    S_last = metrics.Sp[-1] if metrics.Sp and metrics.Sp[-1] is not None else Sp
+    out["p_est_final"] = np.asarray(p_last, float).tolist()
+    out["Sp_final"] = np.asarray(S_last, float).tolist()
     if record:
         recorder.rec.update(scene=scene, dt=control_dt, delta=delta, method=method)
+        recorder.rec["p_true"] = np.asarray(p_true, float).tolist()
+        recorder.rec["p_est"] = [np.round(P_NOMINAL if p is None else p, 7).tolist()
+                                 for p in metrics.p]
+        recorder.rec["Sp_diag"] = [np.round(np.diag(np.asarray(Sp if S is None else S)),
+                                            12).tolist() for S in metrics.Sp]
         out["record"] = recorder.rec
     return out

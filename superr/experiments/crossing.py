@@ -24,7 +24,7 @@ Choices (fixed for all methods; the paper is silent):
 from __future__ import annotations
 
 from .campaign import run_campaign
-from .closed_loop import METHODS, in_process
+from .closed_loop import ALL_METHODS, in_process
 from .obstacle import SETTINGS as OBSTACLE_SETTINGS
 from .obstacle import run_obstacle_trial, specs
 
@@ -41,7 +41,7 @@ def trial(spec: dict, hooks=()) -> dict:
 
 
 def run(trials=20, seed=0, workers=None, qp="piqp", progress=True, out=None,
-        results_path=None, methods=METHODS, settings=None, scheduler=None, hooks=()):
+        results_path=None, methods=ALL_METHODS, settings=None, scheduler=None, hooks=()):
     """Run the campaign; ``hooks`` run every trial in this process (see racetrack.run)."""
     fn, workers = in_process(trial, hooks, workers, scheduler)
     return run_campaign(fn, specs(trials, seed, methods, qp, out, settings), results_path,

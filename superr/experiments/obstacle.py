@@ -29,7 +29,9 @@ Choices (fixed for all methods; the paper is silent):
   SuperR-MPC adds its covariance through an :class:`~superr.uncertainty.ObstacleEstimate`.
 - Initial state: hover at the start plus a uniform offset of ±5 cm per position axis and a
   uniform velocity of ±5 cm/s per axis; noise streams differ per trial and are shared by
-  the three methods (trial ``i`` sees the same initial state and noise draws).
+  the methods (trial ``i`` sees the same initial state and noise draws).
+- Adaptive-SuperR-MPC (beyond the paper) is SuperR-MPC with the joint state–parameter UKF
+  (:mod:`superr.experiments.closed_loop`); it learns the hanging mass in flight.
 - Everything else is :mod:`superr.experiments.closed_loop` (plant noise, UKF tuning,
   outcomes ``obstacle`` / ``saturation`` / ``qp_failure``).
 
@@ -52,7 +54,8 @@ from ..estimation import ObstacleTracker
 from ..exceptions import InputError
 from ..uncertainty.obstacle import ObstacleEstimate
 from .campaign import run_campaign, trial_seeds
-from .closed_loop import METHODS, P_NOMINAL, hover_state, in_process, run_trial
+from .closed_loop import (ALL_METHODS, P_NOMINAL, hover_state, in_process, run_trial,
+                          uses_superr_sources)
 
 PAPER = {"D-MPC": 11 / 20, "PS-MPC": 17 / 20, "SuperR-MPC": 20 / 20, "iteration_ms": 13.57}
 EXTRA_MASS, ARM, ROPE = 0.046, 0.23, 0.12  # [kg], [m], [m]
@@ -169,7 +172,7 @@ def run_obstacle_trial(spec: dict, settings: dict, experiment: str, hooks=()) ->
     x0[3:6] = rng_x0.uniform(-s["x0_vel"], s["x0_vel"], 3)
     record = bool(spec.get("out"))
     scene = ObstacleScene(s, rng_obs, record=record)
-    extra = [scene.source] if spec["method"] == "SuperR-MPC" else []
+    extra = [scene.source] if uses_superr_sources(spec["method"]) else []
     info = {"walls": [], "obstacles": [scene.log], "robot_radius": s["robot_radius"],
             "waypoints": [s["start"], s["goal"]]}
     out = run_trial(method=spec["method"], reference=make_reference(s["N"], s["dt"], s),
@@ -202,7 +205,7 @@ def trial(spec: dict, hooks=()) -> dict:
     return run_obstacle_trial(spec, SETTINGS, "obstacle", hooks)
 
 
-def specs(trials=20, seed=0, methods=METHODS, qp="piqp", out=None, settings=None):
+def specs(trials=20, seed=0, methods=ALL_METHODS, qp="piqp", out=None, settings=None):
     """Trial ``i`` has the same seed for every method (common random numbers)."""
     seeds = trial_seeds(seed, trials)
     return [{"key": f"{m}/{i}", "method": m, "index": i, "seed": seeds[i], "qp": qp,
@@ -210,7 +213,7 @@ def specs(trials=20, seed=0, methods=METHODS, qp="piqp", out=None, settings=None
 
 
 def run(trials=20, seed=0, workers=None, qp="piqp", progress=True, out=None,
-        results_path=None, methods=METHODS, settings=None, scheduler=None, hooks=()):
+        results_path=None, methods=ALL_METHODS, settings=None, scheduler=None, hooks=()):
     """Run the campaign; ``hooks`` run every trial in this process (see racetrack.run)."""
     fn, workers = in_process(trial, hooks, workers, scheduler)
     return run_campaign(fn, specs(trials, seed, methods, qp, out, settings), results_path,

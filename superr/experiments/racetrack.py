@@ -1,4 +1,5 @@
-"""The racetrack (§VII-B1, Fig. 4): D-MPC vs PS-MPC vs SuperR-MPC, closed loop with a UKF.
+"""The racetrack (§VII-B1, Fig. 4): D-MPC vs PS-MPC vs SuperR-MPC, closed loop with a UKF
+(and, beyond the paper, Adaptive-SuperR-MPC with a joint state–parameter UKF).
 
 Setting (paper): 100 Hz control, N 20, Δt 0.025 s, δ 0.02, Table I weights, start
 (0, 0, 1), waypoints (0, 2, 1), (2, 2, 1), (2, 0, 1) one per second, then back to the start;
@@ -11,6 +12,8 @@ track centre, so the reference runs along that circle at constant angular speed 
 waypoint per second, clockwise), then holds the start position; reference velocities are
 the circle's; walls act on the geometric centre; the run lasts 5 s. True parameters are
 drawn from N(p̂, Σp) per parameter set (mass and CoM offset). See ``closed_loop.py``.
+``settings={"closed_loop_sources": True}`` propagates SuperR-MPC's state-estimate and
+process-noise sources through the feedback (default: the paper's open-loop model).
 """
 
 from __future__ import annotations
@@ -22,14 +25,15 @@ import numpy as np
 from ..constraints import CylinderWall
 from ..exceptions import InputError
 from .campaign import run_campaign, trial_seeds
-from .closed_loop import METHODS, P_NOMINAL, hover_state, in_process, run_trial
+from .closed_loop import (ALL_METHODS, P_NOMINAL, hover_state, in_process, run_trial,
+                          uses_superr_sources)
 
 PAPER = {"D-MPC": 0.52, "PS-MPC": 0.70, "SuperR-MPC": 0.93, "iteration_ms": 8.48,
          "sensitivity_ms": 4.21, "platform": "C++, Intel i7"}
 CENTER = np.array([1.0, 1.0])
 R_TRACK = np.sqrt(2.0)
 SETTINGS = dict(N=20, dt=0.025, control_dt=0.01, delta=0.02, Sp=5e-4, T=5.0, lap=4.0,
-                inner=0.55, outer=1.65, z=1.0)
+                inner=0.55, outer=1.65, z=1.0, closed_loop_sources=False)
 WAYPOINTS = [[0, 0, 1], [0, 2, 1], [2, 2, 1], [2, 0, 1], [0, 0, 1]]
 
 
@@ -78,13 +82,15 @@ def trial(spec: dict, hooks=()) -> dict:
                        {"center": CENTER.tolist(), "radius": s["outer"], "side": "inside",
                         "height": 2.0}],
              "obstacles": [], "robot_radius": 0.35, "waypoints": WAYPOINTS}
-    extra = extra_sources(spec.get("sources", ())) if spec["method"] == "SuperR-MPC" else ()
+    extra = (extra_sources(spec.get("sources", ())) if uses_superr_sources(spec["method"])
+             else ())
     out = run_trial(method=spec["method"], reference=make_reference(s["N"], s["dt"], s),
                     keepout=keepout, scene=scene, T=s["T"], N=s["N"], dt=s["dt"],
                     control_dt=s["control_dt"], delta=s["delta"], Sp=s["Sp"] * np.eye(4),
                     p_true=p_true, x0=x0, rng=rng, qp=spec.get("qp", "piqp"), constraints=ws,
                     record=bool(spec.get("out")), extra_sources=extra,
-                    meas_cov=1e-10 if nominal else 5e-3, hooks=hooks)
+                    meas_cov=1e-10 if nominal else 5e-3, hooks=hooks,
+                    closed_loop_sources=bool(s["closed_loop_sources"]))
     out["p_true"] = p_true.tolist()
     if spec.get("out"):
         import json
@@ -103,7 +109,8 @@ def trial(spec: dict, hooks=()) -> dict:
 
 def extra_sources(names):
     """Instances of registered sources from ``NAME`` or ``NAME:ARG`` strings (``--source``):
-    ``cls(float(ARG))`` or ``cls()``; added to SuperR-MPC's list."""
+    ``cls(float(ARG))`` or ``cls()``; added to SuperR-MPC's (and Adaptive-SuperR-MPC's)
+    list."""
     from ..uncertainty import get_source
 
     out = []
@@ -118,7 +125,7 @@ def extra_sources(names):
     return out
 
 
-def specs(trials=100, seed=0, methods=METHODS, qp="piqp", out=None, settings=None,
+def specs(trials=100, seed=0, methods=ALL_METHODS, qp="piqp", out=None, settings=None,
           sources=()):
     """10 parameter sets × 10 noise seeds (``trials`` split as evenly as possible)."""
     n_par = max(1, min(10, int(round(np.sqrt(trials)))))
@@ -142,7 +149,7 @@ def specs(trials=100, seed=0, methods=METHODS, qp="piqp", out=None, settings=Non
 
 
 def run(trials=100, seed=0, workers=None, qp="piqp", progress=True, out=None,
-        results_path=None, methods=METHODS, settings=None, scheduler=None, sources=(),
+        results_path=None, methods=ALL_METHODS, settings=None, scheduler=None, sources=(),
         hooks=()):
     """Run the campaign; returns the campaign records (``{"key", "spec", "result"}``).
 

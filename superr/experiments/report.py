@@ -179,11 +179,29 @@ def format_table(rows, columns, headers=None, *, formats=None) -> str:
     return "\n".join(out)
 
 
+def _pooled(res, key, squared=False):
+    """Step-weighted mean of the per-trial ``key`` (RMS of it if ``squared``), or None."""
+    pairs = [(r[key], r.get("steps", 1)) for r in res if r.get(key) is not None]
+    if not pairs:
+        return None
+    v, w = np.array(pairs, float).T
+    m = float(np.sum(w * (v * v if squared else v)) / np.sum(w))
+    return float(np.sqrt(m)) if squared else m
+
+
 def mpc_rows(records, paper: dict, methods) -> list[dict]:
     """Rows of a closed-loop experiment (``--json`` contract): per method, success with its
-    Wilson 95 % interval, iteration and sensitivity times over every MPC step, outcomes."""
-    import numpy as np
+    Wilson 95 % interval, iteration and sensitivity times over every MPC step, outcomes,
+    and conservatism beside robustness:
 
+    - ``mean_backoff`` [m]: the mean, over every MPC step of every trial of the method, of
+      the mean back-off of the state-constraint rows at knot 1 (walls, obstacle; input
+      bounds excluded), i.e. the trials' ``mean_backoff`` weighted by their steps;
+    - ``tracking_rmse`` [m]: the RMS over those steps of the distance from the true position
+      to the reference (the trials' ``tracking_rmse`` pooled by steps).
+
+    Failed trials count with the steps they ran. Both are None when no trial reports them.
+    """
     rows = []
     for m in methods:
         recs = [r for r in records if r["spec"]["method"] == m and not r["spec"].get("nominal")]
@@ -202,6 +220,8 @@ def mpc_rows(records, paper: dict, methods) -> list[dict]:
             "iteration_ms": ({"mean": float(it.mean()), "median": float(np.median(it)),
                               "p90": float(np.percentile(it, 90))} if it.size else None),
             "sensitivity_ms": float(np.mean(sens)) if sens else None,
+            "mean_backoff": _pooled(res, "mean_backoff"),
+            "tracking_rmse": _pooled(res, "tracking_rmse", squared=True),
             "outcomes": outcomes,
             "errors": len(recs) - n,
             "trials_detail": [{"key": r["key"], "param_set": r["spec"].get("param_set"),
@@ -213,20 +233,29 @@ def mpc_rows(records, paper: dict, methods) -> list[dict]:
 
 def format_mpc_rows(title: str, rows, paper: dict) -> str:
     """The terminal table of a closed-loop experiment, ours beside the paper's."""
+    def num(v, fmt):
+        return "-" if v is None else format(v, fmt)
+
+    w = max([11] + [len(r["method"]) for r in rows])
     lines = [title,
-             f"{'method':11s} {'success (95% CI)':>24s} {'paper':>6s} {'iter mean':>9s} "
-             f"{'median':>7s} {'p90':>7s} {'sens.':>6s}  outcomes"]
+             f"{'method':{w}s} {'success (95% CI)':>24s} {'paper':>6s} {'iter mean':>9s} "
+             f"{'median':>7s} {'p90':>7s} {'sens.':>6s} {'backoff':>8s} {'rmse':>6s}  outcomes"]
     for r in rows:
         sr = (f"{r['successes']}/{r['trials']} = {100 * r['success_rate']:5.1f}% "
               f"[{100 * r['ci95'][0]:.0f}, {100 * r['ci95'][1]:.0f}]") if r["trials"] else "-"
         pp = "-" if r["paper_success_rate"] is None else f"{100 * r['paper_success_rate']:.0f}%"
         it = r["iteration_ms"] or {"mean": float("nan"), "median": float("nan"), "p90": float("nan")}
         oc = ", ".join(f"{k} {v}" for k, v in sorted(r["outcomes"].items()))
-        lines.append(f"{r['method']:11s} {sr:>24s} {pp:>6s} {it['mean']:7.2f}ms {it['median']:5.2f}ms"
-                     f" {it['p90']:5.2f}ms {r['sensitivity_ms'] or 0:4.2f}ms  {oc}")
+        bo = num(r.get("mean_backoff"), ".4f")
+        rm = num(r.get("tracking_rmse"), ".3f")
+        lines.append(f"{r['method']:{w}s} {sr:>24s} {pp:>6s} {it['mean']:7.2f}ms {it['median']:5.2f}ms"
+                     f" {it['p90']:5.2f}ms {r['sensitivity_ms'] or 0:4.2f}ms {bo:>7s}m {rm:>5s}m"
+                     f"  {oc}")
     if "iteration_ms" in paper:
         lines.append(f"paper: {paper['iteration_ms']} ms per iteration"
                      + (f", {paper['sensitivity_ms']} ms of it sensitivities"
                         if "sensitivity_ms" in paper else "")
                      + f" ({paper.get('platform', 'C++')}); ours: Python, one core per worker")
+    lines.append("backoff: mean first-knot back-off of the state constraints [m]; rmse: "
+                 "position error to the reference [m]")
     return "\n".join(lines)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..exceptions import InputError
-from ..sensitivity import accumulate_noise, propagate_noise, sandwich
+from ..sensitivity import accumulate_noise, propagate, propagate_noise, sandwich
 from ..validation import as_covariance
 from .base import Contribution, PropagationContext, SourceData, UncertaintySource, register_source
 
@@ -62,16 +62,29 @@ class StateEstimate(_CovSource):
 
     ``Sx0`` is (ndx, ndx) in the tangent space (a scalar means ``s I``). In the MPC it is
     replaced each step by the estimator's covariance (``Estimate.Sx``).
+
+    ``closed_loop=False`` (default) is the paper's model: the error propagates open loop,
+    through ``F_x`` only (eq. 17). ``closed_loop=True`` propagates it through the feedback
+    the controller applies, ``Ψ^{cl}_{k+1} = (F_{x,k} + F_{u,k} K_k) Ψ^{cl}_k`` (the solver's
+    gains; :func:`superr.sensitivity.propagate` with ``K``), and adds the inputs' share
+    ``Σ^u_k += K_k Ψ^{cl}_k Σ^x_0 Ψ^{cl T}_k K_k^T`` (``K_0 Σ^x_0 K_0^T`` at knot 0).
+    Without gains (``K`` None) the two are the same.
     """
 
     _arg = "Sx0"
     _estimate_field = "Sx"
 
-    def __init__(self, Sx0):
+    def __init__(self, Sx0, closed_loop: bool = False):
         super().__init__(Sx0)
+        if not isinstance(closed_loop, bool):
+            raise InputError("closed_loop", "True or False", repr(closed_loop))
+        self.closed_loop = closed_loop
 
     def contribute(self, ctx: PropagationContext, data) -> Contribution:
-        """Σ^x_k = Ψ_k Σ^x_0 Ψ_kᵀ."""
+        """Σ^x_k = Ψ_k Σ^x_0 Ψ_kᵀ (closed loop: also Σ^u_k = K_k Ψ_k Σ^x_0 Ψ_kᵀ K_kᵀ)."""
+        if self.closed_loop and ctx.K is not None:
+            G, Gu = propagate(ctx.Fx, None, Fu=ctx.Fu, K=ctx.K, initial=np.eye(ctx.Fx.shape[1]))
+            return Contribution(Sx=sandwich(G, data.Sigma), Su=sandwich(Gu, data.Sigma))
         return Contribution(Sx=sandwich(ctx.psi(), data.Sigma))
 
 
@@ -102,18 +115,34 @@ class ProcessNoise(_CovSource):
     ``propagate=True`` (default) carries earlier noise through the dynamics,
     Σ^Q_{k+1} = F_x Σ^Q_k F_xᵀ + Σ^Q (exact for linear systems); ``propagate=False`` is the
     paper's ``k Σ^Q`` (Sec. IV). On the toy (N 20) the two differ by at most 4 %.
+
+    ``closed_loop=True`` carries it through the feedback instead,
+    Σ^Q_{k+1} = A_k Σ^Q_k A_kᵀ + Σ^Q with ``A_k = F_{x,k} + F_{u,k} K_k``, and adds
+    ``Σ^u_k += K_k Σ^Q_k K_kᵀ`` (exact for the linearised closed loop; needs
+    ``propagate=True``; without gains it is the open-loop recursion). Default False.
     """
 
     _arg = "SQ"
 
-    def __init__(self, SQ, propagate: bool = True):
+    def __init__(self, SQ, propagate: bool = True, closed_loop: bool = False):
         super().__init__(SQ)
         if not isinstance(propagate, bool):
             raise InputError("propagate", "True or False", repr(propagate))
+        if not isinstance(closed_loop, bool):
+            raise InputError("closed_loop", "True or False", repr(closed_loop))
+        if closed_loop and not propagate:
+            raise InputError("closed_loop", "False with propagate=False (k Σ^Q has no "
+                             "feedback)", "True")
         self.propagate = propagate
+        self.closed_loop = closed_loop
 
     def contribute(self, ctx: PropagationContext, data) -> Contribution:
-        """Σ^x_k from the accumulated noise."""
+        """Σ^x_k from the accumulated noise (closed loop: and its Σ^u_k)."""
         S = data.Sigma
+        if self.closed_loop and ctx.K is not None:
+            A = ctx.Fx + np.matmul(ctx.Fu, ctx.K)
+            Sx = propagate_noise(A, S)
+            Su = np.matmul(np.matmul(ctx.K, Sx[:-1]), np.swapaxes(ctx.K, 1, 2))
+            return Contribution(Sx=Sx, Su=Su)
         Sx = propagate_noise(ctx.Fx, S) if self.propagate else accumulate_noise(ctx.N, S)
         return Contribution(Sx=Sx)

@@ -295,3 +295,36 @@ def timing_figure(rows, path):
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0), markerscale=0.4)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def parameter_figure(records_by_method, path, method="Adaptive-SuperR-MPC", n_trials=3):
+    """Online parameter estimates: ``p̂ ± 2σ`` over time against the true parameters, one
+    panel per parameter (mass, CoM offset x, y, z), for the first ``n_trials`` records of
+    ``method`` (records with ``p_est``, ``Sp_diag``, ``p_true``, ``dt``, as
+    :func:`superr.experiments.closed_loop.run_trial` writes them). Returns the path, or None
+    when no such record exists."""
+    recs = [r for r in records_by_method.get(method, [])
+            if r.get("p_est") and r.get("Sp_diag") and not r.get("nominal")][:n_trials]
+    if not recs:
+        return None
+    names = ["mass m [kg]", "CoM offset x [m]", "CoM offset y [m]", "CoM offset z [m]"]
+    fig, axes = plt.subplots(2, 2, figsize=(9.5, 6.2), sharex=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, rec in enumerate(recs):
+        p = np.asarray(rec["p_est"], float)
+        sd = np.sqrt(np.maximum(np.asarray(rec["Sp_diag"], float), 0.0))
+        t = np.arange(len(p)) * float(rec.get("dt", 0.01))
+        col = colours[i % len(colours)]
+        for j, ax in enumerate(axes.flat):
+            ax.plot(t, p[:, j], color=col, lw=1.2, label=f"trial {rec.get('trial', i)}")
+            ax.fill_between(t, p[:, j] - 2 * sd[:, j], p[:, j] + 2 * sd[:, j], color=col,
+                            alpha=0.18, lw=0)
+            ax.axhline(rec["p_true"][j], color=col, ls="--", lw=1.0)
+    for j, ax in enumerate(axes.flat):
+        ax.set_ylabel(names[j])
+        if j >= 2:
+            ax.set_xlabel("t [s]")
+    axes.flat[0].legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"{method}: p̂ ± 2σ (bands) and true parameters (dashed)")
+    fig.tight_layout()
+    return _save(fig, path)
