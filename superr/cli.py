@@ -126,6 +126,8 @@ def run_mpc_experiment(name, a, *, quick=False, hooks=()):
               scheduler=getattr(a, "scheduler", None))
     if getattr(a, "source", None):
         kw["sources"] = a.source
+    if getattr(a, "methods", None):
+        kw["methods"] = a.methods
     if hooks:
         kw["hooks"] = list(hooks)
     recs = mod.run(**kw)
@@ -159,6 +161,10 @@ def cmd_mpc(a):
             png = fig(by if name != "crossing" else [r for v in by.values() for r in v],
                       os.path.join(a.out, f"{name}.png"))
             print(f"wrote {png}")
+            png = plots.parameter_figure(load_records(a.out, name),
+                                         os.path.join(a.out, f"{name}_parameters.png"))
+            if png:
+                print(f"wrote {png}")
         except (ImportError, AttributeError) as exc:  # figures are optional output
             print(f"figure skipped: {exc}")
     _write_json(a.json_file, to_jsonable({"experiment": name, "trials": a.trials,
@@ -229,7 +235,8 @@ def cmd_reproduce(a):
                           "paper": mod.PAPER.get(row["method"]),
                           "iter_ms": (row["iteration_ms"] or {}).get("median"),
                           "paper_ms": mod.PAPER.get("iteration_ms")
-                          if row["method"] == "SuperR-MPC" else None})
+                          if row["method"] == "SuperR-MPC" else None,
+                          "backoff": row.get("mean_backoff"), "rmse": row.get("tracking_rmse")})
 
     def pct(v):
         return "-" if v is None else (v if isinstance(v, str) else f"{100 * v:.1f}%")
@@ -240,14 +247,19 @@ def cmd_reproduce(a):
     def ms(v):
         return "-" if v is None else f"{v:.2f} ms"
 
+    def metres(v):
+        return "-" if v is None else f"{v:.4f} m"
+
     mode = "quick" if a.quick else "full"
     print(f"\nsuperr reproduce ({mode}: trials per method {counts}, seed {a.seed}, qp {a.qp})")
     print(format_table(table, ["experiment", "method", "ours", "ci", "paper", "iter_ms",
-                               "paper_ms"],
+                               "paper_ms", "backoff", "rmse"],
                        ["experiment", "method", "ours", "95% CI", "paper", "our median iter",
-                        "paper iter"],
+                        "paper iter", "mean backoff", "tracking rmse"],
                        formats={"ours": pct, "ci": ci, "paper": pct, "iter_ms": ms,
-                                "paper_ms": ms}))
+                                "paper_ms": ms, "backoff": metres, "rmse": metres}))
+    print("mean backoff: first-knot back-off of the state constraints (walls, obstacle);"
+          " tracking rmse: true position to the reference.")
     print("paper iteration times: C++ on an i7 (racetrack), Odroid XU4 (obstacle, crossing);"
           " ours: Python, one core per worker process.")
     _write_json(a.json_file, to_jsonable({"mode": mode, "counts": counts, "table": table,
@@ -286,6 +298,18 @@ def cmd_backends(a):
     return 0
 
 
+def _method_list(text):
+    """``--methods``: comma-separated names of the closed-loop methods, checked."""
+    from .experiments.closed_loop import ALL_METHODS
+
+    names = [m.strip() for m in str(text).split(",") if m.strip()]
+    bad = [m for m in names if m not in ALL_METHODS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated names from {', '.join(ALL_METHODS)}, got {text!r}")
+    return list(dict.fromkeys(names))
+
+
 def build_parser():
     p = _Parser(prog="superr", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"%(prog)s {_dist_version('superr')}")
@@ -305,6 +329,9 @@ def build_parser():
         if name == "racetrack":
             e.add_argument("--source", action="append", default=[],
                            help="extra registered source for SuperR-MPC, NAME or NAME:ARG")
+        e.add_argument("--methods", type=_method_list, default=None,
+                       help="comma-separated subset of the methods (default: all of "
+                            "D-MPC,PS-MPC,SuperR-MPC,Adaptive-SuperR-MPC)")
         e.set_defaults(fn=cmd_mpc)
     b = sub.add_parser("bench", help="timing medians of solves, by phase")
     b.add_argument("target", choices=("toy", "quadrotor", "obstacle"),
