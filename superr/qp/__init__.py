@@ -1,7 +1,8 @@
 """QP backends: persistent fast paths (``piqp``, ``proxsuite``) and every ``qpsolvers`` solver.
 
 ``make_backend("piqp")`` gives the persistent PIQP path (the default); ``"proxsuite"`` the
-persistent ProxQP path; any other name in :func:`available_backends` goes through
+persistent ProxQP path; ``"osqp"`` the persistent OSQP path; ``"daqp"`` the scaled dense DAQP
+path, ``"clarabel"`` Clarabel's own API; any other name in :func:`available_backends` goes through
 ``qpsolvers`` (``"qpsolvers:piqp"`` forces the generic path for a solver with a fast path).
 """
 
@@ -11,7 +12,12 @@ from ..exceptions import UnknownNameError
 from .base import QPBackend, QPResult
 from .structure import QPStructure
 
-_FAST = {"piqp": ("piqp_fast", "PiqpBackend"), "proxsuite": ("proxsuite_fast", "ProxsuiteBackend")}
+#: fast-path name -> (module, class, qpsolvers name of the same solver)
+_FAST = {"piqp": ("piqp_fast", "PiqpBackend", "piqp"),
+         "proxsuite": ("proxsuite_fast", "ProxsuiteBackend", "proxqp"),
+         "osqp": ("osqp_fast", "OsqpBackend", "osqp"),
+         "daqp": ("daqp_dense", "DaqpBackend", "daqp"),
+         "clarabel": ("clarabel_direct", "ClarabelBackend", "clarabel")}
 
 
 def qpsolvers_names() -> list[str]:
@@ -23,8 +29,14 @@ def qpsolvers_names() -> list[str]:
 def available_backends() -> list[str]:
     """Names accepted by ``qp=``: fast paths first, then every installed qpsolvers solver."""
     names = qpsolvers_names()
-    fast = [n for n in _FAST if n in names or (n == "proxsuite" and "proxqp" in names)]
+    fast = [n for n, (_, _, solver) in _FAST.items() if solver in names]
     return fast + [n for n in names if n not in fast]
+
+
+def _generic_names() -> list[str]:
+    """``qpsolvers:NAME`` for each installed solver that also has a fast path."""
+    names = qpsolvers_names()
+    return [f"qpsolvers:{solver}" for _, _, solver in _FAST.values() if solver in names]
 
 
 def make_backend(name, **options) -> QPBackend:
@@ -38,13 +50,13 @@ def make_backend(name, **options) -> QPBackend:
     if not generic and base in _FAST and base in available_backends():
         import importlib
 
-        mod, cls = _FAST[base]
+        mod, cls, _ = _FAST[base]
         return getattr(importlib.import_module(f"{__name__}.{mod}"), cls)(**options)
     if base in qpsolvers_names():
         from .generic import QpsolversBackend
 
         return QpsolversBackend(base, **options)
-    raise UnknownNameError("qp", name, available_backends() + [f"qpsolvers:{n}" for n in _FAST])
+    raise UnknownNameError("qp", name, available_backends() + _generic_names())
 
 
 __all__ = ["QPBackend", "QPResult", "QPStructure", "available_backends", "make_backend"]

@@ -15,7 +15,14 @@ import numpy as np
 
 @dataclass
 class QPResult:
-    """A backend's answer. ``x`` primal, ``y`` equality duals, ``z`` inequality duals (≥ 0)."""
+    """A backend's answer. ``x`` primal, ``y`` equality duals, ``z`` inequality duals (≥ 0).
+
+    ``status`` comes from the solver's own verdict: "infeasible" only on its primal
+    infeasibility certificate, "max_iter" when it stopped on an iteration or time limit,
+    "failed" otherwise. ``info`` keeps the solver's own words (e.g. ``"osqp: primal
+    infeasible after 50 iterations"``, ``"clarabel: PrimalInfeasible …"``), also as
+    :attr:`reason`.
+    """
 
     status: str                 # "solved", "infeasible", "max_iter", "failed"
     x: np.ndarray | None = None
@@ -24,6 +31,11 @@ class QPResult:
     iterations: int = 0
     solve_time: float = 0.0
     info: str = ""
+
+    @property
+    def reason(self) -> str:
+        """The backend's own words on this solve (same as ``info``)."""
+        return self.info
 
     @property
     def ok(self) -> bool:
@@ -59,3 +71,102 @@ def full_symmetric(P_upper):
     import scipy.sparse as sp
 
     return (P_upper + sp.triu(P_upper, 1).T).tocsc()
+
+
+class StackedPattern:
+    """``[A; G]`` in CSC with a fixed pattern: built once, then refilled from ``A.data`` and
+    ``G.data`` through a permutation (for solvers that take one constraint matrix)."""
+
+    def __init__(self, A, G):
+        import scipy.sparse as sp
+
+        na, ng = A.nnz, G.nnz
+        ids_a = sp.csc_matrix((np.arange(1, na + 1, dtype=float), A.indices, A.indptr), A.shape)
+        ids_g = sp.csc_matrix((np.arange(na + 1, na + ng + 1, dtype=float), G.indices,
+                               G.indptr), G.shape)
+        C = sp.vstack([ids_a, ids_g], format="csc")
+        C.sort_indices()
+        if C.nnz != na + ng:  # explicit zeros must survive stacking
+            raise RuntimeError("stacking lost entries of the constraint pattern")
+        self.perm = C.data.astype(np.int64) - 1
+        self._matrix = C
+        self._shape = (A.indptr.copy(), A.indices.copy(), G.indptr.copy(), G.indices.copy())
+
+    def values(self, A, G):
+        """The stacked matrix's ``data`` for these values of ``A`` and ``G``."""
+        return np.concatenate([A.data, G.data])[self.perm]
+
+    def matrix(self, A, G):
+        self._matrix.data = self.values(A, G)
+        return self._matrix.copy()
+
+    def matches(self, A, G) -> bool:
+        ap, ai, gp, gi = self._shape
+        return (np.array_equal(A.indptr, ap) and np.array_equal(A.indices, ai)
+                and np.array_equal(G.indptr, gp) and np.array_equal(G.indices, gi))
+
+
+def column_scaling(structure, P, q) -> np.ndarray | None:
+    """A diagonal variable scaling ``z = D z̃`` that first-order and active-set solvers need.
+
+    Inputs get ``1/√(Huu)`` (clipped to [1, 1e4]): rotor speeds in rpm have ``Huu ≈ 2e-6``,
+    so ``δu`` is in the thousands next to states of order one (ADMM then needs over 10000
+    iterations). Slack columns (ℓ1 price ``q_s``, Hessian ≈ 0) get ``0.1 / q_s`` so their
+    scaled price is 0.1. ``None`` without a structure (the problem's layout is unknown).
+    """
+    if structure is None or P.shape[0] != structure.nz:
+        return None
+    D = np.ones(P.shape[0])
+    d = P.diagonal()
+    iu = (structure.iu[:, None] + np.arange(structure.nu)[None]).ravel()
+    huu = d[iu]
+    if huu.size and np.all(huu > 0):
+        D[iu] = np.clip(1.0 / np.sqrt(huu), 1.0, 1e4)
+    sc = structure.slack_cols
+    if sc.size:
+        D[sc] = 0.1 / np.maximum(np.abs(q[sc]), 1e-12) if np.all(q[sc] > 0) else 1.0
+    return D
+
+
+def scaled_values(M, D_rows, D_cols):
+    """Multipliers for ``M.data`` (CSC) of ``diag(D_rows) M diag(D_cols)``."""
+    cols = np.repeat(np.arange(M.shape[1]), np.diff(M.indptr))
+    r = 1.0 if D_rows is None else D_rows[M.indices]
+    return r * D_cols[cols]
+
+
+class SymmetricPattern:
+    """The full symmetric CSC matrix of an upper triangle, with a fixed pattern.
+
+    ``full_symmetric`` goes through sparse addition, which drops entries that happen to be
+    zero: the pattern then changes between solves, and a solver updated in place with it
+    (ProxQP's sparse ``update``) silently solves a different problem."""
+
+    def __init__(self, P_upper):
+        import scipy.sparse as sp
+
+        n, nnz = P_upper.shape[0], P_upper.nnz
+        cols = np.repeat(np.arange(n), np.diff(P_upper.indptr))
+        rows = P_upper.indices
+        off = rows != cols
+        r = np.r_[rows, cols[off]]
+        c = np.r_[cols, rows[off]]
+        src = np.r_[np.arange(nnz), np.flatnonzero(off)]
+        order = np.lexsort((r, c))
+        self.perm = src[order]
+        indptr = np.r_[0, np.cumsum(np.bincount(c, minlength=n))]
+        self._matrix = sp.csc_matrix((np.zeros(r.size), r[order], indptr), shape=(n, n))
+        self._pattern = (P_upper.indptr.copy(), P_upper.indices.copy())
+
+    def values(self, P_upper, factor=None):
+        d = P_upper.data if factor is None else P_upper.data * factor
+        return d[self.perm]
+
+    def matrix(self, P_upper, factor=None):
+        M = self._matrix.copy()
+        M.data = self.values(P_upper, factor)
+        return M
+
+    def matches(self, P_upper) -> bool:
+        ip, ix = self._pattern
+        return np.array_equal(P_upper.indptr, ip) and np.array_equal(P_upper.indices, ix)

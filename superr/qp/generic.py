@@ -3,23 +3,30 @@
 Each solve builds a :class:`qpsolvers.Problem` from the in-place-filled matrices and calls
 :func:`qpsolvers.solve_problem`; dense-only solvers get dense arrays. Slower than the
 persistent fast paths, but it works for every installed solver, with options unchanged.
+
+An unsolved QP is classified from the solver's own words, which qpsolvers keeps in
+``Solution.extras`` (``"status"``, or an ``"info"`` object with a ``status``): a primal
+infeasibility certificate is "infeasible", an iteration or time limit "max_iter", anything
+else "failed"; the words go to :attr:`QPResult.info`. A solver whose qpsolvers interface
+keeps no status (DAQP's drops its exit flag) can only say "failed".
 """
 
 from __future__ import annotations
 
+import re
 import time
 import warnings
 
 import numpy as np
+import scipy.sparse as sp
 
-from .base import QPBackend, QPResult, full_symmetric
+from .base import QPBackend, QPResult, column_scaling, full_symmetric
 
 
 #: accuracy defaults for first-order solvers, so every backend reaches the same optimum;
 #: user options override them
 TIGHT_DEFAULTS = {
-    "osqp": {"eps_abs": 1e-4, "eps_rel": 1e-4, "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12,
-             "max_iter": 100000, "polishing": True},
+    "osqp": {"eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 10000, "polishing": True},
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
 }
 
@@ -34,17 +41,26 @@ class QpsolversBackend(QPBackend):
         self.name = solver
         self._qps = qpsolvers
         self.dense = solver not in qpsolvers.sparse_solvers
+        self._structure = None
+
+    def configure(self, structure):
+        self._structure = structure
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
         qps = self._qps
-        Pf = full_symmetric(P)
-        mats = (Pf, A, G)
+        # the same variable scaling as the dedicated paths (rpm inputs, ℓ1 slacks)
+        D = column_scaling(self._structure, P, q)
+        D = np.ones(P.shape[0]) if D is None else D
+        Dm = sp.diags(D)
+        Pf = (Dm @ full_symmetric(P) @ Dm).tocsc()
+        q = q * D
+        mats = (Pf, (A @ Dm).tocsc(), (G @ Dm).tocsc())
         if self.dense:
             mats = tuple(m.toarray() for m in mats)
         Pm, Am, Gm = mats
         has_g = G.shape[0] > 0
         prob = qps.Problem(Pm, q, Gm if has_g else None, h if has_g else None, Am, b)
-        init = warm.x if (warm is not None and warm.x is not None) else None
+        init = warm.x / D if (warm is not None and warm.x is not None) else None
         t = time.perf_counter()
         try:
             with warnings.catch_warnings():
@@ -54,9 +70,33 @@ class QpsolversBackend(QPBackend):
             return QPResult("failed", info=repr(exc), solve_time=time.perf_counter() - t)
         dt = time.perf_counter() - t
         if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
-            status = "failed"  # qpsolvers does not say whether infeasible or stopped
-            return QPResult(status, solve_time=dt, info=str(getattr(sol, "extras", ""))[:200])
+            status, word = classify(getattr(sol, "extras", None))
+            return QPResult(status, solve_time=dt, info=f"{self.name} (qpsolvers): {word}")
         z = sol.z if (has_g and sol.z is not None) else np.zeros(G.shape[0])
         y = sol.y if sol.y is not None else np.zeros(A.shape[0])
-        return QPResult("solved", x=np.asarray(sol.x), y=np.asarray(y), z=np.maximum(z, 0.0),
-                        solve_time=dt)
+        return QPResult("solved", x=np.asarray(sol.x) * D, y=np.asarray(y),
+                        z=np.maximum(z, 0.0), solve_time=dt, info=f"{self.name} (qpsolvers): solved")
+
+
+def solver_word(extras) -> str:
+    """The solver's own status word from ``qpsolvers.Solution.extras`` ("" if none)."""
+    if not isinstance(extras, dict):
+        return ""
+    st = extras.get("status")
+    if st is None and extras.get("info") is not None:
+        st = getattr(extras["info"], "status", None)
+    return "" if st is None else str(st).split(".")[-1]
+
+
+def classify(extras) -> tuple[str, str]:
+    """``(status, word)`` of an unsolved QP from its solver's words (see module docstring)."""
+    word = solver_word(extras)
+    # "PrimalInfeasible", "PROXQP_PRIMAL_INFEASIBLE", "primal infeasible" -> words
+    w = re.sub(r"(?<=[a-z])(?=[A-Z])", " ", word).lower().replace("_", " ")
+    if "infeasible" in w and "dual" not in w:
+        status = "infeasible"
+    elif "iter" in w or "time" in w:
+        status = "max_iter"
+    else:
+        status = "failed"
+    return status, word or "no status kept by the qpsolvers interface"

@@ -76,4 +76,6 @@ class PiqpBackend(QPBackend):
                   P_.PIQP_MAX_ITER_REACHED: "max_iter"}.get(st, "failed")
         # a failed factorisation can poison the persistent state: set up afresh next time
         self._solver = None
-        return QPResult(status, iterations=int(r.info.iter), solve_time=dt, info=str(st))
+        word = str(st).split(".")[-1]
+        return QPResult(status, iterations=int(r.info.iter), solve_time=dt,
+                        info=f"piqp: {word} after {int(r.info.iter)} iterations")
