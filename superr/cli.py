@@ -278,24 +278,17 @@ def cmd_sources(a):
 
 
 def cmd_backends(a):
-    """Installed backends, each with its D-TO solve time and optimum on the toy."""
-    import time
+    """Installed backends: toy D-TO time and optimum, infeasibility certificate, the QP time
+    of one SQP iteration over a short racetrack run, and whether each is fit for MPC."""
+    from .qp.survey import HEADER, format_row, survey_all
 
-    import numpy as np
-
-    from .experiments import toy
-    from .qp import available_backends
-
-    print(f"{'backend':16s} {'toy D-TO median':>16s} {'status':>8s} {'cost':>10s}")
-    for n in available_backends():
-        problem, solver, _, x0 = toy.build(n)
-        plan, ts = solver.solve(x0), []
-        for _ in range(a.repeats):
-            t = time.perf_counter()
-            plan = solver.solve(x0)
-            ts.append(time.perf_counter() - t)
-        print(f"{n:16s} {np.median(ts) * 1e3:13.2f} ms {plan.status:>8s} {plan.cost:10.6f}")
-    return 0
+    print(HEADER)
+    rows = survey_all(repeats=a.repeats, steps=a.steps,
+                      progress=lambda s: print(format_row(s), flush=True))
+    print(f"toy D-TO: median of {a.repeats} solves; infeas: a small infeasible QP comes back "
+          f"'infeasible'; QP/iter: median over {a.steps} SuperR-MPC racetrack steps; shift: "
+          "steps on the shifted plan")
+    return 0 if any(s.suitable for s in rows) else 1
 
 
 def _method_list(text):
@@ -355,8 +348,11 @@ def build_parser():
     from .viz import replay
 
     replay.add_parser(sub)
-    q = sub.add_parser("backends", help="installed QP backends, timed on the toy")
-    q.add_argument("--repeats", type=int, default=10, help="timed solves per backend")
+    q = sub.add_parser("backends", help="installed QP backends: timed, checked, fit for MPC?")
+    q.add_argument("--repeats", type=ca.positive_int, default=10,
+                   help="timed toy D-TO solves per backend")
+    q.add_argument("--steps", type=ca.positive_int, default=50,
+                   help="racetrack SuperR-MPC steps per backend (QP time, fallbacks)")
     q.set_defaults(fn=cmd_backends)
     return p
 

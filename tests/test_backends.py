@@ -123,3 +123,18 @@ def test_toy_mpc_runs_without_fallback(qp):
         assert np.all(np.abs(r.u) <= toy.SETTINGS["u_max"] + 1e-9)
         np.testing.assert_allclose(r.u, r_ref.u, atol=5e-3, err_msg=f"{qp} step {i}")
         x = m.step(x, r.u)
+
+
+def test_survey_says_why_a_backend_is_unsuitable(reference):
+    """`superr backends` reports an unsuitable backend with its reason instead of hiding it."""
+    from superr.qp import survey
+
+    det, _, _ = reference
+    ok = survey.survey("piqp", det.cost, repeats=1, steps=0)
+    assert ok.suitable and ok.certifies and ok.toy_status == "solved", ok.reasons
+    assert "yes" in survey.format_row(ok)
+    if "osqp" in BACKENDS:
+        bad = survey.survey("osqp", det.cost, repeats=1, steps=0)
+        assert not bad.suitable
+        assert "unsuitable for MPC: " in survey.format_row(bad)
+        assert "shifted plan" in survey.format_row(bad)

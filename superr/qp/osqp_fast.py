@@ -10,7 +10,8 @@ re-ran ``setup`` (Ruiz scaling, symbolic + numeric LDLᵀ) on every call, never 
 and asked for ``eps 1e-4`` with ``eps_prim_inf 1e-12`` and ``max_iter 100000``: the rotor
 speeds in rpm give Hessian entries of 2e-6 next to 36, ADMM crawls, and the 1e-12 certificate
 tolerance means an infeasible QP is never certified, only iterated 100000 times. Here the
-tolerances are an MPC's (``eps_abs 1e-5``, relative 1e-5), the certificate tolerances OSQP's
+tolerances are an MPC's (``eps_abs 1e-4``, relative 1e-4; 1e-5 makes the toy's last SQP
+iterations hit the cap), the certificate tolerances OSQP's
 own defaults, iterations capped at 10000, polishing on (an exact KKT solve on the active set,
 so the optimum matches the interior-point backends), and the step size ``rho`` adapts.
 """

@@ -1,0 +1,152 @@
+"""Is each installed backend fit for the MPC loop? The measurements behind ``superr backends``.
+
+Per backend: the toy's D-TO (median solve time, status, optimum), whether a small infeasible
+QP comes back "infeasible" in the solver's own words, and a short racetrack run (SuperR-MPC,
+N 20, Δt 0.025 s, 100 Hz, nominal plant, perfect estimate) giving the median QP time of one
+SQP iteration and the steps that fell back on the shifted plan. A backend is *suitable for
+MPC* when its optimum matches PIQP's, it certifies infeasibility, no step of the run fell
+back, and no limit measured on full campaigns is known (``UNSUITABLE``). Speed is reported,
+never a criterion: the 10 ms control period is printed beside it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import available_backends, make_backend
+
+#: limits measured on full 500-step racetrack trials, beyond what a short run shows
+UNSUITABLE = {
+    "osqp": "ADMM stops at its 10000-iteration cap on the exact-penalty QP (ℓ1 slacks beside "
+            "rpm inputs): 102-120 of 500 PS-/SuperR-MPC racetrack steps fall back on the "
+            "shifted plan, 150-270 ms median per iteration (D-MPC, no slacks: fine)",
+}
+
+CONTROL_DT = 0.01  # [s] the racetrack's control period
+
+
+@dataclass
+class Survey:
+    name: str
+    toy_ms: float = float("nan")
+    toy_status: str = ""
+    toy_cost: float = float("nan")
+    certifies: bool = False
+    infeasible_reason: str = ""
+    qp_ms: float = float("nan")
+    steps: int = 0
+    shifted: int = 0
+    qp_failures: int = 0
+    error: str = ""
+    reasons: list = field(default_factory=list)
+
+    @property
+    def suitable(self) -> bool:
+        return not self.reasons
+
+
+def infeasible_qp():
+    """min ½|z|² s.t. z0 + z1 = 0, z0 ≥ 1, z0 ≤ 0: no solution."""
+    P = sp.csc_matrix(np.eye(2))
+    A = sp.csc_matrix([[1.0, 1.0]])
+    G = sp.csc_matrix([[-1.0, 0.0], [1.0, 0.0]])
+    return P, np.zeros(2), A, np.zeros(1), G, np.array([-1.0, 0.0])
+
+
+def toy_dto(name: str, repeats: int):
+    from ..experiments import toy
+
+    _, solver, _, x0 = toy.build(name)
+    plan, ts = solver.solve(x0), []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        plan = solver.solve(x0)
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts)), plan
+
+
+def racetrack_run(name: str, steps: int):
+    """``steps`` SuperR-MPC steps of the racetrack: (QP times per iteration [s], results)."""
+    from .. import Estimate
+    from ..actions.quadrotor import QuadrotorModel
+    from ..experiments import racetrack as rt
+    from ..experiments.closed_loop import P_NOMINAL, build_mpc, hover_state
+
+    N, dt = 20, 0.025
+    mpc = build_mpc("SuperR-MPC", rt.walls(), N=N, dt=dt, control_dt=CONTROL_DT, delta=0.02,
+                    Sp=5e-4 * np.eye(4), qp=name)
+    plant, ref = QuadrotorModel(CONTROL_DT), rt.make_reference(N, dt)
+    x, qp_t, results = hover_state([0, 0, 1]), [], []
+    for i in range(steps):
+        t = i * CONTROL_DT
+        mpc.problem.set_reference(x_ref=ref(t))
+        res = mpc.step(Estimate(x=x, Sx=1e-4 * np.eye(12), p=P_NOMINAL), t=t)
+        qp_t.append(res.timings.get("qp_solve", np.nan) / max(res.iterations, 1))
+        results.append(res)
+        x = plant.step(x, np.asarray(res.u), P_NOMINAL)
+    return np.asarray(qp_t), results
+
+
+def survey(name: str, reference_cost: float | None, *, repeats: int = 5, steps: int = 50):
+    s = Survey(name)
+    try:
+        s.toy_ms, plan = toy_dto(name, repeats)
+        s.toy_ms *= 1e3
+        s.toy_status, s.toy_cost = plan.status, plan.cost
+        r = make_backend(name).solve(*infeasible_qp())
+        s.certifies, s.infeasible_reason = r.status == "infeasible", r.info
+        if steps:
+            qp_t, results = racetrack_run(name, steps)
+            s.qp_ms, s.steps = float(np.nanmedian(qp_t) * 1e3), len(results)
+            s.shifted = sum(r.fallback for r in results)
+            s.qp_failures = sum(r.qp_status not in ("solved", "none") for r in results)
+    except Exception as exc:  # a backend that crashes is reported, not raised
+        s.error = f"{type(exc).__name__}: {exc}"
+        s.reasons.append(f"error: {s.error}")
+        return s
+    if s.toy_status != "solved":
+        s.reasons.append(f"toy D-TO {s.toy_status}")
+    elif reference_cost is not None and abs(s.toy_cost - reference_cost) > 1e-6 * reference_cost:
+        s.reasons.append(f"toy optimum {s.toy_cost:.8f} ≠ piqp's {reference_cost:.8f}")
+    if not s.certifies:
+        s.reasons.append(f"cannot certify infeasibility ({s.infeasible_reason or 'no reason'})")
+    if s.shifted:
+        s.reasons.append(f"{s.shifted} of {s.steps} racetrack steps fell back on the "
+                         f"shifted plan")
+    if name in UNSUITABLE:
+        s.reasons.append(UNSUITABLE[name])
+    return s
+
+
+def survey_all(names=None, *, repeats: int = 5, steps: int = 50, progress=None):
+    """:class:`Survey` of each backend (default: every installed one), piqp's optimum as the
+    reference."""
+    names = list(names or available_backends())
+    ref = None
+    if "piqp" in available_backends():
+        ref = toy_dto("piqp", 1)[1].cost
+    out = []
+    for n in names:
+        out.append(survey(n, ref, repeats=repeats, steps=steps))
+        if progress is not None:
+            progress(out[-1])
+    return out
+
+
+def format_row(s: Survey) -> str:
+    qp = f"{s.qp_ms:8.2f} ms" if np.isfinite(s.qp_ms) else f"{'-':>11s}"
+    head = (f"{s.name:18s} {s.toy_ms:9.2f} ms {s.toy_status:>8s} {s.toy_cost:11.8f} "
+            f"{'yes' if s.certifies else 'no':>6s} {qp} {s.shifted:>4d}/{s.steps:<3d} ")
+    if s.suitable:
+        slow = (f" (QP {s.qp_ms:.1f} ms > {CONTROL_DT * 1e3:.0f} ms control period: not "
+                f"real-time here)") if s.qp_ms > CONTROL_DT * 1e3 else ""
+        return head + "yes" + slow
+    return head + "unsuitable for MPC: " + "; ".join(s.reasons)
+
+
+HEADER = (f"{'backend':18s} {'toy D-TO':>12s} {'status':>8s} {'optimum':>11s} {'infeas':>6s} "
+          f"{'QP/iter':>11s} {'shift':>8s} suitable for MPC")
