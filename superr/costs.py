@@ -109,7 +109,17 @@ class QuadraticCost:
 
     def quadratic(self, data: CostData, xs, us):
         """Gauss-Newton model: gradients ``gx`` (N+1, ndx), ``gu`` (N, nu) and Hessians
-        ``Hxx`` (N+1, ndx, ndx), ``Huu`` (N, nu, nu) of J in the tangent space."""
+        ``Hxx`` (N+1, ndx, ndx), ``Huu`` (N, nu, nu) of J in the tangent space.
+
+        A state manifold with a compiled ``gauss_newton_batch`` (the quadrotor's, when the
+        kernels of :mod:`superr.kernels` are active) computes ``gx`` and ``Hxx`` in one call.
+        """
+        gn = None if data.euclidean else getattr(data.model.state, "gauss_newton_batch", None)
+        if gn is not None:
+            K, ndx = len(xs), data.model.ndx
+            gx, Hxx = np.empty((K, ndx)), np.empty((K, ndx, ndx))
+            if gn(data.x_ref, xs, data.W, gx, Hxx):
+                return gx, 2.0 * (us - data.u_ref) @ data.R, Hxx, data.Huu
         r, J = self._residuals(data, xs)
         W = data.W
         if J is None:

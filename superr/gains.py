@@ -16,16 +16,57 @@ constrained optimum (a saturated rotor does not respond):
 
 Active *state* constraints are not imposed on the tail problem (Gauss-Newton Hessian, no
 constraint curvature): a documented approximation, exact for input-constrained LQ problems.
+
+With the compiled kernels active (:mod:`superr.kernels`) the recursion is one numba call
+(:func:`superr.kernels.linalg.riccati`); the loop below is the reference.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .kernels import fast
+
+
+class ActiveRows(list):
+    """Per-knot active rows ``None`` or ``(Cx (a, ndx), Cu (a, nu))`` (a list, as
+    :func:`compute_gains` takes it), also packed: rows ``ptr[k]:ptr[k+1]`` of ``Cx``, ``Cu``
+    belong to knot ``k``."""
+
+    ptr: np.ndarray
+    Cx: np.ndarray
+    Cu: np.ndarray
+
+
+def _packed(active, N, ndx, nu):
+    """``(ptr (N+1,), Cx (A, ndx), Cu (A, nu))`` of a per-knot list of active rows."""
+    if isinstance(active, ActiveRows):
+        return active.ptr, active.Cx, active.Cu
+    ptr = np.zeros(N + 1, dtype=np.int64)
+    cx, cu = [], []
+    for k in range(N):
+        act = None if active is None else active[k]
+        a = 0 if act is None else len(act[1])
+        if a:
+            cx.append(np.asarray(act[0], float).reshape(a, ndx))
+            cu.append(np.asarray(act[1], float).reshape(a, nu))
+        ptr[k + 1] = ptr[k] + a
+    if not cx:
+        return ptr, np.zeros((0, ndx)), np.zeros((0, nu))
+    return ptr, np.ascontiguousarray(np.vstack(cx)), np.ascontiguousarray(np.vstack(cu))
+
 
 def compute_gains(Fx, Fu, Hxx, Huu, active=None, reg: float = 1e-9) -> np.ndarray:
     """Gains (N, nu, ndx). ``active[k]`` is ``None`` or ``(Cx (a, ndx), Cu (a, nu))``."""
     N, ndx, nu = Fu.shape
+    nb = fast()
+    if nb is not None:
+        K = np.empty((N, nu, ndx))
+        ptr, Cx, Cu = _packed(active, N, ndx, nu)
+        nb.riccati(np.ascontiguousarray(Fx, dtype=float), np.ascontiguousarray(Fu, dtype=float),
+                   np.ascontiguousarray(Hxx, dtype=float), np.asarray(Huu, dtype=float),
+                   float(reg), ptr, Cx, Cu, K)
+        return K
     K = np.zeros((N, nu, ndx))
     V = Hxx[N].copy()
     eye = reg * np.eye(nu)
@@ -58,20 +99,35 @@ def compute_gains(Fx, Fu, Hxx, Huu, active=None, reg: float = 1e-9) -> np.ndarra
     return K
 
 
-def active_input_rows(problem, lin, duals, tol: float = 1e-6):
-    """Per-knot active rows ``(Cx, Cu)`` of input-dependent constraints from QP multipliers."""
+def active_input_rows(problem, lin, duals, tol: float = 1e-6) -> ActiveRows:
+    """Per-knot active rows ``(Cx, Cu)`` of input-dependent constraints from QP multipliers
+    (a row is active where its multiplier exceeds ``tol`` times the constraint's largest).
+    Within a knot, rows keep the order of the constraints, then of their rows."""
     N = problem.N
-    rows = [([], []) for _ in range(N)]
-    for c, ks, cv, z in zip(problem.constraints, problem.knots, lin.cons, duals):
+    kk, cxs, cus = [], [], []
+    for c, ks, cv, z in zip(problem.constraints, problem.knots, lin.cons, duals, strict=False):
         if not c.uses_input or z is None:
             continue
+        z = np.asarray(z)
         scale = max(1.0, float(np.max(np.abs(z), initial=0.0)))
-        for j, k in enumerate(ks):
-            on = np.nonzero(z[j] > tol * scale)[0]
-            if on.size:
-                rows[k][0].append(cv.Gx[j, on])
-                rows[k][1].append(cv.Gu[j, on])
-    out = []
-    for cx, cu in rows:
-        out.append(None if not cu else (np.vstack(cx), np.vstack(cu)))
+        jj, rr = np.nonzero(z > tol * scale)
+        if jj.size:
+            kk.append(np.asarray(ks)[jj])
+            cxs.append(cv.Gx[jj, rr])
+            cus.append(cv.Gu[jj, rr])
+    out = ActiveRows([None] * N)
+    out.ptr = np.zeros(N + 1, dtype=np.int64)
+    if not kk:
+        ndx, nu = problem.model.ndx, problem.model.nu
+        out.Cx, out.Cu = np.zeros((0, ndx)), np.zeros((0, nu))
+        return out
+    kk = np.concatenate(kk)
+    order = np.argsort(kk, kind="stable")
+    kk = kk[order]
+    out.Cx = np.ascontiguousarray(np.concatenate(cxs)[order], dtype=float)
+    out.Cu = np.ascontiguousarray(np.concatenate(cus)[order], dtype=float)
+    np.cumsum(np.bincount(kk, minlength=N)[:N], out=out.ptr[1:])
+    for k in np.unique(kk):
+        a, b = out.ptr[k], out.ptr[k + 1]
+        out[k] = (out.Cx[a:b], out.Cu[a:b])
     return out

@@ -17,6 +17,10 @@ the unknown true state); parameter error through the closed loop ``F_x + F_u K``
 
 Both are instances of one recursion, :func:`propagate` (Γ with a forcing term), which
 uncertainty sources and plugins reuse for their own disturbances instead of re-deriving it.
+
+With the compiled kernels active (:mod:`superr.kernels`) the recursions, the noise
+propagation and the sandwiches each run as one numba call over the horizon
+(:mod:`superr.kernels.linalg`); the NumPy loops here are the reference.
 """
 
 from __future__ import annotations
@@ -24,9 +28,17 @@ from __future__ import annotations
 import numpy as np
 
 from .exceptions import InputError, ShapeError
+from .kernels import fast
 
 __all__ = ["propagate", "compute_psi", "compute_pi_theta", "propagate_noise",
            "accumulate_noise", "sandwich"]
+
+
+_NONE3 = np.zeros((0, 0, 0))  # "no array" for the compiled kernels' optional arguments
+
+
+def _c(a):
+    return np.ascontiguousarray(a, dtype=float)
 
 
 def _recursion(Fx, forcing, Fu, K, G, Gu) -> None:
@@ -36,6 +48,15 @@ def _recursion(Fx, forcing, Fu, K, G, Gu) -> None:
     the order ``F_x Γ + F_u Γ^u + forcing``, so every caller gets bit-identical results.
     """
     N = len(Fx)
+    nb = fast()
+    if nb is not None:
+        held = forcing is not None and forcing.ndim == 2
+        f = (_NONE3 if forcing is None else
+             np.ascontiguousarray(forcing[None] if held else forcing, dtype=float))
+        closed = K is not None
+        nb.gamma(_c(Fx), f, held, _c(Fu) if closed else _NONE3, _c(K) if closed else _NONE3,
+                 closed, G, Gu if closed else _NONE3)
+        return
     if forcing is not None and forcing.ndim == 2:
         forcing = np.broadcast_to(forcing, (N,) + forcing.shape)
     if K is None:
@@ -172,6 +193,10 @@ def propagate_noise(Fx: np.ndarray, SQ: np.ndarray) -> np.ndarray:
     """
     N, n, _ = Fx.shape
     out = np.empty((N + 1, n, n))
+    nb = fast()
+    if nb is not None:
+        nb.noise(_c(Fx), _c(SQ), out)
+        return out
     out[0] = 0.0
     for k in range(N):
         out[k + 1] = Fx[k] @ out[k] @ Fx[k].T + SQ
@@ -185,4 +210,9 @@ def accumulate_noise(N: int, SQ: np.ndarray) -> np.ndarray:
 
 def sandwich(M: np.ndarray, S: np.ndarray) -> np.ndarray:
     """Batched ``M_k S M_kᵀ`` for stacked ``M`` (n, a, b) and one ``S`` (b, b)."""
+    nb = fast()
+    if nb is not None and np.ndim(M) == 3 and np.ndim(S) == 2:
+        out = np.empty((M.shape[0], M.shape[1], M.shape[1]))
+        nb.sandwich(_c(M), _c(S), out)
+        return out
     return np.matmul(np.matmul(M, S), np.swapaxes(M, 1, 2))

@@ -5,19 +5,31 @@ A row ``g(x) ≤ 0`` with ``x ~ N(x̄, Σ)`` holds with probability ``≥ 1 − 
 .. math::  g(\\bar x) + \\mathrm{erf}^{-1}(1 - 2\\delta)\\sqrt{2\\, G \\Sigma G^T} \\le 0
 
 i.e. the back-off is ``Φ⁻¹(1 − δ) · σ_g``. ``δ = 0.5`` gives back-off 0 (deterministic).
+
+With the compiled kernels active (:mod:`superr.kernels`), :func:`constraint_back_offs`
+accumulates each constraint's row variances in one numba call per covariance, reading the
+knots' covariances in place; :func:`row_variance` is the reference.
 """
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.special import erfinv
 
+from .kernels import fast
 from .validation import check_delta
 
 
 def chance_factor(delta: float) -> float:
     """``erf⁻¹(1 − 2δ) √2`` (= Φ⁻¹(1 − δ)); 0 at δ = 0.5, increasing as δ → 0."""
     d = check_delta("delta", delta)
+    return _factor(d)
+
+
+@functools.lru_cache(maxsize=64)
+def _factor(d: float) -> float:
     return float(erfinv(1.0 - 2.0 * d) * np.sqrt(2.0))
 
 
@@ -41,8 +53,11 @@ def constraint_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta: flo
     constraint to its exogenous covariance (N+1, ne, ne). A constraint's own ``delta``
     overrides the default ``delta``.
     """
+    nb = fast()
+    if nb is not None:
+        return _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta)
     out = []
-    for cv, ks, c in zip(cons_values, knots, constraints):
+    for cv, ks, c in zip(cons_values, knots, constraints, strict=False):
         d = c.delta if c.delta is not None else delta
         if d >= 0.5:
             out.append(np.zeros_like(cv.g))
@@ -53,4 +68,34 @@ def constraint_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta: flo
         if cv.Ge is not None and c in Se:
             var = var + row_variance(cv.Ge, Se[c][ks])
         out.append(chance_factor(d) * np.sqrt(np.maximum(var, 0.0)))
+    return out
+
+
+_NONE3 = np.zeros((0, 0, 0))
+
+
+def _zero_rows(G) -> bool:
+    """A constant all-zero Jacobian broadcast over the knots (no variance to add)."""
+    return G.strides[0] == 0 and not G[0].any() if len(G) else True
+
+
+def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
+    """:func:`constraint_back_offs` through :func:`superr.kernels.linalg.back_off`."""
+    out = []
+    for cv, ks, c in zip(cons_values, knots, constraints, strict=False):
+        d = c.delta if c.delta is not None else delta
+        if d >= 0.5:
+            out.append(np.zeros_like(cv.g))
+            continue
+        beta = np.empty(np.shape(cv.g))
+        gx = np.asarray(cv.Gx, float)
+        use_x = Sx is not None and not _zero_rows(gx)
+        use_u = cv.Gu is not None and Su is not None
+        use_e = cv.Ge is not None and c in Se
+        nb.back_off(gx, Sx if use_x else _NONE3,
+                    np.asarray(cv.Gu, float) if use_u else _NONE3, Su if use_u else _NONE3,
+                    np.asarray(cv.Ge, float) if use_e else _NONE3,
+                    np.asarray(Se[c], float) if use_e else _NONE3,
+                    np.asarray(ks, dtype=np.int64), chance_factor(d), beta)
+        out.append(beta)
     return out

@@ -26,6 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import InputError
+from ..kernels import fast
 from .base import (DifferentialActionDataAbstract, DifferentialActionModelAbstract,
                    IntegratedActionModelRK4)
 from .rigid import _I3, _ROT, StateQuadrotor, _rodrigues, quat_to_rot, skew  # noqa: F401
@@ -242,7 +243,9 @@ class QuadrotorModel(IntegratedActionModelRK4):
     p_nominal : ``[m, x_m, y_m, z_m]`` [kg, m, m, m]; default ``[1.088, 0, 0, 0]``.
 
     ``calc``/``calc_diff`` run the Pinocchio reference per knot; ``calc_batch``/
-    ``calc_diff_batch`` evaluate all knots and RK4 stages at once in NumPy.
+    ``calc_diff_batch`` evaluate all knots and RK4 stages at once, in NumPy
+    (:meth:`_rk4`, the reference) or, with the compiled kernels active
+    (:mod:`superr.kernels`), in one numba call that writes the batch buffers in place.
     """
 
     display_mesh_path = staticmethod(display_mesh_path)
@@ -258,6 +261,9 @@ class QuadrotorModel(IntegratedActionModelRK4):
         D = self.differential
         self.u_min, self.u_max, self.mix = D.u_min, D.u_max, D.mix
         self.hover_rpm, self.hover_input = D.hover_rpm, D.hover_input
+        # constants of the compiled RK4 (superr.kernels.quadrotor.quad_rk4), C-ordered
+        self._kernel_consts = tuple(np.ascontiguousarray(a, dtype=float) for a in (
+            D.mix / 3600.0, D.mix, D.J, D.J_inv, D.gravity))
 
     def pose(self, x):
         """Position ``c`` (3,) [m] of O and attitude ``q`` (4,) (w, x, y, z), normalised."""
@@ -319,9 +325,27 @@ class QuadrotorModel(IntegratedActionModelRK4):
         F[:, _ROT, _ROT] += Et[3]
         return xnext, F
 
+    def _compiled(self, nb, bdata, xs, us, p, jac):
+        xs = np.ascontiguousarray(xs, dtype=float)
+        us = np.ascontiguousarray(us, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        if len(xs) == len(bdata.xnext):
+            nb.quad_rk4(xs, us, p, self.dt, *self._kernel_consts, bdata.xnext, bdata.Fx,
+                        bdata.Fu, bdata.Fp, jac)
+            return
+        n = len(xs)  # fewer rows than the buffers: fill the leading ones
+        nb.quad_rk4(xs, us, p, self.dt, *self._kernel_consts, bdata.xnext[:n], bdata.Fx[:n],
+                    bdata.Fu[:n], bdata.Fp[:n], jac)
+
     def calc_batch(self, bdata, xs, us, p):
+        nb = fast()
+        if nb is not None:
+            return self._compiled(nb, bdata, xs, us, p, False)
         bdata.xnext[:] = self._rk4(xs, us, p, jac=False)[0]
 
     def calc_diff_batch(self, bdata, xs, us, p):
+        nb = fast()
+        if nb is not None:
+            return self._compiled(nb, bdata, xs, us, p, True)
         bdata.xnext[:], F = self._rk4(xs, us, p, jac=True)
         bdata.Fx[:], bdata.Fu[:], bdata.Fp[:] = F[:, :, :12], F[:, :, 12:16], F[:, :, 16:]

@@ -2,12 +2,17 @@
 
 Quaternions are ordered ``(w, x, y, z)``; rotation perturbations are in the body frame
 (``R ⊕ δθ = R exp(δθ)``), as in Pinocchio. Every helper takes leading batch axes.
+
+:class:`StateQuadrotor`'s batch methods run compiled kernels
+(:mod:`superr.kernels.quadrotor`) when they are active and the arguments are plain stacks
+(one or two dimensions, same number of rows); the NumPy code here is the reference.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..kernels import fast
 from .state import StateAbstract
 
 __all__ = ["StateQuadrotor", "quat_exp", "quat_log", "quat_mul", "quat_to_rot", "skew"]
@@ -83,6 +88,16 @@ def _rodrigues(phi, jac=True):
     return E, _I3 - B * K + (1.0 - A) / np.maximum(t2, 1e-300)[:, None, None] * K2
 
 
+def _stacks(a, b, na, nb_) -> bool:
+    """Both one row or both the same stack of rows, of widths ``na`` and ``nb_``."""
+    return (a.ndim == b.ndim and a.ndim in (1, 2) and a.shape[:-1] == b.shape[:-1]
+            and a.shape[-1] == na and b.shape[-1] == nb_)
+
+
+def _rows(a):
+    return np.ascontiguousarray(a).reshape(-1, a.shape[-1])
+
+
 class StateQuadrotor(StateAbstract):
     """R³ × R³ × SO(3) × R³: ``nx = 13`` (unit quaternion), ``ndx = 12`` (δθ in the body frame)."""
 
@@ -95,6 +110,11 @@ class StateQuadrotor(StateAbstract):
     def integrate_batch(self, xs, dxs):
         """``x ⊕ dx`` row-wise (also works on single vectors); quaternions are renormalised."""
         xs, dxs = np.asarray(xs, float), np.asarray(dxs, float)
+        nb = fast()
+        if nb is not None and _stacks(xs, dxs, 13, 12):
+            out = np.empty(xs.shape)
+            nb.so3_integrate(_rows(xs), _rows(dxs), out.reshape(-1, 13))
+            return out
         out = np.empty(np.broadcast_shapes(xs.shape[:-1], dxs.shape[:-1]) + (13,))
         out[..., :6] = xs[..., :6] + dxs[..., :6]
         q = _quat_mul(xs[..., 6:10], _quat_exp(dxs[..., 6:9]))
@@ -105,6 +125,11 @@ class StateQuadrotor(StateAbstract):
     def difference_batch(self, x0s, x1s):
         """``x1 ⊖ x0`` row-wise; ``δθ = log(R0ᵀ R1)``."""
         x0s, x1s = np.asarray(x0s, float), np.asarray(x1s, float)
+        nb = fast()
+        if nb is not None and _stacks(x0s, x1s, 13, 13):
+            d = np.empty(x0s.shape[:-1] + (12,))
+            nb.so3_difference(_rows(x0s), _rows(x1s), d.reshape(-1, 12))
+            return d
         q0 = x0s[..., 6:10] * np.array([1.0, -1.0, -1.0, -1.0])
         d = np.empty(np.broadcast_shapes(x0s.shape[:-1], x1s.shape[:-1]) + (12,))
         d[..., :6] = x1s[..., :6] - x0s[..., :6]
@@ -115,6 +140,17 @@ class StateQuadrotor(StateAbstract):
     integrate = integrate_batch
     difference = difference_batch
 
+    def gauss_newton_batch(self, x_refs, xs, W, gx, Hxx) -> bool:
+        """Compiled Gauss-Newton model of ``Σ r_kᵀ W_k r_k``, ``r_k = x_k ⊖ x_ref,k``, into
+        ``gx`` (K, 12) and ``Hxx`` (K, 12, 12); returns False (nothing written) when the
+        compiled kernels are not active (:meth:`superr.costs.QuadraticCost.quadratic`)."""
+        nb = fast()
+        if nb is None:
+            return False
+        nb.so3_gauss_newton(_rows(np.asarray(x_refs, float)), _rows(np.asarray(xs, float)),
+                            np.ascontiguousarray(W, dtype=float), gx, Hxx)
+        return True
+
     def Jintegrate(self, x, dx):
         E, Jr = _rodrigues(np.asarray(dx[6:9], float)[None])
         Jx, Jd = np.eye(12), np.eye(12)
@@ -124,6 +160,13 @@ class StateQuadrotor(StateAbstract):
 
     def Jdifference_batch(self, x0s, x1s):
         """Stacked ``(∂/∂x0, ∂/∂x1)`` of ``x1 ⊖ x0``: ``Jlog(R0ᵀR1)`` in closed form (n, 12, 12)."""
+        nb = fast()
+        if nb is not None:
+            x0s, x1s = np.asarray(x0s, float), np.asarray(x1s, float)
+            if x0s.ndim == 2 and _stacks(x0s, x1s, 13, 13):
+                J0, J1 = np.empty((len(x0s), 12, 12)), np.empty((len(x0s), 12, 12))
+                nb.so3_jdifference(_rows(x0s), _rows(x1s), J0, J1)
+                return J0, J1
         phi = self.difference_batch(x0s, x1s)[:, 6:9]
         n = len(phi)
         t2 = np.sum(phi * phi, -1)

@@ -9,12 +9,19 @@ with ``δx_0 = x̂_0 ⊖ x̄_0``, ``δx_{k+1} = F_x δx_k + F_u δu_k + gap_k`` 
 constraint rows ``G_x δx_k + G_u δu_k ≤ −g_k − β_k``. The pattern is built once per problem;
 each solve only writes values into the CSC ``data`` arrays through precomputed
 permutations, so assembly costs a few array copies. ``P`` holds its upper triangle.
+
+With the compiled kernels active (:mod:`superr.kernels`), :meth:`QPStructure.fill` scatters
+the blocks straight into the matrices' ``data`` through maps composed once from the same
+permutations (:meth:`QPStructure._scatter_maps`); the NumPy path is the reference and both
+leave identical matrices.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+
+from ..kernels import fast
 
 
 class _Pattern:
@@ -47,6 +54,14 @@ class _Pattern:
     def commit(self):
         self.matrix.data[:] = self.values[self.perm]
         return self.matrix
+
+    def data_index(self, tag) -> np.ndarray:
+        """Positions in ``matrix.data`` of the values of block ``tag``, in ``add`` order."""
+        inv = getattr(self, "_inv", None)
+        if inv is None:
+            inv = self._inv = np.empty(self.perm.size, dtype=np.int64)
+            inv[self.perm] = np.arange(self.perm.size)
+        return inv[self.slices[tag]]
 
 
 def _block(r0, c0, nr, nc):
@@ -189,6 +204,9 @@ class QPStructure:
     def fill(self, lin, dx0, backoffs, reg: float = 0.0):
         """Write values of the QP at linearisation ``lin`` with initial error ``dx0`` and
         back-offs (one (K_c, m_c) array per constraint). Returns ``(P, q, A, b, G, h)``."""
+        nb = fast()
+        if nb is not None:
+            return self._fill_compiled(nb, lin, dx0, backoffs, reg)
         P, A, G = self.P, self.A, self.G
         Hxx = lin.Hxx
         if reg:
@@ -202,7 +220,7 @@ class QPStructure:
         q[self.iu[:, None] + np.arange(self.nu)] = lin.gu
         self.b[: self.ndx] = dx0
         self.b[self.ndx:] = lin.gaps.ravel()
-        for ci, (cv, beta) in enumerate(zip(lin.cons, backoffs)):
+        for ci, (cv, beta) in enumerate(zip(lin.cons, backoffs), strict=False):
             sl = G.slices.get(("x", ci))
             if sl is not None:
                 G.values[sl] = cv.Gx[:, :, self.supports[ci]].ravel()
@@ -213,6 +231,71 @@ class QPStructure:
         for ci, rows in self._caps:
             self.h[rows] = backoffs[ci].ravel()
         return P.commit(), q, A.commit(), self.b, G.commit(), self.h
+
+    def _scatter_maps(self):
+        """Index maps of the compiled fill, made once: for each variable block the
+        positions in its matrix's ``data`` and the (k, i, j) of the source entries."""
+        P, A, G = self.P, self.A, self.G
+        for M in (P, A, G):  # the constant entries (identities, slack signs), once
+            M.commit()
+        maps = {}
+
+        def src(shape):  # every (k, i, j) of a (K, a, b) block, C order
+            return [np.ascontiguousarray(a.ravel(), dtype=np.int64)
+                    for a in np.indices(shape)]
+
+        tx, tu, N = self._tx, self._tu, self.N
+        kx = np.repeat(np.arange(N + 1), len(tx[0]))
+        maps["xx"] = (P.data_index("xx"), kx, np.tile(tx[0], N + 1), np.tile(tx[1], N + 1))
+        ku = np.repeat(np.arange(N), len(tu[0]))
+        maps["uu"] = (P.data_index("uu"), ku, np.tile(tu[0], N), np.tile(tu[1], N))
+        maps["Fx"] = (A.data_index("Fx"), *src((N, self.ndx, self.ndx)))
+        maps["Fu"] = (A.data_index("Fu"), *src((N, self.ndx, self.nu)))
+        for ci, rows in enumerate(self.con_rows):
+            K, m = rows.shape
+            if ("x", ci) in G.slices:
+                k, i, j = src((K, m, self.supports[ci].size))
+                maps["x", ci] = (G.data_index(("x", ci)), k, i,
+                                 self.supports[ci].astype(np.int64)[j])
+            if ("u", ci) in G.slices:
+                maps["u", ci] = (G.data_index(("u", ci)), *src((K, m, self.nu)))
+        for key, v in list(maps.items()):  # one (4, n) index array per block
+            maps[key] = np.ascontiguousarray(np.stack(v), dtype=np.int64)
+        maps["qx"] = (self.ix[:, None] + np.arange(self.ndx)).astype(np.int64)
+        maps["qu"] = (self.iu[:, None] + np.arange(self.nu)).astype(np.int64)
+        maps["h"] = [np.ascontiguousarray(r, dtype=np.int64) for r in self.con_rows]
+        self._maps = maps
+        return maps
+
+    def _fill_compiled(self, nb, lin, dx0, backoffs, reg):
+        """:meth:`fill` through :mod:`superr.kernels.linalg` scatters (same matrices)."""
+        maps = getattr(self, "_maps", None) or self._scatter_maps()
+        P, A, G = self.P.matrix, self.A.matrix, self.G.matrix
+        Hxx = lin.Hxx
+        if reg:
+            Hxx = Hxx + reg * np.eye(self.ndx)
+        f = np.asarray
+        nb.scatter3(P.data, maps["xx"], f(Hxx, float), 1.0)
+        nb.scatter3(P.data, maps["uu"], f(lin.Huu, float), 1.0)
+        nb.scatter3(A.data, maps["Fx"], f(lin.Fx, float), -1.0)
+        nb.scatter3(A.data, maps["Fu"], f(lin.Fu, float), -1.0)
+        q = self.q
+        nb.scatter2(q, maps["qx"], f(lin.gx, float))
+        nb.scatter2(q, maps["qu"], f(lin.gu, float))
+        self.b[: self.ndx] = dx0
+        self.b[self.ndx:] = lin.gaps.ravel()
+        h = self.h
+        for ci, (cv, beta) in enumerate(zip(lin.cons, backoffs), strict=False):
+            mp = maps.get(("x", ci))
+            if mp is not None:
+                nb.scatter3(G.data, mp, f(cv.Gx, float), 1.0)
+            mp = maps.get(("u", ci))
+            if mp is not None:
+                nb.scatter3(G.data, mp, f(cv.Gu, float), 1.0)
+            nb.scatter_rhs(h, maps["h"][ci], f(cv.g, float), f(beta, float))
+        for ci, rows in self._caps:
+            h[rows] = backoffs[ci].ravel()
+        return P, q, A, self.b, G, h
 
     def split(self, z):
         """``(dxs (N+1, ndx), dus (N, nu))`` from a QP solution vector."""

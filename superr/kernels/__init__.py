@@ -1,0 +1,106 @@
+"""Compiled batch kernels (numba) beside the pure-NumPy reference, and the switch between them.
+
+superr's hot loops — the quadrotor's RK4 with its Jacobians over all knots, the SO(3) state
+helpers, the Riccati gains, the Ψ/Π/Θ recursions, process-noise propagation and sandwiches,
+the back-off row variances, the cost's Gauss-Newton model and the in-place fill of the QP's
+fixed pattern — each have two implementations: the NumPy code in their own module (the
+tested reference) and a numba kernel here. Which one runs is one process-wide choice:
+
+>>> import superr.kernels
+>>> superr.kernels.set_kernels("numpy")     # the reference path
+>>> with superr.kernels.use_kernels("numba"):   # compiled, for this block only
+...     pass
+
+``"auto"`` (the default) is ``"numba"`` when numba imports, else ``"numpy"``; the
+environment variable ``SUPERR_KERNELS`` (``numpy``, ``numba`` or ``auto``) sets the
+default of a new process. Both paths give the same results to rounding (the tests compare
+them to 1e-9 on every model, source and constraint).
+
+Kernels are compiled on first use with ``cache=True``: the machine code is written next to
+this package (or, for a read-only install, to numba's user-wide cache directory) and loaded
+by later processes, so the compilation is paid once per machine. numba is imported only
+when a kernel first runs, never at ``import superr``. Where no cache directory is writable
+the kernels still run, compiled once per process.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+
+from ..exceptions import InputError, MissingExtraError
+
+__all__ = ["set_kernels", "get_kernels", "use_kernels", "numba_available", "fast"]
+
+NAMES = ("numpy", "numba", "auto")
+
+_state = {"name": None, "module": None, "available": None}
+
+
+def numba_available() -> bool:
+    """Whether numba can be imported (checked once)."""
+    if _state["available"] is None:
+        try:
+            import numba  # noqa: F401
+        except Exception:  # not installed, or broken against this numpy
+            _state["available"] = False
+        else:
+            _state["available"] = True
+    return _state["available"]
+
+
+def _resolve(name: str) -> str:
+    if name == "auto":
+        return "numba" if numba_available() else "numpy"
+    if name == "numba" and not numba_available():
+        raise MissingExtraError("compiled kernels (kernels='numba')", "numba", "all")
+    return name
+
+
+def set_kernels(name: str) -> str:
+    """Choose the kernels of this process: ``"numpy"``, ``"numba"`` or ``"auto"``.
+
+    Returns the name that is now active (``"auto"`` resolved). ``"numba"`` without numba
+    installed raises :class:`~superr.exceptions.MissingExtraError`.
+    """
+    if not isinstance(name, str) or name not in NAMES:
+        raise InputError("kernels", f"one of {list(NAMES)}", repr(name))
+    _state["name"] = _resolve(name)
+    return _state["name"]
+
+
+def get_kernels() -> str:
+    """The active kernels' name, ``"numpy"`` or ``"numba"``."""
+    if _state["name"] is None:
+        env = os.environ.get("SUPERR_KERNELS", "auto").strip().lower() or "auto"
+        set_kernels(env if env in NAMES else "auto")
+    return _state["name"]
+
+
+@contextlib.contextmanager
+def use_kernels(name: str):
+    """Run a block with the given kernels, then restore the previous choice."""
+    before = get_kernels()
+    set_kernels(name)
+    try:
+        yield get_kernels()
+    finally:
+        _state["name"] = before
+
+
+def fast():
+    """The compiled kernels' namespace when ``"numba"`` is active, else None (NumPy path).
+
+    The hot paths call this on every evaluation; it costs a dictionary look-up.
+    """
+    name = _state["name"]
+    if name is None:
+        name = get_kernels()
+    if name != "numba":
+        return None
+    mod = _state["module"]
+    if mod is None:
+        from . import compiled as mod
+
+        _state["module"] = mod
+    return mod

@@ -1,0 +1,26 @@
+"""The compiled kernels' namespace (imports numba): what :func:`superr.kernels.fast` returns."""
+
+from __future__ import annotations
+
+from .linalg import (
+    back_off,
+    gamma,
+    noise,
+    riccati,
+    row_variance_add,
+    sandwich,
+    scatter2,
+    scatter3,
+    scatter_rhs,
+)
+from .quadrotor import (
+    quad_rk4,
+    so3_difference,
+    so3_gauss_newton,
+    so3_integrate,
+    so3_jdifference,
+)
+
+__all__ = ["back_off", "gamma", "noise", "riccati", "row_variance_add", "sandwich", "scatter2",
+           "scatter3", "scatter_rhs", "quad_rk4", "so3_difference", "so3_gauss_newton",
+           "so3_integrate", "so3_jdifference"]

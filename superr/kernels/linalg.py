@@ -1,0 +1,268 @@
+"""numba kernels of the small dense algebra along a horizon: Riccati gains, the Γ recursion
+(Ψ, Π, Θ), process-noise propagation, sandwiches, back-off row variances and the scatter
+that fills the QP's fixed pattern.
+
+The NumPy references are :mod:`superr.gains`, :mod:`superr.sensitivity`,
+:mod:`superr.tightening` and :meth:`superr.qp.QPStructure.fill`; the kernels run the same
+products in the same association (``(A B) C``), written as loops over knots so that a
+horizon costs one call and allocates nothing but a few scratch blocks.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import jit
+
+
+# -- small dense helpers ---------------------------------------------------------------------------
+@jit
+def _lu_solve(A, B, LU, piv, X):
+    """``X = A⁻¹ B`` by LU with partial pivoting (LAPACK gesv's algorithm); A is kept."""
+    n = A.shape[0]
+    LU[:, :] = A
+    X[:, :] = B
+    for c in range(n):
+        p, best = c, abs(LU[c, c])
+        for i in range(c + 1, n):
+            if abs(LU[i, c]) > best:
+                p, best = i, abs(LU[i, c])
+        piv[c] = p
+        if p != c:
+            for j in range(n):
+                LU[c, j], LU[p, j] = LU[p, j], LU[c, j]
+            for j in range(X.shape[1]):
+                X[c, j], X[p, j] = X[p, j], X[c, j]
+        d = LU[c, c]
+        for i in range(c + 1, n):
+            LU[i, c] /= d
+            f = LU[i, c]
+            if f != 0.0:
+                for j in range(c + 1, n):
+                    LU[i, j] -= f * LU[c, j]
+                for j in range(X.shape[1]):
+                    X[i, j] -= f * X[c, j]
+    for c in range(n - 1, -1, -1):
+        d = LU[c, c]
+        for j in range(X.shape[1]):
+            s = X[c, j]
+            for q in range(c + 1, n):
+                s -= LU[c, q] * X[q, j]
+            X[c, j] = s / d
+
+
+# -- gains.py ------------------------------------------------------------------------------------
+@jit
+def riccati(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
+    """Backward Riccati recursion (superr.gains.compute_gains) into K (N, nu, ndx).
+
+    Knot k keeps active input rows ``Cx[ptr[k]:ptr[k+1]]``, ``Cu[...]`` (none if equal).
+    Arrays C-contiguous; the products go through BLAS (``np.dot`` with ``out``).
+    """
+    N, n, nu = Fu.shape[0], Fu.shape[1], Fu.shape[2]
+    V = np.empty((n, n))
+    V[:, :] = Hxx[N]
+    VA = np.empty((n, n))
+    VB = np.empty((n, nu))
+    Qxx = np.empty((n, n))
+    Quu = np.empty((nu, nu))
+    Qux = np.empty((nu, n))
+    Kk = np.empty((nu, n))
+    LU = np.empty((nu, nu))
+    piv = np.empty(nu, dtype=np.int64)
+    T1 = np.empty((n, n))
+    T2 = np.empty((nu, n))
+    for k in range(N - 1, -1, -1):
+        A, B = Fx[k], Fu[k]
+        np.dot(V, A, VA)
+        np.dot(V, B, VB)
+        np.dot(A.T, VA, Qxx)
+        for i in range(n):
+            for j in range(n):
+                Qxx[i, j] = Hxx[k, i, j] + Qxx[i, j]
+        np.dot(B.T, VB, Quu)
+        for i in range(nu):
+            for j in range(nu):
+                Quu[i, j] = Huu[k, i, j] + Quu[i, j]
+            Quu[i, i] += reg
+        np.dot(B.T, VA, Qux)
+        a = ptr[k + 1] - ptr[k]
+        if a == 0:
+            _lu_solve(Quu, Qux, LU, piv, Kk)
+            for i in range(nu):
+                for j in range(n):
+                    Kk[i, j] = -Kk[i, j]
+            np.dot(Qux.T, Kk, T1)  # Quxᵀ K
+            for i in range(n):
+                for j in range(n):
+                    V[i, j] = Qxx[i, j] + T1[i, j]
+        else:
+            m = nu + a
+            KKT = np.zeros((m, m))
+            rhs = np.empty((m, n))
+            for i in range(nu):
+                for j in range(nu):
+                    KKT[i, j] = Quu[i, j]
+                for j in range(n):
+                    rhs[i, j] = -Qux[i, j]
+            for r in range(a):
+                for j in range(nu):
+                    KKT[nu + r, j] = Cu[ptr[k] + r, j]
+                    KKT[j, nu + r] = Cu[ptr[k] + r, j]
+                for j in range(n):
+                    rhs[nu + r, j] = -Cx[ptr[k] + r, j]
+            sol = np.linalg.lstsq(KKT, rhs, 2.220446049250313e-16 * m)[0]
+            for i in range(nu):
+                for j in range(n):
+                    Kk[i, j] = sol[i, j]
+            # V = Qxx + Quxᵀ K + Kᵀ Qux + Kᵀ Quu K
+            np.dot(Qux.T, Kk, T1)
+            for i in range(n):
+                for j in range(n):
+                    V[i, j] = Qxx[i, j] + T1[i, j]
+            np.dot(Kk.T, Qux, T1)
+            for i in range(n):
+                for j in range(n):
+                    V[i, j] += T1[i, j]
+            np.dot(Quu, Kk, T2)
+            np.dot(Kk.T, T2, T1)
+            for i in range(n):
+                for j in range(n):
+                    V[i, j] += T1[i, j]
+        for i in range(nu):
+            for j in range(n):
+                K[k, i, j] = Kk[i, j]
+        for i in range(n):
+            for j in range(i, n):
+                s = 0.5 * (V[i, j] + V[j, i])
+                V[i, j] = s
+                V[j, i] = s
+
+
+# -- sensitivity.py ------------------------------------------------------------------------------
+@jit
+def gamma(Fx, forcing, held, Fu, K, closed, G, Gu):
+    """The Γ recursion (superr.sensitivity._recursion); ``G[0]`` is set.
+
+    ``forcing`` (N or 1, ndx, m) with ``held`` (one matrix for every knot), or (0, ndx, m)
+    for none; ``closed`` uses ``Fu``, ``K`` and fills ``Gu``. Arrays C-contiguous.
+    """
+    N, n, m = Fx.shape[0], G.shape[1], G.shape[2]
+    nf = forcing.shape[0]
+    tmp = np.empty((n, m))
+    for k in range(N):
+        np.dot(Fx[k], G[k], G[k + 1])
+        if closed:
+            np.dot(K[k], G[k], Gu[k])
+            np.dot(Fu[k], Gu[k], tmp)
+            for i in range(n):
+                for j in range(m):
+                    G[k + 1, i, j] += tmp[i, j]
+        if nf > 0:
+            f = forcing[0] if held else forcing[k]
+            for i in range(n):
+                for j in range(m):
+                    G[k + 1, i, j] += f[i, j]
+
+
+@jit
+def noise(Fx, SQ, out):
+    """``Σ_{k+1} = F_x Σ_k F_xᵀ + Σ^Q``, ``Σ_0 = 0`` (superr.sensitivity.propagate_noise)."""
+    N, n = Fx.shape[0], Fx.shape[1]
+    T = np.empty((n, n))
+    out[0] = 0.0
+    for k in range(N):
+        np.dot(Fx[k], out[k], T)
+        np.dot(T, Fx[k].T, out[k + 1])
+        for i in range(n):
+            for j in range(n):
+                out[k + 1, i, j] += SQ[i, j]
+
+
+@jit
+def sandwich(M, S, out):
+    """``out_k = (M_k S) M_kᵀ`` (superr.sensitivity.sandwich)."""
+    a, b = M.shape[1], M.shape[2]
+    T = np.empty((a, b))
+    for k in range(M.shape[0]):
+        np.dot(M[k], S, T)
+        np.dot(T, M[k].T, out[k])
+
+
+# -- tightening.py -------------------------------------------------------------------------------
+@jit
+def row_variance_add(G, S, ks, var):
+    """``var[k, r] += G[k, r] S[ks[k]] G[k, r]ᵀ`` (superr.tightening.row_variance), summed
+    in the reference's order; zero entries of ``G`` are skipped (they add exact zeros)."""
+    K, m, n = G.shape[0], G.shape[1], G.shape[2]
+    nz = np.empty(n, dtype=np.int64)
+    for k in range(K):
+        Sk = S[ks[k]]
+        for r in range(m):
+            c = 0
+            for i in range(n):
+                if G[k, r, i] != 0.0:
+                    nz[c] = i
+                    c += 1
+            if c == n:  # dense row
+                s = 0.0
+                for j in range(n):
+                    t = 0.0
+                    for i in range(n):
+                        t += G[k, r, i] * Sk[i, j]
+                    s += t * G[k, r, j]
+            else:
+                s = 0.0
+                for b in range(c):
+                    j = nz[b]
+                    t = 0.0
+                    for a in range(c):
+                        i = nz[a]
+                        t += G[k, r, i] * Sk[i, j]
+                    s += t * G[k, r, j]
+            var[k, r] += s
+
+
+@jit
+def back_off(Gx, Sx, Gu, Su, Ge, Se, ks, factor, out):
+    """One constraint's back-offs ``factor · sqrt(max(var, 0))`` into ``out`` (K, m), with
+    ``var`` the row variances under ``Sx`` then ``Su`` then ``Se`` (each skipped when it
+    has no knots: a (0, ·, ·) array)."""
+    for k in range(out.shape[0]):
+        for r in range(out.shape[1]):
+            out[k, r] = 0.0
+    if Sx.shape[0] > 0:
+        row_variance_add(Gx, Sx, ks, out)
+    if Su.shape[0] > 0:
+        row_variance_add(Gu, Su, ks, out)
+    if Se.shape[0] > 0:
+        row_variance_add(Ge, Se, ks, out)
+    for k in range(out.shape[0]):
+        for r in range(out.shape[1]):
+            out[k, r] = factor * math.sqrt(max(out[k, r], 0.0))
+
+
+# -- qp/structure.py -----------------------------------------------------------------------------
+@jit
+def scatter3(dst, idx, src, scale):
+    """``dst[idx[0, t]] = scale · src[idx[1, t], idx[2, t], idx[3, t]]``."""
+    for t in range(idx.shape[1]):
+        dst[idx[0, t]] = scale * src[idx[1, t], idx[2, t], idx[3, t]]
+
+
+@jit
+def scatter2(dst, dst_idx, src):
+    """``dst[dst_idx[k, i]] = src[k, i]``."""
+    for k in range(src.shape[0]):
+        for i in range(src.shape[1]):
+            dst[dst_idx[k, i]] = src[k, i]
+
+
+@jit
+def scatter_rhs(dst, rows, g, beta):
+    """``dst[rows[k, r]] = −g[k, r] − β[k, r]`` (the tightened right-hand side)."""
+    for k in range(rows.shape[0]):
+        for r in range(rows.shape[1]):
+            dst[rows[k, r]] = -g[k, r] - beta[k, r]

@@ -1,0 +1,342 @@
+"""The compiled kernels (numba) against the NumPy reference path, to 1e-9.
+
+Every model (toy, quadrotor, the example diff drive), every source (StateEstimate,
+Parameters, ProcessNoise, ObstacleEstimate, the superr-wind plugin's WindGust if
+installed), every constraint (HalfSpace, InputBounds, SphereObstacle, CylinderWall), the
+QP fill of hard and soft structures, a full SQP solve and 20 MPC steps: each is evaluated
+once with ``kernels="numpy"`` and once with ``kernels="numba"`` and compared.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import superr
+from superr import kernels
+from superr.actions import LinearToyModel, QuadrotorModel
+from superr.constraints import CylinderWall, HalfSpace, InputBounds, SphereObstacle
+from superr.costs import QuadraticCost
+from superr.gains import active_input_rows, compute_gains
+from superr.qp import QPStructure
+from superr.sensitivity import compute_pi_theta, compute_psi, propagate, propagate_noise, sandwich
+from superr.uncertainty import ObstacleEstimate, Parameters, ProcessNoise, StateEstimate
+
+pytestmark = pytest.mark.skipif(not kernels.numba_available(), reason="numba not installed")
+
+TOL = 1e-9
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _close(a, b, tol=TOL):
+    """Equal to ``tol`` relative to the array's scale (absolute below 1)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert a.shape == b.shape
+    scale = max(1.0, float(np.max(np.abs(a), initial=0.0)))
+    err = float(np.max(np.abs(a - b), initial=0.0))
+    assert err <= tol * scale, f"max difference {err:.3g} (scale {scale:.3g})"
+
+
+def both(fn):
+    """``(fn() under numpy, fn() under numba)``."""
+    with kernels.use_kernels("numpy"):
+        ref = fn()
+    with kernels.use_kernels("numba"):
+        fast = fn()
+    return ref, fast
+
+
+def _diff_drive():
+    spec = importlib.util.spec_from_file_location("superr_example_diff_drive_k",
+                                                  EXAMPLES / "diff_drive.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _quad_states(model, rng, n):
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    xs = np.hstack([rng.normal(size=(n, 3)), 0.5 * rng.normal(size=(n, 3)), q,
+                    0.8 * rng.normal(size=(n, 3))])
+    us = model.differential.hover_input(1.1) + 150.0 * rng.normal(size=(n, 4))
+    return xs, us
+
+
+# -- the switch ---------------------------------------------------------------------------------
+def test_switch_names_and_restores():
+    before = kernels.get_kernels()
+    with kernels.use_kernels("numpy"):
+        assert kernels.get_kernels() == "numpy" and kernels.fast() is None
+        with kernels.use_kernels("numba"):
+            assert kernels.fast() is not None
+        assert kernels.get_kernels() == "numpy"
+    assert kernels.get_kernels() == before
+    with pytest.raises(superr.InputError, match="kernels"):
+        kernels.set_kernels("fortran")
+
+
+# -- models and the state manifold ----------------------------------------------------------------
+def test_quadrotor_rk4_batch():
+    rng = np.random.default_rng(0)
+    m = QuadrotorModel(0.025)
+    xs, us = _quad_states(m, rng, 9)
+    p = np.array([1.1, 0.01, -0.02, 0.015])
+
+    def run():
+        b = m.create_batch_data(9)
+        m.calc_diff_batch(b, xs, us, p)
+        c = m.create_batch_data(9)
+        m.calc_batch(c, xs, us, p)
+        return b.xnext.copy(), b.Fx.copy(), b.Fu.copy(), b.Fp.copy(), c.xnext.copy()
+
+    for a, b in zip(*both(run), strict=False):
+        _close(a, b)
+
+
+def test_quadrotor_state_helpers():
+    rng = np.random.default_rng(1)
+    m = QuadrotorModel(0.025)
+    S = m.state
+    x0, _ = _quad_states(m, rng, 7)
+    x1, _ = _quad_states(m, rng, 7)
+    dx = 0.3 * rng.normal(size=(7, 12))
+    W = np.broadcast_to(np.diag(rng.uniform(0.1, 2.0, 12)), (7, 12, 12)).copy()
+    cost_data = QuadraticCost(Q=np.diag(W[0]), QT=np.diag(W[0])).create_data(m, 6)
+    cost_data.set_reference(x_ref=x0)
+
+    def run():
+        out = [S.integrate_batch(x0, dx), S.difference_batch(x0, x1), *S.Jdifference_batch(x0, x1),
+               S.integrate(x0[0], dx[0]), S.difference(x0[0], x1[0])]
+        gx, gu, Hxx, _ = QuadraticCost().quadratic(cost_data, x1, np.zeros((6, 4)))
+        return out + [gx, Hxx, cost_data.cost.value(cost_data, x1, np.zeros((6, 4)))]
+
+    for a, b in zip(*both(run), strict=False):
+        _close(a, b)
+
+
+@pytest.mark.parametrize("name", ["toy", "quadrotor", "diff_drive"])
+def test_every_model_through_the_pipeline(name):
+    """Linearise, gains, Ψ/Π/Θ, noise and sandwiches of one random plan of each model."""
+    rng = np.random.default_rng(2)
+    N = 6
+    if name == "toy":
+        m = LinearToyModel(0.01)
+        xs, us = rng.normal(size=(N + 1, 2)), 3.0 * rng.normal(size=(N, 2))
+    elif name == "quadrotor":
+        m = QuadrotorModel(0.025)
+        xs, us = _quad_states(m, rng, N + 1)
+        us = us[:N]
+    else:
+        m = _diff_drive().make_model()
+        xs = rng.normal(size=(N + 1, m.nx))
+        us = 5.0 * rng.normal(size=(N, m.nu))
+    p = m.p_nominal * (1.0 + 0.05 * rng.normal(size=m.npar))
+    pb = superr.ShootingProblem(m, N, QuadraticCost(Q=1.0, R=0.1, QT=10.0))
+
+    def run():
+        lin = pb.linearize(xs, us, p)
+        K = compute_gains(lin.Fx, lin.Fu, lin.Hxx, lin.Huu)
+        psi = compute_psi(lin.Fx)
+        Pi, Th = compute_pi_theta(lin.Fx, lin.Fu, lin.Fp, K)
+        Pi0, Th0 = compute_pi_theta(lin.Fx, lin.Fu, lin.Fp)
+        S = np.diag(rng.uniform(0.5, 1.5, m.ndx))
+        return [lin.Fx, lin.Fu, lin.Fp, lin.gaps, lin.gx, lin.Hxx, K, psi, Pi, Th, Pi0, Th0,
+                propagate_noise(lin.Fx, S), sandwich(psi, S), sandwich(Th, np.eye(m.npar))]
+
+    rng_state = rng.bit_generator.state
+    ref = run()
+    rng.bit_generator.state = rng_state
+    with kernels.use_kernels("numba"):
+        fast = run()
+    with kernels.use_kernels("numpy"):
+        pass
+    for a, b in zip(ref, fast, strict=False):
+        _close(a, b)
+
+
+# -- gains with active rows, the public recursion ------------------------------------------------
+def test_gains_with_active_rows():
+    rng = np.random.default_rng(3)
+    N, n, nu = 8, 5, 3
+    Fx = np.eye(n) + 0.1 * rng.normal(size=(N, n, n))
+    Fu = rng.normal(size=(N, n, nu))
+    Hxx = np.broadcast_to(np.eye(n), (N + 1, n, n)).copy()
+    Huu = np.broadcast_to(0.1 * np.eye(nu), (N, nu, nu))  # a read-only view, as costs give
+    active = [None] * N
+    active[2] = (np.zeros((1, n)), np.eye(nu)[:1])
+    active[5] = (rng.normal(size=(2, n)), np.eye(nu)[[0, 2]])
+    a, b = both(lambda: compute_gains(Fx, Fu, Hxx, Huu, active))
+    _close(a, b)
+
+
+@pytest.mark.parametrize("case", ["open", "closed", "held", "initial"])
+def test_propagate(case):
+    rng = np.random.default_rng(4)
+    N, n, nu, m = 7, 6, 2, 3
+    Fx = np.eye(n) + 0.1 * rng.normal(size=(N, n, n))
+    Fu, K = rng.normal(size=(N, n, nu)), rng.normal(size=(N, nu, n))
+    B = rng.normal(size=(N, n, m))
+    kw = {"open": dict(forcing=B), "closed": dict(forcing=B, Fu=Fu, K=K),
+          "held": dict(forcing=B[0], Fu=Fu, K=K),
+          "initial": dict(initial=rng.normal(size=(n, m)), Fu=Fu, K=K)}[case]
+    (G, Gu), (G2, Gu2) = both(lambda: propagate(Fx, **kw))
+    _close(G, G2)
+    if Gu is not None:
+        _close(Gu, Gu2)
+
+
+# -- every source and constraint: contributions, back-offs, the QP ------------------------------
+def _quad_problem(N=8):
+    m = QuadrotorModel(0.025)
+    walls = [CylinderWall([1.0, 1.0], 0.55, side="outside", name="inner"),
+             CylinderWall([1.0, 1.0], 1.65, side="inside", name="outer")]
+    sphere = SphereObstacle([0.6, 0.3, 1.0], 0.3, robot_radius=0.2, name="ball")
+    cons = [*walls, sphere, HalfSpace([0, 0, 1], 2.0, indices=[0, 1, 2], name="ceiling"),
+            InputBounds(m.u_min, m.u_max, name="rotors")]
+    W = np.diag([10.0] * 3 + [0.6] * 3 + [0.01, 0.01, 0.5] + [0.01] * 3)
+    x_ref = np.zeros(13)
+    x_ref[:3], x_ref[6] = (0.0, 0.0, 1.0), 1.0
+    cost = QuadraticCost(Q=W, R=1e-6, QT=W, x_ref=x_ref, u_ref=m.hover_input())
+    pb = superr.ShootingProblem(m, N, cost, cons)
+    return pb, sphere, walls
+
+
+def _sources(pb, sphere, walls):
+    out = [StateEstimate(1e-4), Parameters(5e-4 * np.eye(4)), ProcessNoise(1e-6),
+           ProcessNoise(1e-6, propagate=False),
+           ObstacleEstimate(sphere, covs=4e-3), ObstacleEstimate(walls[0], covs=1e-3)]
+    try:
+        from superr_wind import WindGust
+    except ImportError:
+        pass
+    else:
+        out.append(WindGust(0.3))
+    return out
+
+
+def _quad_plan(pb, rng):
+    m, N = pb.model, pb.N
+    x0 = np.zeros(13)
+    x0[:3], x0[6] = (0.05, -0.02, 1.0), 1.0
+    us = m.hover_input() + 100.0 * rng.normal(size=(N, 4))
+    us[3, 1] = m.u_max[1] + 50.0  # one rotor past its bound: an active row
+    return x0, pb.rollout(x0, us), us
+
+
+def test_every_source_and_constraint():
+    rng = np.random.default_rng(5)
+    pb, sphere, walls = _quad_problem()
+    solver = superr.Solver(pb, feedback=True)
+    bound = solver.bind(_sources(pb, sphere, walls))
+    solver.prepare(bound)
+    x0, xs, us = _quad_plan(pb, rng)
+    p = pb.model.p_nominal.copy()
+    st = solver.structure
+    soft_all = solver.soft("all")[0]
+
+    def run():
+        lin = solver.linearize(xs, us, p)
+        duals = [np.abs(rng_fixed.normal(size=cv.g.shape)) for cv in lin.cons]
+        act = active_input_rows(pb, lin, duals, tol=0.5)
+        assert int(act.ptr[-1]) > 0  # some input rows active
+        K = compute_gains(lin.Fx, lin.Fu, lin.Hxx, lin.Huu, act)
+        unc = solver.uncertainty(lin, bound, 0.05, K)
+        out = [K, unc.Sx, unc.Su, *unc.backoffs,
+               *[v for c in unc.contributions.values() for v in (c.Sx, c.Su, *c.Se.values())
+                 if v is not None]]
+        for s in (st, soft_all):
+            P, q, A, b, G, h = solver.build_qp(s, lin, x0, unc.backoffs)
+            out += [P.toarray(), q.copy(), A.toarray(), b.copy(), G.toarray(), h.copy()]
+        return out
+
+    rng_fixed = np.random.default_rng(6)
+    ref = run()
+    rng_fixed = np.random.default_rng(6)
+    with kernels.use_kernels("numba"):
+        fast = run()
+    assert len(ref) == len(fast)
+    for a, b in zip(ref, fast, strict=False):
+        _close(a, b)
+
+
+def test_fill_matrices_identical_after_switching():
+    """The compiled fill writes the same CSC data as the reference, in any order of use."""
+    rng = np.random.default_rng(7)
+    pb, sphere, walls = _quad_problem(5)
+    st = QPStructure(pb, soft="all")
+    x0, xs, us = _quad_plan(pb, rng)
+    lin = pb.linearize(xs, us, pb.model.p_nominal)
+    betas = [np.abs(rng.normal(size=cv.g.shape)) for cv in lin.cons]
+    with kernels.use_kernels("numba"):
+        fast = [m.copy() for m in st.fill(lin, np.zeros(12), betas, reg=1e-6)]
+    with kernels.use_kernels("numpy"):
+        ref = [m.copy() for m in st.fill(lin, np.zeros(12), betas, reg=1e-6)]
+    for a, b in zip(ref, fast, strict=False):
+        a, b = (a.toarray(), b.toarray()) if hasattr(a, "toarray") else (a, b)
+        np.testing.assert_array_equal(a, b)
+
+
+# -- whole solves --------------------------------------------------------------------------------
+def test_toy_sqp_solve_same_plan():
+    from superr.experiments import toy
+
+    def run():
+        problem, solver, sources, x0 = toy.build()
+        det = solver.solve(x0)
+        rob = solver.solve(x0, sources=sources, delta=0.1, xs=det.xs, us=det.us)
+        return [det.xs, det.us, rob.xs, rob.us, rob.Sx, *rob.backoffs], rob.iterations
+
+    (ref, it_ref), (fast, it_fast) = both(run)
+    assert it_ref == it_fast
+    for a, b in zip(ref, fast, strict=False):
+        _close(a, b)
+
+
+def test_diff_drive_sqp_solve_same_plan():
+    dd = _diff_drive()
+
+    def run():
+        problem, solver, sources = dd.build()
+        plan = solver.solve(dd.X0, sources=sources, delta=0.05, max_iter=15)
+        return [plan.xs, plan.us, *plan.backoffs]
+
+    for a, b in zip(*both(run), strict=False):
+        _close(a, b)
+
+
+def test_twenty_mpc_steps_same_plans():
+    from superr.experiments import racetrack as rt
+    from superr.experiments.closed_loop import build_mpc, hover_state
+    from superr.sim import ClosedLoop, PerfectEstimator, Plant
+
+    def run():
+        mpc = build_mpc("SuperR-MPC", rt.walls(), N=10, dt=0.025, control_dt=0.01,
+                        delta=0.02, Sp=5e-4 * np.eye(4))
+        plant = Plant(QuadrotorModel(0.01), hover_state([0, 0, 1]), np.array([1.1, 0.0, 0.01,
+                                                                                0.0]))
+        est = PerfectEstimator(plant, Sx=1e-4 * np.eye(12), p=mpc.problem.model.p_nominal)
+        loop = ClosedLoop(plant, est, mpc, reference=rt.make_reference(10, 0.025))
+        plans = []
+        loop.hooks = (_Collect(plans),)
+        loop.run(20)
+        return plans
+
+    ref, fast = both(run)
+    assert len(ref) == len(fast) == 20
+    for a, b in zip(ref, fast, strict=False):
+        assert a[0] == b[0]  # same status
+        for x, y in zip(a[1:], b[1:], strict=False):
+            _close(x, y)
+
+
+class _Collect:
+    def __init__(self, out):
+        self.out = out
+
+    def step(self, loop, info):
+        r = info.result
+        self.out.append((r.status, r.u, r.xs, r.us, *r.backoffs))
