@@ -220,7 +220,7 @@ class QPStructure:
         q[self.iu[:, None] + np.arange(self.nu)] = lin.gu
         self.b[: self.ndx] = dx0
         self.b[self.ndx:] = lin.gaps.ravel()
-        for ci, (cv, beta) in enumerate(zip(lin.cons, backoffs), strict=False):
+        for ci, (cv, beta) in enumerate(zip(lin.cons, backoffs, strict=False)):
             sl = G.slices.get(("x", ci))
             if sl is not None:
                 G.values[sl] = cv.Gx[:, :, self.supports[ci]].ravel()
@@ -285,7 +285,7 @@ class QPStructure:
         self.b[: self.ndx] = dx0
         self.b[self.ndx:] = lin.gaps.ravel()
         h = self.h
-        for ci, (cv, beta) in enumerate(zip(lin.cons, backoffs), strict=False):
+        for ci, (cv, beta) in enumerate(zip(lin.cons, backoffs, strict=False)):
             mp = maps.get(("x", ci))
             if mp is not None:
                 nb.scatter3(G.data, mp, f(cv.Gx, float), 1.0)
