@@ -18,12 +18,16 @@ offset through the angular acceleration its gravity torque causes.
 (the parameter block) every step, so an MPC plans with the current parameter estimate and
 its :class:`~superr.uncertainty.Parameters` source takes the current ``Σp``.
 
-Why a random walk on constant parameters: without it ``Σp`` only shrinks and the filter
-ends up certain of a value it learnt under one linearisation (and cannot follow a payload
-that changes). The default ``q_p = 1e-6`` per second (σ growth 1 mm/√s on the CoM offset,
-1 g/√s on the mass) is small against what a few seconds of flight reveal (Σp falls from the
-prior 5e-4 to ~1e-5 in the racetrack), so it barely inflates Σp, and it keeps the filter
-consistent (see ``tests/test_adaptive.py``: the parameter NEES).
+Why a random walk on constant parameters, and why so small: without it ``Σp`` only shrinks
+and the filter ends up certain of a value it learnt under one linearisation (and cannot
+follow a payload that changes). But it must add far less than the variance a flight leaves,
+or the filter is conservative: in the racetrack the CoM offset in x and y is known to
+~0.4 mm (variance ~2e-7 m²) after 5 s, and an intensity of 1e-6 m²/s (1 mm/√s) made the
+run-averaged parameter NEES of the hover test 2.3–3.3 instead of 4 (below the 95 % band). The default ``q_p = 1e-9`` per second (σ growth
+0.03 mm/√s on the CoM offset, 0.03 g/√s on the mass) adds 5e-9 over a 5 s run, a few
+percent of the smallest posterior variance, and keeps a floor under ``Σp`` on long runs
+(steady state ``σ² ≈ sqrt(q_p · r)`` for an information rate ``1/r``). The parameter NEES
+is then inside the 95 % band (``tests/test_adaptive.py``).
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ __all__ = ["AugmentedMeasurement", "AugmentedModel", "AugmentedState", "JointUKF
            "PARAM_RW"]
 
 #: default random-walk intensity of the parameters [units² / s], per parameter
-PARAM_RW = 1e-6
+PARAM_RW = 1e-9
 
 
 class AugmentedState(StateAbstract):

@@ -55,7 +55,7 @@ from ..constraints import InputBounds
 from ..costs import QuadraticCost
 from ..estimation import (FullStateMeasurement, PoseMeasurement, UnscentedKalmanFilter,
                           sample_measurement)
-from ..estimation.joint import JointUKF
+from ..estimation.joint import PARAM_RW, JointUKF
 from ..exceptions import InputError
 from ..mpc import MPC
 from ..problem import ShootingProblem
@@ -74,9 +74,9 @@ Q_UKF = np.diag([1e-6] * 3 + [1e-4] * 3 + [1e-5] * 3 + [1e-2] * 3)
 #: joint state-parameter filter's state noise per 0.01 s: the plant's (the model is exact
 #: once the parameters are estimated)
 Q_JOINT = Q_PLANT
-#: random-walk intensity of the parameters in the joint filter [units²/s] (see
-#: :mod:`superr.estimation.joint`)
-PARAM_RW_EXPERIMENT = 1e-6
+#: random-walk intensity of the parameters in the joint filter [units²/s]: the estimator's
+#: default (see :mod:`superr.estimation.joint` for why it is this small)
+PARAM_RW_EXPERIMENT = PARAM_RW
 
 
 def uses_superr_sources(method) -> bool:
