@@ -32,7 +32,7 @@ from .visual import PoseNotImplementedError, Visual, stack_poses
 class ActionDataAbstract:
     """Buffers of one knot. Built by :meth:`ActionModelAbstract.create_data`."""
 
-    def __init__(self, model: "ActionModelAbstract", xnext=None, Fx=None, Fu=None, Fp=None):
+    def __init__(self, model: ActionModelAbstract, xnext=None, Fx=None, Fu=None, Fp=None):
         self.xnext = np.zeros(model.nx) if xnext is None else xnext
         self.Fx = np.zeros((model.ndx, model.ndx)) if Fx is None else Fx
         self.Fu = np.zeros((model.ndx, model.nu)) if Fu is None else Fu
@@ -42,7 +42,7 @@ class ActionDataAbstract:
 class ActionBatchData:
     """Stacked buffers of ``n`` knots; ``knots[k]`` is a data object of views into them."""
 
-    def __init__(self, model: "ActionModelAbstract", n: int):
+    def __init__(self, model: ActionModelAbstract, n: int):
         self.n = n
         self.xnext = np.zeros((n, model.nx))
         self.Fx = np.zeros((n, model.ndx, model.ndx))
@@ -101,23 +101,26 @@ class ActionModelAbstract(ABC):
         return ActionDataAbstract(self, **buffers)
 
     def create_batch_data(self, n: int) -> ActionBatchData:
+        """Stacked buffers of ``n`` knots (:class:`ActionBatchData`)."""
         return ActionBatchData(self, n)
 
     def calc_batch(self, bdata: ActionBatchData, xs, us, p) -> None:
         """``calc`` at every knot: rows of ``xs`` (n, nx), ``us`` (n, nu)."""
-        for d, x, u in zip(bdata.knots, xs, us):
+        for d, x, u in zip(bdata.knots, xs, us, strict=False):
             self.calc(d, x, u, p)
 
     def calc_diff_batch(self, bdata: ActionBatchData, xs, us, p) -> None:
         """``calc_diff`` at every knot. Override with a vectorised version for speed."""
-        for d, x, u in zip(bdata.knots, xs, us):
+        for d, x, u in zip(bdata.knots, xs, us, strict=False):
             self.calc_diff(d, x, u, p)
 
     # -- manifold shortcuts ------------------------------------------------------------------
     def integrate(self, x, dx):
+        """``x ⊕ dx`` (nx,) on the model's state manifold."""
         return self.state.integrate(x, dx)
 
     def difference(self, x0, x1):
+        """``x1 ⊖ x0`` (ndx,), the tangent vector at ``x0`` that reaches ``x1``."""
         return self.state.difference(x0, x1)
 
     # -- public, checked evaluation ------------------------------------------------------------
@@ -178,7 +181,7 @@ class ActionModelAbstract(ABC):
 class DifferentialActionDataAbstract:
     """Buffers of a differential model: ``xdot`` (ndx,) and its Jacobians ``fx, fu, fp``."""
 
-    def __init__(self, model: "DifferentialActionModelAbstract"):
+    def __init__(self, model: DifferentialActionModelAbstract):
         self.xdot = np.zeros(model.ndx)
         self.fx = np.zeros((model.ndx, model.ndx))
         self.fu = np.zeros((model.ndx, model.nu))
@@ -206,6 +209,7 @@ class DifferentialActionModelAbstract(ABC):
         """Fill ``data.xdot``, ``data.fx``, ``data.fu``, ``data.fp``."""
 
     def create_data(self):
+        """Fresh buffers ``xdot``, ``fx``, ``fu``, ``fp`` of this model."""
         return DifferentialActionDataAbstract(self)
 
     # the integrated model asks its differential model for these (same state, same pose)
@@ -239,9 +243,11 @@ class _IntegratedActionModel(ActionModelAbstract):
         return self.differential.pose(x)
 
     def poses(self, xs):
+        """The differential model's :meth:`~ActionModelAbstract.poses` (same state)."""
         return self.differential.poses(xs)
 
     def visual(self):
+        """The differential model's :meth:`~ActionModelAbstract.visual`."""
         return self.differential.visual()
 
 
@@ -249,11 +255,13 @@ class IntegratedActionModelEuler(_IntegratedActionModel):
     """Explicit Euler on the manifold: ``x⁺ = x ⊕ dt f_c(x, u, p)``."""
 
     def calc(self, data, x, u, p):
+        """Fill ``data.xnext`` with ``x ⊕ dt f_c(x, u, p)``."""
         s = data.stages[0]
         self.differential.calc(s, x, u, p)
         data.xnext[:] = self.state.integrate(x, self.dt * s.xdot)
 
     def calc_diff(self, data, x, u, p):
+        """Fill ``data.xnext`` and the Jacobians ``Fx``, ``Fu``, ``Fp`` of the Euler step."""
         s = data.stages[0]
         self.differential.calc_diff(s, x, u, p)
         dx = self.dt * s.xdot
@@ -271,6 +279,7 @@ class IntegratedActionModelRK4(_IntegratedActionModel):
     n_stages = 4
 
     def calc(self, data, x, u, p):
+        """Fill ``data.xnext`` with the RK4 step from ``x``."""
         st, dt, S = data.stages, self.dt, self.state
         self.differential.calc(st[0], x, u, p)
         for i, c in enumerate(self._c):
@@ -280,6 +289,7 @@ class IntegratedActionModelRK4(_IntegratedActionModel):
         data.xnext[:] = S.integrate(x, dt / 6.0 * (k[0] + 2 * k[1] + 2 * k[2] + k[3]))
 
     def calc_diff(self, data, x, u, p):
+        """Fill ``data.xnext`` and ``Fx``, ``Fu``, ``Fp``, chained through the four stages."""
         st, dt, S, D = data.stages, self.dt, self.state, self.differential
         D.calc_diff(st[0], x, u, p)
         dk_dx, dk_du, dk_dp = [st[0].fx], [st[0].fu], [st[0].fp]
@@ -296,9 +306,9 @@ class IntegratedActionModelRK4(_IntegratedActionModel):
             dk_du.append(s.fx @ dxi_du + s.fu)
             dk_dp.append(s.fx @ dxi_dp + s.fp)
         w = (dt / 6.0, dt / 3.0, dt / 3.0, dt / 6.0)
-        d = sum(wi * s.xdot for wi, s in zip(w, st))
+        d = sum(wi * s.xdot for wi, s in zip(w, st, strict=True))
         data.xnext[:] = S.integrate(x, d)
         Jx, Jd = S.Jintegrate(x, d)
-        data.Fx[:] = Jx + Jd @ sum(wi * a for wi, a in zip(w, dk_dx))
-        data.Fu[:] = Jd @ sum(wi * a for wi, a in zip(w, dk_du))
-        data.Fp[:] = Jd @ sum(wi * a for wi, a in zip(w, dk_dp))
+        data.Fx[:] = Jx + Jd @ sum(wi * a for wi, a in zip(w, dk_dx, strict=True))
+        data.Fu[:] = Jd @ sum(wi * a for wi, a in zip(w, dk_du, strict=True))
+        data.Fp[:] = Jd @ sum(wi * a for wi, a in zip(w, dk_dp, strict=True))

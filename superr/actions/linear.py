@@ -27,12 +27,15 @@ class LinearToyDynamics(DifferentialActionModelAbstract):
         self.A = np.diag([0.1, 0.2])  # [1/s]
 
     def B(self, p):
+        """Input matrix ``B(p)`` (2, 2) of eq. 28."""
         return np.array([[1.0, 0.1 + p[0]], [0.1, 1.0 + p[1]]])
 
     def calc(self, data, x, u, p):
+        """Fill ``data.xdot`` (2,) [m/s] with ``A x + B(p) u``."""
         data.xdot[:] = self.A @ x + self.B(p) @ u
 
     def calc_diff(self, data, x, u, p):
+        """Fill ``data.xdot`` and its Jacobians ``fx = A``, ``fu = B(p)``, ``fp`` (2, 2)."""
         self.calc(data, x, u, p)
         data.fx[:] = self.A
         data.fu[:] = self.B(p)
@@ -67,6 +70,7 @@ class LinearToyModel(IntegratedActionModelEuler):
         return Visual("sphere", (0.03,))
 
     def calc_diff_batch(self, bdata, xs, us, p):
+        """Vectorised :meth:`calc_diff` over the rows of ``xs`` (n, 2) and ``us`` (n, 2)."""
         A, dt = self.differential.A, self.dt
         B = self.differential.B(p)
         bdata.xnext[:] = xs + dt * (xs @ A.T + us @ B.T)
@@ -77,5 +81,6 @@ class LinearToyModel(IntegratedActionModelEuler):
         bdata.Fp[:, 1, 1] = dt * us[:, 1]
 
     def calc_batch(self, bdata, xs, us, p):
+        """Vectorised :meth:`calc` over the rows of ``xs`` (n, 2) and ``us`` (n, 2)."""
         A, dt = self.differential.A, self.dt
         bdata.xnext[:] = xs + dt * (xs @ A.T + us @ self.differential.B(p).T)

@@ -20,11 +20,13 @@ class ActionModelNumDiff(ActionModelAbstract):
         super().__init__(model.state, model.nu, model.npar, model.dt, p_nominal=model.p_nominal)
 
     def create_data(self, **buffers):
+        """A data object that also holds the wrapped model's data (``inner``)."""
         d = super().create_data(**buffers)
         d.inner = self.model.create_data()
         return d
 
     def calc(self, data, x, u, p):
+        """Fill ``data.xnext`` with the wrapped model's ``f(x, u, p)``."""
         self.model.calc(data.inner, x, u, p)
         data.xnext[:] = data.inner.xnext
 
@@ -33,6 +35,11 @@ class ActionModelNumDiff(ActionModelAbstract):
         return data.inner.xnext.copy()
 
     def calc_diff(self, data, x, u, p):
+        """Fill ``data.xnext`` and ``Fx``, ``Fu``, ``Fp`` by central differences of ``calc``.
+
+        Steps: ``h`` along each tangent direction of ``x``, ``h max(1, |u_i|)`` and
+        ``h max(1, |p_i|)`` for inputs and parameters.
+        """
         S, h = self.state, self.h
         f0 = self._f(data, x, u, p)
         data.xnext[:] = f0
