@@ -4,6 +4,8 @@
 >>> from superr.actions import LinearToyModel
 """
 
+from .checks import DerivativeCheckError, DerivativeReport, check_derivatives
+from .estimate import Estimate
 from .exceptions import (
     CovarianceError,
     InfeasibleError,
@@ -15,8 +17,6 @@ from .exceptions import (
     SuperrError,
     UnknownNameError,
 )
-from .checks import DerivativeCheckError, DerivativeReport, check_derivatives
-from .estimate import Estimate
 
 try:  # the installed distribution's version (pyproject.toml): one source of truth
     from importlib.metadata import version as _dist_version

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+
 @dataclass
 class Estimate:
     """What an estimator hands to the planner at one instant.

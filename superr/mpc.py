@@ -41,6 +41,7 @@ from .problem import ShootingProblem
 from .solver import PHASES, Iteration, Solver
 from .validation import as_covariance, as_vector, check_delta
 
+
 def hard_input_bounds(problem):
     """``(lower, upper)`` (nu,) the commands must respect: the model's ``u_min``/``u_max``
     (if it has them) intersected with every input-bounds constraint acting at knot 0; or
@@ -50,7 +51,7 @@ def hard_input_bounds(problem):
     m = problem.model
     if getattr(m, "u_min", None) is not None and getattr(m, "u_max", None) is not None:
         lo, hi = np.maximum(lo, m.u_min), np.minimum(hi, m.u_max)
-    for c, d in zip(problem.constraints, problem.constraint_data):
+    for c, d in zip(problem.constraints, problem.constraint_data, strict=True):
         if hasattr(c, "limits") and c.uses_input and 0 in d.knots:
             a, b = c.limits(nu)
             lo, hi = np.maximum(lo, a), np.minimum(hi, b)

@@ -135,7 +135,7 @@ class ShootingProblem:
 
     def data_of(self, constraint):
         """The :class:`~superr.constraints.ConstraintData` of one of this problem's constraints."""
-        for c, d in zip(self.constraints, self.constraint_data):
+        for c, d in zip(self.constraints, self.constraint_data, strict=True):
             if c is constraint:
                 return d
         names = [c.name for c in self.constraints]
@@ -188,7 +188,7 @@ class ShootingProblem:
     def evaluate_constraints(self, xs, us) -> list[ConstraintValues]:
         """Every constraint's :class:`~superr.constraints.ConstraintValues` at its knots."""
         out = []
-        for c, d in zip(self.constraints, self.constraint_data):
+        for c, d in zip(self.constraints, self.constraint_data, strict=True):
             ks = d.knots
             out.append(c.evaluate(d, xs[ks], us[ks] if c.uses_input else None))
         return out

@@ -26,6 +26,11 @@ class Registry:
         self._entry_points_loaded = group is None
 
     def register(self, name: str, obj, *, origin: str = "code", replace: bool = False):
+        """Register ``obj`` under ``name`` (an identifier) and return ``obj``.
+
+        Registering a different object under a taken name raises :class:`RegistryError`
+        unless ``replace=True``; ``origin`` is recorded for error messages.
+        """
         if not isinstance(name, str) or not name.isidentifier():
             raise RegistryError(f"{self.kind} name must be an identifier, got {name!r}")
         old = self._items.get(name)
@@ -39,6 +44,7 @@ class Registry:
         return obj
 
     def unregister(self, name: str) -> None:
+        """Remove ``name`` (no error if it is not registered)."""
         self._items.pop(name, None)
         self._origin.pop(name, None)
 
@@ -69,6 +75,11 @@ class Registry:
             self.register(ep.name, obj, origin=origin)
 
     def get(self, name: str, argument: str = "name"):
+        """The object registered under ``name``.
+
+        An unknown name raises :class:`UnknownNameError` naming ``argument`` and listing the
+        registered names.
+        """
         self._load_entry_points()
         try:
             return self._items[name]
@@ -76,10 +87,12 @@ class Registry:
             raise UnknownNameError(argument, name, self._items) from None
 
     def names(self) -> list[str]:
+        """Every registered name, sorted (entry points included)."""
         self._load_entry_points()
         return sorted(self._items)
 
     def origin(self, name: str) -> str:
+        """Where ``name`` came from: its ``origin`` (``"code"`` by default) or its entry point."""
         self.get(name)
         return self._origin[name]
 

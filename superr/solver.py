@@ -165,7 +165,8 @@ def _step_size(S, xs, us, dxs, dus) -> float:
 def _max_change(a, b) -> float:
     if b is None:  # first iterate: only the step decides
         return 0.0
-    return max((float(np.max(np.abs(x - y), initial=0.0)) for x, y in zip(a, b)), default=0.0)
+    return max((float(np.max(np.abs(x - y), initial=0.0)) for x, y in zip(a, b, strict=True)),
+               default=0.0)
 
 
 def _check_stack(where: str, S, shape) -> None:
@@ -331,7 +332,8 @@ class Solver:
 
     def merit(self, lin, betas, mu) -> float:
         """ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` at a linearisation, back-offs fixed."""
-        viol = sum(float(np.sum(np.maximum(cv.g + b, 0.0))) for cv, b in zip(lin.cons, betas))
+        viol = sum(float(np.sum(np.maximum(cv.g + b, 0.0)))
+                   for cv, b in zip(lin.cons, betas, strict=True))
         return (self.problem.cost_value(lin.xs, lin.us)
                 + mu * (float(np.sum(np.abs(lin.gaps))) + viol))
 
