@@ -59,7 +59,7 @@ class ConstraintData:
     cache : constant arrays a subclass keeps (broadcast Jacobians, ...).
     """
 
-    def __init__(self, constraint: "ConstraintAbstract", model, N: int):
+    def __init__(self, constraint: ConstraintAbstract, model, N: int):
         self.constraint = constraint
         self.nrows = int(constraint.rows(model))
         self.knots = constraint.knots(N)
@@ -81,6 +81,9 @@ class ConstraintData:
 class ConstraintAbstract(ABC):
     """Base class of constraints.
 
+    Subclasses implement :meth:`evaluate` and, when they need per-problem arrays, extend
+    :meth:`create_data` (call ``super().create_data(model, N)`` and add attributes).
+
     Parameters
     ----------
     nrows : rows per knot.
@@ -89,9 +92,6 @@ class ConstraintAbstract(ABC):
         and 0..N-1 for input constraints.
     delta : risk level of this constraint in (0, 0.5]; None takes the solve's ``delta``.
     name : label used in reports.
-
-    Subclasses implement :meth:`evaluate` and, when they need per-problem arrays, extend
-    :meth:`create_data` (call ``super().create_data(model, N)`` and add attributes).
     """
 
     ne: int = 0

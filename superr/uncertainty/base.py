@@ -62,6 +62,7 @@ def get_source(name: str):
 
 
 def available_sources() -> list[str]:
+    """Names of the registered sources, sorted (reads entry points on first call)."""
     return SOURCES.names()
 
 
@@ -89,10 +90,12 @@ class PropagationContext:
 
     @property
     def N(self) -> int:
+        """Horizon length: the number of steps of the plan."""
         return self.Fx.shape[0]
 
     @property
     def dt(self) -> float:
+        """The model's time step [s]."""
         return self.problem.model.dt
 
     def psi(self) -> np.ndarray:
@@ -117,7 +120,7 @@ class SourceData:
     problem : the :class:`superr.ShootingProblem` it was bound to.
     """
 
-    def __init__(self, source: "UncertaintySource", problem):
+    def __init__(self, source: UncertaintySource, problem):
         self.source = source
         self.problem = problem
 
@@ -154,13 +157,13 @@ class UncertaintySource(ABC):
         and return its data for one solve or one MPC."""
         return SourceData(self, problem)
 
-    def update(self, data: SourceData, estimate) -> None:
+    def update(self, data: SourceData, estimate) -> None:  # noqa: B027 (optional hook, no-op)
         """Take fresh covariances from an :class:`superr.Estimate` (MPC, once per step).
 
         Check first, then store into ``data``: a rejected estimate must leave ``data`` as it
         was. Default: keep what ``data`` has."""
 
-    def prepare(self, data: SourceData, t: float) -> None:
+    def prepare(self, data: SourceData, t: float) -> None:  # noqa: B027 (optional hook, no-op)
         """Called before each solve of the horizon starting at ``t`` [s] (e.g. to set
         predicted obstacle centres for that solve through ``data.problem``)."""
 
