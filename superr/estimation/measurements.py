@@ -93,20 +93,24 @@ class FullStateMeasurement(MeasurementModel):
         super().__init__(state.nx, state.ndx, R)
 
     def check_state(self, state):
+        """Raise :class:`~superr.InputError` unless ``state`` has the measured nx and ndx."""
         if state.nx != self.state.nx or state.ndx != self.state.ndx:
             raise InputError("measurement", f"a model of a state with nx={self.state.nx}",
                              f"nx={state.nx}")
 
     def h_batch(self, xs):
+        """The states themselves: ``xs`` (n, nx)."""
         return xs
 
     def residual_batch(self, zs, zhats):
+        """Row-wise ``z ⊖ ẑ`` (n, ndx) on the state manifold; either may be one (nx,) row."""
         zs, zhats = np.atleast_2d(zs), np.atleast_2d(zhats)
         n = max(len(zs), len(zhats))
         return self.state.difference_batch(np.broadcast_to(zhats, (n, self.nz)),
                                            np.broadcast_to(zs, (n, self.nz)))
 
     def integrate(self, z, dz):
+        """``z ⊕ dz`` (nx,) on the state manifold."""
         return self.state.integrate(z, dz)
 
 
@@ -121,11 +125,13 @@ class PositionMeasurement(MeasurementModel):
         super().__init__(len(self.indices), len(self.indices), R)
 
     def check_state(self, state):
+        """Raise :class:`~superr.InputError` if an index is not below ``state.nx``."""
         if self.indices.max() >= state.nx:
             raise InputError("measurement", f"indices below nx={state.nx}",
                              repr(self.indices.tolist()))
 
     def h_batch(self, xs):
+        """The measured entries ``xs[:, indices]`` (n, len(indices))."""
         return xs[:, self.indices]
 
 
@@ -144,20 +150,24 @@ class PoseMeasurement(MeasurementModel):
         super().__init__(7, 6, R)
 
     def check_state(self, state):
+        """Raise :class:`~superr.InputError` if ``state`` is too short to hold ``c`` and ``q``."""
         if state.nx < max(self.c_index + 3, self.q_index + 4):
             raise InputError("measurement", "a state holding c and q (nx >= 10)",
                              f"nx={state.nx}")
 
     def h_batch(self, xs):
+        """Rows ``[c (3) m, q (4)]`` (n, 7) of the states ``xs`` (n, nx)."""
         return xs[:, self._cols]
 
     def residual_batch(self, zs, zhats):
+        """Rows ``[Δc (3) m, log(q̂⁻¹ ⊗ q) (3) rad]`` (n, 6); either may be one (7,) row."""
         zs, zhats = np.atleast_2d(zs), np.atleast_2d(zhats)
         dq = quat_mul(_conj(zhats[:, 3:]), zs[:, 3:])
         dc = zs[:, :3] - zhats[:, :3]
         return np.concatenate([np.broadcast_to(dc, dq.shape[:-1] + (3,)), quat_log(dq)], -1)
 
     def integrate(self, z, dz):
+        """``z ⊕ dz`` (7,): ``c + Δc`` and ``q ⊗ exp(δθ)``, renormalised."""
         q = quat_mul(z[3:], quat_exp(dz[3:]))
         return np.concatenate([z[:3] + dz[:3], q / np.linalg.norm(q)])
 

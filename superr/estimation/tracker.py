@@ -87,7 +87,7 @@ class ObstacleTracker:
 
     @classmethod
     def static(cls, x0_pos, meas_cov=5e-3, P0_pos=None, dim: int | None = None,
-               t0: float = 0.0) -> "ObstacleTracker":
+               t0: float = 0.0) -> ObstacleTracker:
         """A tracker of a static obstacle: zero acceleration noise and zero, known velocity.
 
         ``P0_pos`` (d, d) is the initial position covariance (default ``meas_cov``).

@@ -131,9 +131,11 @@ class FilterEstimator:
         self.p, self.Sp = p, Sp
 
     def estimate(self) -> Estimate:
+        """The filter's current estimate, with this estimator's ``p`` and ``Sp``."""
         return self.filter.estimate(p=self.p, Sp=self.Sp)
 
     def observe(self, u, x_true) -> None:
+        """Sample a measurement of ``x_true`` (nx,) and run ``filter.step(u, p, z)``."""
         self.filter.step(u, self.p, sample_measurement(self.measurement, x_true, self.rng))
 
 
@@ -155,6 +157,7 @@ class PerfectEstimator:
         self.Sp = None if Sp is None else as_covariance("Sp", Sp, m.npar)
 
     def estimate(self) -> Estimate:
+        """The plant's true state and time, with the fixed ``Sx``, ``p`` and ``Sp``."""
         return Estimate(x=self.plant.x.copy(), Sx=None if self.Sx is None else self.Sx.copy(),
                         p=None if self.p is None else self.p.copy(), Sp=self.Sp,
                         t=self.plant.t)
