@@ -6,7 +6,6 @@ covariance: the level set the chance back-off uses (:func:`superr.tightening.cha
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from ..exceptions import InputError

@@ -87,6 +87,7 @@ class MeshcatScene:
         return None if self._proc is None else self._proc.pid
 
     def url(self) -> str:
+        """The address of the viewer's web page."""
         return self.web_url
 
     def close(self) -> None:
@@ -198,6 +199,11 @@ class MeshcatScene:
         self.move_obstacle(i, center, cov)
 
     def obstacle_body_transform(self, i, center) -> np.ndarray:
+        """The (4, 4) transform placing obstacle ``i``'s body at ``center`` [m].
+
+        A sphere sits at ``center`` (z = 0 when only (x, y) is given); a cylinder stands on
+        the ground at ``center[:2]``, its axis along z.
+        """
         shape, _, height, _ = self._obstacles[i]
         c = np.asarray(center, dtype=float).reshape(-1)
         if shape == "sphere":
@@ -279,6 +285,7 @@ class MeshcatScene:
                                                                    [d[0], d[2], -d[1]])
 
     def set_animation(self, animation, play=True, repetitions=1) -> None:
+        """Attach a ``meshcat.animation.Animation`` to the scene, played ``repetitions`` times."""
         self.vis.set_animation(animation, play=play, repetitions=repetitions)
 
     # -- export ----------------------------------------------------------------------------
@@ -287,6 +294,7 @@ class MeshcatScene:
         return self.vis.static_html()
 
     def save_html(self, path) -> str:
+        """Write :meth:`static_html` to ``path`` (directories created) and return ``path``."""
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         with open(path, "w", encoding="utf-8") as f:
             f.write(self.static_html())
@@ -297,6 +305,9 @@ class LiveViewer:
     """Feed a :class:`MeshcatScene` from an MPC loop: draws every ``every``-th call only, and
     never raises into the loop (the first error is warned about, later ones are dropped).
 
+    ``obstacles`` passed to :meth:`update` are dicts ``{"center", "cov"?, "radius"?}``; an
+    obstacle not yet in the scene needs a ``radius``.
+
     Parameters
     ----------
     scene : the scene to draw into.
@@ -306,9 +317,6 @@ class LiveViewer:
         robot; None: :class:`~superr.actions.quadrotor.QuadrotorModel` (the experiments').
     trail : number of executed positions kept in the drawn path.
     robot : the scene's name of the robot.
-
-    ``obstacles`` passed to :meth:`update` are dicts ``{"center", "cov"?, "radius"?}``; an
-    obstacle not yet in the scene needs a ``radius``.
     """
 
     def __init__(self, scene: MeshcatScene, every: int = 1, *, delta: float = 0.02,

@@ -15,8 +15,6 @@ import time
 import warnings
 
 
-
-
 def _meshcat():
     from ..optional import require
 

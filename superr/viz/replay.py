@@ -172,9 +172,9 @@ def _obstacle_at(ob, i):
 
 
 def build_scene(record, scene, *, at=-1, model=None):
-    """Draw a record's (a dict, see :func:`as_record`) static world into ``scene``, with the robot (``model``'s visual and
-    pose, see :func:`record_model`), obstacles and plan at sample ``at`` (default the last)
-    and the whole executed path."""
+    """Draw a record's (a dict, see :func:`as_record`) static world into ``scene``, with the
+    robot (``model``'s visual and pose, see :func:`record_model`), obstacles and plan at
+    sample ``at`` (default the last) and the whole executed path."""
     record = as_record(record)
     model = record_model(record, model)
     pos, quat, plan = _poses(record, model)
@@ -314,6 +314,7 @@ def record_to_html(record, html_path, *, speed=1.0, scene=None, model=None) -> s
 
 
 def cmd_viz(a) -> int:
+    """Run ``superr viz``: replay the trial live (until Ctrl-C) or write ``--html``; returns 0."""
     path = find_record(a.dir, a.trial, a.method, a.experiment)
     if a.html is None:
         from .meshcat import MeshcatScene
