@@ -143,10 +143,11 @@ def run(trials: int = 1000, seed: int = 0, workers=None, qp: str = "piqp", progr
         runs.append(("SuperR-TO", solver.solve(x0, sources=sources, delta=d_min, xs=det.xs,
                                                us=det.us)))
     results, fig = [], []
-    for i, (method, plan) in enumerate(runs):
+    for method, plan in runs:
         stats = None
         if plan.feasible:
-            rp = None if results_dir is None else f"{results_dir}/toy_{method}_{plan.delta:.4f}.jsonl"
+            rp = (None if results_dir is None
+                  else f"{results_dir}/toy_{method}_{plan.delta:.4f}.jsonl")
             stats = evaluate(plan, trials, seed, workers=workers, progress=progress,
                              label=f"{method}@{plan.delta:.4f}", keep_paths=keep_paths,
                              results_path=rp, scheduler=scheduler)
