@@ -4,9 +4,13 @@ import numpy as np
 import pytest
 
 import superr
-from superr.actions import (ActionModelNumDiff, DifferentialActionModelAbstract,
-                            IntegratedActionModelEuler, IntegratedActionModelRK4,
-                            LinearToyModel)
+from superr.actions import (
+    ActionModelNumDiff,
+    DifferentialActionModelAbstract,
+    IntegratedActionModelEuler,
+    IntegratedActionModelRK4,
+    LinearToyModel,
+)
 
 
 class Pendulum(DifferentialActionModelAbstract):
@@ -38,7 +42,8 @@ def _compare(model, x, u, p, tol=1e-6):
 def test_integrators_match_finite_differences(integrator, rng):
     model = integrator(Pendulum(), dt=0.05)
     for _ in range(5):
-        _compare(model, rng.normal(size=2), rng.normal(size=1), model.p_nominal + rng.normal(size=2) * 0.1)
+        _compare(model, rng.normal(size=2), rng.normal(size=1),
+                 model.p_nominal + rng.normal(size=2) * 0.1)
 
 
 def test_rk4_is_fourth_order():

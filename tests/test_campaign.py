@@ -16,6 +16,7 @@ import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))  # workers import it too
 import _campaign_worker as cw  # noqa: E402
+
 from superr.exceptions import InputError, MissingExtraError, SuperrError
 from superr.experiments import report
 from superr.experiments.campaign import (

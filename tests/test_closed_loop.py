@@ -126,7 +126,7 @@ def test_same_seed_same_trajectory():
         res = loop.run(25)
         return np.array([i.x_true for i in loop.hooks[0].infos]), res.x_final
 
-    (xa, fa), (xb, fb), (xc, fc) = run(7), run(7), run(8)
+    (xa, fa), (xb, fb), (_, fc) = run(7), run(7), run(8)
     np.testing.assert_array_equal(xa, xb)
     np.testing.assert_array_equal(fa, fb)
     assert np.max(np.abs(fa - fc)) > 1e-6

@@ -10,8 +10,13 @@ import superr
 from superr.actions import LinearToyModel
 from superr.constraints import HalfSpace, InputBounds
 from superr.costs import QuadraticCost
-from superr.uncertainty import (Contribution, Parameters, ProcessNoise, StateEstimate,
-                                UncertaintySource)
+from superr.uncertainty import (
+    Contribution,
+    Parameters,
+    ProcessNoise,
+    StateEstimate,
+    UncertaintySource,
+)
 
 
 def toy_mpc(qp="piqp", sources=None):
@@ -103,7 +108,7 @@ def test_time_must_be_finite_and_non_decreasing():
     assert mpc.t == pytest.approx(0.51) and np.all(np.isfinite(r.backoffs[0]))
 
 
-# -- 7. plans that are plans ------------------------------------------------------------------------
+# -- 7. plans that are plans -----------------------------------------------------------------------
 def toy_problem():
     return superr.ShootingProblem(LinearToyModel(), 20, QuadraticCost(R=5e-3, QT=500,
                                                                       x_ref=[1.0, 0.1]),
@@ -146,9 +151,8 @@ def test_covariances_returned_by_a_source_are_checked(kind, err):
 
 
 def test_a_plan_is_feasible_only_if_the_constraints_hold():
-    from superr.experiments import toy
-
     from superr.constraints import CylinderWall
+    from superr.experiments import toy
 
     # keep inside a disc, target outside it: the linearised disc is a half-plane at the
     # start, so one SQP step runs past the disc

@@ -9,8 +9,11 @@ import numpy as np
 import pytest
 
 import superr
-from superr.actions import (DifferentialActionModelAbstract, IntegratedActionModelEuler,
-                            LinearToyModel)
+from superr.actions import (
+    DifferentialActionModelAbstract,
+    IntegratedActionModelEuler,
+    LinearToyModel,
+)
 from superr.constraints import HalfSpace, InputBounds, SphereObstacle
 from superr.costs import QuadraticCost
 from superr.uncertainty import ObstacleEstimate, Parameters, ProcessNoise, StateEstimate
@@ -50,7 +53,7 @@ def snapshot(*objs):
 
 
 def same(a, b):
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         assert x.keys() == y.keys()
         for k in x:
             if isinstance(x[k], np.ndarray):

@@ -13,8 +13,7 @@ from superr.actions import LinearToyModel
 from superr.constraints import CylinderWall, HalfSpace, SphereObstacle
 from superr.costs import QuadraticCost
 from superr.estimation import ObstacleTracker, constant_velocity_model
-from superr.uncertainty import (Contribution, ObstacleEstimate, UncertaintySource,
-                                get_source)
+from superr.uncertainty import Contribution, ObstacleEstimate, UncertaintySource, get_source
 
 N, DT = 8, 0.05
 

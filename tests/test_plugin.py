@@ -23,8 +23,13 @@ import superr.warnings
 from superr.actions import ActionModelAbstract, LinearToyModel
 from superr.constraints import HalfSpace
 from superr.registry import Registry
-from superr.uncertainty import (SOURCES, PropagationContext, UncertaintySource, get_source,
-                                register_source)
+from superr.uncertainty import (
+    SOURCES,
+    PropagationContext,
+    UncertaintySource,
+    get_source,
+    register_source,
+)
 
 PLUGIN = Path(__file__).resolve().parents[1] / "plugins" / "superr-wind"
 

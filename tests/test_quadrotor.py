@@ -7,15 +7,21 @@ import pinocchio as pin
 import pytest
 
 from superr.actions import ActionModelNumDiff
-from superr.actions.quadrotor import (QuadrotorDynamics, QuadrotorModel, StateQuadrotor,
-                                      display_mesh_path, quat_to_rot)
+from superr.actions.quadrotor import (
+    QuadrotorDynamics,
+    QuadrotorModel,
+    StateQuadrotor,
+    display_mesh_path,
+    quat_to_rot,
+)
 from superr.exceptions import InputError, ShapeError, SuperrError
 
 G = 9.81  # [m/s²]
 P_OFF = np.array([1.2, 0.03, -0.02, 0.05])  # heavier, CoM offset on all axes
+_STATE = StateQuadrotor()  # random_state's default manifold
 
 
-def random_state(rng, S=StateQuadrotor()):
+def random_state(rng, S=_STATE):
     """A tilted, moving, spinning state (rotation up to ~2 rad, ω up to ~5 rad/s)."""
     scale = np.r_[1, 1, 1, 1, 1, 1, 0.8, 0.8, 0.8, 3, 3, 3]
     return S.integrate(S.zero(), scale * rng.normal(size=12))
@@ -45,9 +51,11 @@ def test_state_round_trip_and_batch():
     xs = np.stack([random_state(rng) for _ in range(5)])
     dxs = 0.3 * rng.normal(size=(5, 12))
     np.testing.assert_array_equal(S.integrate_batch(xs, dxs),
-                                  np.stack([S.integrate(a, b) for a, b in zip(xs, dxs)]))
+                                  np.stack([S.integrate(a, b)
+                                            for a, b in zip(xs, dxs, strict=True)]))
     np.testing.assert_allclose(S.difference_batch(xs[:-1], xs[1:]),
-                               np.stack([S.difference(a, b) for a, b in zip(xs, xs[1:])]))
+                               np.stack([S.difference(a, b)
+                                         for a, b in zip(xs, xs[1:], strict=False)]))
 
 
 def test_state_jacobians_against_finite_differences():
@@ -116,7 +124,7 @@ def test_batch_path_equals_pinocchio_path(model):
     for p in (model.p_nominal, P_OFF):
         bv, bk = model.create_batch_data(n), model.create_batch_data(n)
         model.calc_diff_batch(bv, xs, us, p)
-        for d, x, u in zip(bk.knots, xs, us):
+        for d, x, u in zip(bk.knots, xs, us, strict=True):
             model.calc_diff(d, x, u, p)
         for a in ("xnext", "Fx", "Fu", "Fp"):
             assert rel_err(getattr(bv, a), getattr(bk, a)) < 1e-11, a

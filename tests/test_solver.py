@@ -58,7 +58,8 @@ def test_superr_to_is_more_conservative_and_consistent(reference):
     assert plan.status == "solved"
     assert plan.cost > ref.cost
     # every constraint row holds with its back-off (the fixed point is consistent)
-    for cv, beta in zip(problem.evaluate_constraints(plan.xs, plan.us), plan.backoffs):
+    for cv, beta in zip(problem.evaluate_constraints(plan.xs, plan.us), plan.backoffs,
+                        strict=True):
         assert np.all(cv.g + beta <= 1e-7)
     # per-source contributions add up to the total
     tot = sum(c.Sx for c in plan.contributions.values() if c.Sx is not None)

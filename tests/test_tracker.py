@@ -58,7 +58,7 @@ def test_static_target_within_a_few_sigma():
         assert np.all(np.sqrt(np.diag(S)) < 0.01)  # ~ sqrt(5e-3 / 200) = 5 mm
         assert np.linalg.norm(tr.mean[3:]) < 0.05
         centres, covs = tr.predict_horizon(8, 0.05)  # the truth stays inside every ellipsoid
-        for c, C in zip(centres, covs):
+        for c, C in zip(centres, covs, strict=True):
             assert (c - truth) @ np.linalg.solve(C, c - truth) < chi2.ppf(0.999, 3)
     # the static filter never grows its covariance: zero process noise, known zero velocity
     tr = ObstacleTracker.static(truth, meas_cov=R)

@@ -471,7 +471,8 @@ def test_static_html_renders_in_headless_chromium(tmp_path):
 def test_live_hook_follows_a_closed_loop_trial():
     """`--viz`: the live hook draws short trials; the server is loopback-only; a viewer error
     never reaches the loop."""
-    from superr.experiments import obstacle, racetrack as rt
+    from superr.experiments import obstacle
+    from superr.experiments import racetrack as rt
     from superr.viz.live import LiveHook
     from superr.warnings import SuperrWarning
 
