@@ -97,10 +97,12 @@ class StackedPattern:
         return np.concatenate([A.data, G.data])[self.perm]
 
     def matrix(self, A, G):
+        """A new stacked matrix with these values."""
         self._matrix.data = self.values(A, G)
         return self._matrix.copy()
 
     def matches(self, A, G) -> bool:
+        """``A`` and ``G`` still have the pattern this was built from."""
         ap, ai, gp, gi = self._shape
         return (np.array_equal(A.indptr, ap) and np.array_equal(A.indices, ai)
                 and np.array_equal(G.indptr, gp) and np.array_equal(G.indices, gi))
@@ -159,14 +161,17 @@ class SymmetricPattern:
         self._pattern = (P_upper.indptr.copy(), P_upper.indices.copy())
 
     def values(self, P_upper, factor=None):
+        """The full matrix's ``data`` (``factor`` multiplies ``P_upper.data`` first)."""
         d = P_upper.data if factor is None else P_upper.data * factor
         return d[self.perm]
 
     def matrix(self, P_upper, factor=None):
+        """A new full symmetric matrix with these values."""
         M = self._matrix.copy()
         M.data = self.values(P_upper, factor)
         return M
 
     def matches(self, P_upper) -> bool:
+        """``P_upper`` still has the pattern this was built from."""
         ip, ix = self._pattern
         return np.array_equal(P_upper.indptr, ip) and np.array_equal(P_upper.indices, ix)

@@ -28,6 +28,8 @@ STATUS = {"Solved": "solved", "AlmostSolved": "solved",
 
 
 class ClarabelBackend(QPBackend):
+    """Clarabel's ``DefaultSolver`` (see the module docstring); options are its settings."""
+
     name = "clarabel"
     persistent = False
 
@@ -40,9 +42,11 @@ class ClarabelBackend(QPBackend):
         self._stack = None
 
     def configure(self, structure):
+        """Keep the structure: it tells inputs and slacks apart for the variable scaling."""
         self._structure = structure
 
     def reset(self):
+        """Forget the set-up (the next solve starts afresh)."""
         self._stack = None
 
     def _settings(self):
@@ -54,6 +58,7 @@ class ClarabelBackend(QPBackend):
         return s
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
+        """Build and solve (interior point: ``warm`` is not used)."""
         t = time.perf_counter()
         cl = self._cl
         neq, nin = A.shape[0], G.shape[0]

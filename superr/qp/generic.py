@@ -22,7 +22,6 @@ import scipy.sparse as sp
 
 from .base import QPBackend, QPResult, column_scaling, full_symmetric
 
-
 #: accuracy defaults for first-order solvers, so every backend reaches the same optimum;
 #: user options override them
 TIGHT_DEFAULTS = {
@@ -44,9 +43,11 @@ class QpsolversBackend(QPBackend):
         self._structure = None
 
     def configure(self, structure):
+        """Keep the structure: it tells inputs and slacks apart for the variable scaling."""
         self._structure = structure
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
+        """One ``qpsolvers.solve_problem`` call on the scaled QP."""
         qps = self._qps
         # the same variable scaling as the dedicated paths (rpm inputs, ℓ1 slacks)
         D = column_scaling(self._structure, P, q)
@@ -75,7 +76,8 @@ class QpsolversBackend(QPBackend):
         z = sol.z if (has_g and sol.z is not None) else np.zeros(G.shape[0])
         y = sol.y if sol.y is not None else np.zeros(A.shape[0])
         return QPResult("solved", x=np.asarray(sol.x) * D, y=np.asarray(y),
-                        z=np.maximum(z, 0.0), solve_time=dt, info=f"{self.name} (qpsolvers): solved")
+                        z=np.maximum(z, 0.0), solve_time=dt,
+                        info=f"{self.name} (qpsolvers): solved")
 
 
 def solver_word(extras) -> str:

@@ -33,6 +33,8 @@ DEFAULTS = {"eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 10000, "polishing": Tr
 
 
 class OsqpBackend(QPBackend):
+    """OSQP kept between solves (see the module docstring); options go to ``setup``."""
+
     name = "osqp"
     persistent = True
 
@@ -45,9 +47,11 @@ class OsqpBackend(QPBackend):
         self._structure = None
 
     def configure(self, structure):
+        """Keep the structure: it tells inputs and slacks apart for the variable scaling."""
         self._structure = structure
 
     def reset(self):
+        """Forget the set-up (the next solve starts afresh)."""
         self._solver = None
 
     def _setup(self, P, q, A, b, G, h):
@@ -58,11 +62,11 @@ class OsqpBackend(QPBackend):
         self._fP = scaled_values(P, self._D, self._D)
         self._fC = scaled_values(C, None, self._D)
         C.data *= self._fC
-        l, u = np.r_[b, np.full(G.shape[0], -np.inf)], np.r_[b, h]
+        lo, up = np.r_[b, np.full(G.shape[0], -np.inf)], np.r_[b, h]
         s = self._osqp.OSQP()
         try:
             s.setup(P=sp.csc_matrix((P.data * self._fP, P.indices, P.indptr), P.shape),
-                    q=q * self._D, A=C, l=l, u=u, **self.options)
+                    q=q * self._D, A=C, l=lo, u=up, **self.options)
         except (TypeError, ValueError) as exc:
             raise InputError("qp options", "osqp settings", str(exc)) from exc
         self._solver, self._pattern = s, (P.indptr.copy(), P.indices.copy())
@@ -73,6 +77,8 @@ class OsqpBackend(QPBackend):
                 and self._stack.matches(A, G))
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
+        """Update values in place (set up on the first call or a new pattern), warm start
+        from ``warm`` (zero step and its multipliers), solve."""
         t = time.perf_counter()
         neq = A.shape[0]
         if self._solver is None or not self._same_pattern(P, A, G):

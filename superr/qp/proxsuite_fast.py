@@ -38,6 +38,7 @@ class ProxsuiteBackend(QPBackend):
         self._structure = None
 
     def configure(self, structure):
+        """Keep the structure: it tells inputs and slacks apart for the variable scaling."""
         self._structure = structure
 
     def reset(self):

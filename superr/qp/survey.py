@@ -31,6 +31,8 @@ CONTROL_DT = 0.01  # [s] the racetrack's control period
 
 @dataclass
 class Survey:
+    """One backend's measurements and the reasons (if any) it is unsuitable for MPC."""
+
     name: str
     toy_ms: float = float("nan")
     toy_status: str = ""
@@ -46,6 +48,7 @@ class Survey:
 
     @property
     def suitable(self) -> bool:
+        """No reason against it."""
         return not self.reasons
 
 
@@ -58,6 +61,7 @@ def infeasible_qp():
 
 
 def toy_dto(name: str, repeats: int):
+    """Median time [s] of ``repeats`` toy D-TO solves after one untimed, and the plan."""
     from ..experiments import toy
 
     _, solver, _, x0 = toy.build(name)
@@ -92,6 +96,7 @@ def racetrack_run(name: str, steps: int):
 
 
 def survey(name: str, reference_cost: float | None, *, repeats: int = 5, steps: int = 50):
+    """Measure backend ``name`` (``steps=0``: no racetrack run) and judge it."""
     s = Survey(name)
     try:
         s.toy_ms, plan = toy_dto(name, repeats)
@@ -138,6 +143,7 @@ def survey_all(names=None, *, repeats: int = 5, steps: int = 50, progress=None):
 
 
 def format_row(s: Survey) -> str:
+    """One line of ``superr backends``, below :data:`HEADER`."""
     qp = f"{s.qp_ms:8.2f} ms" if np.isfinite(s.qp_ms) else f"{'-':>11s}"
     head = (f"{s.name:18s} {s.toy_ms:9.2f} ms {s.toy_status:>8s} {s.toy_cost:11.8f} "
             f"{'yes' if s.certifies else 'no':>6s} {qp} {s.shifted:>4d}/{s.steps:<3d} ")
