@@ -175,3 +175,21 @@ class SymmetricPattern:
         """``P_upper`` still has the pattern this was built from."""
         ip, ix = self._pattern
         return np.array_equal(P_upper.indptr, ip) and np.array_equal(P_upper.indices, ix)
+
+
+def kkt_residuals(P_upper, q, A, b, G, h, x, y, z):
+    """KKT residuals ``(primal, dual, complementarity)`` of a candidate ``(x, y, z)`` of
+    ``min ½xᵀPx + qᵀx, Ax = b, Gx ≤ h`` (``z ≥ 0``): row by row relative to ``1 + |b_i|``,
+    ``1 + |h_i|`` and ``1 + max|q|``. A solution's quality judged on the original problem,
+    whatever the solver says."""
+    Px = P_upper @ x + P_upper.T @ x - P_upper.diagonal() * x
+    Gx = G @ x
+    sh = 1.0 + np.abs(h)
+    prim = max(_amax((A @ x - b) / (1.0 + np.abs(b))),
+               float(np.max(np.maximum(Gx - h, 0.0) / sh, initial=0.0)))
+    dual = _amax(Px + q + A.T @ y + G.T @ z) / (1.0 + _amax(q))
+    return prim, dual, _amax(z * (Gx - h) / sh)
+
+
+def _amax(v) -> float:
+    return float(np.max(np.abs(v), initial=0.0))

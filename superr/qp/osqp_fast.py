@@ -24,12 +24,16 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..exceptions import InputError
-from .base import QPBackend, QPResult, StackedPattern, column_scaling, scaled_values
+from .base import QPBackend, QPResult, StackedPattern, column_scaling, kkt_residuals, scaled_values
 
 #: MPC defaults; user options override them
 DEFAULTS = {"eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 10000, "polishing": True,
             "polish_refine_iter": 5, "adaptive_rho": True, "warm_starting": True,
             "check_termination": 10, "verbose": False}
+
+#: relative KKT residuals (primal, stationarity, complementarity) under which a polished
+#: iterate that stopped at ``max_iter`` counts as solved
+KKT_ACCEPT = 1e-5
 
 
 class OsqpBackend(QPBackend):
@@ -104,6 +108,17 @@ class OsqpBackend(QPBackend):
             return QPResult("solved", x=np.array(r.x) * self._D, y=np.array(r.y[:neq]),
                             z=np.maximum(np.array(r.y[neq:]), 0.0), iterations=it,
                             solve_time=dt, info=reason)
+        if st == S.OSQP_MAX_ITER_REACHED and r.info.status_polish == 1 and r.x is not None:
+            # the polished iterate (an exact KKT solve on the guessed active set) is often
+            # a solution although ADMM's own residuals have not met eps: check it on the
+            # original QP and keep it if its KKT residuals are small
+            x, y = np.array(r.x) * self._D, np.array(r.y[:neq])
+            z = np.maximum(np.array(r.y[neq:]), 0.0)
+            res = kkt_residuals(P, q, A, b, G, h, x, y, z)
+            if np.all(np.isfinite(x)) and max(res) <= KKT_ACCEPT:
+                return QPResult("solved", x=x, y=y, z=z, iterations=it, solve_time=dt,
+                                info=reason + "; polished iterate accepted, KKT residuals "
+                                + "/".join(f"{v:.1e}" for v in res))
         status = {S.OSQP_PRIMAL_INFEASIBLE: "infeasible",
                   S.OSQP_PRIMAL_INFEASIBLE_INACCURATE: "infeasible",
                   S.OSQP_MAX_ITER_REACHED: "max_iter",
