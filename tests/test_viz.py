@@ -354,8 +354,14 @@ def test_models_supply_their_poses(diff_drive, rng):
 
     with pytest.raises(PoseNotImplementedError, match="LinearToyDynamics does not define"):
         IntegratedActionModelEuler(LinearToyDynamics(), 0.01).poses(np.zeros((2, 2)))
+    class NoPose(IntegratedActionModelEuler):  # a model that says nothing about its pose
+        pass
+
     with pytest.raises(NotImplementedError, match="Implement `def pose"):
-        ActionModelNumDiff(toy).pose([0.0, 0.0])
+        NoPose(LinearToyDynamics(), 0.01).pose([0.0, 0.0])
+    p_nd, q_nd = ActionModelNumDiff(toy).pose([0.3, -0.2])   # the wrapped model's pose
+    np.testing.assert_allclose(p_nd, [0.3, -0.2, 0.0])
+    np.testing.assert_allclose(q_nd, [1.0, 0.0, 0.0, 0.0])
     with pytest.raises(InputError, match="Visual"):
         Visual("box", (0.1, 0.2))
     with pytest.raises(InputError, match="mesh_path"):

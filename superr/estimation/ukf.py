@@ -16,8 +16,8 @@ import numpy as np
 
 from ..actions.base import ActionModelAbstract
 from ..actions.state import StateVector
-from ..exceptions import InputError, SuperrError
 from ..estimate import Estimate
+from ..exceptions import InputError, SuperrError
 from ..validation import as_covariance, as_vector
 from .measurements import MeasurementModel
 
