@@ -6,6 +6,13 @@ timed by the step's own ``timings["total"]``. The phase split comes from the sol
 accounting (derivatives, gains, sensitivities, QP build, QP solve) plus ``other``, the rest
 of each step or solve, so that the phases add up to the total (each phase's column is the
 median of its per-step values).
+
+Every row also has ``first_call_ms``: the wall time of the row's first call, what a user
+waits for before the first answer — the first solve (``toy``), or the MPC's warm start plus
+its first step (``quadrotor``, ``obstacle``: one step of the closed loop, after which the
+plant starts over). In the first row of a process it includes loading the compiled kernels
+of :mod:`superr.kernels` from numba's on-disk cache (or compiling them, the first time on a
+machine); the result's ``kernels`` says which kernels ran.
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ import time
 
 import numpy as np
 
+from .kernels import get_kernels
 from .solver import PHASES
 
 
@@ -53,8 +61,26 @@ def _nominal_loop(mpc, x0, reference, control_dt):
     return ClosedLoop(plant, est, mpc, reference=reference)
 
 
+def _first(fn):
+    """``(result, wall time [ms])`` of one call."""
+    t = time.perf_counter()
+    out = fn()
+    return out, (time.perf_counter() - t) * 1e3
+
+
+def _first_step(loop, x0) -> float:
+    """Wall time [ms] of a fresh loop's first command (the MPC's warm start and its first
+    step); the plant then starts over from ``x0``."""
+    t = time.perf_counter()
+    loop.run(1)
+    ms = (time.perf_counter() - t) * 1e3
+    loop.plant.x, loop.plant.t = np.array(x0, dtype=float), 0.0
+    return ms
+
+
 def _timed(fn, repeats, warmup=3):
-    for _ in range(warmup):
+    first = _first(fn)[1]
+    for _ in range(warmup - 1):
         fn()
     wall, phases = [], {k: [] for k in PHASES}
     for _ in range(repeats):
@@ -67,6 +93,7 @@ def _timed(fn, repeats, warmup=3):
     out["phases_ms"] = _phases_ms(np.asarray(wall), {k: np.asarray(v) for k, v in phases.items()})
     out["iterations"] = int(plan.iterations)
     out["status"] = plan.status
+    out["first_call_ms"] = first
     return out
 
 
@@ -75,9 +102,9 @@ def bench_toy(repeats: int = 200, qp: str = "piqp") -> dict:
     from .experiments import toy
 
     problem, solver, sources, x0 = toy.build(qp)
-    det = solver.solve(x0)
+    det, first = _first(lambda: solver.solve(x0))
     rows = [
-        {"method": "D-TO", **_timed(lambda: solver.solve(x0), repeats)},
+        {"method": "D-TO", **_timed(lambda: solver.solve(x0), repeats), "first_call_ms": first},
         {"method": "SuperR-TO (from D-TO warm start)",
          **_timed(lambda: solver.solve(x0, sources=sources, delta=0.1, xs=det.xs, us=det.us),
                   repeats)},
@@ -91,18 +118,21 @@ def bench_toy(repeats: int = 200, qp: str = "piqp") -> dict:
         return s
 
     rows.append({"method": "SuperR-TO total (D-TO + fixed point)", **_timed(full, repeats)})
-    return {"benchmark": "toy", "qp": qp, "repeats": repeats, "rows": rows}
+    return {"benchmark": "toy", "qp": qp, "kernels": get_kernels(), "repeats": repeats,
+            "rows": rows}
 
 
 def format_rows(result: dict) -> str:
+    """The rows of a bench result as a text table (median, p90, first call, phases)."""
     lines = [f"superr bench {result['benchmark']} (qp={result['qp']}, "
-             f"{result['repeats']} repeats, one process)"]
-    hdr = f"{'method':44s} {'N':>3s} {'median':>8s} {'p90':>8s}  phases (median ms)"
+             f"kernels={result.get('kernels', '?')}, {result['repeats']} repeats, one process)"]
+    hdr = (f"{'method':44s} {'N':>3s} {'median':>8s} {'p90':>8s} {'first':>9s}  "
+           "phases (median ms)")
     lines.append(hdr)
     for r in result["rows"]:
         ph = " ".join(f"{k}={v:.2f}" for k, v in r["phases_ms"].items())
         lines.append(f"{r['method']:44s} {str(r.get('N', '')):>3s} {r['median_ms']:7.2f}ms "
-                     f"{r['p90_ms']:7.2f}ms  {ph}")
+                     f"{r['p90_ms']:7.2f}ms {r.get('first_call_ms', float('nan')):7.1f}ms  {ph}")
     return "\n".join(lines)
 
 
@@ -123,9 +153,12 @@ def bench_quadrotor(repeats: int = 300, qp: str = "piqp", Ns=(8, 20, 40, 80),
                             Sp=5e-4 * np.eye(4), qp=qp)
             loop = _nominal_loop(mpc, hover_state([0, 0, 1]), rt.make_reference(N, 0.025),
                                  0.01)
+            first = _first_step(loop, hover_state([0, 0, 1]))
             rows.append({"method": method, "N": N,
-                         **_loop_row([loop.run(repeats + warmup)], warmup)})
-    return {"benchmark": "quadrotor", "qp": qp, "repeats": repeats, "rows": rows}
+                         **_loop_row([loop.run(repeats + warmup)], warmup),
+                         "first_call_ms": first})
+    return {"benchmark": "quadrotor", "qp": qp, "kernels": get_kernels(), "repeats": repeats,
+            "rows": rows}
 
 
 def bench_obstacle(repeats: int = 300, qp: str = "piqp", counts=(1, 10),
@@ -158,11 +191,14 @@ def bench_obstacle(repeats: int = 300, qp: str = "piqp", counts=(1, 10),
                             extra_sources=extra)
             loop = _nominal_loop(mpc, hover_state(s["start"]),
                                  ob.make_reference(s["N"], s["dt"]), s["control_dt"])
+            first = _first_step(loop, hover_state(s["start"]))
             results, left = [], repeats + warmup
             while left > 0:
                 loop.plant.x, loop.plant.t = hover_state(s["start"]), 0.0
                 results.append(loop.run(min(episode, left)))
                 left -= results[-1].steps
             rows.append({"method": f"{method} ({n} obstacle{'s' if n > 1 else ''})",
-                         "N": s["N"], "obstacles": n, **_loop_row(results, warmup)})
-    return {"benchmark": "obstacle", "qp": qp, "repeats": repeats, "rows": rows}
+                         "N": s["N"], "obstacles": n, **_loop_row(results, warmup),
+                         "first_call_ms": first})
+    return {"benchmark": "obstacle", "qp": qp, "kernels": get_kernels(), "repeats": repeats,
+            "rows": rows}

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import fast
+from .kernels import as_c, fast
 
 
 class ActiveRows(list):
@@ -63,9 +63,7 @@ def compute_gains(Fx, Fu, Hxx, Huu, active=None, reg: float = 1e-9) -> np.ndarra
     if nb is not None:
         K = np.empty((N, nu, ndx))
         ptr, Cx, Cu = _packed(active, N, ndx, nu)
-        nb.riccati(np.ascontiguousarray(Fx, dtype=float), np.ascontiguousarray(Fu, dtype=float),
-                   np.ascontiguousarray(Hxx, dtype=float), np.asarray(Huu, dtype=float),
-                   float(reg), ptr, Cx, Cu, K)
+        nb.riccati(as_c(Fx), as_c(Fu), as_c(Hxx), as_c(Huu), float(reg), ptr, Cx, Cu, K)
         return K
     K = np.zeros((N, nu, ndx))
     V = Hxx[N].copy()

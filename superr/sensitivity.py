@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from .exceptions import InputError, ShapeError
+from .kernels import as_c as _c
 from .kernels import fast
 
 __all__ = ["propagate", "compute_psi", "compute_pi_theta", "propagate_noise",
@@ -35,10 +36,6 @@ __all__ = ["propagate", "compute_psi", "compute_pi_theta", "propagate_noise",
 
 
 _NONE3 = np.zeros((0, 0, 0))  # "no array" for the compiled kernels' optional arguments
-
-
-def _c(a):
-    return np.ascontiguousarray(a, dtype=float)
 
 
 def _recursion(Fx, forcing, Fu, K, G, Gu) -> None:
@@ -51,8 +48,7 @@ def _recursion(Fx, forcing, Fu, K, G, Gu) -> None:
     nb = fast()
     if nb is not None:
         held = forcing is not None and forcing.ndim == 2
-        f = (_NONE3 if forcing is None else
-             np.ascontiguousarray(forcing[None] if held else forcing, dtype=float))
+        f = _NONE3 if forcing is None else _c(forcing[None] if held else forcing)
         closed = K is not None
         nb.gamma(_c(Fx), f, held, _c(Fu) if closed else _NONE3, _c(K) if closed else _NONE3,
                  closed, G, Gu if closed else _NONE3)

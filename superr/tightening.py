@@ -18,6 +18,7 @@ import functools
 import numpy as np
 from scipy.special import erfinv
 
+from .kernels import as_c as _c
 from .kernels import fast
 from .validation import check_delta
 
@@ -88,14 +89,12 @@ def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
             out.append(np.zeros_like(cv.g))
             continue
         beta = np.empty(np.shape(cv.g))
-        gx = np.asarray(cv.Gx, float)
-        use_x = Sx is not None and not _zero_rows(gx)
+        use_x = Sx is not None and not _zero_rows(cv.Gx)
         use_u = cv.Gu is not None and Su is not None
         use_e = cv.Ge is not None and c in Se
-        nb.back_off(gx, Sx if use_x else _NONE3,
-                    np.asarray(cv.Gu, float) if use_u else _NONE3, Su if use_u else _NONE3,
-                    np.asarray(cv.Ge, float) if use_e else _NONE3,
-                    np.asarray(Se[c], float) if use_e else _NONE3,
+        nb.back_off(_c(cv.Gx) if use_x else _NONE3, _c(Sx) if use_x else _NONE3,
+                    _c(cv.Gu) if use_u else _NONE3, _c(Su) if use_u else _NONE3,
+                    _c(cv.Ge) if use_e else _NONE3, _c(Se[c]) if use_e else _NONE3,
                     np.asarray(ks, dtype=np.int64), chance_factor(d), beta)
         out.append(beta)
     return out

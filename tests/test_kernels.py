@@ -340,3 +340,17 @@ class _Collect:
     def step(self, loop, info):
         r = info.result
         self.out.append((r.status, r.u, r.xs, r.us, *r.backoffs))
+
+
+def test_bench_rows_have_first_call_ms():
+    """``superr bench`` rows: the same keys as before plus ``first_call_ms`` (no timing
+    assertion), phases with an explicit ``other``."""
+    from superr import bench
+
+    for r in (bench.bench_toy(repeats=2), bench.bench_quadrotor(repeats=2, Ns=(8,)),
+              bench.bench_obstacle(repeats=2, counts=(1,))):
+        assert r["kernels"] in ("numpy", "numba")
+        for row in r["rows"]:
+            assert {"method", "median_ms", "p90_ms", "phases_ms", "first_call_ms"} <= set(row)
+            assert row["first_call_ms"] > 0 and "other" in row["phases_ms"]
+        assert "first" in bench.format_rows(r)

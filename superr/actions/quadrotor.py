@@ -26,7 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import InputError
-from ..kernels import fast
+from ..kernels import as_c, fast
 from .base import (DifferentialActionDataAbstract, DifferentialActionModelAbstract,
                    IntegratedActionModelRK4)
 from .rigid import _I3, _ROT, StateQuadrotor, _rodrigues, quat_to_rot, skew  # noqa: F401
@@ -326,9 +326,7 @@ class QuadrotorModel(IntegratedActionModelRK4):
         return xnext, F
 
     def _compiled(self, nb, bdata, xs, us, p, jac):
-        xs = np.ascontiguousarray(xs, dtype=float)
-        us = np.ascontiguousarray(us, dtype=float)
-        p = np.ascontiguousarray(p, dtype=float)
+        xs, us, p = as_c(xs), as_c(us), as_c(p)
         if len(xs) == len(bdata.xnext):
             nb.quad_rk4(xs, us, p, self.dt, *self._kernel_consts, bdata.xnext, bdata.Fx,
                         bdata.Fu, bdata.Fp, jac)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import fast
+from ..kernels import as_c, fast
 from .state import StateAbstract
 
 __all__ = ["StateQuadrotor", "quat_exp", "quat_log", "quat_mul", "quat_to_rot", "skew"]
@@ -95,7 +95,7 @@ def _stacks(a, b, na, nb_) -> bool:
 
 
 def _rows(a):
-    return np.ascontiguousarray(a).reshape(-1, a.shape[-1])
+    return as_c(a).reshape(-1, a.shape[-1])
 
 
 class StateQuadrotor(StateAbstract):
@@ -147,8 +147,7 @@ class StateQuadrotor(StateAbstract):
         nb = fast()
         if nb is None:
             return False
-        nb.so3_gauss_newton(_rows(np.asarray(x_refs, float)), _rows(np.asarray(xs, float)),
-                            np.ascontiguousarray(W, dtype=float), gx, Hxx)
+        nb.so3_gauss_newton(_rows(x_refs), _rows(xs), as_c(W), gx, Hxx)
         return True
 
     def Jintegrate(self, x, dx):

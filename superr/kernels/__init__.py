@@ -28,9 +28,11 @@ from __future__ import annotations
 import contextlib
 import os
 
+import numpy as np
+
 from ..exceptions import InputError, MissingExtraError
 
-__all__ = ["set_kernels", "get_kernels", "use_kernels", "numba_available", "fast"]
+__all__ = ["set_kernels", "get_kernels", "use_kernels", "numba_available", "fast", "as_c"]
 
 NAMES = ("numpy", "numba", "auto")
 
@@ -104,3 +106,12 @@ def fast():
 
         _state["module"] = mod
     return mod
+
+
+def as_c(a):
+    """``a`` as a C-ordered, writable float64 array, without a copy when it already is one
+    (what the kernels take: one compiled specialisation per kernel)."""
+    if (type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous
+            and a.flags.writeable):
+        return a
+    return np.array(a, dtype=np.float64, order="C")

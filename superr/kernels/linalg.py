@@ -19,6 +19,22 @@ from ._jit import jit
 
 # -- small dense helpers ---------------------------------------------------------------------------
 @jit
+def _dot(A, B, out):
+    """``out = A @ B`` (2-D): BLAS for 12×12-sized blocks, a plain loop for small ones
+    (a BLAS call costs more than a 2×2 product)."""
+    n, m, p = A.shape[0], A.shape[1], B.shape[1]
+    if n * m * p > 400:
+        np.dot(A, B, out)
+        return
+    for i in range(n):
+        for j in range(p):
+            s = 0.0
+            for q in range(m):
+                s += A[i, q] * B[q, j]
+            out[i, j] = s
+
+
+@jit
 def _lu_solve(A, B, LU, piv, X):
     """``X = A⁻¹ B`` by LU with partial pivoting (LAPACK gesv's algorithm); A is kept."""
     n = A.shape[0]
@@ -76,25 +92,25 @@ def riccati(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
     T2 = np.empty((nu, n))
     for k in range(N - 1, -1, -1):
         A, B = Fx[k], Fu[k]
-        np.dot(V, A, VA)
-        np.dot(V, B, VB)
-        np.dot(A.T, VA, Qxx)
+        _dot(V, A, VA)
+        _dot(V, B, VB)
+        _dot(A.T, VA, Qxx)
         for i in range(n):
             for j in range(n):
                 Qxx[i, j] = Hxx[k, i, j] + Qxx[i, j]
-        np.dot(B.T, VB, Quu)
+        _dot(B.T, VB, Quu)
         for i in range(nu):
             for j in range(nu):
                 Quu[i, j] = Huu[k, i, j] + Quu[i, j]
             Quu[i, i] += reg
-        np.dot(B.T, VA, Qux)
+        _dot(B.T, VA, Qux)
         a = ptr[k + 1] - ptr[k]
         if a == 0:
             _lu_solve(Quu, Qux, LU, piv, Kk)
             for i in range(nu):
                 for j in range(n):
                     Kk[i, j] = -Kk[i, j]
-            np.dot(Qux.T, Kk, T1)  # Quxᵀ K
+            _dot(Qux.T, Kk, T1)  # Quxᵀ K
             for i in range(n):
                 for j in range(n):
                     V[i, j] = Qxx[i, j] + T1[i, j]
@@ -118,16 +134,16 @@ def riccati(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
                 for j in range(n):
                     Kk[i, j] = sol[i, j]
             # V = Qxx + Quxᵀ K + Kᵀ Qux + Kᵀ Quu K
-            np.dot(Qux.T, Kk, T1)
+            _dot(Qux.T, Kk, T1)
             for i in range(n):
                 for j in range(n):
                     V[i, j] = Qxx[i, j] + T1[i, j]
-            np.dot(Kk.T, Qux, T1)
+            _dot(Kk.T, Qux, T1)
             for i in range(n):
                 for j in range(n):
                     V[i, j] += T1[i, j]
-            np.dot(Quu, Kk, T2)
-            np.dot(Kk.T, T2, T1)
+            _dot(Quu, Kk, T2)
+            _dot(Kk.T, T2, T1)
             for i in range(n):
                 for j in range(n):
                     V[i, j] += T1[i, j]
@@ -153,10 +169,10 @@ def gamma(Fx, forcing, held, Fu, K, closed, G, Gu):
     nf = forcing.shape[0]
     tmp = np.empty((n, m))
     for k in range(N):
-        np.dot(Fx[k], G[k], G[k + 1])
+        _dot(Fx[k], G[k], G[k + 1])
         if closed:
-            np.dot(K[k], G[k], Gu[k])
-            np.dot(Fu[k], Gu[k], tmp)
+            _dot(K[k], G[k], Gu[k])
+            _dot(Fu[k], Gu[k], tmp)
             for i in range(n):
                 for j in range(m):
                     G[k + 1, i, j] += tmp[i, j]
@@ -174,8 +190,8 @@ def noise(Fx, SQ, out):
     T = np.empty((n, n))
     out[0] = 0.0
     for k in range(N):
-        np.dot(Fx[k], out[k], T)
-        np.dot(T, Fx[k].T, out[k + 1])
+        _dot(Fx[k], out[k], T)
+        _dot(T, Fx[k].T, out[k + 1])
         for i in range(n):
             for j in range(n):
                 out[k + 1, i, j] += SQ[i, j]
@@ -187,8 +203,8 @@ def sandwich(M, S, out):
     a, b = M.shape[1], M.shape[2]
     T = np.empty((a, b))
     for k in range(M.shape[0]):
-        np.dot(M[k], S, T)
-        np.dot(T, M[k].T, out[k])
+        _dot(M[k], S, T)
+        _dot(T, M[k].T, out[k])
 
 
 # -- tightening.py -------------------------------------------------------------------------------

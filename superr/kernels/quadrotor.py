@@ -191,15 +191,22 @@ def _stage(R, v0, v1, v2, w, u, p, mixs, mix, J, Jinv, grav, xdot, Hs, jac, wk):
 
 @jit
 def _chain(G, Dx, Jr, Et, c):
-    """``Dx = [I, 0] + c G`` with the rotation rows mapped by ``Jr`` and ``Eᵀ − I`` added."""
-    for j in range(20):
+    """``Dx = [I, 0] + c G`` with the rotation rows mapped by ``Jr`` and ``Eᵀ − I`` added.
+
+    Columns 0:3 (``δc``) of ``G`` are zero (nothing depends on the position), so those of
+    ``Dx`` are the identity's."""
+    for j in range(3):
         for i in range(12):
+            Dx[i, j] = 0.0
+        Dx[j, j] = 1.0
+    for i in range(12):
+        for j in range(3, 20):
             Dx[i, j] = c * G[i, j]
-    for j in range(20):
+    for j in range(3, 20):
         a0, a1, a2 = Dx[6, j], Dx[7, j], Dx[8, j]
         for i in range(3):
             Dx[6 + i, j] = Jr[i, 0] * a0 + Jr[i, 1] * a1 + Jr[i, 2] * a2
-    for i in range(12):
+    for i in range(3, 12):
         Dx[i, i] += 1.0
     for i in range(3):
         for j in range(3):
@@ -269,7 +276,7 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
                     Et[i, j] = E[s, j, i] - (1.0 if i == j else 0.0)
             _chain(G, Dx, Jr[s], Et, cs[s] * dt)
             H = Hs[s + 1]
-            for j in range(20):
+            for j in range(3, 20):  # columns 0:3 stay zero
                 for i in range(3):
                     G[i, j] = Dx[3 + i, j]
                     G[6 + i, j] = Dx[9 + i, j]
@@ -285,7 +292,7 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
                     G[3 + i, 12 + j] += H[i, 6 + j]
                     G[9 + i, 12 + j] += H[3 + i, 6 + j]
             for i in range(12):
-                for j in range(20):
+                for j in range(3, 20):
                     Gsum[i, j] += wg[s] * G[i, j]
         for i in range(3):
             for j in range(3):

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..kernels import fast
+from ..kernels import as_c, fast
 
 
 class _Pattern:
@@ -274,25 +274,24 @@ class QPStructure:
         Hxx = lin.Hxx
         if reg:
             Hxx = Hxx + reg * np.eye(self.ndx)
-        f = np.asarray
-        nb.scatter3(P.data, maps["xx"], f(Hxx, float), 1.0)
-        nb.scatter3(P.data, maps["uu"], f(lin.Huu, float), 1.0)
-        nb.scatter3(A.data, maps["Fx"], f(lin.Fx, float), -1.0)
-        nb.scatter3(A.data, maps["Fu"], f(lin.Fu, float), -1.0)
+        nb.scatter3(P.data, maps["xx"], as_c(Hxx), 1.0)
+        nb.scatter3(P.data, maps["uu"], as_c(lin.Huu), 1.0)
+        nb.scatter3(A.data, maps["Fx"], as_c(lin.Fx), -1.0)
+        nb.scatter3(A.data, maps["Fu"], as_c(lin.Fu), -1.0)
         q = self.q
-        nb.scatter2(q, maps["qx"], f(lin.gx, float))
-        nb.scatter2(q, maps["qu"], f(lin.gu, float))
+        nb.scatter2(q, maps["qx"], as_c(lin.gx))
+        nb.scatter2(q, maps["qu"], as_c(lin.gu))
         self.b[: self.ndx] = dx0
         self.b[self.ndx:] = lin.gaps.ravel()
         h = self.h
         for ci, (cv, beta) in enumerate(zip(lin.cons, backoffs, strict=False)):
             mp = maps.get(("x", ci))
             if mp is not None:
-                nb.scatter3(G.data, mp, f(cv.Gx, float), 1.0)
+                nb.scatter3(G.data, mp, as_c(cv.Gx), 1.0)
             mp = maps.get(("u", ci))
             if mp is not None:
-                nb.scatter3(G.data, mp, f(cv.Gu, float), 1.0)
-            nb.scatter_rhs(h, maps["h"][ci], f(cv.g, float), f(beta, float))
+                nb.scatter3(G.data, mp, as_c(cv.Gu), 1.0)
+            nb.scatter_rhs(h, maps["h"][ci], as_c(cv.g), as_c(beta))
         for ci, rows in self._caps:
             h[rows] = backoffs[ci].ravel()
         return P, q, A, self.b, G, h
