@@ -280,14 +280,11 @@ def cmd_sources(a):
 def cmd_backends(a):
     """Installed backends: toy D-TO time and optimum, infeasibility certificate, the QP time
     of one SQP iteration over a short racetrack run, and whether each is fit for MPC."""
-    from .qp.survey import HEADER, format_row, survey_all
+    from .qp.survey import format_row, header, survey_all
 
-    print(HEADER)
+    print(header(a.steps, a.repeats), flush=True)
     rows = survey_all(repeats=a.repeats, steps=a.steps,
                       progress=lambda s: print(format_row(s), flush=True))
-    print(f"toy D-TO: median of {a.repeats} solves; infeas: a small infeasible QP comes back "
-          f"'infeasible'; QP/iter: median over {a.steps} SuperR-MPC racetrack steps; shift: "
-          "steps on the shifted plan")
     return 0 if any(s.suitable for s in rows) else 1
 
 

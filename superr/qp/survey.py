@@ -143,16 +143,21 @@ def survey_all(names=None, *, repeats: int = 5, steps: int = 50, progress=None):
 
 
 def format_row(s: Survey) -> str:
-    """One line of ``superr backends``, below :data:`HEADER`."""
-    qp = f"{s.qp_ms:8.2f} ms" if np.isfinite(s.qp_ms) else f"{'-':>11s}"
-    head = (f"{s.name:18s} {s.toy_ms:9.2f} ms {s.toy_status:>8s} {s.toy_cost:11.8f} "
-            f"{'yes' if s.certifies else 'no':>6s} {qp} {s.shifted:>4d}/{s.steps:<3d} ")
+    """One line of ``superr backends``: name, verdict, loop figures, toy D-TO (status and
+    optimum last, so scripts can read them)."""
+    qp = f"{s.qp_ms:.2f} ms/iter" if np.isfinite(s.qp_ms) else "not run"
     if s.suitable:
-        slow = (f" (QP {s.qp_ms:.1f} ms > {CONTROL_DT * 1e3:.0f} ms control period: not "
-                f"real-time here)") if s.qp_ms > CONTROL_DT * 1e3 else ""
-        return head + "yes" + slow
-    return head + "unsuitable for MPC: " + "; ".join(s.reasons)
+        verdict = "yes" + (f" (QP {s.qp_ms:.1f} ms > {CONTROL_DT * 1e3:.0f} ms control period "
+                           f"on this machine)" if s.qp_ms > CONTROL_DT * 1e3 else "")
+    else:
+        verdict = "unsuitable for MPC: " + "; ".join(s.reasons)
+    return (f"{s.name:12s} {verdict} | QP {qp}, {s.shifted}/{s.steps} shifted, infeasible "
+            f"certified: {'yes' if s.certifies else 'no'} | toy D-TO {s.toy_ms:.2f} ms "
+            f"{s.toy_status or 'error'} {s.toy_cost:.8f}")
 
 
-HEADER = (f"{'backend':18s} {'toy D-TO':>12s} {'status':>8s} {'optimum':>11s} {'infeas':>6s} "
-          f"{'QP/iter':>11s} {'shift':>8s} suitable for MPC")
+def header(steps: int, repeats: int) -> str:
+    """The first line of ``superr backends``: what each part of a row means."""
+    return (f"{'backend':12s} suitable for MPC | median QP time per SQP iteration over {steps} "
+            f"racetrack SuperR-MPC steps, steps on the shifted plan, small infeasible QP "
+            f"certified | toy D-TO median of {repeats}, status, optimum")
