@@ -299,12 +299,15 @@ def timing_figure(rows, path):
 
 def parameter_figure(records_by_method, path, method="Adaptive-SuperR-MPC", n_trials=3):
     """Online parameter estimates: ``p̂ ± 2σ`` over time against the true parameters, one
-    panel per parameter (mass, CoM offset x, y, z), for the first ``n_trials`` records of
-    ``method`` (records with ``p_est``, ``Sp_diag``, ``p_true``, ``dt``, as
+    panel per parameter (mass, CoM offset x, y, z), for ``n_trials`` records of ``method``
+    spread evenly over its trials (so over the racetrack's parameter sets; records with
+    ``p_est``, ``Sp_diag``, ``p_true``, ``dt``, as
     :func:`superr.experiments.closed_loop.run_trial` writes them). Returns the path, or None
     when no such record exists."""
-    recs = [r for r in records_by_method.get(method, [])
-            if r.get("p_est") and r.get("Sp_diag") and not r.get("nominal")][:n_trials]
+    recs = sorted((r for r in records_by_method.get(method, [])
+                   if r.get("p_est") and r.get("Sp_diag") and not r.get("nominal")),
+                  key=lambda r: r.get("trial", 0))
+    recs = recs[::max(1, len(recs) // n_trials)][:n_trials]
     if not recs:
         return None
     names = ["mass m [kg]", "CoM offset x [m]", "CoM offset y [m]", "CoM offset z [m]"]
