@@ -21,9 +21,10 @@ from . import available_backends, make_backend
 
 #: limits measured on full 500-step racetrack trials, beyond what a short run shows
 UNSUITABLE = {
-    "osqp": "ADMM stops at its 10000-iteration cap on the exact-penalty QP (ℓ1 slacks beside "
-            "rpm inputs): 102-120 of 500 PS-/SuperR-MPC racetrack steps fall back on the "
-            "shifted plan, 150-270 ms median per iteration (D-MPC, no slacks: fine)",
+    "osqp": "ADMM stops at its 10000-iteration cap on the exact-penalty QP (l1 slacks beside "
+            "rpm inputs) and the polished iterate fails the KKT check: 88-122 of 500 PS-/"
+            "SuperR-MPC racetrack steps fall back on the shifted plan, 230-390 ms median per "
+            "iteration (D-MPC and Adaptive-SuperR-MPC: no fallback)",
 }
 
 CONTROL_DT = 0.01  # [s] the racetrack's control period
