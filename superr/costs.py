@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .exceptions import InputError, ShapeError
+from .kernels import as_c, fast
 from .validation import as_matrix
 
 
@@ -103,6 +104,9 @@ class QuadraticCost:
         r = (xs - data.x_ref if data.euclidean
              else data.model.state.difference_batch(data.x_ref, xs))
         du = us - data.u_ref
+        nb = fast()
+        if nb is not None:
+            return float(nb.cost_value(as_c(r), as_c(du), data.Q, data.R, data.QT))
         rs = r[:-1]
         return float(np.sum((rs @ data.Q) * rs) + np.sum((du @ data.R) * du)
                      + r[-1] @ data.QT @ r[-1])
@@ -122,6 +126,11 @@ class QuadraticCost:
                 return gx, 2.0 * (us - data.u_ref) @ data.R, Hxx, data.Huu
         r, J = self._residuals(data, xs)
         W = data.W
+        nb = fast() if J is None else None
+        if nb is not None:
+            gx, Hxx = np.empty(r.shape), np.empty(W.shape)
+            nb.euclid_quadratic(W, as_c(r), gx, Hxx)
+            return gx, 2.0 * (us - data.u_ref) @ data.R, Hxx, data.Huu
         if J is None:
             gx = 2.0 * np.einsum("kij,kj->ki", W, r)
             Hxx = 2.0 * W

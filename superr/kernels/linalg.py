@@ -282,3 +282,44 @@ def scatter_rhs(dst, rows, g, beta):
     for k in range(rows.shape[0]):
         for r in range(rows.shape[1]):
             dst[rows[k, r]] = -g[k, r] - beta[k, r]
+
+
+# -- costs.py ------------------------------------------------------------------------------------
+@jit
+def cost_value(r, du, Q, R, QT):
+    """``Σ_k r_kᵀ Q r_k + du_kᵀ R du_k`` over the stages plus ``r_Nᵀ Q_T r_N``
+    (superr.costs.QuadraticCost.value)."""
+    N, n, m = du.shape[0], r.shape[1], du.shape[1]
+    sx = 0.0
+    for k in range(N):
+        for i in range(n):
+            t = 0.0
+            for j in range(n):
+                t += r[k, j] * Q[j, i]
+            sx += t * r[k, i]
+    su = 0.0
+    for k in range(N):
+        for i in range(m):
+            t = 0.0
+            for j in range(m):
+                t += du[k, j] * R[j, i]
+            su += t * du[k, i]
+    st = 0.0
+    for i in range(n):
+        t = 0.0
+        for j in range(n):
+            t += r[N, j] * QT[j, i]
+        st += t * r[N, i]
+    return sx + su + st
+
+
+@jit
+def euclid_quadratic(W, r, gx, Hxx):
+    """``gx_k = 2 W_k r_k``, ``Hxx_k = 2 W_k`` (Euclidean Gauss-Newton model)."""
+    for k in range(W.shape[0]):
+        for i in range(W.shape[1]):
+            s = 0.0
+            for j in range(W.shape[2]):
+                s += W[k, i, j] * r[k, j]
+                Hxx[k, i, j] = 2.0 * W[k, i, j]
+            gx[k, i] = 2.0 * s
