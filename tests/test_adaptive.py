@@ -13,8 +13,13 @@ from scipy.stats import chi2
 from superr.actions import LinearToyModel
 from superr.actions.quadrotor import QuadrotorModel
 from superr.estimation import FullStateMeasurement, sample_measurement
-from superr.estimation.joint import (PARAM_RW, AugmentedModel, AugmentedState, JointUKF,
-                                     quadrotor_step_rows)
+from superr.estimation.joint import (
+    PARAM_RW,
+    AugmentedModel,
+    AugmentedState,
+    JointUKF,
+    quadrotor_step_rows,
+)
 from superr.exceptions import InputError
 from superr.experiments import closed_loop as cl
 from superr.experiments import racetrack as rt

@@ -1,8 +1,10 @@
-"""State estimation: a manifold UKF for the robot and constant-velocity obstacle trackers.
+"""State estimation: a manifold UKF for the robot (optionally joint state–parameter,
+:class:`JointUKF`) and constant-velocity obstacle trackers.
 
 >>> from superr.estimation import UnscentedKalmanFilter, FullStateMeasurement, ObstacleTracker
 """
 
+from .joint import PARAM_RW, JointUKF
 from .measurements import (
     FullStateMeasurement,
     MeasurementModel,
@@ -15,8 +17,10 @@ from .ukf import UnscentedKalmanFilter, robust_sqrt
 
 __all__ = [
     "FullStateMeasurement",
+    "JointUKF",
     "MeasurementModel",
     "ObstacleTracker",
+    "PARAM_RW",
     "PoseMeasurement",
     "PositionMeasurement",
     "UnscentedKalmanFilter",

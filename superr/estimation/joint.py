@@ -23,9 +23,10 @@ and the filter ends up certain of a value it learnt under one linearisation (and
 follow a payload that changes). But it must add far less than the variance a flight leaves,
 or the filter is conservative: in the racetrack the CoM offset in x and y is known to
 ~0.4 mm (variance ~2e-7 m²) after 5 s, and an intensity of 1e-6 m²/s (1 mm/√s) made the
-run-averaged parameter NEES of the hover test 2.3–3.3 instead of 4 (below the 95 % band). The default ``q_p = 1e-9`` per second (σ growth
-0.03 mm/√s on the CoM offset, 0.03 g/√s on the mass) adds 5e-9 over a 5 s run, a few
-percent of the smallest posterior variance, and keeps a floor under ``Σp`` on long runs
+run-averaged parameter NEES of the hover test 2.3–3.3 instead of 4 (below the 95 % band).
+The default ``q_p = 1e-9`` per second (σ growth 0.03 mm/√s on the CoM offset, 0.03 g/√s
+on the mass) adds 5e-9 over a 5 s run, a few percent of the smallest posterior variance,
+and keeps a floor under ``Σp`` on long runs
 (steady state ``σ² ≈ sqrt(q_p · r)`` for an information rate ``1/r``). The parameter NEES
 is then inside the 95 % band (``tests/test_adaptive.py``).
 """
@@ -58,6 +59,7 @@ class AugmentedState(StateAbstract):
         super().__init__(state.nx + self.npar, state.ndx + self.npar)
 
     def integrate_batch(self, xs, dxs):
+        """``[x ⊕ δx, p + δp]`` row-wise (also single vectors)."""
         xs, dxs = np.asarray(xs, float), np.asarray(dxs, float)
         nx, ndx = self.base.nx, self.base.ndx
         shape = np.broadcast_shapes(xs.shape[:-1], dxs.shape[:-1])
@@ -70,6 +72,7 @@ class AugmentedState(StateAbstract):
         return out
 
     def difference_batch(self, x0s, x1s):
+        """``[x1 ⊖ x0, p1 − p0]`` row-wise (also single vectors)."""
         x0s, x1s = np.asarray(x0s, float), np.asarray(x1s, float)
         nx, ndx = self.base.nx, self.base.ndx
         shape = np.broadcast_shapes(x0s.shape[:-1], x1s.shape[:-1])
@@ -81,15 +84,19 @@ class AugmentedState(StateAbstract):
         return out
 
     def integrate(self, x, dx):
+        """``x ⊕ dx`` of one augmented state."""
         return self.integrate_batch(x, dx)
 
     def difference(self, x0, x1):
+        """``x1 ⊖ x0`` of two augmented states."""
         return self.difference_batch(x0, x1)
 
-    def Jintegrate(self, x, dx):  # not needed by the UKF
+    def Jintegrate(self, x, dx):
+        """Not provided (the UKF needs no Jacobians)."""
         raise NotImplementedError("AugmentedState is for filtering only")
 
     def Jdifference(self, x0, x1):
+        """Not provided (the UKF needs no Jacobians)."""
         raise NotImplementedError("AugmentedState is for filtering only")
 
 
@@ -145,12 +152,15 @@ class AugmentedModel(ActionModelAbstract):
         self._d = model.create_data()
 
     def calc(self, data, x, u, p=None):
+        """``data.xnext = [f(x, u, p), p]`` for one augmented state (``p`` is ignored)."""
         data.xnext[:] = self._step(np.asarray(x, float)[None], np.asarray(u, float)[None])[0]
 
     def calc_diff(self, data, x, u, p=None):
+        """Not provided (the UKF needs no Jacobians)."""
         raise NotImplementedError("AugmentedModel is for filtering only")
 
     def calc_batch(self, bdata, xs, us, p=None):
+        """Every row with its own parameters (``p`` is ignored)."""
         bdata.xnext[:] = self._step(np.asarray(xs, float), np.asarray(us, float))
 
     def _step(self, xs, us):
@@ -177,15 +187,19 @@ class AugmentedMeasurement(MeasurementModel):
         super().__init__(measurement.nz, measurement.dim, measurement.R)
 
     def check_state(self, state):
+        """The base measurement's check, on the ``x`` part of an augmented state."""
         self.base.check_state(state.base if isinstance(state, AugmentedState) else state)
 
     def h_batch(self, xs):
+        """The base measurement of the ``x`` columns."""
         return self.base.h_batch(np.asarray(xs)[:, :self._nx])
 
     def residual_batch(self, zs, zhats):
+        """The base measurement's ``z ⊖ ẑ``."""
         return self.base.residual_batch(zs, zhats)
 
     def integrate(self, z, dz):
+        """The base measurement's ``z ⊕ dz``."""
         return self.base.integrate(z, dz)
 
 

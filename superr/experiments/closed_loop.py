@@ -53,8 +53,12 @@ import numpy as np
 from ..actions.quadrotor import QuadrotorModel
 from ..constraints import InputBounds
 from ..costs import QuadraticCost
-from ..estimation import (FullStateMeasurement, PoseMeasurement, UnscentedKalmanFilter,
-                          sample_measurement)
+from ..estimation import (
+    FullStateMeasurement,
+    PoseMeasurement,
+    UnscentedKalmanFilter,
+    sample_measurement,
+)
 from ..estimation.joint import PARAM_RW, JointUKF
 from ..exceptions import InputError
 from ..mpc import MPC
@@ -205,13 +209,15 @@ class TrialMetrics:
 
     def __init__(self, problem):
         self.rows = []  # (constraint index, row of knot 1 in its back-off array)
-        for i, (c, d) in enumerate(zip(problem.constraints, problem.constraint_data)):
+        for i, (c, d) in enumerate(zip(problem.constraints, problem.constraint_data,
+                                       strict=True)):
             ks = np.asarray(d.knots)
             if not c.uses_input and np.any(ks == 1):
                 self.rows.append((i, int(np.flatnonzero(ks == 1)[0])))
         self.backoff, self.err2, self.p, self.Sp = [], [], [], []
 
     def step(self, loop, info) -> None:
+        """Record one control instant (a :class:`~superr.sim.ClosedLoop` hook)."""
         b = info.result.backoffs
         vals = [np.ravel(b[i][j]) for i, j in self.rows] if len(b) else []
         self.backoff.append(float(np.mean(np.concatenate(vals))) if vals else np.nan)
@@ -223,6 +229,7 @@ class TrialMetrics:
         self.Sp.append(None if est.Sp is None else np.asarray(est.Sp, float).copy())
 
     def summary(self) -> dict:
+        """``{"mean_backoff", "tracking_rmse"}`` of the run so far [m] (None without steps)."""
         bo = np.asarray(self.backoff, float)
         return {"mean_backoff": float(np.nanmean(bo)) if np.any(np.isfinite(bo)) else None,
                 "tracking_rmse": float(np.sqrt(np.mean(self.err2))) if self.err2 else None}

@@ -54,8 +54,14 @@ from ..estimation import ObstacleTracker
 from ..exceptions import InputError
 from ..uncertainty.obstacle import ObstacleEstimate
 from .campaign import run_campaign, trial_seeds
-from .closed_loop import (ALL_METHODS, P_NOMINAL, hover_state, in_process, run_trial,
-                          uses_superr_sources)
+from .closed_loop import (
+    ALL_METHODS,
+    P_NOMINAL,
+    hover_state,
+    in_process,
+    run_trial,
+    uses_superr_sources,
+)
 
 PAPER = {"D-MPC": 11 / 20, "PS-MPC": 17 / 20, "SuperR-MPC": 20 / 20, "iteration_ms": 13.57}
 EXTRA_MASS, ARM, ROPE = 0.046, 0.23, 0.12  # [kg], [m], [m]

@@ -25,8 +25,14 @@ import numpy as np
 from ..constraints import CylinderWall
 from ..exceptions import InputError
 from .campaign import run_campaign, trial_seeds
-from .closed_loop import (ALL_METHODS, P_NOMINAL, hover_state, in_process, run_trial,
-                          uses_superr_sources)
+from .closed_loop import (
+    ALL_METHODS,
+    P_NOMINAL,
+    hover_state,
+    in_process,
+    run_trial,
+    uses_superr_sources,
+)
 
 PAPER = {"D-MPC": 0.52, "PS-MPC": 0.70, "SuperR-MPC": 0.93, "iteration_ms": 8.48,
          "sensitivity_ms": 4.21, "platform": "C++, Intel i7"}

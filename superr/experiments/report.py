@@ -248,9 +248,9 @@ def format_mpc_rows(title: str, rows, paper: dict) -> str:
         oc = ", ".join(f"{k} {v}" for k, v in sorted(r["outcomes"].items()))
         bo = num(r.get("mean_backoff"), ".4f")
         rm = num(r.get("tracking_rmse"), ".3f")
-        lines.append(f"{r['method']:{w}s} {sr:>24s} {pp:>6s} {it['mean']:7.2f}ms {it['median']:5.2f}ms"
-                     f" {it['p90']:5.2f}ms {r['sensitivity_ms'] or 0:4.2f}ms {bo:>7s}m {rm:>5s}m"
-                     f"  {oc}")
+        lines.append(f"{r['method']:{w}s} {sr:>24s} {pp:>6s} {it['mean']:7.2f}ms "
+                     f"{it['median']:5.2f}ms {it['p90']:5.2f}ms "
+                     f"{r['sensitivity_ms'] or 0:4.2f}ms {bo:>7s}m {rm:>5s}m  {oc}")
     if "iteration_ms" in paper:
         lines.append(f"paper: {paper['iteration_ms']} ms per iteration"
                      + (f", {paper['sensitivity_ms']} ms of it sensitivities"
