@@ -23,6 +23,6 @@ from .quadrotor import (
     so3_jdifference,
 )
 
-__all__ = ["back_off", "cost_value", "euclid_quadratic", "gamma", "noise", "riccati", "row_variance_add", "sandwich", "scatter2",
-           "scatter3", "scatter_rhs", "quad_rk4", "so3_difference", "so3_gauss_newton",
-           "so3_integrate", "so3_jdifference"]
+__all__ = ["back_off", "cost_value", "euclid_quadratic", "gamma", "noise", "riccati",
+           "row_variance_add", "sandwich", "scatter2", "scatter3", "scatter_rhs", "quad_rk4",
+           "so3_difference", "so3_gauss_newton", "so3_integrate", "so3_jdifference"]
