@@ -26,7 +26,9 @@ def test_reproduce_prints_one_table_beside_the_paper(tmp_path, monkeypatch, caps
             assert row["iter_ms"] > 0 and row["ci"][0] <= row["ours"] <= row["ci"][1]
     # the campaign files are resumable: a second run re-uses every finished trial
     lines = {p.name: p.read_text().count("\n") for p in tmp_path.glob("*.jsonl")}
-    assert len(lines) == 3 and all(v == 3 for v in lines.values())
+    from superr.experiments.closed_loop import METHODS
+
+    assert len(lines) == 3 and all(v == len(METHODS) for v in lines.values())
     assert cli.main(["reproduce", "--quick", "--quiet", "--workers", "1", "--out",
                      str(tmp_path)]) == 0
     assert {p.name: p.read_text().count("\n") for p in tmp_path.glob("*.jsonl")} == lines
@@ -50,7 +52,7 @@ def test_bench_json_contract(fn, kw):
 def test_listings(capsys):
     from superr.qp import available_backends
 
-    assert cli.main(["backends", "--repeats", "1"]) == 0
+    assert cli.main(["backends", "--repeats", "1", "--steps", "5"]) == 0
     rows = {ln.split()[0]: ln.split() for ln in capsys.readouterr().out.splitlines()[1:]}
     assert set(rows) == set(available_backends())
     costs = {float(r[-1]) for r in rows.values()}  # every backend, the same optimum
@@ -58,4 +60,7 @@ def test_listings(capsys):
     assert cli.main(["sources"]) == 0
     out = capsys.readouterr().out
     assert "state_estimate" in out and "obstacle_estimate" in out
-    assert cli.main(["bench", "nothing"]) == 2
+    with pytest.raises(SystemExit) as exc:   # argparse's choices, in the one-line format
+        cli.main(["bench", "nothing"])
+    assert exc.value.code == 2
+    assert capsys.readouterr().err.startswith("superr: error: argument target")
