@@ -26,9 +26,9 @@ def test_reproduce_prints_one_table_beside_the_paper(tmp_path, monkeypatch, caps
             assert row["iter_ms"] > 0 and row["ci"][0] <= row["ours"] <= row["ci"][1]
     # the campaign files are resumable: a second run re-uses every finished trial
     lines = {p.name: p.read_text().count("\n") for p in tmp_path.glob("*.jsonl")}
-    from superr.experiments.closed_loop import METHODS
+    from superr.experiments.closed_loop import ALL_METHODS
 
-    assert len(lines) == 3 and all(v == len(METHODS) for v in lines.values())
+    assert len(lines) == 3 and all(v == len(ALL_METHODS) for v in lines.values())
     assert cli.main(["reproduce", "--quick", "--quiet", "--workers", "1", "--out",
                      str(tmp_path)]) == 0
     assert {p.name: p.read_text().count("\n") for p in tmp_path.glob("*.jsonl")} == lines
