@@ -60,7 +60,8 @@ def compute_gains(Fx, Fu, Hxx, Huu, active=None, reg: float = 1e-9) -> np.ndarra
     """Gains (N, nu, ndx). ``active[k]`` is ``None`` or ``(Cx (a, ndx), Cu (a, nu))``."""
     N, ndx, nu = Fu.shape
     nb = fast()
-    if nb is not None:
+    if nb is not None and (np.shape(Fx) == (N, ndx, ndx) and np.shape(Hxx) == (N + 1, ndx, ndx)
+                           and np.shape(Huu) == (N, nu, nu)):  # else NumPy raises
         K = np.empty((N, nu, ndx))
         ptr, Cx, Cu = _packed(active, N, ndx, nu)
         nb.riccati(as_c(Fx), as_c(Fu), as_c(Hxx), as_c(Huu), float(reg), ptr, Cx, Cu, K)

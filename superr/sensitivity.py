@@ -38,6 +38,21 @@ __all__ = ["propagate", "compute_psi", "compute_pi_theta", "propagate_noise",
 _NONE3 = np.zeros((0, 0, 0))  # "no array" for the compiled kernels' optional arguments
 
 
+def _consistent(Fx, forcing, Fu, K, G, Gu) -> bool:
+    """Shapes the compiled Γ loop can index safely (else NumPy runs, and raises)."""
+    N, n, m = len(Fx), G.shape[1], G.shape[2]
+    if Fx.shape != (N, n, n) or G.shape[0] != N + 1:
+        return False
+    if forcing is not None and forcing.shape[-2:] != (n, m) or (
+            forcing is not None and forcing.ndim == 3 and len(forcing) != N):
+        return False
+    if K is None:
+        return True
+    nu = K.shape[1]
+    return (K.shape == (N, nu, n) and Fu is not None and Fu.shape == (N, n, nu)
+            and Gu is not None and Gu.shape == (N, nu, m))
+
+
 def _recursion(Fx, forcing, Fu, K, G, Gu) -> None:
     """The Γ loop, unchecked: ``G[0]`` is set, fills ``G[1:]`` and (if ``K``) ``Gu``.
 
@@ -46,7 +61,7 @@ def _recursion(Fx, forcing, Fu, K, G, Gu) -> None:
     """
     N = len(Fx)
     nb = fast()
-    if nb is not None:
+    if nb is not None and _consistent(Fx, forcing, Fu, K, G, Gu):
         held = forcing is not None and forcing.ndim == 2
         f = _NONE3 if forcing is None else _c(forcing[None] if held else forcing)
         closed = K is not None
@@ -190,7 +205,7 @@ def propagate_noise(Fx: np.ndarray, SQ: np.ndarray) -> np.ndarray:
     N, n, _ = Fx.shape
     out = np.empty((N + 1, n, n))
     nb = fast()
-    if nb is not None:
+    if nb is not None and np.shape(SQ) == (n, n) and Fx.shape[2] == n:
         nb.noise(_c(Fx), _c(SQ), out)
         return out
     out[0] = 0.0
@@ -207,7 +222,8 @@ def accumulate_noise(N: int, SQ: np.ndarray) -> np.ndarray:
 def sandwich(M: np.ndarray, S: np.ndarray) -> np.ndarray:
     """Batched ``M_k S M_kᵀ`` for stacked ``M`` (n, a, b) and one ``S`` (b, b)."""
     nb = fast()
-    if nb is not None and np.ndim(M) == 3 and np.ndim(S) == 2:
+    if (nb is not None and np.ndim(M) == 3 and np.ndim(S) == 2
+            and np.shape(S) == (np.shape(M)[2],) * 2):  # else NumPy says what is wrong
         out = np.empty((M.shape[0], M.shape[1], M.shape[1]))
         nb.sandwich(_c(M), _c(S), out)
         return out

@@ -55,7 +55,7 @@ def constraint_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta: flo
     overrides the default ``delta``.
     """
     nb = fast()
-    if nb is not None:
+    if nb is not None and _indexable(cons_values, knots, constraints, Sx, Su, Se):
         return _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta)
     out = []
     for cv, ks, c in zip(cons_values, knots, constraints, strict=False):
@@ -73,6 +73,24 @@ def constraint_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta: flo
 
 
 _NONE3 = np.zeros((0, 0, 0))
+
+
+def _fits(G, S, ks, g) -> bool:
+    return (G.ndim == 3 and G.shape[:2] == np.shape(g) and np.ndim(S) == 3
+            and S.shape[1:] == (G.shape[2], G.shape[2]) and len(ks) == G.shape[0]
+            and (len(ks) == 0 or 0 <= min(ks) and max(ks) < len(S)))
+
+
+def _indexable(cons_values, knots, constraints, Sx, Su, Se) -> bool:
+    """Shapes the compiled back-offs can index safely (else NumPy runs, and raises)."""
+    for cv, ks, c in zip(cons_values, knots, constraints, strict=False):
+        if Sx is not None and not _fits(cv.Gx, Sx, ks, cv.g):
+            return False
+        if cv.Gu is not None and Su is not None and not _fits(cv.Gu, Su, ks, cv.g):
+            return False
+        if cv.Ge is not None and c in Se and not _fits(cv.Ge, Se[c], ks, cv.g):
+            return False
+    return True
 
 
 def _zero_rows(G) -> bool:

@@ -354,3 +354,17 @@ def test_bench_rows_have_first_call_ms():
             assert {"method", "median_ms", "p90_ms", "phases_ms", "first_call_ms"} <= set(row)
             assert row["first_call_ms"] > 0 and "other" in row["phases_ms"]
         assert "first" in bench.format_rows(r)
+
+
+def test_wrong_shapes_raise_as_in_numpy():
+    """Mismatched shapes never reach a kernel (no silent out-of-bounds reads): NumPy runs
+    and raises its own error, as on the reference path."""
+    rng = np.random.default_rng(8)
+    with kernels.use_kernels("numba"):
+        with pytest.raises(ValueError):
+            sandwich(rng.normal(size=(3, 4, 5)), np.eye(4))
+        with pytest.raises(ValueError):
+            propagate_noise(np.tile(np.eye(3), (4, 1, 1)), np.eye(2))
+        with pytest.raises((ValueError, IndexError)):
+            compute_gains(np.tile(np.eye(3), (4, 1, 1)), np.ones((4, 3, 2)),
+                          np.tile(np.eye(2), (5, 1, 1)), np.tile(np.eye(2), (4, 1, 1)))

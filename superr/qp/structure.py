@@ -205,7 +205,7 @@ class QPStructure:
         """Write values of the QP at linearisation ``lin`` with initial error ``dx0`` and
         back-offs (one (K_c, m_c) array per constraint). Returns ``(P, q, A, b, G, h)``."""
         nb = fast()
-        if nb is not None:
+        if nb is not None and self._fits(lin, backoffs):
             return self._fill_compiled(nb, lin, dx0, backoffs, reg)
         P, A, G = self.P, self.A, self.G
         Hxx = lin.Hxx
@@ -266,6 +266,23 @@ class QPStructure:
         maps["h"] = [np.ascontiguousarray(r, dtype=np.int64) for r in self.con_rows]
         self._maps = maps
         return maps
+
+    def _fits(self, lin, backoffs) -> bool:
+        """Blocks of the shapes the pattern was built for (else NumPy runs, and raises)."""
+        N, ndx, nu = self.N, self.ndx, self.nu
+        if (np.shape(lin.Hxx) != (N + 1, ndx, ndx) or np.shape(lin.Huu) != (N, nu, nu)
+                or np.shape(lin.Fx) != (N, ndx, ndx) or np.shape(lin.Fu) != (N, ndx, nu)
+                or np.shape(lin.gx) != (N + 1, ndx) or np.shape(lin.gu) != (N, nu)
+                or len(lin.cons) != len(self.con_rows) or len(backoffs) != len(self.con_rows)):
+            return False
+        for rows, cv, beta in zip(self.con_rows, lin.cons, backoffs, strict=False):
+            K, m = rows.shape
+            if np.shape(cv.g) != (K, m) or np.shape(beta) != (K, m):
+                return False
+            if np.shape(cv.Gx) != (K, m, ndx) or (cv.Gu is not None
+                                                  and np.shape(cv.Gu) != (K, m, nu)):
+                return False
+        return True
 
     def _fill_compiled(self, nb, lin, dx0, backoffs, reg):
         """:meth:`fill` through :mod:`superr.kernels.linalg` scatters (same matrices)."""
