@@ -77,8 +77,7 @@ _NONE3 = np.zeros((0, 0, 0))
 
 def _fits(G, S, ks, g) -> bool:
     return (G.ndim == 3 and G.shape[:2] == np.shape(g) and np.ndim(S) == 3
-            and S.shape[1:] == (G.shape[2], G.shape[2]) and len(ks) == G.shape[0]
-            and (len(ks) == 0 or 0 <= min(ks) and max(ks) < len(S)))
+            and S.shape[1:] == (G.shape[2], G.shape[2]) and len(ks) == G.shape[0])
 
 
 def _indexable(cons_values, knots, constraints, Sx, Su, Se) -> bool:

@@ -368,3 +368,15 @@ def test_wrong_shapes_raise_as_in_numpy():
         with pytest.raises((ValueError, IndexError)):
             compute_gains(np.tile(np.eye(3), (4, 1, 1)), np.ones((4, 3, 2)),
                           np.tile(np.eye(2), (5, 1, 1)), np.tile(np.eye(2), (4, 1, 1)))
+
+
+def test_back_offs_knots_out_of_range_raise():
+    from superr.constraints.base import ConstraintValues
+    from superr.tightening import constraint_back_offs
+
+    cv = ConstraintValues(g=np.zeros((2, 1)), Gx=np.ones((2, 1, 3)))
+    c = HalfSpace([1.0, 0.0, 0.0], 1.0)
+    for name in ("numpy", "numba"):
+        with kernels.use_kernels(name), pytest.raises(IndexError):
+            constraint_back_offs([cv], [np.array([1, 7])], [c], np.ones((4, 3, 3)), None, {},
+                                 0.1)

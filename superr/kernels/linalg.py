@@ -215,6 +215,8 @@ def row_variance_add(G, S, ks, var):
     K, m, n = G.shape[0], G.shape[1], G.shape[2]
     nz = np.empty(n, dtype=np.int64)
     for k in range(K):
+        if ks[k] < 0 or ks[k] >= S.shape[0]:
+            raise IndexError("knot index out of range of the covariances")
         Sk = S[ks[k]]
         for r in range(m):
             c = 0
