@@ -75,9 +75,13 @@ def _register_locator() -> None:
 _register_locator()
 
 
-def jit(fn):
-    """``numba.njit(fn, cache=True)``, falling back to no cache when none can be written."""
+def jit(fn=None, *, inline: bool = False):
+    """``numba.njit(fn, cache=True)``, falling back to no cache when none can be written;
+    ``inline=True`` inlines a small helper into its callers (numba's ``inline="always"``)."""
+    if fn is None:
+        return lambda f: jit(f, inline=inline)
+    opts = dict(_OPTS, inline="always") if inline else _OPTS
     try:
-        return numba.njit(cache=True, **_OPTS)(fn)
+        return numba.njit(cache=True, **opts)(fn)
     except RuntimeError:  # "cannot cache function ...: no locator available"
-        return numba.njit(cache=False, **_OPTS)(fn)
+        return numba.njit(cache=False, **opts)(fn)

@@ -31,7 +31,7 @@ def quat_to_rot_into(w, x, y, z, R):
     R[2, 2] = w * w - x * x - y * y + z * z
 
 
-@jit
+@jit(inline=True)
 def rodrigues_into(p0, p1, p2, E, Jr, jac):
     """``exp(φ)`` into E and (if ``jac``) the right Jacobian into Jr (rigid._rodrigues)."""
     t2 = p0 * p0 + p1 * p1 + p2 * p2
@@ -83,7 +83,7 @@ def _skew_into(a0, a1, a2, S):
     S[2, 2] = 0.0
 
 
-@jit
+@jit(inline=True)
 def _stage(R, v0, v1, v2, w, u, p, mixs, mix, J, Jinv, grav, xdot, Hs, jac, wk):
     """One evaluation of the closed-form dynamics (QuadrotorDynamics.batch) at ``R, v, ω``.
 
@@ -189,12 +189,13 @@ def _stage(R, v0, v1, v2, w, u, p, mixs, mix, J, Jinv, grav, xdot, Hs, jac, wk):
             Hs[i, j] = R[i, 0] * Yb[0, j] + R[i, 1] * Yb[1, j] + R[i, 2] * Yb[2, j]
 
 
-@jit
+@jit(inline=True)
 def _chain(G, Dx, Jr, Et, c):
     """``Dx = [I, 0] + c G`` with the rotation rows mapped by ``Jr`` and ``Eᵀ − I`` added.
 
     Columns 0:3 (``δc``) of ``G`` are zero (nothing depends on the position), so those of
-    ``Dx`` are the identity's."""
+    ``Dx`` are the identity's; columns 3:6 (``δv``) of ``G`` are zero but in rows 0:3
+    (``ċ = v``), so the rotation rows of ``Dx`` stay zero there."""
     for j in range(3):
         for i in range(12):
             Dx[i, j] = 0.0
@@ -202,7 +203,7 @@ def _chain(G, Dx, Jr, Et, c):
     for i in range(12):
         for j in range(3, 20):
             Dx[i, j] = c * G[i, j]
-    for j in range(3, 20):
+    for j in range(6, 20):
         a0, a1, a2 = Dx[6, j], Dx[7, j], Dx[8, j]
         for i in range(3):
             Dx[6 + i, j] = Jr[i, 0] * a0 + Jr[i, 1] * a1 + Jr[i, 2] * a2
@@ -276,7 +277,13 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
                     Et[i, j] = E[s, j, i] - (1.0 if i == j else 0.0)
             _chain(G, Dx, Jr[s], Et, cs[s] * dt)
             H = Hs[s + 1]
-            for j in range(3, 20):  # columns 0:3 stay zero
+            for j in range(3, 6):  # δv: only ċ = v (columns 0:3 stay zero)
+                for i in range(3):
+                    G[i, j] = Dx[3 + i, j]
+                    G[3 + i, j] = 0.0
+                    G[6 + i, j] = 0.0
+                    G[9 + i, j] = 0.0
+            for j in range(6, 20):
                 for i in range(3):
                     G[i, j] = Dx[3 + i, j]
                     G[6 + i, j] = Dx[9 + i, j]
