@@ -55,7 +55,9 @@ class Venv:
         self.pip("install", "--quiet", wheel)
 
     def pip(self, *args):
-        return _run([self.bin / "python", "-m", "pip", *args], cwd=self.cwd)
+        # no byte-compiling of the dependencies (matplotlib, distributed...): half the time
+        return _run([self.bin / "python", "-m", "pip", *args, "--no-compile",
+                     "--disable-pip-version-check"], cwd=self.cwd)
 
     def python(self, code: str, check=True):
         return _run([self.bin / "python", "-c", code], cwd=self.cwd, check=check)
@@ -135,10 +137,11 @@ def test_all_extras_version_figures_replay_and_plugin(venv):
     version = venv.superr("--version").stdout.strip()
     assert version == f"superr {_metadata_version(venv)}"
 
-    venv.superr("toy", "--trials", "20", "--quiet", "--out", venv.cwd / "toy_all")
-    assert (venv.cwd / "toy_all" / "toy_fig2.png").stat().st_size > 10_000
+    # the core run's campaigns resume (nothing is rerun) and now draw their figures
+    venv.superr("toy", "--trials", "20", "--quiet", "--out", venv.cwd / "toy")
+    assert (venv.cwd / "toy" / "toy_fig2.png").stat().st_size > 10_000
 
-    out = venv.cwd / "rt_all"
+    out = venv.cwd / "rt"
     rt = venv.superr("racetrack", "--trials", "1", "--quiet", "--out", out)
     assert "figure skipped" not in rt.stdout
     assert (out / "racetrack.png").stat().st_size > 10_000
