@@ -261,6 +261,16 @@ class QPStructure:
                 maps["u", ci] = (G.data_index(("u", ci)), *src((K, m, self.nu)))
         for key, v in list(maps.items()):  # one (4, n) index array per block
             maps[key] = np.ascontiguousarray(np.stack(v), dtype=np.int64)
+        # the constant entries (identities, slack signs): rewritten at every fill, as the
+        # reference does, so nothing a backend might do to the matrices can stick
+        maps["const"] = []
+        for M, keys in ((P, ("xx", "uu")), (A, ("Fx", "Fu")), (G, ("x", "u"))):
+            var = np.zeros(M.matrix.data.size, dtype=bool)
+            for key, v in maps.items():
+                if key in keys or (isinstance(key, tuple) and key[0] in keys):
+                    var[v[0]] = True
+            idx = np.flatnonzero(~var)
+            maps["const"].append((M.matrix, idx, M.matrix.data[idx].copy()))
         maps["qx"] = (self.ix[:, None] + np.arange(self.ndx)).astype(np.int64)
         maps["qu"] = (self.iu[:, None] + np.arange(self.nu)).astype(np.int64)
         maps["h"] = [np.ascontiguousarray(r, dtype=np.int64) for r in self.con_rows]
@@ -291,6 +301,8 @@ class QPStructure:
         Hxx = lin.Hxx
         if reg:
             Hxx = Hxx + reg * np.eye(self.ndx)
+        for M, idx, vals in maps["const"]:
+            M.data[idx] = vals
         nb.scatter3(P.data, maps["xx"], as_c(Hxx), 1.0)
         nb.scatter3(P.data, maps["uu"], as_c(lin.Huu), 1.0)
         nb.scatter3(A.data, maps["Fx"], as_c(lin.Fx), -1.0)
