@@ -250,3 +250,25 @@ def test_bad_inputs_raise_superr_errors():
             call()
         assert info.value.argument == name
     assert isinstance(info.value, ValueError)
+
+
+def test_joint_ukf_with_known_parameters_is_the_ukf():
+    """A JointUKF whose parameters are known (Σp ~ 0, no random walk) filters the state as
+    the plain UKF does with those parameters (the sigma-point spread differs only by n)."""
+    from superr.actions.quadrotor import QuadrotorModel
+    from superr.estimation import JointUKF
+    from superr.experiments.closed_loop import P_NOMINAL, Q_UKF, hover_state
+
+    m = QuadrotorModel(0.01)
+    meas = FullStateMeasurement(m.state, 5e-3 * np.eye(12))
+    x0, rng = hover_state([0, 0, 1]), np.random.default_rng(0)
+    ukf = UnscentedKalmanFilter(m, Q_UKF, x0, meas.R, meas)
+    joint = JointUKF(m, Q_UKF, x0, meas.R, P_NOMINAL, 1e-14 * np.eye(4), meas, param_rw=0.0)
+    for _ in range(50):
+        z = sample_measurement(meas, x0, rng)
+        u = m.hover_input() + 50 * rng.standard_normal(4)
+        ukf.step(u, P_NOMINAL, z)
+        est = joint.step(u, None, z)
+    np.testing.assert_allclose(est.x, ukf.x, atol=1e-5)
+    np.testing.assert_allclose(est.Sx, ukf.P, atol=1e-5 * np.abs(ukf.P).max())
+    np.testing.assert_allclose(est.p, P_NOMINAL, atol=1e-9)
