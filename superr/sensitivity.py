@@ -222,8 +222,10 @@ def accumulate_noise(N: int, SQ: np.ndarray) -> np.ndarray:
 def sandwich(M: np.ndarray, S: np.ndarray) -> np.ndarray:
     """Batched ``M_k S M_kᵀ`` for stacked ``M`` (n, a, b) and one ``S`` (b, b)."""
     nb = fast()
+    # small blocks only: for 12×12 NumPy's batched matmul is as fast as the kernel
     if (nb is not None and np.ndim(M) == 3 and np.ndim(S) == 2
-            and np.shape(S) == (np.shape(M)[2],) * 2):  # else NumPy says what is wrong
+            and np.shape(S) == (np.shape(M)[2],) * 2  # else NumPy says what is wrong
+            and np.shape(M)[1] * np.shape(M)[2] <= 64):
         out = np.empty((M.shape[0], M.shape[1], M.shape[1]))
         nb.sandwich(_c(M), _c(S), out)
         return out

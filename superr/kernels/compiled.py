@@ -11,8 +11,9 @@ from .linalg import (
     riccati,
     row_variance_add,
     sandwich,
+    scatter1,
     scatter2,
-    scatter3,
+    scatter_flat,
     scatter_rhs,
 )
 from .quadrotor import (
@@ -24,5 +25,5 @@ from .quadrotor import (
 )
 
 __all__ = ["back_off", "cost_value", "euclid_quadratic", "gamma", "noise", "riccati",
-           "row_variance_add", "sandwich", "scatter2", "scatter3", "scatter_rhs", "quad_rk4",
-           "so3_difference", "so3_gauss_newton", "so3_integrate", "so3_jdifference"]
+           "row_variance_add", "sandwich", "scatter1", "scatter2", "scatter_flat", "scatter_rhs",
+           "quad_rk4", "so3_difference", "so3_gauss_newton", "so3_integrate", "so3_jdifference"]

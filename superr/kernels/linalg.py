@@ -264,10 +264,17 @@ def back_off(Gx, Sx, Gu, Su, Ge, Se, ks, factor, out):
 
 # -- qp/structure.py -----------------------------------------------------------------------------
 @jit
-def scatter3(dst, idx, src, scale):
-    """``dst[idx[0, t]] = scale · src[idx[1, t], idx[2, t], idx[3, t]]``."""
+def scatter_flat(dst, idx, src, scale):
+    """``dst[idx[0, t]] = scale · src[idx[1, t]]`` (``src`` a raveled C-ordered block)."""
     for t in range(idx.shape[1]):
-        dst[idx[0, t]] = scale * src[idx[1, t], idx[2, t], idx[3, t]]
+        dst[idx[0, t]] = scale * src[idx[1, t]]
+
+
+@jit
+def scatter1(dst, idx, vals):
+    """``dst[idx[t]] = vals[t]``."""
+    for t in range(idx.shape[0]):
+        dst[idx[t]] = vals[t]
 
 
 @jit

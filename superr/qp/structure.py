@@ -259,8 +259,14 @@ class QPStructure:
                                  self.supports[ci].astype(np.int64)[j])
             if ("u", ci) in G.slices:
                 maps["u", ci] = (G.data_index(("u", ci)), *src((K, m, self.nu)))
-        for key, v in list(maps.items()):  # one (4, n) index array per block
-            maps[key] = np.ascontiguousarray(np.stack(v), dtype=np.int64)
+        shapes = {"xx": (N + 1, self.ndx, self.ndx), "uu": (N, self.nu, self.nu),
+                  "Fx": (N, self.ndx, self.ndx), "Fu": (N, self.ndx, self.nu)}
+        for ci, rows in enumerate(self.con_rows):
+            shapes["x", ci] = rows.shape + (self.ndx,)
+            shapes["u", ci] = rows.shape + (self.nu,)
+        for key, (d, k, i, j) in list(maps.items()):  # (2, n): data position, raveled source
+            flat = np.ravel_multi_index((k, i, j), shapes[key])
+            maps[key] = np.ascontiguousarray(np.stack([d, flat]), dtype=np.int64)
         # the constant entries (identities, slack signs): rewritten at every fill, as the
         # reference does, so nothing a backend might do to the matrices can stick
         maps["const"] = []
@@ -269,7 +275,7 @@ class QPStructure:
             for key, v in maps.items():
                 if key in keys or (isinstance(key, tuple) and key[0] in keys):
                     var[v[0]] = True
-            idx = np.flatnonzero(~var)
+            idx = np.flatnonzero(~var).astype(np.int64)
             maps["const"].append((M.matrix, idx, M.matrix.data[idx].copy()))
         maps["qx"] = (self.ix[:, None] + np.arange(self.ndx)).astype(np.int64)
         maps["qu"] = (self.iu[:, None] + np.arange(self.nu)).astype(np.int64)
@@ -302,11 +308,11 @@ class QPStructure:
         if reg:
             Hxx = Hxx + reg * np.eye(self.ndx)
         for M, idx, vals in maps["const"]:
-            M.data[idx] = vals
-        nb.scatter3(P.data, maps["xx"], as_c(Hxx), 1.0)
-        nb.scatter3(P.data, maps["uu"], as_c(lin.Huu), 1.0)
-        nb.scatter3(A.data, maps["Fx"], as_c(lin.Fx), -1.0)
-        nb.scatter3(A.data, maps["Fu"], as_c(lin.Fu), -1.0)
+            nb.scatter1(M.data, idx, vals)
+        nb.scatter_flat(P.data, maps["xx"], as_c(Hxx).reshape(-1), 1.0)
+        nb.scatter_flat(P.data, maps["uu"], as_c(lin.Huu).reshape(-1), 1.0)
+        nb.scatter_flat(A.data, maps["Fx"], as_c(lin.Fx).reshape(-1), -1.0)
+        nb.scatter_flat(A.data, maps["Fu"], as_c(lin.Fu).reshape(-1), -1.0)
         q = self.q
         nb.scatter2(q, maps["qx"], as_c(lin.gx))
         nb.scatter2(q, maps["qu"], as_c(lin.gu))
@@ -316,10 +322,10 @@ class QPStructure:
         for ci, (cv, beta) in enumerate(zip(lin.cons, backoffs, strict=False)):
             mp = maps.get(("x", ci))
             if mp is not None:
-                nb.scatter3(G.data, mp, as_c(cv.Gx), 1.0)
+                nb.scatter_flat(G.data, mp, as_c(cv.Gx).reshape(-1), 1.0)
             mp = maps.get(("u", ci))
             if mp is not None:
-                nb.scatter3(G.data, mp, as_c(cv.Gu), 1.0)
+                nb.scatter_flat(G.data, mp, as_c(cv.Gu).reshape(-1), 1.0)
             nb.scatter_rhs(h, maps["h"][ci], as_c(cv.g), as_c(beta))
         for ci, rows in self._caps:
             h[rows] = backoffs[ci].ravel()
