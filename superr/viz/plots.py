@@ -19,12 +19,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
-NOMINAL = {"D": "#7b2cbf", "PS": "#e05780", "SuperR": "#f77f00"}
+NOMINAL = {"D": "#7b2cbf", "PS": "#e05780", "SuperR": "#f77f00", "Adaptive": "#1b9aaa"}
 OK, FAIL = "#2a9d4a", "#d62828"
 
 
 def _family(method: str) -> str:
-    return "SuperR" if method.startswith("SuperR") else ("PS" if method.startswith("PS") else "D")
+    """The colour family of a method's name: D, PS, SuperR or Adaptive (-SuperR)."""
+    for fam in ("Adaptive", "SuperR", "PS"):
+        if method.startswith(fam):
+            return fam
+    return "D"
 
 
 def _save(fig, path):
