@@ -63,6 +63,7 @@ def _trial_errors(records) -> int:
 
 
 def cmd_toy(a):
+    """``superr toy``: D-TO vs SuperR-TO (§VII-A, Fig. 2), a resumable campaign."""
     from .experiments import toy
     from .experiments.campaign import to_jsonable
 
@@ -140,6 +141,7 @@ def run_mpc_experiment(name, a, *, quick=False, hooks=()):
 
 
 def cmd_mpc(a):
+    """``superr racetrack|obstacle|crossing``: one closed-loop campaign, its table and figure."""
     from .experiments.campaign import to_jsonable
 
     name = a.command
@@ -174,6 +176,7 @@ def cmd_mpc(a):
 
 
 def cmd_bench(a):
+    """``superr bench TARGET``: medians and p90 by phase (never a test)."""
     from . import bench
 
     targets = {"toy": bench.bench_toy, "quadrotor": bench.bench_quadrotor,
@@ -193,22 +196,17 @@ QUICK = {"toy": 1000, "racetrack": 8, "obstacle": 8, "crossing": 8}
 FULL = {"toy": 1000, "racetrack": 100, "obstacle": 20, "crossing": 20}
 
 
-def cmd_reproduce(a):
-    """All four experiments, one table: ours (95 % CI) beside the paper's, with timings."""
-    import importlib.util
-
+def _toy_rows(a, counts):
+    """The toy's rows of the reproduce table and its result dict."""
     from .experiments import toy
-    from .experiments.campaign import to_jsonable
-    from .experiments.report import format_table, wilson_interval
+    from .experiments.report import wilson_interval
 
-    counts = QUICK if a.quick else FULL
-    table, per = [], {}
     r = toy.run(trials=counts["toy"], seed=a.seed, workers=a.workers, qp=a.qp,
                 progress=not a.quiet, scheduler=a.scheduler,
                 results_dir=os.path.join(a.out, f"toy_{a.seed}_{counts['toy']}_{a.qp}"))
     r.pop("_figure")
-    per["toy"] = r
     paper_toy = {0.5: "nearly half fail", 0.1: 0.884, 0.048: 0.904}
+    table = []
     for row in r["results"]:
         d = row["delta"]
         name = "D-TO" if d >= 0.5 else f"SuperR-TO δ={d:.3g}"
@@ -219,24 +217,27 @@ def cmd_reproduce(a):
                       "ours": row["success_rate"] if row["feasible"] else "infeasible",
                       "ci": ci, "paper": paper_toy.get(round(d, 3)),
                       "iter_ms": None, "paper_ms": None})
-    for name in ("racetrack", "obstacle", "crossing"):
-        if importlib.util.find_spec(f"superr.experiments.{EXPERIMENTS[name][0]}") is None:
-            print(f"{name}: not available in this build, skipped")
-            continue
-        ns = argparse.Namespace(trials=counts[name], seed=a.seed, workers=a.workers, qp=a.qp,
-                                quiet=a.quiet, out=a.out, record=False,
-                                scheduler=a.scheduler)
-        rows, text, mod = run_mpc_experiment(name, ns)
-        a.errored = getattr(a, "errored", 0) + ns.errored
-        per[name] = {"results": rows, "paper": mod.PAPER}
-        for row in rows:
-            table.append({"experiment": name, "method": row["method"],
-                          "ours": row["success_rate"], "ci": row["ci95"],
-                          "paper": mod.PAPER.get(row["method"]),
-                          "iter_ms": (row["iteration_ms"] or {}).get("median"),
-                          "paper_ms": mod.PAPER.get("iteration_ms")
-                          if row["method"] == "SuperR-MPC" else None,
-                          "backoff": row.get("mean_backoff"), "rmse": row.get("tracking_rmse")})
+    return table, r
+
+
+def _mpc_rows(a, name, counts):
+    """One closed-loop experiment's rows of the reproduce table and its result dict."""
+    ns = argparse.Namespace(trials=counts[name], seed=a.seed, workers=a.workers, qp=a.qp,
+                            quiet=a.quiet, out=a.out, record=False, scheduler=a.scheduler)
+    rows, _, mod = run_mpc_experiment(name, ns)
+    a.errored = getattr(a, "errored", 0) + ns.errored
+    table = [{"experiment": name, "method": row["method"], "ours": row["success_rate"],
+              "ci": row["ci95"], "paper": mod.PAPER.get(row["method"]),
+              "iter_ms": (row["iteration_ms"] or {}).get("median"),
+              "paper_ms": mod.PAPER.get("iteration_ms") if row["method"] == "SuperR-MPC"
+              else None,
+              "backoff": row.get("mean_backoff"), "rmse": row.get("tracking_rmse")}
+             for row in rows]
+    return table, {"results": rows, "paper": mod.PAPER}
+
+
+def _print_reproduce(table, mode, counts, a):
+    from .experiments.report import format_table
 
     def pct(v):
         return "-" if v is None else (v if isinstance(v, str) else f"{100 * v:.1f}%")
@@ -250,7 +251,6 @@ def cmd_reproduce(a):
     def metres(v):
         return "-" if v is None else f"{v:.4f} m"
 
-    mode = "quick" if a.quick else "full"
     print(f"\nsuperr reproduce ({mode}: trials per method {counts}, seed {a.seed}, qp {a.qp})")
     print(format_table(table, ["experiment", "method", "ours", "ci", "paper", "iter_ms",
                                "paper_ms", "backoff", "rmse"],
@@ -262,12 +262,28 @@ def cmd_reproduce(a):
           " tracking rmse: true position to the reference.")
     print("paper iteration times: C++ on an i7 (racetrack), Odroid XU4 (obstacle, crossing);"
           " ours: Python, one core per worker process.")
+
+
+def cmd_reproduce(a):
+    """All four experiments, one table: ours (95 % CI) beside the paper's, with timings."""
+    from .experiments.campaign import to_jsonable
+
+    counts = QUICK if a.quick else FULL
+    table, per = [], {}
+    rows, per["toy"] = _toy_rows(a, counts)
+    table += rows
+    for name in ("racetrack", "obstacle", "crossing"):
+        rows, per[name] = _mpc_rows(a, name, counts)
+        table += rows
+    mode = "quick" if a.quick else "full"
+    _print_reproduce(table, mode, counts, a)
     _write_json(a.json_file, to_jsonable({"mode": mode, "counts": counts, "table": table,
                                           "experiments": per}))
     return 1 if getattr(a, "errored", 0) else 0
 
 
 def cmd_sources(a):
+    """``superr sources``: the registered uncertainty sources and where they come from."""
     from .uncertainty import SOURCES
 
     for name in SOURCES.names():
@@ -301,6 +317,7 @@ def _method_list(text):
 
 
 def build_parser():
+    """The ``superr`` argument parser (one-line errors, checked types)."""
     p = _Parser(prog="superr", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"%(prog)s {_dist_version('superr')}")
     sub = p.add_subparsers(dest="command", required=True)
