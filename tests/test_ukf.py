@@ -109,7 +109,7 @@ def _assert_consistent(anees, n, runs):
 def _linear_kf(model, Q, R, H, x, P, us, zs):
     A, B = np.eye(2) + model.dt * model.differential.A, model.dt * model.differential.B(
         model.p_nominal)
-    for u, z in zip(us, zs):
+    for u, z in zip(us, zs, strict=True):
         x, P = A @ x + B @ u, A @ P @ A.T + Q
         S = H @ P @ H.T + R
         K = P @ H.T @ np.linalg.inv(S)
@@ -130,7 +130,7 @@ def test_linear_model_equals_kalman_filter(which):
         meas = PositionMeasurement([1], R)
     us, zs = rng.normal(size=(60, 2)), rng.normal(0.1, 0.1, size=(60, H.shape[0]))
     ukf = UnscentedKalmanFilter(model, Q, x0, P0, meas, alpha=0.5, kappa=1.0)
-    for u, z in zip(us, zs):
+    for u, z in zip(us, zs, strict=True):
         ukf.step(u, z=z)
     x, P = _linear_kf(model, Q, R, H, np.array(x0), P0, us, zs)
     np.testing.assert_allclose(ukf.x, x, atol=1e-9, rtol=1e-9)

@@ -89,12 +89,18 @@ def uses_superr_sources(method) -> bool:
 
 
 def table1_weights(hardware: bool = False):
+    """Table I's tracking weight ``Q_T`` (12, 12) on the tangent ``[δc, δv, δθ, δω]``.
+
+    ``hardware=True`` gives the hardware column (position 10, angular velocity 0.025),
+    else the simulation one (18, 0.01).
+    """
     qc = 10.0 if hardware else 18.0
     qw = 0.025 if hardware else 0.01
     return np.diag([qc] * 3 + [0.6] * 3 + [0.01, 0.01, 0.5] + [qw] * 3)
 
 
 def hover_state(pos):
+    """Quadrotor state (13,) at rest at position ``pos`` (3,) [m], level (identity quaternion)."""
     x = np.zeros(13)
     x[:3] = pos
     x[6] = 1.0
@@ -117,6 +123,12 @@ def make_sources(method, Sp, SQ_knot, Sx0=1e-4, extra=(), closed_loop=False):
 
 def build_mpc(method, constraints, *, N, dt, control_dt, delta, Sp, qp="piqp", hardware=False,
               extra_sources=(), closed_loop_sources=False):
+    """The ``method``'s MPC on the quadrotor: Table I costs, ``constraints`` plus rotor bounds.
+
+    ``N`` knots spaced ``dt`` [s], replanned every ``control_dt`` [s], risk ``delta``,
+    parameter covariance ``Sp`` (4, 4); sources from :func:`make_sources` (process noise
+    ``Q_PLANT`` scaled to ``dt``).
+    """
     model = QuadrotorModel(dt)
     W = table1_weights(hardware)
     cost = QuadraticCost(Q=W, QT=W, R=1e-6, u_ref=model.hover_input())
@@ -128,6 +140,7 @@ def build_mpc(method, constraints, *, N, dt, control_dt, delta, Sp, qp="piqp", h
 
 
 def lost_control(x, ref_z):
+    """Whether state ``x`` is out of control: tilt over 60° or altitude off ``ref_z`` by 0.75 m."""
     R33 = 1.0 - 2.0 * (x[7] ** 2 + x[8] ** 2)  # cos(tilt) from the quaternion
     return R33 < 0.5 or abs(x[2] - ref_z) > 0.75
 
@@ -167,6 +180,7 @@ class TrajectoryRecorder:
         self.rec = {"t": [], "x": [], "x_est": [], "plans": {"k": [], "xs": [], "Sx_pos": []}}
 
     def step(self, loop, info) -> None:
+        """Record one control instant (``info``, a :class:`~superr.sim.StepInfo`)."""
         rec, res = self.rec, info.result
         i = len(rec["t"])
         rec["t"].append(info.t)

@@ -94,6 +94,8 @@ def reference_state(t, s=SETTINGS):
 
 
 def make_reference(N, dt, s=SETTINGS):
+    """Reference callback ``ref(t)`` → (N+1, 13) states of :func:`reference_state` every ``dt``."""
+
     def ref(t):
         return np.stack([reference_state(t + k * dt, s) for k in range(N + 1)])
     return ref

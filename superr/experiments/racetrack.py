@@ -56,12 +56,15 @@ def reference_state(t, s=SETTINGS):
 
 
 def make_reference(N, dt, s=SETTINGS):
+    """Reference callback ``ref(t)`` → (N+1, 13) states of :func:`reference_state` every ``dt``."""
+
     def ref(t):
         return np.stack([reference_state(t + k * dt, s) for k in range(N + 1)])
     return ref
 
 
 def walls(s=SETTINGS):
+    """The track's inner and outer cylindrical walls about ``CENTER`` (radii from ``s``)."""
     return [CylinderWall(CENTER, s["inner"], side="outside", name="inner_wall"),
             CylinderWall(CENTER, s["outer"], side="inside", name="outer_wall")]
 

@@ -94,7 +94,7 @@ def summarise(results, by=("method",), confidence: float = 0.95) -> list[dict]:
     rows = []
     for gkey, g in groups.items():
         n, s = g["trials"], g["successes"]
-        rows.append({**dict(zip(by, gkey)), "trials": n, "successes": s,
+        rows.append({**dict(zip(by, gkey, strict=True)), "trials": n, "successes": s,
                      "success_rate": s / n if n else float("nan"),
                      "ci95": wilson_interval(s, n, confidence), "errors": g["errors"]})
     return rows
@@ -172,7 +172,7 @@ def format_table(rows, columns, headers=None, *, formats=None) -> str:
 
     def line(items):
         return "  ".join(s.rjust(w) if num else s.ljust(w)
-                         for s, w, num in zip(items, widths, numeric)).rstrip()
+                         for s, w, num in zip(items, widths, numeric, strict=True)).rstrip()
 
     out = [line(headers), "  ".join("-" * w for w in widths)]
     out += [line(row) for row in cells]
@@ -244,7 +244,8 @@ def format_mpc_rows(title: str, rows, paper: dict) -> str:
         sr = (f"{r['successes']}/{r['trials']} = {100 * r['success_rate']:5.1f}% "
               f"[{100 * r['ci95'][0]:.0f}, {100 * r['ci95'][1]:.0f}]") if r["trials"] else "-"
         pp = "-" if r["paper_success_rate"] is None else f"{100 * r['paper_success_rate']:.0f}%"
-        it = r["iteration_ms"] or {"mean": float("nan"), "median": float("nan"), "p90": float("nan")}
+        nan = float("nan")
+        it = r["iteration_ms"] or {"mean": nan, "median": nan, "p90": nan}
         oc = ", ".join(f"{k} {v}" for k, v in sorted(r["outcomes"].items()))
         bo = num(r.get("mean_backoff"), ".4f")
         rm = num(r.get("tracking_rmse"), ".3f")

@@ -39,6 +39,7 @@ class QPResult:
 
     @property
     def ok(self) -> bool:
+        """Solved, with a primal ``x`` that is all finite."""
         return self.status == "solved" and self.x is not None and bool(np.all(np.isfinite(self.x)))
 
 
@@ -55,11 +56,11 @@ class QPBackend(ABC):
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
         """Solve; ``warm`` is an optional previous :class:`QPResult` for warm starting."""
 
-    def configure(self, structure) -> None:
+    def configure(self, structure) -> None:  # noqa: B027 (optional hook, no-op)
         """Learn the QP's structure (a :class:`~superr.qp.QPStructure`) before the first
         solve; backends may pick solver settings from it. Default: nothing."""
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027 (optional hook, no-op)
         """Forget the persistent set-up (the next solve sets up again)."""
 
     def __repr__(self):

@@ -18,6 +18,8 @@ from .base import QPBackend, QPResult
 
 
 class PiqpBackend(QPBackend):
+    """PIQP's sparse interior-point solver, set up once and updated in place per solve."""
+
     name = "piqp"
     persistent = True
 
@@ -30,10 +32,12 @@ class PiqpBackend(QPBackend):
         self._multistage = True
 
     def configure(self, structure):
+        """Use the multistage KKT solver when a stage has 8 or more variables."""
         # multistage pays off from stages of ~8 variables (quadrotor: 16; the toy's 4: slower)
         self._multistage = structure.ndx + structure.nu >= 8
 
     def reset(self):
+        """Drop the solver: the next solve sets it up again."""
         self._solver = None
 
     def _setup(self, P, q, A, b, G, h):
@@ -56,6 +60,7 @@ class PiqpBackend(QPBackend):
         self._solver, self._nin = s, G.shape[0]
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
+        """Solve (setting up on the first call, else updating values); ``warm`` is unused."""
         t = time.perf_counter()
         if self._solver is None:
             self._setup(P, q, A, b, G, h)

@@ -26,6 +26,8 @@ from .base import QPBackend, QPResult, SymmetricPattern, column_scaling, scaled_
 
 
 class ProxsuiteBackend(QPBackend):
+    """ProxQP's sparse solver on the column-scaled QP, warm started from the last result."""
+
     name = "proxsuite"
     persistent = True
 
@@ -42,9 +44,28 @@ class ProxsuiteBackend(QPBackend):
         self._structure = structure
 
     def reset(self):
+        """Drop the solver: the next solve sets it up again."""
         self._qp = None
 
+    def _new_qp(self, H, q, A, b, G, lo, h):
+        """A ProxQP sparse solver with the options set, initialised on the scaled QP."""
+        ps = self._ps
+        qp = ps.proxqp.sparse.QP(H.shape[0], A.shape[0], G.shape[0])
+        qp.settings.verbose = False
+        for k, v in self.options.items():
+            if not hasattr(qp.settings, k):
+                raise InputError(f"qp option {k!r}", "a proxsuite setting", "an unknown name")
+            setattr(qp.settings, k, v)
+        qp.settings.initial_guess = ps.proxqp.InitialGuess.WARM_START
+        qp.init(H, q, A, b, G, lo, h)
+        return qp
+
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
+        """Solve, warm started from ``warm`` (a previous :class:`QPResult` with ``x`` and ``y``).
+
+        The solver is set up again when ``P``'s pattern changes; a warm solve that does not
+        converge is retried once cold.
+        """
         ps = self._ps
         t = time.perf_counter()
         nin = G.shape[0]
@@ -64,15 +85,7 @@ class ProxsuiteBackend(QPBackend):
         A = sp.csc_matrix((A.data * fA, A.indices, A.indptr), A.shape)
         G = sp.csc_matrix((G.data * fG, G.indices, G.indptr), G.shape)
         if self._qp is None:
-            qp = ps.proxqp.sparse.QP(P.shape[0], A.shape[0], nin)
-            qp.settings.verbose = False
-            for k, v in self.options.items():
-                if not hasattr(qp.settings, k):
-                    raise InputError(f"qp option {k!r}", "a proxsuite setting", "an unknown name")
-                setattr(qp.settings, k, v)
-            qp.settings.initial_guess = ps.proxqp.InitialGuess.WARM_START
-            qp.init(H, q, A, b, G, lo, h)
-            self._qp = qp
+            self._qp = self._new_qp(H, q, A, b, G, lo, h)
         else:
             # SQP Jacobians change between solves: rescale, or ProxQP can stall for minutes
             self._qp.update(H=H, g=q, A=A, b=b, C=G, l=lo, u=h, update_preconditioner=True)

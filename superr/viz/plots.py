@@ -45,7 +45,7 @@ def toy_figure(panels, settings, path):
     rollouts; the corridor ``0 ≤ y ≤ y_max`` and the obstacle are drawn to scale.
     """
     fig, axes = plt.subplots(len(panels), 1, figsize=(7.5, 2.6 * len(panels)), squeeze=False)
-    for ax, (method, plan, stats) in zip(axes[:, 0], panels):
+    for ax, (method, plan, stats) in zip(axes[:, 0], panels, strict=True):
         paths, flags = stats.get("paths"), stats["success_flags"]
         if paths is not None:  # successes first, failures drawn on top
             fl = np.asarray(flags[: len(paths)], dtype=bool)
@@ -155,7 +155,7 @@ def racetrack_figure(records_by_method, path):
     """Fig. 4: one top view per method, walls, waypoints, green successes / red failures and
     the nominal run (``"nominal": true``, else the first record) bold in the method's colour."""
     fig, axes = _panels(len(records_by_method))
-    for ax, (method, recs) in zip(axes, records_by_method.items()):
+    for ax, (method, recs) in zip(axes, records_by_method.items(), strict=True):
         col = NOMINAL[_family(method)]
         sc = recs[0]["scene"]
         _walls(ax, sc)
@@ -179,7 +179,7 @@ def obstacle_figure(records_by_method, path):
     """Fig. 5: top view around the obstacle per method; green/red trajectories, successful
     final positions in the method's colour and failures' last states in grey."""
     fig, axes = _panels(len(records_by_method), w=4.6, h=3.6)
-    for ax, (method, recs) in zip(axes, records_by_method.items()):
+    for ax, (method, recs) in zip(axes, records_by_method.items(), strict=True):
         col = NOMINAL[_family(method)]
         sc = recs[0]["scene"]
         rr = float(sc.get("robot_radius", 0.0))
@@ -191,7 +191,7 @@ def obstacle_figure(records_by_method, path):
                 ax.add_patch(Circle(c[:2], ob["radius"] + rr, fill=False, ls="--", lw=1,
                                     edgecolor=OBSTACLE, label="obstacle + robot radius"))
 
-        def final(a, r, p, ok):
+        def final(a, r, p, ok, col=col):
             a.plot(*p, "o" if ok else "X", color=col if ok else "0.5", mec="k", mew=0.4,
                    ms=6, zorder=4)
 
@@ -232,7 +232,7 @@ def crossing_figure(records, path, n_snapshots=4):
         allxy = np.concatenate([allxy, np.asarray(ob["centers"], float)[:, :2]])
     pad = rr + max([ob["radius"] for ob in obs], default=0.0)
     lo, hi = allxy.min(0) - pad, allxy.max(0) + pad
-    for ax, i in zip(axes, idx):
+    for ax, i in zip(axes, idx, strict=True):
         for r in records:
             if r is not rec:
                 xy = _xy(r)
