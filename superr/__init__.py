@@ -6,6 +6,7 @@
 
 from .checks import DerivativeCheckError, DerivativeReport, check_derivatives
 from .estimate import Estimate
+from .kernels import get_kernels, set_kernels, use_kernels
 from .exceptions import (
     CovarianceError,
     InfeasibleError,
@@ -43,6 +44,9 @@ __all__ = [
     "SuperrError",
     "UnknownNameError",
     "check_derivatives",
+    "get_kernels",
+    "set_kernels",
+    "use_kernels",
 ]
 
 

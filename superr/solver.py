@@ -175,11 +175,11 @@ def _check_stack(where: str, S, shape) -> None:
 
     if not isinstance(S, np.ndarray) or S.shape != shape:
         raise ShapeError(where, f"shape {shape}", str(getattr(S, "shape", type(S).__name__)))
-    if not np.all(np.isfinite(S)):
+    if not np.isfinite(S.sum()):  # one reduction: NaN/inf (or an overflow) anywhere
         raise CovarianceError(where, "finite covariances", "NaN or inf")
     d = np.diagonal(S, axis1=1, axis2=2)
-    scale = max(1.0, float(np.max(np.abs(d), initial=0.0)))
-    if np.any(d < -1e-12 * scale):
+    lo, hi = d.min(initial=0.0), d.max(initial=0.0)
+    if lo < -1e-12 * max(1.0, hi, -lo):
         k = int(np.argmin(np.min(d, axis=1)))
         raise CovarianceError(where, "a non-negative diagonal", f"{float(d.min()):.3g} at knot {k}")
 

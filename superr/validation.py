@@ -70,16 +70,21 @@ def as_covariance(name: str, value, n: int, *, tol: float = 1e-10) -> np.ndarray
     if a.shape != (n, n):
         raise ShapeError(name, f"shape ({n}, {n}) or ({n},) or a scalar", str(a.shape))
     _finite(name, a)
-    scale = max(1.0, float(np.max(np.abs(a))) if a.size else 1.0)
-    if not np.allclose(a, a.T, rtol=1e-9, atol=1e-12 * scale):
+    if not n:
+        return a
+    absa = np.abs(a)
+    scale = max(1.0, float(absa.max()))
+    if np.any(np.abs(a - a.T) > 1e-12 * scale + 1e-9 * absa.T):  # np.allclose, without overhead
         raise CovarianceError(name, "a symmetric matrix", "an asymmetric one")
     a = 0.5 * (a + a.T)
-    if n:
-        lam = float(np.linalg.eigvalsh(a)[0])
+    try:  # λ_min(a) > -tol·scale  ⇔  a + tol·scale·I is positive definite (a cheap test)
+        np.linalg.cholesky(a + (tol * scale) * np.eye(n))
+    except np.linalg.LinAlgError:
+        lam = float(np.linalg.eigvalsh(a)[0])  # decide exactly, and say by how much
         if lam < -tol * scale:
             raise CovarianceError(
                 name, "a positive semi-definite matrix", f"smallest eigenvalue {lam:.3g}"
-            )
+            ) from None
     return a
 
 
