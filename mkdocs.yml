@@ -85,6 +85,7 @@ nav:
       - Problem and costs: api/problem.md
       - Solver and MPC: api/solver.md
       - Sensitivities, gains, back-offs: api/maths.md
+      - Compiled kernels: api/kernels.md
       - Action models: api/actions.md
       - Constraints: api/constraints.md
       - Uncertainty sources: api/uncertainty.md

@@ -206,6 +206,9 @@ class AugmentedMeasurement(MeasurementModel):
 class JointUKF(UnscentedKalmanFilter):
     """The manifold UKF over ``[x, p]`` with random-walk parameters (see the module docstring).
 
+    The augmented mean and covariance are :attr:`x_aug`, :attr:`P_aug`; :attr:`x`, :attr:`P`
+    are the state parts, :attr:`p`, :attr:`Sp` the parameter parts.
+
     Parameters
     ----------
     model : the robot's discrete dynamics ``x⁺ = f(x, u, p)`` (e.g. the quadrotor).
@@ -216,9 +219,6 @@ class JointUKF(UnscentedKalmanFilter):
     param_rw : random-walk intensity ``q_p`` [units²/s]: a scalar, a diagonal (npar,) or a
         matrix; per step it adds ``q_p · dt``. Default :data:`PARAM_RW`.
     **ukf : ``alpha``, ``beta``, ``kappa``, ``max_mean_iter``, ``mean_tol`` of the UKF.
-
-    The augmented mean and covariance are :attr:`x_aug`, :attr:`P_aug`; :attr:`x`, :attr:`P`
-    are the state parts, :attr:`p`, :attr:`Sp` the parameter parts.
     """
 
     def __init__(self, model, Q, x0, P0, p0, Sp0, measurement: MeasurementModel, *,
