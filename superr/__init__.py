@@ -6,7 +6,6 @@
 
 from .checks import DerivativeCheckError, DerivativeReport, check_derivatives
 from .estimate import Estimate
-from .kernels import get_kernels, set_kernels, use_kernels
 from .exceptions import (
     CovarianceError,
     InfeasibleError,
@@ -18,6 +17,7 @@ from .exceptions import (
     SuperrError,
     UnknownNameError,
 )
+from .kernels import get_kernels, set_kernels, use_kernels
 
 try:  # the installed distribution's version (pyproject.toml): one source of truth
     from importlib.metadata import version as _dist_version

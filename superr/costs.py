@@ -1,7 +1,8 @@
 """Quadratic tracking costs on the state manifold (eq. 29 and its tracking generalisation).
 
 .. math::
-    J = r_N^T Q_T r_N + \\sum_{k=0}^{N-1} \\big(r_k^T Q r_k + (u_k - u^{ref}_k)^T R (u_k - u^{ref}_k)\\big),
+    J = r_N^T Q_T r_N
+        + \\sum_{k=0}^{N-1} \\big(r_k^T Q r_k + (u_k - u^{ref}_k)^T R (u_k - u^{ref}_k)\\big),
     \\qquad r_k = x_k \\ominus x^{ref}_k
 
 (no factor ½, as in the paper). The SQP uses the Gauss-Newton Hessian ``2 Jᵀ Q J`` with
@@ -53,7 +54,7 @@ def _reference(name, value, rows, n):
 class CostData:
     """One problem's cost: weights (ndx/nu-sized), references (N+1, nx) / (N, nu), stacked W."""
 
-    def __init__(self, cost: "QuadraticCost", model, N: int):
+    def __init__(self, cost: QuadraticCost, model, N: int):
         self.cost, self.model, self.N = cost, model, N
         self.Q = _weight("Q", cost.Q, model.ndx)
         self.R = _weight("R", cost.R, model.nu)

@@ -5,8 +5,9 @@ Conventions
 - State ``x`` (13) = ``[c, v, q, ω]``: ``c`` position of the geometric centre O (world) [m],
   ``v`` its velocity (world) [m/s], ``q = (qw, qx, qy, qz)`` unit quaternion body → world,
   ``ω`` angular velocity (body) [rad/s].
-- Tangent ``dx`` (12) = ``[δc, δv, δθ, δω]``: ``δc, δv`` world, ``δθ`` body (``R ⊕ δθ = R exp(δθ)``),
-  ``δω`` body.  ``ẋ`` = ``[ċ, v̇ (world classical acceleration of O), ω, ω̇]``.
+- Tangent ``dx`` (12) = ``[δc, δv, δθ, δω]``: ``δc, δv`` world, ``δθ`` body
+  (``R ⊕ δθ = R exp(δθ)``), ``δω`` body.
+  ``ẋ`` = ``[ċ, v̇ (world classical acceleration of O), ω, ω̇]``.
 - Parameters ``p = [m, x_m, y_m, z_m]``: mass [kg], CoM offset from O in the body frame [m].
 - Inputs ``u``: rotor speeds [rpm], "+" layout, body x forward, thrust along body +z: rotor 1 at
   +x, rotor 2 at +y, rotor 3 at −x, rotor 4 at −y, arm 0.23 m.  Rotors 1, 3 spin counter-clockwise
@@ -27,8 +28,11 @@ import pinocchio as pin
 
 from ..exceptions import InputError
 from ..kernels import as_c, fast
-from .base import (DifferentialActionDataAbstract, DifferentialActionModelAbstract,
-                   IntegratedActionModelRK4)
+from .base import (
+    DifferentialActionDataAbstract,
+    DifferentialActionModelAbstract,
+    IntegratedActionModelRK4,
+)
 from .rigid import _I3, _ROT, StateQuadrotor, _rodrigues, quat_to_rot, skew  # noqa: F401
 from .visual import Visual
 
@@ -137,6 +141,7 @@ class QuadrotorDynamics(DifferentialActionModelAbstract):
         return np.full(4, self.hover_rpm(m))
 
     def create_data(self):
+        """Buffers ``xdot`` (12,), ``fx``, ``fu``, ``fp`` and a private copy of ``pin_model``."""
         return _QuadrotorData(self)
 
     def _wrench(self, u):
@@ -160,9 +165,11 @@ class QuadrotorDynamics(DifferentialActionModelAbstract):
         return R, q, v, tau, dtau, a, b
 
     def calc(self, data, x, u, p):
+        """``data.xdot`` = ``f_c(x, u, p)`` by Pinocchio's ABA."""
         self._aba(data, x, u, p)
 
     def calc_diff(self, data, x, u, p):
+        """``data.xdot`` and ``fx`` (12, 12), ``fu`` (12, 4), ``fp`` (12, 4) by ABA derivatives."""
         R, q, v, tau, dtau, a, b = self._aba(data, x, u, p)
         pm, pd = data.pin_model, data.pin_data
         dq, dv, Minv = pin.computeABADerivatives(pm, pd, q, v, tau)
@@ -237,15 +244,15 @@ class QuadrotorDynamics(DifferentialActionModelAbstract):
 class QuadrotorModel(IntegratedActionModelRK4):
     """:class:`QuadrotorDynamics` integrated by RK4 with time step ``dt`` [s].
 
-    Parameters
-    ----------
-    dt : time step [s], positive.
-    p_nominal : ``[m, x_m, y_m, z_m]`` [kg, m, m, m]; default ``[1.088, 0, 0, 0]``.
-
     ``calc``/``calc_diff`` run the Pinocchio reference per knot; ``calc_batch``/
     ``calc_diff_batch`` evaluate all knots and RK4 stages at once, in NumPy
     (:meth:`_rk4`, the reference) or, with the compiled kernels active
     (:mod:`superr.kernels`), in one numba call that writes the batch buffers in place.
+
+    Parameters
+    ----------
+    dt : time step [s], positive.
+    p_nominal : ``[m, x_m, y_m, z_m]`` [kg, m, m, m]; default ``[1.088, 0, 0, 0]``.
     """
 
     display_mesh_path = staticmethod(display_mesh_path)
@@ -308,7 +315,7 @@ class QuadrotorModel(IntegratedActionModelRK4):
             return xnext, None
         E, Jr = (a.reshape(4, n, 3, 3) for a in _rodrigues(np.concatenate(ds)[:, _ROT]))
         Et = np.swapaxes(E, -1, -2) - _I3
-        cat = [np.concatenate(a) for a in zip(*X)]
+        cat = [np.concatenate(a) for a in zip(*X, strict=True)]
         H = D.batch(*cat, np.concatenate([us] * 4), p, jac=True)[1].reshape(4, n, 12, 20)
         G, Gsum, eye = H[0], H[0].copy(), np.eye(12, 20)
         for i, (c, wgt) in enumerate(((0.5, 2.0), (0.5, 2.0), (1.0, 1.0))):
@@ -336,12 +343,14 @@ class QuadrotorModel(IntegratedActionModelRK4):
                     bdata.Fu[:n], bdata.Fp[:n], jac)
 
     def calc_batch(self, bdata, xs, us, p):
+        """RK4 steps ``bdata.xnext`` (K, 13) of the knots ``xs`` (K, 13), ``us`` (K, 4) [rpm]."""
         nb = fast()
         if nb is not None:
             return self._compiled(nb, bdata, xs, us, p, False)
         bdata.xnext[:] = self._rk4(xs, us, p, jac=False)[0]
 
     def calc_diff_batch(self, bdata, xs, us, p):
+        """:meth:`calc_batch` and ``bdata.Fx`` (K, 12, 12), ``Fu`` (K, 12, 4), ``Fp`` (K, 12, 4)."""
         nb = fast()
         if nb is not None:
             return self._compiled(nb, bdata, xs, us, p, True)

@@ -105,6 +105,7 @@ class StateQuadrotor(StateAbstract):
         super().__init__(13, 12)
 
     def zero(self):
+        """The origin (13,): zero position, velocities and ω, identity quaternion."""
         return np.r_[np.zeros(6), 1.0, np.zeros(6)]  # identity quaternion
 
     def integrate_batch(self, xs, dxs):
@@ -151,6 +152,7 @@ class StateQuadrotor(StateAbstract):
         return True
 
     def Jintegrate(self, x, dx):
+        """Jacobians ``(∂(x⊕dx)/∂x, ∂(x⊕dx)/∂dx)`` (12, 12): ``exp(δθ)ᵀ`` and ``Jr(δθ)`` blocks."""
         E, Jr = _rodrigues(np.asarray(dx[6:9], float)[None])
         Jx, Jd = np.eye(12), np.eye(12)
         Jx[_ROT, _ROT] = E[0].T
@@ -185,6 +187,7 @@ class StateQuadrotor(StateAbstract):
         return J0, J1
 
     def Jdifference(self, x0, x1):
+        """Jacobians ``(∂(x1⊖x0)/∂x0, ∂(x1⊖x0)/∂x1)`` (12, 12) of single states (13,)."""
         J0, J1 = self.Jdifference_batch(np.asarray(x0)[None], np.asarray(x1)[None])
         return J0[0], J1[0]
 

@@ -41,15 +41,15 @@ class StateAbstract(ABC):
 
     def integrate_batch(self, xs: np.ndarray, dxs: np.ndarray) -> np.ndarray:
         """``integrate`` row by row; subclasses may vectorise."""
-        return np.stack([self.integrate(x, d) for x, d in zip(xs, dxs)])
+        return np.stack([self.integrate(x, d) for x, d in zip(xs, dxs, strict=False)])
 
     def difference_batch(self, x0s: np.ndarray, x1s: np.ndarray) -> np.ndarray:
         """``difference`` row by row; subclasses may vectorise."""
-        return np.stack([self.difference(a, b) for a, b in zip(x0s, x1s)])
+        return np.stack([self.difference(a, b) for a, b in zip(x0s, x1s, strict=False)])
 
     def Jdifference_batch(self, x0s: np.ndarray, x1s: np.ndarray):
         """``Jdifference`` row by row, stacked (n, ndx, ndx) each; subclasses may vectorise."""
-        J = [self.Jdifference(a, b) for a, b in zip(x0s, x1s)]
+        J = [self.Jdifference(a, b) for a, b in zip(x0s, x1s, strict=False)]
         return np.stack([j[0] for j in J]), np.stack([j[1] for j in J])
 
     def sample(self, x: np.ndarray, cov: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -66,24 +66,31 @@ class StateVector(StateAbstract):
         self._eye = np.eye(n)
 
     def integrate(self, x, dx):
+        """``x ⊕ dx`` (Euclidean: ``x + dx``)."""
         return x + dx
 
     def difference(self, x0, x1):
+        """``x1 ⊖ x0`` (Euclidean: ``x1 - x0``)."""
         return x1 - x0
 
     def Jintegrate(self, x, dx):
+        """Jacobians ``(I, I)`` of ``x + dx``, fresh ``n x n`` copies."""
         return self._eye.copy(), self._eye.copy()
 
     def Jdifference(self, x0, x1):
+        """Jacobians ``(-I, I)`` of ``x1 - x0``, ``n x n``."""
         return -self._eye, self._eye.copy()
 
     def integrate_batch(self, xs, dxs):
+        """``xs + dxs`` (broadcasting), e.g. (n, nx) rows."""
         return xs + dxs
 
     def Jdifference_batch(self, x0s, x1s):
+        """``(-I, I)`` broadcast to (len(x0s), n, n) each (read-only views)."""
         n = len(x0s)
         return np.broadcast_to(-self._eye, (n,) + self._eye.shape), \
             np.broadcast_to(self._eye, (n,) + self._eye.shape)
 
     def difference_batch(self, x0s, x1s):
+        """``x1s - x0s`` (broadcasting), e.g. (n, nx) rows."""
         return x1s - x0s

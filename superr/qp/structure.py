@@ -84,7 +84,8 @@ class QPStructure:
         m, N = problem.model, problem.N
         self.N, self.ndx, self.nu = N, m.ndx, m.nu
         self.soft = "state" if soft is True else (soft or None)
-        cons = [(c, d.knots, d) for c, d in zip(problem.constraints, problem.constraint_data)]
+        pairs = zip(problem.constraints, problem.constraint_data, strict=True)
+        cons = [(c, d.knots, d) for c, d in pairs]
         cursor = self._layout(cons)
         rows = self._inequalities(cons, cursor)
         self._hessian()
@@ -193,9 +194,9 @@ class QPStructure:
         A = _Pattern((self.neq, self.nz))
         eye_r = np.arange(N + 1)[:, None] * ndx + np.arange(ndx)[None]
         A.add("I", eye_r, self.ix[:, None] + np.arange(ndx)[None])
-        r, c = zip(*[_block((k + 1) * ndx, self.ix[k], ndx, ndx) for k in range(N)])
+        r, c = zip(*[_block((k + 1) * ndx, self.ix[k], ndx, ndx) for k in range(N)], strict=True)
         A.add("Fx", np.stack(r), np.stack(c))
-        r, c = zip(*[_block((k + 1) * ndx, self.iu[k], ndx, nu) for k in range(N)])
+        r, c = zip(*[_block((k + 1) * ndx, self.iu[k], ndx, nu) for k in range(N)], strict=True)
         A.add("Fu", np.stack(r), np.stack(c))
         self.A = A.finish()
         self.A.values[self.A.slices["I"]] = 1.0
@@ -336,6 +337,7 @@ class QPStructure:
         return z[self.ix[:, None] + np.arange(self.ndx)], z[self.iu[:, None] + np.arange(self.nu)]
 
     def merge(self, dxs, dus):
+        """QP vector ``z`` (nz,) from ``dxs`` (N+1, ndx) and ``dus`` (N, nu); slacks zero."""
         z = np.zeros(self.nz)
         z[self.ix[:, None] + np.arange(self.ndx)] = dxs
         z[self.iu[:, None] + np.arange(self.nu)] = dus
