@@ -25,8 +25,10 @@ install: $(STAMP)
 run: $(STAMP)
 	$(VENV)/bin/superr reproduce --quick
 
+# the tests (the executed notebook and the wheel check among them), then the lint
 test: $(STAMP)
 	$(PY) -m pytest -q
+	$(VENV)/bin/ruff check .
 
 # the documentation site in site/: figures from short experiment runs, then a strict build
 docs: $(DOCS_STAMP)
