@@ -56,6 +56,6 @@ class InputBounds(ConstraintAbstract):
 
     def evaluate(self, data: ConstraintData, xs, us):
         """``g = [u - upper, lower - u]`` with constant ``Gu``."""
-        g = np.hstack([us - data.upper, data.lower - us])
+        g = np.concatenate((us - data.upper, data.lower - us), axis=1)  # hstack, inlined
         return ConstraintValues(g=g, Gx=data.broadcast("Gx", data.Gx),
                                 Gu=data.broadcast("Gu", data.Gu))

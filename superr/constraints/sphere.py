@@ -52,6 +52,9 @@ class _Radial(ConstraintAbstract):
             raise InputError("position", f"{self.dim} indices (the centre's dimension)",
                              str(idx.size))
         data.indices = data.support = idx
+        # a slice when the indices are consecutive (a view instead of a gather, same values)
+        data.position_index = (slice(int(idx[0]), int(idx[-1]) + 1)
+                               if np.array_equal(idx, np.arange(idx[0], idx[-1] + 1)) else idx)
         return data
 
     def centers(self, data: ConstraintData, ks: np.ndarray) -> np.ndarray:
@@ -76,14 +79,26 @@ class _Radial(ConstraintAbstract):
     def evaluate(self, data, xs, us):
         """``g = sign (clearance − ‖c_i − c_j‖)`` with its state and centre Jacobians."""
         ks = data.knots
-        d = xs[:, data.indices] - self.centers(data, ks)
-        dist = np.linalg.norm(d, axis=1)
+        pred = data.solve_prediction if data.solve_prediction is not None else data.prediction
+        if pred is None:  # center_at(t0 + ks dt), inlined and kept while t0 stays
+            t0c = data.cache.get("centers")
+            if (t0c is None or t0c[0] != data.t0 or t0c[1] is not self.center
+                    or t0c[2] is not self.velocity):
+                t0c = data.cache["centers"] = (
+                    data.t0, self.center, self.velocity,
+                    self.center + (data.t0 + ks * data.dt)[:, None] * self.velocity)
+            c = t0c[3]
+        else:
+            c = self.centers(data, ks)
+        sl = data.position_index
+        d = xs[:, sl] - c
+        dist = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm(d, axis=1), inlined
         a = d / np.maximum(dist, 1e-12)[:, None]
+        sa = a if self.sign == 1.0 else self.sign * a  # sign · a
         g = self.sign * (self.clearance - dist)
         Gx = np.zeros((len(ks), 1, data.ndx))
-        Gx[:, 0, data.indices] = -self.sign * a
-        Ge = (self.sign * a)[:, None, :]
-        return ConstraintValues(g=g[:, None], Gx=Gx, Ge=Ge)
+        Gx[:, 0, sl] = -sa
+        return ConstraintValues(g=g[:, None], Gx=Gx, Ge=sa[:, None, :])
 
     def signed_distance(self, positions: np.ndarray, t=0.0, centers=None) -> np.ndarray:
         """Free distance (> 0 safe) of robot positions (K, dim), for collision checks,
