@@ -76,6 +76,7 @@ class ShootingProblem:
         self.bdata = model.create_batch_data(self.N + 1)
         self._b1 = model.create_batch_data(1)
         self._us_ext = np.zeros((self.N + 1, model.nu))
+        self._shift_index: dict = {}  # fraction -> the shift's knot indices and weights
         self.t0 = 0.0
 
     @property
@@ -249,13 +250,25 @@ class ShootingProblem:
         else:
             m.calc_batch(self._b1, xs[-1:], us[-1:], p)
             last = self._b1.xnext
-        ext = np.vstack([xs, last])
-        i = np.arange(N + 1) + float(fraction)
-        j = np.minimum(np.floor(i + 1e-12).astype(int), N)
-        a = (i - j)[:, None]
-        xs2 = S.integrate_batch(ext[j], a * S.difference_batch(ext[j], ext[j + 1]))
-        us2 = us[np.minimum(np.floor(np.arange(N) + fraction + 1e-12).astype(int), N - 1)]
-        return xs2, us2.copy()
+        ext = np.concatenate((xs, last))
+        j, j1, a, ju = self._shift_indices(float(fraction))
+        e = ext[j]
+        xs2 = S.integrate_batch(e, a * S.difference_batch(e, ext[j1]))
+        return xs2, us[ju]  # a gather: already a new array
+
+    def _shift_indices(self, fraction: float):
+        """``(j, j + 1, weights (N+1, 1), input indices)`` of a shift by ``fraction``, made
+        once per fraction (the MPC shifts by the same one every step)."""
+        out = self._shift_index.get(fraction)
+        if out is None:
+            N = self.N
+            i = np.arange(N + 1) + fraction
+            j = np.minimum(np.floor(i + 1e-12).astype(int), N)
+            ju = np.minimum(np.floor(np.arange(N) + fraction + 1e-12).astype(int), N - 1)
+            if len(self._shift_index) > 16:
+                self._shift_index.clear()
+            out = self._shift_index[fraction] = (j, j + 1, (i - j)[:, None], ju)
+        return out
 
     def __repr__(self):
         return (f"ShootingProblem({self.model!r}, N={self.N}, "
