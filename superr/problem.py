@@ -242,7 +242,7 @@ class ShootingProblem:
         is its first-order prediction ``f̄ ⊕ (F_x δx_N + F_u δu_{N-1})`` instead of a fresh
         simulation (the same to first order, and free).
         """
-        m, S, N = self.model, self.model.state, self.N
+        m, S = self.model, self.model.state
         if lin is not None and lin.tail is not None:
             f, Fx, Fu = lin.tail
             last = S.integrate(f, Fx @ S.difference(lin.xs[-1], xs[-1])
