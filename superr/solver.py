@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .exceptions import InfeasibleError, InputError, QPError
+from .exceptions import CovarianceError, InfeasibleError, InputError, QPError, ShapeError
 from .gains import active_input_rows, compute_gains
 from .problem import ProblemLinearization, ShootingProblem
 from .qp import QPResult, QPStructure, make_backend
@@ -151,6 +151,9 @@ def _positive(name, v) -> float:
     return v
 
 
+_sum, _min, _max = np.add.reduce, np.minimum.reduce, np.maximum.reduce
+
+
 def _add(a, b):
     return b if a is None else (a if b is None else a + b)
 
@@ -171,17 +174,18 @@ def _max_change(a, b) -> float:
 
 def _check_stack(where: str, S, shape) -> None:
     """A stack of covariances: shape, finite, non-negative diagonal (cheap: every iteration)."""
-    from .exceptions import CovarianceError, ShapeError
-
     if not isinstance(S, np.ndarray) or S.shape != shape:
         raise ShapeError(where, f"shape {shape}", str(getattr(S, "shape", type(S).__name__)))
-    if not np.isfinite(S.sum()):  # one reduction: NaN/inf (or an overflow) anywhere
+    if not np.isfinite(_sum(S, axis=None)):  # one reduction: NaN/inf (or an overflow) anywhere
         raise CovarianceError(where, "finite covariances", "NaN or inf")
-    d = np.diagonal(S, axis1=1, axis2=2)
-    lo, hi = d.min(initial=0.0), d.max(initial=0.0)
-    if lo < -1e-12 * max(1.0, hi, -lo):
-        k = int(np.argmin(np.min(d, axis=1)))
-        raise CovarianceError(where, "a non-negative diagonal", f"{float(d.min()):.3g} at knot {k}")
+    d = S.diagonal(0, 1, 2)
+    lo = _min(d, axis=None, initial=0.0)
+    if lo < 0.0:  # lo == 0 passes whatever the largest entry is
+        hi = _max(d, axis=None, initial=0.0)
+        if lo < -1e-12 * max(1.0, hi, -lo):
+            k = int(np.argmin(np.min(d, axis=1)))
+            raise CovarianceError(where, "a non-negative diagonal",
+                                  f"{float(d.min()):.3g} at knot {k}")
 
 
 def check_contribution(name: str, c, problem) -> Contribution:
