@@ -176,6 +176,7 @@ class MPC:
         self.fraction = self.control_dt / dt
         self.u_lower, self.u_upper = hard_input_bounds(problem)
         self.xs = self.us = self.res = None
+        self._checked_covs: dict = {}  # name -> (the last matrix given, its checked copy)
         self.p = problem.model.p_nominal.copy()
         self.t = 0.0
 
@@ -224,12 +225,25 @@ class MPC:
             estimate = Estimate(x=estimate)
         x0 = as_vector("estimate.x", estimate.x, m.nx)
         p = self.p if estimate.p is None else as_vector("estimate.p", estimate.p, m.npar)
-        Sx = None if estimate.Sx is None else as_covariance("estimate.Sx", estimate.Sx, m.ndx)
-        Sp = None if estimate.Sp is None else as_covariance("estimate.Sp", estimate.Sp, m.npar)
+        Sx = None if estimate.Sx is None else self._covariance("estimate.Sx", estimate.Sx, m.ndx)
+        Sp = None if estimate.Sp is None else self._covariance("estimate.Sp", estimate.Sp,
+                                                               m.npar)
         checked = Estimate(x=x0, Sx=Sx, p=None if estimate.p is None else p, Sp=Sp,
                            t=estimate.t, obstacles=estimate.obstacles)
         checked.checked = True  # sources need not check these covariances again
         return checked, x0, p
+
+    def _covariance(self, name: str, S, n: int) -> np.ndarray:
+        """:func:`~superr.validation.as_covariance`, not repeated for the matrix of the last
+        step (estimators often report the same one): equal entries, the same checked copy."""
+        if type(S) is not np.ndarray or S.dtype != np.float64 or S.shape != (n, n):
+            return as_covariance(name, S, n)
+        last = self._checked_covs.get(name)
+        if last is not None and (last[0] == S).all():  # NaN never equals: checked (raises)
+            return last[1].copy()
+        out = as_covariance(name, S, n)
+        self._checked_covs[name] = (S.copy(), out.copy())
+        return out
 
     def _command(self, u):
         """``u`` projected onto the hard input bounds (non-finite entries: the bound's middle)."""
