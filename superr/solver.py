@@ -160,16 +160,19 @@ def _add(a, b):
 
 def _step_size(S, xs, us, dxs, dus) -> float:
     """Largest step relative to the variables' size (tangent coordinates)."""
-    ref = np.abs(xs[:, : S.ndx]) if S.nx == S.ndx else 0.0
-    return max(np.max(np.abs(dxs) / (1.0 + ref), initial=0.0),
-               np.max(np.abs(dus) / (1.0 + np.abs(us)), initial=0.0))
+    ax = np.abs(dxs)
+    if S.nx == S.ndx:  # on a manifold (nx != ndx) the state part is the absolute step
+        ax /= 1.0 + np.abs(xs[:, : S.ndx])
+    au = np.abs(dus)
+    au /= 1.0 + np.abs(us)
+    return max(_max(ax, axis=None, initial=0.0), _max(au, axis=None, initial=0.0))
 
 
 def _max_change(a, b) -> float:
     if b is None:  # first iterate: only the step decides
         return 0.0
-    return max((float(np.max(np.abs(x - y), initial=0.0)) for x, y in zip(a, b, strict=True)),
-               default=0.0)
+    return max((float(_max(np.abs(x - y), axis=None, initial=0.0))
+                for x, y in zip(a, b, strict=True)), default=0.0)
 
 
 def _check_stack(where: str, S, shape) -> None:
@@ -401,8 +404,11 @@ class Solver:
                 last = (xs, us, dxs, dus, self.merit(lin, unc.backoffs, mu), mu, unc.backoffs)
             xs, us = S.integrate_batch(xs, dxs), us + dus
             step = _step_size(S, xs, us, dxs, dus)
-            dbeta, prev_beta = _max_change(unc.backoffs, prev_beta), unc.backoffs
-            if step < self.tol and (not uncertain or dbeta < self.tol):
+            # the back-offs' change only decides once the step is small (then it is computed)
+            done = step < self.tol and (not uncertain
+                                        or _max_change(unc.backoffs, prev_beta) < self.tol)
+            prev_beta = unc.backoffs
+            if done:
                 out.status = "solved"
                 break
         out.xs, out.us = xs, us
