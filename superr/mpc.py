@@ -208,7 +208,7 @@ class MPC:
         it, status, qp_status, n = self._solve(x0, p, T)  # lines 8-10
         xs, us = (it.xs, it.us) if status != "shifted" else (self.xs, self.us)
         u, plan_status = self._command(us[0]), status  # line 11: SENDCOMMAND
-        if not np.array_equal(u, us[0]):
+        if not (u == us[0]).all():  # np.array_equal, same shapes
             status = "projected"
         self._shift(xs, us, p, it, plan_status)  # line 12: SHIFTSOLUTION
         T["total"] = time.perf_counter() - t0
@@ -250,7 +250,9 @@ class MPC:
         lo, hi = self.u_lower, self.u_upper
         if lo is None:
             return u.copy()
-        u = np.where(np.isfinite(u), u, 0.5 * (lo + hi))
+        fin = np.isfinite(u)
+        if not fin.all():
+            u = np.where(fin, u, 0.5 * (lo + hi))
         return np.minimum(np.maximum(u, lo), hi)
 
     def _solve(self, x0, p, T) -> tuple[Iteration, str, str, int]:
