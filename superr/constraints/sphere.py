@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..exceptions import InputError
+from ..kernels import as_c, fast
 from ..validation import as_matrix, as_vector
 from .base import ConstraintAbstract, ConstraintData, ConstraintValues, check_position_indices
 
@@ -90,6 +91,12 @@ class _Radial(ConstraintAbstract):
             c = t0c[3]
         else:
             c = self.centers(data, ks)
+        nb = fast()
+        if nb is not None:
+            K = len(ks)
+            g, Gx, Ge = np.empty((K, 1)), np.zeros((K, 1, data.ndx)), np.empty((K, 1, self.dim))
+            nb.radial(as_c(xs), data.indices, as_c(c), self.sign, self.clearance, g, Gx, Ge)
+            return ConstraintValues(g=g, Gx=Gx, Ge=Ge)
         sl = data.position_index
         d = xs[:, sl] - c
         dist = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm(d, axis=1), inlined

@@ -1,0 +1,33 @@
+"""numba kernels of the constraints' evaluations along a horizon.
+
+The NumPy reference is :meth:`superr.constraints.sphere._Radial.evaluate`; the kernel runs
+the same arithmetic in the same order (the squared distance summed coordinate by
+coordinate, ``a = d / max(‖d‖, 1e-12)``), one call per constraint and horizon.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ._jit import jit
+
+
+@jit
+def radial(xs, idx, c, sign, clearance, g, Gx, Ge):
+    """Keep-out / keep-in distance ``g (K, 1)`` with ``Gx (K, 1, ndx)`` (zero-filled by the
+    caller) and ``Ge (K, 1, dim)`` of positions ``xs[:, idx]`` against centres ``c (K, dim)``."""
+    K, dim = c.shape
+    for k in range(K):
+        s = 0.0
+        for i in range(dim):
+            d = xs[k, idx[i]] - c[k, i]
+            Ge[k, 0, i] = d
+            s += d * d
+        dist = math.sqrt(s)
+        m = 1e-12 if dist < 1e-12 else dist  # NaN stays NaN, as np.maximum
+        g[k, 0] = sign * (clearance - dist)
+        for i in range(dim):
+            a = Ge[k, 0, i] / m
+            sa = a if sign == 1.0 else sign * a
+            Ge[k, 0, i] = sa
+            Gx[k, 0, idx[i]] = -sa
