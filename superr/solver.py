@@ -25,6 +25,7 @@ import numpy as np
 
 from .exceptions import CovarianceError, InfeasibleError, InputError, QPError, ShapeError
 from .gains import active_input_rows, compute_gains
+from .kernels import fast
 from .problem import ProblemLinearization, ShootingProblem
 from .qp import QPResult, QPStructure, make_backend
 from .tightening import constraint_back_offs
@@ -179,10 +180,17 @@ def _check_stack(where: str, S, shape) -> None:
     """A stack of covariances: shape, finite, non-negative diagonal (cheap: every iteration)."""
     if not isinstance(S, np.ndarray) or S.shape != shape:
         raise ShapeError(where, f"shape {shape}", str(getattr(S, "shape", type(S).__name__)))
-    if not np.isfinite(_sum(S, axis=None)):  # one reduction: NaN/inf (or an overflow) anywhere
+    nb = fast()
+    if nb is not None and S.dtype == np.float64 and S.flags.c_contiguous:
+        finite, lo = nb.stack_stats(S)  # one pass for both tests below
+    else:
+        finite = np.isfinite(_sum(S, axis=None))  # one reduction: NaN/inf (or an overflow)
+        lo = None
+    if not finite:
         raise CovarianceError(where, "finite covariances", "NaN or inf")
     d = S.diagonal(0, 1, 2)
-    lo = _min(d, axis=None, initial=0.0)
+    if lo is None:
+        lo = _min(d, axis=None, initial=0.0)
     if lo < 0.0:  # lo == 0 passes whatever the largest entry is
         hi = _max(d, axis=None, initial=0.0)
         if lo < -1e-12 * max(1.0, hi, -lo):
