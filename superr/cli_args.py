@@ -23,38 +23,24 @@ class ArgumentError(InputError):
     """A command-line argument that superr cannot use."""
 
 
-def positive_int(text: str) -> int:
-    """``type=`` for counts (``--trials``, ``--repeats``): an integer ≥ 1."""
+def _integer(text: str, minimum: int, what: str) -> int:
     try:
         n = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {n}")
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if n < minimum:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {n}")
     return n
+
+
+def positive_int(text: str) -> int:
+    """``type=`` for counts (``--trials``, ``--repeats``): an integer ≥ 1."""
+    return _integer(text, 1, "a positive integer")
 
 
 def seed(text: str) -> int:
     """``type=`` for ``--seed``: an integer ≥ 0."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") \
-            from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {n}")
-    return n
-
-
-def positive_float(text: str) -> float:
-    """``type=`` for factors such as ``--speed``: a finite number > 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (v > 0 and v < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
-    return v
+    return _integer(text, 0, "a non-negative integer")
 
 
 def check_out_dir(path: str, flag: str = "--out") -> str:

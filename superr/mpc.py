@@ -57,9 +57,7 @@ def hard_input_bounds(problem):
             lo, hi = np.maximum(lo, a), np.minimum(hi, b)
     if not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
         return None, None
-    lo = np.where(np.isfinite(lo), lo, np.minimum(hi, 0.0) - 1e300)
-    hi = np.where(np.isfinite(hi), hi, np.maximum(lo, 0.0) + 1e300)
-    return lo, hi
+    return lo, hi  # an unbounded side stays ±inf
 
 
 def _check_time(t, last):
@@ -175,6 +173,10 @@ class MPC:
             raise InputError("control_dt", f"a period in (0, dt={dt}]", repr(control_dt))
         self.fraction = self.control_dt / dt
         self.u_lower, self.u_upper = hard_input_bounds(problem)
+        if self.u_lower is not None:  # the command for a non-finite entry: the bounds' middle
+            both = np.isfinite(self.u_lower) & np.isfinite(self.u_upper)
+            mid = np.where(both, 0.5 * (self.u_lower + self.u_upper), 0.0)
+            self._u_safe = np.clip(mid, self.u_lower, self.u_upper)
         self.xs = self.us = self.res = None
         self._checked_covs: dict = {}  # name -> (the last matrix given, its checked copy)
         self.p = problem.model.p_nominal.copy()
@@ -246,13 +248,14 @@ class MPC:
         return out
 
     def _command(self, u):
-        """``u`` projected onto the hard input bounds (non-finite entries: the bound's middle)."""
+        """``u`` projected onto the hard input bounds (a non-finite entry: the bounds' middle,
+        or 0 clipped into a one-sided bound)."""
         lo, hi = self.u_lower, self.u_upper
         if lo is None:
             return u.copy()
         fin = np.isfinite(u)
         if not fin.all():
-            u = np.where(fin, u, 0.5 * (lo + hi))
+            u = np.where(fin, u, self._u_safe)
         return np.minimum(np.maximum(u, lo), hi)
 
     def _solve(self, x0, p, T) -> tuple[Iteration, str, str, int]:

@@ -74,7 +74,8 @@ class ShootingProblem:
         self.constraint_data = [c.create_data(model, self.N) for c in self.constraints]
         # N+1 rows: the last one is x_N under the repeated last input, for the shift
         self.bdata = model.create_batch_data(self.N + 1)
-        self._b1 = model.create_batch_data(1)
+        self._b1 = model.create_batch_data(1)  # the shift's step past the horizon
+        self._bN = model.create_batch_data(self.N)  # defects of a whole trajectory
         self._us_ext = np.zeros((self.N + 1, model.nu))
         self._shift_index: dict = {}  # fraction -> the shift's knot indices and weights
         self.t0 = 0.0
@@ -215,8 +216,7 @@ class ShootingProblem:
 
     def defects(self, xs, us, p) -> np.ndarray:
         """Dynamics gaps ``f(x_k, u_k, p) ⊖ x_{k+1}`` (N, ndx) of a trajectory."""
-        b = self._bN if hasattr(self, "_bN") else self.model.create_batch_data(self.N)
-        self._bN = b
+        b = self._bN
         self.model.calc_batch(b, xs[:-1], us, p)
         return self.model.state.difference_batch(xs[1:], b.xnext)
 

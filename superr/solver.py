@@ -25,7 +25,6 @@ import numpy as np
 
 from .exceptions import CovarianceError, InfeasibleError, InputError, QPError, ShapeError
 from .gains import active_input_rows, compute_gains
-from .kernels import fast
 from .problem import ProblemLinearization, ShootingProblem
 from .qp import QPResult, QPStructure, make_backend
 from .tightening import constraint_back_offs
@@ -180,17 +179,10 @@ def _check_stack(where: str, S, shape) -> None:
     """A stack of covariances: shape, finite, non-negative diagonal (cheap: every iteration)."""
     if not isinstance(S, np.ndarray) or S.shape != shape:
         raise ShapeError(where, f"shape {shape}", str(getattr(S, "shape", type(S).__name__)))
-    nb = fast()
-    if nb is not None and S.dtype == np.float64 and S.flags.c_contiguous:
-        finite, lo = nb.stack_stats(S)  # one pass for both tests below
-    else:
-        finite = np.isfinite(_sum(S, axis=None))  # one reduction: NaN/inf (or an overflow)
-        lo = None
-    if not finite:
+    if not np.isfinite(_sum(S, axis=None)):  # one reduction: NaN/inf (or an overflow)
         raise CovarianceError(where, "finite covariances", "NaN or inf")
     d = S.diagonal(0, 1, 2)
-    if lo is None:
-        lo = _min(d, axis=None, initial=0.0)
+    lo = _min(d, axis=None, initial=0.0)
     if lo < 0.0:  # lo == 0 passes whatever the largest entry is
         hi = _max(d, axis=None, initial=0.0)
         if lo < -1e-12 * max(1.0, hi, -lo):
@@ -260,6 +252,10 @@ class Solver:
         self.max_iter, self.tol, self.feedback = int(max_iter), float(tol), bool(feedback)
         self.line_search_enabled = bool(line_search)
         self.soft_penalty, self.feasibility_tol = soft_penalty, feasibility_tol
+        # a constraint with its own δ < 0.5 is tightened whatever the solve's δ (fixed: the
+        # constraints are descriptions)
+        self._constraint_risk = any(c.delta is not None and c.delta < 0.5
+                                    for c in problem.constraints)
 
     def soft(self, kind="state"):
         """The slack twin ``(structure, backend)`` of the QP (``kind`` "state" or "all",
@@ -368,8 +364,7 @@ class Solver:
 
     # -- the loop ---------------------------------------------------------------------------------
     def _uncertain(self, bound, delta) -> bool:
-        return bool(bound) and (delta < 0.5 or any(
-            c.delta is not None and c.delta < 0.5 for c in self.problem.constraints))
+        return bool(bound) and (delta < 0.5 or self._constraint_risk)
 
     def iterate(self, x0, p, bound: list[BoundSource], delta: float, xs, us, *, max_iter: int,
                 warm: QPResult | None = None, K=None, feedback: bool | None = None,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from .checks import stack_stats
 from .constraints import radial
 from .linalg import (
     back_off,
@@ -29,4 +28,4 @@ from .quadrotor import (
 __all__ = ["back_off", "cost_value", "euclid_quadratic", "gamma", "noise", "riccati",
            "row_variance_add", "sandwich", "scatter1", "scatter2", "scatter_flat", "scatter_rhs",
            "quad_rk4", "radial", "so3_difference", "so3_gauss_newton", "so3_integrate",
-           "so3_jdifference", "stack_stats"]
+           "so3_jdifference"]
