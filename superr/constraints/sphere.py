@@ -65,6 +65,11 @@ class _Radial(ConstraintAbstract):
             if ks.max() >= len(pred):
                 raise InputError("prediction", f"at least {ks.max() + 1} knots", str(len(pred)))
             return pred[ks]
+        if ks is data.knots:  # the evaluation's knots: kept while the horizon's start stays
+            kept = data.cache.get("centers")
+            if kept is None or kept[0] != data.t0:
+                kept = data.cache["centers"] = (data.t0, self.center_at(data.t0 + ks * data.dt))
+            return kept[1]
         return self.center_at(data.t0 + ks * data.dt)
 
     def center_at(self, t) -> np.ndarray:
@@ -80,17 +85,7 @@ class _Radial(ConstraintAbstract):
     def evaluate(self, data, xs, us):
         """``g = sign (clearance − ‖c_i − c_j‖)`` with its state and centre Jacobians."""
         ks = data.knots
-        pred = data.solve_prediction if data.solve_prediction is not None else data.prediction
-        if pred is None:  # center_at(t0 + ks dt), inlined and kept while t0 stays
-            t0c = data.cache.get("centers")
-            if (t0c is None or t0c[0] != data.t0 or t0c[1] is not self.center
-                    or t0c[2] is not self.velocity):
-                t0c = data.cache["centers"] = (
-                    data.t0, self.center, self.velocity,
-                    self.center + (data.t0 + ks * data.dt)[:, None] * self.velocity)
-            c = t0c[3]
-        else:
-            c = self.centers(data, ks)
+        c = self.centers(data, ks)
         nb = fast()
         if nb is not None:
             K = len(ks)
