@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from .kernels import get_kernels
+from .qp import DEFAULT_QP
 from .solver import PHASES
 
 
@@ -97,7 +98,7 @@ def _timed(fn, repeats, warmup=3):
     return out
 
 
-def bench_toy(repeats: int = 200, qp: str = "piqp") -> dict:
+def bench_toy(repeats: int = 200, qp: str = DEFAULT_QP) -> dict:
     """D-TO solve, SuperR-TO solve (δ 0.1, warm-started from D-TO) and the two together."""
     from .experiments import toy
 
@@ -136,7 +137,7 @@ def format_rows(result: dict) -> str:
     return "\n".join(lines)
 
 
-def bench_quadrotor(repeats: int = 300, qp: str = "piqp", Ns=(8, 20, 40, 80),
+def bench_quadrotor(repeats: int = 300, qp: str = DEFAULT_QP, Ns=(8, 20, 40, 80),
                     methods=("D-MPC", "SuperR-MPC"), warmup: int = 20) -> dict:
     """MPC iterations on the racetrack, closed loop on the nominal plant, by N and method.
 
@@ -161,7 +162,7 @@ def bench_quadrotor(repeats: int = 300, qp: str = "piqp", Ns=(8, 20, 40, 80),
             "rows": rows}
 
 
-def bench_obstacle(repeats: int = 300, qp: str = "piqp", counts=(1, 10),
+def bench_obstacle(repeats: int = 300, qp: str = DEFAULT_QP, counts=(1, 10),
                    methods=("D-MPC", "SuperR-MPC"), warmup: int = 20,
                    episode: int = 200) -> dict:
     """MPC iterations of the obstacle experiment (N 8, Δt 0.05, 50 Hz) with 1 and 10

@@ -14,6 +14,7 @@ from importlib.metadata import version as _dist_version
 
 from . import cli_args as ca
 from .exceptions import SuperrError
+from .qp import DEFAULT_QP
 
 
 class _Parser(argparse.ArgumentParser):
@@ -29,7 +30,7 @@ def _common(p, trials):
     p.add_argument("--seed", type=ca.seed, default=0, help="base seed (default 0)")
     p.add_argument("--workers", type=ca.positive_int, default=None,
                    help="worker processes (default: all cores)")
-    p.add_argument("--qp", default="piqp", help="QP backend (see `superr backends`)")
+    p.add_argument("--qp", default=DEFAULT_QP, help="QP backend (see `superr backends`)")
     p.add_argument("--out", default="results", help="output directory (figures, trials)")
     p.add_argument("--json", dest="json_file", default=None, help="write results as JSON here")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -344,14 +345,14 @@ def build_parser():
     b.add_argument("target", choices=("toy", "quadrotor", "obstacle"),
                    help="toy, quadrotor or obstacle")
     b.add_argument("--repeats", type=ca.positive_int, default=200)
-    b.add_argument("--qp", default="piqp")
+    b.add_argument("--qp", default=DEFAULT_QP)
     b.add_argument("--json", dest="json_file", default=None)
     b.set_defaults(fn=cmd_bench)
     r = sub.add_parser("reproduce", help="all four experiments, ours beside the paper's")
     r.add_argument("--quick", action="store_true", help="few trials (what `make run` runs)")
     r.add_argument("--seed", type=ca.seed, default=0)
     r.add_argument("--workers", type=ca.positive_int, default=None)
-    r.add_argument("--qp", default="piqp")
+    r.add_argument("--qp", default=DEFAULT_QP)
     r.add_argument("--out", default="results")
     r.add_argument("--json", dest="json_file", default=None)
     r.add_argument("--quiet", action="store_true")

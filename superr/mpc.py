@@ -38,6 +38,7 @@ import numpy as np
 from .estimate import Estimate
 from .exceptions import InputError
 from .problem import ShootingProblem
+from .qp import DEFAULT_QP
 from .solver import PHASES, Iteration, Solver
 from .validation import as_covariance, as_vector, check_delta
 
@@ -150,7 +151,7 @@ class MPC:
         the controller slam the rotors to fix a violation predicted only with probability δ.
     """
 
-    def __init__(self, problem: ShootingProblem, sources=(), delta: float = 0.02, qp="piqp", *,
+    def __init__(self, problem: ShootingProblem, sources=(), delta: float = 0.02, qp=DEFAULT_QP, *,
                  sqp_iter: int = 1, feedback: bool = True, control_dt: float | None = None,
                  warm_iter: int = 50, qp_options=None, soft: bool = True,
                  soft_penalty: float = 1e3):

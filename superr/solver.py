@@ -26,7 +26,7 @@ import numpy as np
 from .exceptions import CovarianceError, InfeasibleError, InputError, QPError, ShapeError
 from .gains import active_input_rows, compute_gains
 from .problem import ProblemLinearization, ShootingProblem
-from .qp import QPResult, QPStructure, make_backend
+from .qp import DEFAULT_QP, QPResult, QPStructure, make_backend
 from .tightening import constraint_back_offs
 from .uncertainty.base import Contribution, PropagationContext, SourceData, UncertaintySource
 from .validation import as_vector, check_delta
@@ -215,8 +215,8 @@ class Solver:
     Parameters
     ----------
     problem : the :class:`~superr.ShootingProblem`.
-    qp : backend name (``"piqp"`` default, ``"proxsuite"``, any qpsolvers name) or a
-        :class:`~superr.qp.QPBackend`.
+    qp : backend name (default :data:`superr.qp.DEFAULT_QP`; ``"proxsuite"``, any qpsolvers
+        name) or a :class:`~superr.qp.QPBackend`.
     max_iter : SQP iterations of :meth:`solve`.
     tol : convergence tolerance on the step (relative to the variables' size) and on the
         change of the back-offs [constraint units].
@@ -231,7 +231,7 @@ class Solver:
         [constraint units] a plan may have and still be ``feasible``.
     """
 
-    def __init__(self, problem: ShootingProblem, qp="piqp", *, max_iter: int = 50,
+    def __init__(self, problem: ShootingProblem, qp=DEFAULT_QP, *, max_iter: int = 50,
                  tol: float = 1e-6, feedback: bool = False, qp_options=None,
                  line_search: bool = True, soft_penalty: float = 1e3,
                  feasibility_tol: float = 1e-6):

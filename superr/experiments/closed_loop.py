@@ -63,6 +63,7 @@ from ..estimation.joint import PARAM_RW, JointUKF
 from ..exceptions import InputError
 from ..mpc import MPC
 from ..problem import ShootingProblem
+from ..qp import DEFAULT_QP
 from ..sim import ClosedLoop, FilterEstimator, Plant
 from ..uncertainty import Parameters, ProcessNoise, StateEstimate
 
@@ -121,7 +122,7 @@ def make_sources(method, Sp, SQ_knot, Sx0=1e-4, extra=(), closed_loop=False):
     raise InputError("method", f"one of {ALL_METHODS}", repr(method))
 
 
-def build_mpc(method, constraints, *, N, dt, control_dt, delta, Sp, qp="piqp", hardware=False,
+def build_mpc(method, constraints, *, N, dt, control_dt, delta, Sp, qp=DEFAULT_QP, hardware=False,
               extra_sources=(), closed_loop_sources=False):
     """The ``method``'s MPC on the quadrotor: Table I costs, ``constraints`` plus rotor bounds.
 
@@ -261,7 +262,7 @@ def in_process(trial_fn, hooks, workers, scheduler):
 
 
 def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta, Sp, p_true,
-              x0, rng, qp="piqp", meas_cov=5e-3, hardware=False, extra_sources=(),
+              x0, rng, qp=DEFAULT_QP, meas_cov=5e-3, hardware=False, extra_sources=(),
               constraints=(), hooks=(), record=False, plan_every=10, prepare=None,
               measurement="full", ukf_warmup=0.0, closed_loop_sources=False,
               param_rw=PARAM_RW_EXPERIMENT):

@@ -23,6 +23,7 @@ Choices (fixed for all methods; the paper is silent):
 
 from __future__ import annotations
 
+from ..qp import DEFAULT_QP
 from .campaign import run_campaign
 from .closed_loop import ALL_METHODS, in_process
 from .obstacle import SETTINGS as OBSTACLE_SETTINGS
@@ -40,7 +41,7 @@ def trial(spec: dict, hooks=()) -> dict:
     return run_obstacle_trial(spec, SETTINGS, "crossing", hooks)
 
 
-def run(trials=20, seed=0, workers=None, qp="piqp", progress=True, out=None,
+def run(trials=20, seed=0, workers=None, qp=DEFAULT_QP, progress=True, out=None,
         results_path=None, methods=ALL_METHODS, settings=None, scheduler=None, hooks=()):
     """Run the campaign; ``hooks`` run every trial in this process (see racetrack.run)."""
     fn, workers = in_process(trial, hooks, workers, scheduler)

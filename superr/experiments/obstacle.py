@@ -52,6 +52,7 @@ import numpy as np
 from ..constraints import CylinderWall
 from ..estimation import ObstacleTracker
 from ..exceptions import InputError
+from ..qp import DEFAULT_QP
 from ..uncertainty.obstacle import ObstacleEstimate
 from .campaign import run_campaign, trial_seeds
 from .closed_loop import (
@@ -186,7 +187,7 @@ def run_obstacle_trial(spec: dict, settings: dict, experiment: str, hooks=()) ->
     out = run_trial(method=spec["method"], reference=make_reference(s["N"], s["dt"], s),
                     keepout=scene.keepout, scene=info, T=s["T"], N=s["N"], dt=s["dt"],
                     control_dt=s["control_dt"], delta=s["delta"], Sp=s["Sp"] * np.eye(4),
-                    p_true=true_parameters(), x0=x0, rng=rng_run, qp=spec.get("qp", "piqp"),
+                    p_true=true_parameters(), x0=x0, rng=rng_run, qp=spec.get("qp", DEFAULT_QP),
                     meas_cov=s["meas_cov"], hardware=True, extra_sources=extra,
                     constraints=[scene.constraint], record=record, plan_every=5,
                     prepare=scene.prepare, measurement=s["measurement"],
@@ -213,14 +214,14 @@ def trial(spec: dict, hooks=()) -> dict:
     return run_obstacle_trial(spec, SETTINGS, "obstacle", hooks)
 
 
-def specs(trials=20, seed=0, methods=ALL_METHODS, qp="piqp", out=None, settings=None):
+def specs(trials=20, seed=0, methods=ALL_METHODS, qp=DEFAULT_QP, out=None, settings=None):
     """Trial ``i`` has the same seed for every method (common random numbers)."""
     seeds = trial_seeds(seed, trials)
     return [{"key": f"{m}/{i}", "method": m, "index": i, "seed": seeds[i], "qp": qp,
              "out": out, "settings": settings or {}} for m in methods for i in range(trials)]
 
 
-def run(trials=20, seed=0, workers=None, qp="piqp", progress=True, out=None,
+def run(trials=20, seed=0, workers=None, qp=DEFAULT_QP, progress=True, out=None,
         results_path=None, methods=ALL_METHODS, settings=None, scheduler=None, hooks=()):
     """Run the campaign; ``hooks`` run every trial in this process (see racetrack.run)."""
     fn, workers = in_process(trial, hooks, workers, scheduler)

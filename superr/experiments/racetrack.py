@@ -24,6 +24,7 @@ import numpy as np
 
 from ..constraints import CylinderWall
 from ..exceptions import InputError
+from ..qp import DEFAULT_QP
 from .campaign import run_campaign, trial_seeds
 from .closed_loop import (
     ALL_METHODS,
@@ -96,7 +97,7 @@ def trial(spec: dict, hooks=()) -> dict:
     out = run_trial(method=spec["method"], reference=make_reference(s["N"], s["dt"], s),
                     keepout=keepout, scene=scene, T=s["T"], N=s["N"], dt=s["dt"],
                     control_dt=s["control_dt"], delta=s["delta"], Sp=s["Sp"] * np.eye(4),
-                    p_true=p_true, x0=x0, rng=rng, qp=spec.get("qp", "piqp"), constraints=ws,
+                    p_true=p_true, x0=x0, rng=rng, qp=spec.get("qp", DEFAULT_QP), constraints=ws,
                     record=bool(spec.get("out")), extra_sources=extra,
                     meas_cov=1e-10 if nominal else 5e-3, hooks=hooks,
                     closed_loop_sources=bool(s["closed_loop_sources"]))
@@ -134,7 +135,7 @@ def extra_sources(names):
     return out
 
 
-def specs(trials=100, seed=0, methods=ALL_METHODS, qp="piqp", out=None, settings=None,
+def specs(trials=100, seed=0, methods=ALL_METHODS, qp=DEFAULT_QP, out=None, settings=None,
           sources=()):
     """10 parameter sets × 10 noise seeds (``trials`` split as evenly as possible)."""
     n_par = max(1, min(10, int(round(np.sqrt(trials)))))
@@ -157,7 +158,7 @@ def specs(trials=100, seed=0, methods=ALL_METHODS, qp="piqp", out=None, settings
     return out_specs
 
 
-def run(trials=100, seed=0, workers=None, qp="piqp", progress=True, out=None,
+def run(trials=100, seed=0, workers=None, qp=DEFAULT_QP, progress=True, out=None,
         results_path=None, methods=ALL_METHODS, settings=None, scheduler=None, sources=(),
         hooks=()):
     """Run the campaign; returns the campaign records (``{"key", "spec", "result"}``).

@@ -24,6 +24,7 @@ from ..actions import LinearToyModel
 from ..constraints import HalfSpace, InputBounds, SphereObstacle
 from ..costs import QuadraticCost
 from ..problem import ShootingProblem
+from ..qp import DEFAULT_QP
 from ..solver import Solver
 from ..uncertainty import Parameters, ProcessNoise, StateEstimate
 from .campaign import run_campaign, trial_seeds
@@ -40,7 +41,7 @@ SETTINGS = dict(dt=0.01, N=20, x0=(0.0, 0.1), target=(1.0, 0.1), y_max=0.2,
                 Sx0=2e-5, Sp=2e-3, SQ=2e-6)
 
 
-def build(qp: str = "piqp", settings: dict | None = None):
+def build(qp: str = DEFAULT_QP, settings: dict | None = None):
     """The toy's problem, solver and sources: ``(problem, solver, sources, x0)``."""
     s = {**SETTINGS, **(settings or {})}
     model = LinearToyModel(s["dt"])
@@ -129,7 +130,7 @@ def _row(method, plan, stats, problem):
     return row
 
 
-def run(trials: int = 1000, seed: int = 0, workers=None, qp: str = "piqp", progress=True,
+def run(trials: int = 1000, seed: int = 0, workers=None, qp: str = DEFAULT_QP, progress=True,
         keep_paths: int = 300, results_dir=None, scheduler=None):
     """The whole experiment; returns the JSON-ready result dict (plus ``_figure`` data)."""
     problem, solver, sources, x0 = build(qp)

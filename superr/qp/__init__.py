@@ -12,6 +12,9 @@ from ..exceptions import UnknownNameError
 from .base import QPBackend, QPResult
 from .structure import QPStructure
 
+#: the backend used when none is named (``qp=`` of every solver, MPC, experiment and command)
+DEFAULT_QP = "piqp"
+
 #: fast-path name -> (module, class, qpsolvers name of the same solver)
 _FAST = {"piqp": ("piqp_fast", "PiqpBackend", "piqp"),
          "proxsuite": ("proxsuite_fast", "ProxsuiteBackend", "proxqp"),
@@ -59,4 +62,5 @@ def make_backend(name, **options) -> QPBackend:
     raise UnknownNameError("qp", name, available_backends() + _generic_names())
 
 
-__all__ = ["QPBackend", "QPResult", "QPStructure", "available_backends", "make_backend"]
+__all__ = ["DEFAULT_QP", "QPBackend", "QPResult", "QPStructure", "available_backends",
+           "make_backend"]
