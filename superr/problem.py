@@ -244,9 +244,9 @@ class ShootingProblem:
         """
         m, S = self.model, self.model.state
         if lin is not None and lin.tail is not None:
-            f, Fx, Fu = lin.tail
-            last = S.integrate(f, Fx @ S.difference(lin.xs[-1], xs[-1])
-                               + Fu @ (us[-1] - lin.us[-1]))[None]
+            f, Fx, Fu = lin.tail  # one-row stacks: the batch kernels' hot path
+            dx = Fx @ S.difference_batch(lin.xs[-1:], xs[-1:])[0] + Fu @ (us[-1] - lin.us[-1])
+            last = S.integrate_batch(f[None], dx[None])
         else:
             m.calc_batch(self._b1, xs[-1:], us[-1:], p)
             last = self._b1.xnext

@@ -40,12 +40,16 @@ _NONE3 = np.zeros((0, 0, 0))  # "no array" for the compiled kernels' optional ar
 
 def _consistent(Fx, forcing, Fu, K, G, Gu) -> bool:
     """Shapes the compiled Γ loop can index safely (else NumPy runs, and raises)."""
-    N, n, m = len(Fx), G.shape[1], G.shape[2]
-    if Fx.shape != (N, n, n) or G.shape[0] != N + 1:
+    sx, sg = Fx.shape, G.shape
+    if len(sx) != 3 or len(sg) != 3:
         return False
-    if forcing is not None and forcing.shape[-2:] != (n, m) or (
-            forcing is not None and forcing.ndim == 3 and len(forcing) != N):
+    N, n, m = sx[0], sg[1], sg[2]
+    if sx[1] != n or sx[2] != n or sg[0] != N + 1:
         return False
+    if forcing is not None:
+        sf = forcing.shape
+        if sf[-2:] != (n, m) or (len(sf) == 3 and sf[0] != N):
+            return False
     if K is None:
         return True
     nu = K.shape[1]
@@ -222,10 +226,8 @@ def accumulate_noise(N: int, SQ: np.ndarray) -> np.ndarray:
 def sandwich(M: np.ndarray, S: np.ndarray) -> np.ndarray:
     """Batched ``M_k S M_kᵀ`` for stacked ``M`` (n, a, b) and one ``S`` (b, b)."""
     nb = fast()
-    # small blocks only: for 12×12 NumPy's batched matmul is as fast as the kernel
-    if (nb is not None and np.ndim(M) == 3 and np.ndim(S) == 2
-            and np.shape(S) == (np.shape(M)[2],) * 2  # else NumPy says what is wrong
-            and np.shape(M)[1] * np.shape(M)[2] <= 64):
+    if (nb is not None and type(M) is np.ndarray and type(S) is np.ndarray and M.ndim == 3
+            and S.shape == (M.shape[2], M.shape[2])):  # else NumPy says what is wrong
         out = np.empty((M.shape[0], M.shape[1], M.shape[1]))
         nb.sandwich(_c(M), _c(S), out)
         return out

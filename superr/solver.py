@@ -175,12 +175,27 @@ def _max_change(a, b) -> float:
                 for x, y in zip(a, b, strict=True)), default=0.0)
 
 
-def _check_stack(where: str, S, shape) -> None:
-    """A stack of covariances: shape, finite, non-negative diagonal (cheap: every iteration)."""
-    if not isinstance(S, np.ndarray) or S.shape != shape:
-        raise ShapeError(where, f"shape {shape}", str(getattr(S, "shape", type(S).__name__)))
-    if not np.isfinite(_sum(S, axis=None)):  # one reduction: NaN/inf (or an overflow)
-        raise CovarianceError(where, "finite covariances", "NaN or inf")
+def _check_shapes(name: str, c, problem) -> None:
+    """A contribution's type and shapes (its values: :func:`_check_values`)."""
+    if not isinstance(c, Contribution):
+        raise InputError(f"{name}.contribute", "a Contribution", type(c).__name__)
+    m, N = problem.model, problem.N
+    for where, S, shape in ((f"{name}: Sx", c.Sx, (N + 1, m.ndx, m.ndx)),
+                            (f"{name}: Su", c.Su, (N, m.nu, m.nu))):
+        if S is not None and (not isinstance(S, np.ndarray) or S.shape != shape):
+            raise ShapeError(where, f"shape {shape}", str(getattr(S, "shape",
+                                                                  type(S).__name__)))
+    for con, S in c.Se.items():
+        ne = int(getattr(con, "ne", 0))
+        if ne < 1 or not any(con is k for k in problem.constraints):
+            raise InputError(f"{name}: Se", "keys that are the problem's uncertain-centre "
+                             "constraints", getattr(con, "name", repr(con)))
+        shape = (N + 1, ne, ne)
+        if np.shape(S) != shape:
+            raise ShapeError(f"{name}: Se[{con.name}]", f"shape {shape}", str(np.shape(S)))
+
+
+def _nonnegative_diagonal(where: str, S) -> None:
     d = S.diagonal(0, 1, 2)
     lo = _min(d, axis=None, initial=0.0)
     if lo < 0.0:  # lo == 0 passes whatever the largest entry is
@@ -191,21 +206,30 @@ def _check_stack(where: str, S, shape) -> None:
                                   f"{float(d.min()):.3g} at knot {k}")
 
 
+def _check_values(contributions: dict, u: Uncertainty) -> None:
+    """Finite covariances with non-negative diagonals, or an error naming the source.
+
+    Finiteness is read off the sums (a NaN or inf in any contribution makes its sum
+    non-finite): one reduction per summed stack, and only when one fails are the
+    contributions checked one by one, in order, for the error to name the source."""
+    finite = all(S is None or np.isfinite(_sum(S, axis=None))
+                 for S in (u.Sx, u.Su, *u.Se.values()))
+    for name, c in contributions.items():
+        stacks = [(f"{name}: Sx", c.Sx), (f"{name}: Su", c.Su)]
+        stacks += [(f"{name}: Se[{con.name}]", S) for con, S in c.Se.items()]
+        for where, S in stacks:
+            if S is None:
+                continue
+            S = np.asarray(S)
+            if not finite and not np.isfinite(_sum(S, axis=None)):
+                raise CovarianceError(where, "finite covariances", "NaN or inf")
+            _nonnegative_diagonal(where, S)
+
+
 def check_contribution(name: str, c, problem) -> Contribution:
     """A source's :class:`~superr.uncertainty.Contribution`, checked (errors name the source)."""
-    if not isinstance(c, Contribution):
-        raise InputError(f"{name}.contribute", "a Contribution", type(c).__name__)
-    m, N = problem.model, problem.N
-    if c.Sx is not None:
-        _check_stack(f"{name}: Sx", c.Sx, (N + 1, m.ndx, m.ndx))
-    if c.Su is not None:
-        _check_stack(f"{name}: Su", c.Su, (N, m.nu, m.nu))
-    for con, S in c.Se.items():
-        ne = int(getattr(con, "ne", 0))
-        if ne < 1 or not any(con is k for k in problem.constraints):
-            raise InputError(f"{name}: Se", "keys that are the problem's uncertain-centre "
-                             "constraints", getattr(con, "name", repr(con)))
-        _check_stack(f"{name}: Se[{con.name}]", np.asarray(S), (N + 1, ne, ne))
+    _check_shapes(name, c, problem)
+    _check_values({name: c}, Uncertainty(Sx=c.Sx, Su=c.Su, Se=dict(c.Se)))
     return c
 
 
@@ -317,15 +341,18 @@ class Solver:
         pb = self.problem
         ctx = PropagationContext(pb, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu, lin.Fp, K, t0=pb.t0)
         u = Uncertainty()
+        cs = u.contributions
         for b in bound:
-            c = check_contribution(b.name, b.source.contribute(ctx, b.data), pb)
+            c = b.source.contribute(ctx, b.data)
+            _check_shapes(b.name, c, pb)
             key = b.name
-            if key in u.contributions:  # two sources of one class: keep both
-                key = f"{key}#{sum(k.split('#')[0] == key for k in u.contributions) + 1}"
-            u.contributions[key] = c
+            if key in cs:  # two sources of one class: keep both
+                key = f"{key}#{sum(k.split('#')[0] == key for k in cs) + 1}"
+            cs[key] = c
             u.Sx, u.Su = _add(u.Sx, c.Sx), _add(u.Su, c.Su)
             for con, S in c.Se.items():
                 u.Se[con] = S if con not in u.Se else u.Se[con] + S
+        _check_values(cs, u)
         u.backoffs = constraint_back_offs(lin.cons, pb.knots, pb.constraints, u.Sx, u.Su, u.Se,
                                           delta)
         return u
@@ -343,10 +370,11 @@ class Solver:
 
     def merit(self, lin, betas, mu) -> float:
         """ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` at a linearisation, back-offs fixed."""
-        viol = sum(float(np.sum(np.maximum(cv.g + b, 0.0)))
-                   for cv, b in zip(lin.cons, betas, strict=True))
+        viol = 0
+        for cv, b in zip(lin.cons, betas, strict=True):  # np.sum is add.reduce(axis=None)
+            viol += float(_sum(np.maximum(cv.g + b, 0.0), axis=None))
         return (self.problem.cost_value(lin.xs, lin.us)
-                + mu * (float(np.sum(np.abs(lin.gaps))) + viol))
+                + mu * (float(_sum(np.abs(lin.gaps), axis=None)) + viol))
 
     def line_search(self, lin, p, last):
         """Step 6: halve the last step while the merit rose; returns ``(xs, us, lin)``.
@@ -400,10 +428,10 @@ class Solver:
                 out.status = "infeasible" if res.status == "infeasible" else "failed"
                 break
             dxs, dus = st.split(res.x)
-            out.slack = float(np.max(st.slack(res.x), initial=0.0))
+            out.slack = float(_max(st.slack(res.x), axis=None, initial=0.0))
             if line_search:
-                mu = 10.0 * (1.0 + max(float(np.max(np.abs(res.y), initial=0.0)),
-                                       float(np.max(np.abs(res.z), initial=0.0))))
+                mu = 10.0 * (1.0 + max(float(_max(np.abs(res.y), axis=None, initial=0.0)),
+                                       float(_max(np.abs(res.z), axis=None, initial=0.0))))
                 last = (xs, us, dxs, dus, self.merit(lin, unc.backoffs, mu), mu, unc.backoffs)
             xs, us = S.integrate_batch(xs, dxs), us + dus
             step = _step_size(S, xs, us, dxs, dus)

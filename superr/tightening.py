@@ -55,8 +55,10 @@ def constraint_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta: flo
     overrides the default ``delta``.
     """
     nb = fast()
-    if nb is not None and _indexable(cons_values, knots, constraints, Sx, Su, Se):
-        return _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta)
+    if nb is not None:
+        out = _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta)
+        if out is not None:
+            return out
     out = []
     for cv, ks, c in zip(cons_values, knots, constraints, strict=False):
         d = c.delta if c.delta is not None else delta
@@ -76,20 +78,11 @@ _NONE3 = np.zeros((0, 0, 0))
 
 
 def _fits(G, S, ks, g) -> bool:
-    return (G.ndim == 3 and G.shape[:2] == np.shape(g) and np.ndim(S) == 3
-            and S.shape[1:] == (G.shape[2], G.shape[2]) and len(ks) == G.shape[0])
-
-
-def _indexable(cons_values, knots, constraints, Sx, Su, Se) -> bool:
-    """Shapes the compiled back-offs can index safely (else NumPy runs, and raises)."""
-    for cv, ks, c in zip(cons_values, knots, constraints, strict=False):
-        if Sx is not None and not _fits(cv.Gx, Sx, ks, cv.g):
-            return False
-        if cv.Gu is not None and Su is not None and not _fits(cv.Gu, Su, ks, cv.g):
-            return False
-        if cv.Ge is not None and c in Se and not _fits(cv.Ge, Se[c], ks, cv.g):
-            return False
-    return True
+    if not (isinstance(G, np.ndarray) and isinstance(S, np.ndarray)):
+        return False
+    gs, ss = G.shape, S.shape
+    return (len(gs) == 3 and gs[:2] == g.shape and len(ss) == 3 and ss[1] == ss[2] == gs[2]
+            and len(ks) == gs[0])
 
 
 def _zero_rows(G) -> bool:
@@ -98,17 +91,28 @@ def _zero_rows(G) -> bool:
 
 
 def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
-    """:func:`constraint_back_offs` through :func:`superr.kernels.linalg.back_off`."""
+    """:func:`constraint_back_offs` through :func:`superr.kernels.linalg.back_off`, or None
+    when a shape does not fit (then NumPy runs, and raises)."""
     out = []
     for cv, ks, c in zip(cons_values, knots, constraints, strict=False):
+        g = cv.g
+        if type(g) is not np.ndarray:
+            return None
+        use_x = Sx is not None
+        if use_x and not _fits(cv.Gx, Sx, ks, g):
+            return None
+        use_u = cv.Gu is not None and Su is not None
+        if use_u and not _fits(cv.Gu, Su, ks, g):
+            return None
+        use_e = cv.Ge is not None and c in Se
+        if use_e and not _fits(cv.Ge, Se[c], ks, g):
+            return None
         d = c.delta if c.delta is not None else delta
         if d >= 0.5:
-            out.append(np.zeros_like(cv.g))
+            out.append(np.zeros_like(g))
             continue
-        beta = np.empty(np.shape(cv.g))
-        use_x = Sx is not None and not _zero_rows(cv.Gx)
-        use_u = cv.Gu is not None and Su is not None
-        use_e = cv.Ge is not None and c in Se
+        use_x = use_x and not _zero_rows(cv.Gx)
+        beta = np.empty(g.shape)
         nb.back_off(_c(cv.Gx) if use_x else _NONE3, _c(Sx) if use_x else _NONE3,
                     _c(cv.Gu) if use_u else _NONE3, _c(Su) if use_u else _NONE3,
                     _c(cv.Ge) if use_e else _NONE3, _c(Se[c]) if use_e else _NONE3,

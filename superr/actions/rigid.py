@@ -98,6 +98,15 @@ def _rows(a):
     return as_c(a).reshape(-1, a.shape[-1])
 
 
+def _plain(a, b, na, nb_) -> bool:
+    """Both C-contiguous float64 stacks (K, na) and (K, nb_): the kernels take them as they
+    are (the hot path: no conversion, no reshape)."""
+    return (type(a) is np.ndarray and type(b) is np.ndarray and a.ndim == 2 and b.ndim == 2
+            and a.dtype == np.float64 and b.dtype == np.float64 and a.shape[1] == na
+            and b.shape[1] == nb_ and a.shape[0] == b.shape[0] and a.flags.c_contiguous
+            and b.flags.c_contiguous)
+
+
 class StateQuadrotor(StateAbstract):
     """R³ × R³ × SO(3) × R³: ``nx = 13`` (unit quaternion), ``ndx = 12`` (δθ in the body frame)."""
 
@@ -110,8 +119,12 @@ class StateQuadrotor(StateAbstract):
 
     def integrate_batch(self, xs, dxs):
         """``x ⊕ dx`` row-wise (also works on single vectors); quaternions are renormalised."""
-        xs, dxs = np.asarray(xs, float), np.asarray(dxs, float)
         nb = fast()
+        if nb is not None and _plain(xs, dxs, 13, 12):
+            out = np.empty(xs.shape)
+            nb.so3_integrate(xs, dxs, out)
+            return out
+        xs, dxs = np.asarray(xs, float), np.asarray(dxs, float)
         if nb is not None and _stacks(xs, dxs, 13, 12):
             out = np.empty(xs.shape)
             nb.so3_integrate(_rows(xs), _rows(dxs), out.reshape(-1, 13))
@@ -125,8 +138,12 @@ class StateQuadrotor(StateAbstract):
 
     def difference_batch(self, x0s, x1s):
         """``x1 ⊖ x0`` row-wise; ``δθ = log(R0ᵀ R1)``."""
-        x0s, x1s = np.asarray(x0s, float), np.asarray(x1s, float)
         nb = fast()
+        if nb is not None and _plain(x0s, x1s, 13, 13):
+            d = np.empty((x0s.shape[0], 12))
+            nb.so3_difference(x0s, x1s, d)
+            return d
+        x0s, x1s = np.asarray(x0s, float), np.asarray(x1s, float)
         if nb is not None and _stacks(x0s, x1s, 13, 13):
             d = np.empty(x0s.shape[:-1] + (12,))
             nb.so3_difference(_rows(x0s), _rows(x1s), d.reshape(-1, 12))

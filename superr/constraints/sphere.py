@@ -15,6 +15,8 @@ horizon's start time. All three live in the problem's :class:`ConstraintData`.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..exceptions import InputError
@@ -44,6 +46,7 @@ class _Radial(ConstraintAbstract):
         self.velocity = (np.zeros(self.dim) if velocity is None
                          else as_vector("velocity", velocity, self.dim))
         self.center.flags.writeable = self.velocity.flags.writeable = False
+        self._moving = bool(np.any(self.velocity != 0.0))
 
     def create_data(self, model, N):
         """Checks the position indices against the model."""
@@ -66,9 +69,12 @@ class _Radial(ConstraintAbstract):
                 raise InputError("prediction", f"at least {ks.max() + 1} knots", str(len(pred)))
             return pred[ks]
         if ks is data.knots:  # the evaluation's knots: kept while the horizon's start stays
+            # (a centre at rest, a finite start: c + t · 0 is c whatever the start)
+            t0 = data.t0
+            key = t0 if self._moving or not math.isfinite(t0) else None
             kept = data.cache.get("centers")
-            if kept is None or kept[0] != data.t0:
-                kept = data.cache["centers"] = (data.t0, self.center_at(data.t0 + ks * data.dt))
+            if kept is None or kept[0] != key:
+                kept = data.cache["centers"] = (key, self.center_at(t0 + ks * data.dt))
             return kept[1]
         return self.center_at(data.t0 + ks * data.dt)
 

@@ -184,14 +184,24 @@ def gamma(Fx, forcing, held, Fu, K, closed, G, Gu):
 
 
 @jit
+def _transpose(A, out):
+    """``out = Aᵀ`` (contiguous: BLAS then multiplies without a transposed operand)."""
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            out[j, i] = A[i, j]
+
+
+@jit
 def noise(Fx, SQ, out):
     """``Σ_{k+1} = F_x Σ_k F_xᵀ + Σ^Q``, ``Σ_0 = 0`` (superr.sensitivity.propagate_noise)."""
     N, n = Fx.shape[0], Fx.shape[1]
     T = np.empty((n, n))
+    Ft = np.empty((n, n))
     out[0] = 0.0
     for k in range(N):
         _dot(Fx[k], out[k], T)
-        _dot(T, Fx[k].T, out[k + 1])
+        _transpose(Fx[k], Ft)
+        _dot(T, Ft, out[k + 1])
         for i in range(n):
             for j in range(n):
                 out[k + 1, i, j] += SQ[i, j]
@@ -202,9 +212,11 @@ def sandwich(M, S, out):
     """``out_k = (M_k S) M_kᵀ`` (superr.sensitivity.sandwich)."""
     a, b = M.shape[1], M.shape[2]
     T = np.empty((a, b))
+    Mt = np.empty((b, a))
     for k in range(M.shape[0]):
         _dot(M[k], S, T)
-        _dot(T, M[k].T, out[k])
+        _transpose(M[k], Mt)
+        _dot(T, Mt, out[k])
 
 
 # -- tightening.py -------------------------------------------------------------------------------
