@@ -69,18 +69,31 @@ class LinearToyModel(IntegratedActionModelEuler):
         """A 3 cm sphere (the paper's toy obstacle has a radius of 0.175 m)."""
         return Visual("sphere", (0.03,))
 
+    def _constants(self, bdata, p):
+        """``(Aᵀ, Bᵀ, I + dt A, dt B)`` at ``p``: the Jacobians do not depend on the knot, so
+        they are made once per parameter value and ``A`` (which a user may change), and kept
+        in the batch data (the model is never changed)."""
+        A = self.differential.A
+        key = (float(p[0]), float(p[1]))
+        kept = getattr(bdata, "toy_constants", None)
+        if kept is None or kept[0] != key or kept[1] is not A or not (kept[2] == A).all():
+            B = self.differential.B(p)
+            kept = bdata.toy_constants = (key, A, A.copy(), A.T, B.T,
+                                          np.eye(2) + self.dt * A, self.dt * B)
+        return kept[3:]
+
     def calc_diff_batch(self, bdata, xs, us, p):
         """Vectorised :meth:`calc_diff` over the rows of ``xs`` (n, 2) and ``us`` (n, 2)."""
-        A, dt = self.differential.A, self.dt
-        B = self.differential.B(p)
-        bdata.xnext[:] = xs + dt * (xs @ A.T + us @ B.T)
-        bdata.Fx[:] = np.eye(2) + dt * A
-        bdata.Fu[:] = dt * B
+        dt = self.dt
+        At, Bt, Fx, Fu = self._constants(bdata, p)
+        bdata.xnext[:] = xs + dt * (xs @ At + us @ Bt)
+        bdata.Fx[:] = Fx
+        bdata.Fu[:] = Fu
         bdata.Fp[:] = 0.0
         bdata.Fp[:, 0, 0] = dt * us[:, 1]
-        bdata.Fp[:, 1, 1] = dt * us[:, 1]
+        bdata.Fp[:, 1, 1] = bdata.Fp[:, 0, 0]
 
     def calc_batch(self, bdata, xs, us, p):
         """Vectorised :meth:`calc` over the rows of ``xs`` (n, 2) and ``us`` (n, 2)."""
-        A, dt = self.differential.A, self.dt
-        bdata.xnext[:] = xs + dt * (xs @ A.T + us @ self.differential.B(p).T)
+        At, Bt = self._constants(bdata, p)[:2]
+        bdata.xnext[:] = xs + self.dt * (xs @ At + us @ Bt)

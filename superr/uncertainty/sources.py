@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from ..exceptions import InputError
 from ..sensitivity import accumulate_noise, propagate, propagate_noise, sandwich
 from ..validation import as_covariance
 from .base import Contribution, PropagationContext, SourceData, UncertaintySource, register_source
+
+#: source -> (size, the covariance it had, that covariance checked and sized)
+_SIZED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 class _CovSource(UncertaintySource):
@@ -35,8 +40,17 @@ class _CovSource(UncertaintySource):
     def create_data(self, problem) -> SourceData:
         """The covariance sized for the problem's model (``data.Sigma``)."""
         data = super().create_data(problem)
-        data.n = int(getattr(problem.model, self._dim_attr))
-        data.Sigma = as_covariance(self._arg, self.Sigma, data.n)
+        data.n = n = int(getattr(problem.model, self._dim_attr))
+        # checked once per value and size (every solve binds its sources again); the cache
+        # compares values, so a covariance changed in place is checked again
+        # (kept beside the description, which stays untouched: a weak-keyed table)
+        kept = _SIZED.get(self)
+        S = self.Sigma
+        if (kept is None or kept[0] != n or type(S) is not type(kept[1])
+                or not np.array_equal(S, kept[1])):
+            kept = (n, S if type(S) is float else np.copy(S), as_covariance(self._arg, S, n))
+            _SIZED[self] = kept
+        data.Sigma = kept[2].copy()
         return data
 
     def update(self, data, estimate):
