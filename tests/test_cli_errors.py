@@ -11,6 +11,7 @@ import time
 import pytest
 
 from superr import cli
+from superr.qp import DEFAULT_QP
 
 
 def run(argv, capsys):
@@ -74,7 +75,7 @@ def test_toy_is_a_resumable_campaign(capsys, tmp_path):
     argv = ["toy", "--trials", "200", "--quiet", "--out", str(tmp_path), "--json",
             str(tmp_path / "a.json"), "--workers", "1"]
     assert cli.main(argv) == 0
-    folder = tmp_path / "toy_0_200_piqp"
+    folder = tmp_path / f"toy_0_200_{DEFAULT_QP}"
     files = sorted(os.listdir(folder))
     assert files and all(f.endswith(".jsonl") for f in files)
     first = json.loads((tmp_path / "a.json").read_text())["results"]

@@ -13,7 +13,7 @@ from .base import QPBackend, QPResult
 from .structure import QPStructure
 
 #: the backend used when none is named (``qp=`` of every solver, MPC, experiment and command)
-DEFAULT_QP = "piqp"
+DEFAULT_QP = "auto"
 
 #: fast-path name -> (module, class, qpsolvers name of the same solver)
 _FAST = {"piqp": ("piqp_fast", "PiqpBackend", "piqp"),
@@ -29,11 +29,16 @@ def qpsolvers_names() -> list[str]:
     return sorted(qpsolvers.available_solvers)
 
 
+#: superr's own backends: name -> (module, class)
+_OWN = {"auto": ("riccati", "AutoBackend"), "riccati": ("riccati", "RiccatiBackend")}
+
+
 def available_backends() -> list[str]:
-    """Names accepted by ``qp=``: fast paths first, then every installed qpsolvers solver."""
+    """Names accepted by ``qp=``: superr's own (``auto``, ``riccati``), the fast paths, then
+    every installed qpsolvers solver."""
     names = qpsolvers_names()
     fast = [n for n, (_, _, solver) in _FAST.items() if solver in names]
-    return fast + [n for n in names if n not in fast]
+    return list(_OWN) + fast + [n for n in names if n not in fast]
 
 
 def _generic_names() -> list[str]:
@@ -48,6 +53,11 @@ def make_backend(name, **options) -> QPBackend:
         return name
     if not isinstance(name, str):
         raise UnknownNameError("qp", repr(name), available_backends())
+    if name in _OWN:
+        import importlib
+
+        mod, cls = _OWN[name]
+        return getattr(importlib.import_module(f"{__name__}.{mod}"), cls)(**options)
     generic = name.startswith("qpsolvers:")
     base = name.split(":", 1)[1] if generic else name
     if not generic and base in _FAST and base in available_backends():

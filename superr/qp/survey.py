@@ -1,7 +1,8 @@
 """Is each installed backend fit for the MPC loop? The measurements behind ``superr backends``.
 
-Per backend: the toy's D-TO (median solve time, status, optimum), whether a small infeasible
-QP comes back "infeasible" in the solver's own words, and a short racetrack run (SuperR-MPC,
+Per backend: the toy's D-TO (median solve time, status, optimum), whether an infeasible QP
+comes back "infeasible" in the solver's own words (the toy's QP at δ 0.03: a structured QP,
+which every backend, ``riccati`` included, can be asked), and a short racetrack run (SuperR-MPC,
 N 20, Δt 0.025 s, 100 Hz, nominal plant, perfect estimate) giving the median QP time of one
 SQP iteration and the steps that fell back on the shifted plan. A backend is *suitable for
 MPC* when its optimum matches PIQP's, it certifies infeasibility, no step of the run fell
@@ -15,9 +16,8 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 
-from . import available_backends, make_backend
+from . import available_backends
 
 #: limits measured on full 500-step racetrack trials, beyond what a short run shows
 UNSUITABLE = {
@@ -53,12 +53,13 @@ class Survey:
         return not self.reasons
 
 
-def infeasible_qp():
-    """min ½|z|² s.t. z0 + z1 = 0, z0 ≥ 1, z0 ≤ 0: no solution."""
-    P = sp.csc_matrix(np.eye(2))
-    A = sp.csc_matrix([[1.0, 1.0]])
-    G = sp.csc_matrix([[-1.0, 0.0], [1.0, 0.0]])
-    return P, np.zeros(2), A, np.zeros(1), G, np.array([-1.0, 0.0])
+def toy_infeasible(name: str):
+    """The toy's tightened QP at δ 0.03 (infeasible): the backend's :class:`QPResult`."""
+    from ..experiments import toy
+
+    _, solver, sources, x0 = toy.build(name)
+    det = solver.solve(x0)
+    return solver.solve(x0, sources=sources, delta=0.03, xs=det.xs, us=det.us).qp
 
 
 def toy_dto(name: str, repeats: int):
@@ -103,7 +104,7 @@ def survey(name: str, reference_cost: float | None, *, repeats: int = 5, steps: 
         s.toy_ms, plan = toy_dto(name, repeats)
         s.toy_ms *= 1e3
         s.toy_status, s.toy_cost = plan.status, plan.cost
-        r = make_backend(name).solve(*infeasible_qp())
+        r = toy_infeasible(name)
         s.certifies, s.infeasible_reason = r.status == "infeasible", r.info
         if steps:
             qp_t, results = racetrack_run(name, steps)

@@ -1,0 +1,609 @@
+"""A Riccati-structured primal-dual interior point for the multiple-shooting QP (numba).
+
+The QP of one SQP iteration, written by stage ``k = 0 … N`` with ``w_k = [x_k, v_k]``
+(``v_k``: the knot's inputs and slacks, padded to a common width):
+
+.. math::
+    \\min \\sum_k \\tfrac12 w_k^T H_k w_k + g_k^T w_k \\quad\\text{s.t.}\\quad
+    x_0 = \\hat x_0,\\ x_{k+1} = [A_k\\ B_k]\\, w_k + c_k,\\ D_k w_k \\le d_k .
+
+Mehrotra's predictor-corrector with an infeasible start. Each Newton system is the KKT system
+of an equality-constrained LQ problem with Hessians ``H_k + D_kᵀ Σ_k D_k`` (``Σ = λ / t``),
+solved by one backward Riccati factorisation (``O(N)``; HPIPM's approach) and two cheap
+vector passes (predictor and corrector share the factorisation). The inequality rows are kept
+sparse (column indices and values per row): box rows on the inputs cost one entry each.
+
+Everything here is allocation-free: the caller owns every array (``RiccatiWorkspace`` in
+:mod:`superr.qp.riccati`). There is no NumPy twin: this is a QP solver, checked in the tests
+against PIQP's optimum, multipliers and verdicts (no reference kernel to match to rounding).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ._jit import _OPTS
+
+# a solver, not a reference twin: reassociation and fused multiply-adds let LLVM vectorise the
+# small dot products (NaN/inf semantics kept: no "nnan"/"ninf")
+_FAST = {"reassoc", "contract", "nsz", "arcp"}
+
+
+def jit(fn):
+    """``numba.njit`` with the package's on-disk cache and fast-math reassociation."""
+    try:
+        return numba.njit(cache=True, fastmath=_FAST, **_OPTS)(fn)
+    except RuntimeError:  # no cache directory can be written: compile once per process
+        return numba.njit(cache=False, fastmath=_FAST, **_OPTS)(fn)
+
+@jit
+def load(Hf, h_ij, h_ji, Pd, gf, fx, q, ABf, a_dst, a_src, Ad, a_id, x0, cf, b, Dvf, g_dst, Gd,
+         df, d_dst, h) -> bool:
+    """Scatter one QP's CSC values into the stage blocks (flat views); False when the
+    dynamics' identity entries are not 1 (not the structure's QP)."""
+    for i in range(a_id.size):
+        if Ad[a_id[i]] != 1.0:
+            return False
+    for i in range(h_ij.size):
+        Hf[h_ij[i]] = Pd[i]
+        Hf[h_ji[i]] = Pd[i]
+    for i in range(fx.size):
+        gf[fx[i]] = q[i]
+    for i in range(a_dst.size):
+        ABf[a_dst[i]] = -Ad[a_src[i]]
+    nx = x0.size
+    for i in range(nx):
+        x0[i] = b[i]
+    for i in range(cf.size):
+        cf[i] = b[nx + i]
+    for i in range(g_dst.size):
+        Dvf[g_dst[i]] = Gd[i]
+    for i in range(d_dst.size):
+        df[d_dst[i]] = h[i]
+    return True
+
+
+# status codes returned by ipm_solve
+SOLVED, MAX_ITER, FACTOR_FAILED, INFEASIBLE, NOT_FINITE = 0, 1, 2, 3, 4
+# row kinds: on kept columns only; one eliminated column among kept ones; a bound on one
+NORMAL, COUPLING, BOUND = 0, 1, 2
+
+
+@jit
+def _weights(qp, el, dims, sig, fw):
+    """Per eliminated column ``j`` its weight ``δ_j = H_jj + Σ_bounds σ D²``, and per coupling
+    row its effective weight ``σ δ / (δ + σ D_j²)`` (the column's exact elimination: no
+    cancellation between the row's and the bounds' large weights)."""
+    H, Dc, Dv, nr = qp[0], qp[5], qp[6], qp[8]
+    rtype, rel = el[0], el[1]
+    nwr = dims[2]
+    dl, sige = fw[6], fw[7]
+    for k in range(H.shape[0]):
+        for e in range(H.shape[1] - nwr):
+            dl[k, e] = H[k, nwr + e, nwr + e]
+        for r in range(nr[k]):
+            if rtype[k, r] == BOUND:
+                dl[k, Dc[k, r, 0] - nwr] += sig[k, r] * Dv[k, r, 0] * Dv[k, r, 0]
+        for r in range(nr[k]):
+            if rtype[k, r] == COUPLING:
+                a = rel[k, r]
+                de = dl[k, Dc[k, r, a] - nwr]
+                sa = Dv[k, r, a]
+                sige[k, r] = sig[k, r] * de / (de + sig[k, r] * sa * sa)
+            else:
+                sige[k, r] = sig[k, r]
+
+
+@jit
+def _factor(qp, el, dims, sig, fw) -> bool:
+    """Backward Riccati factorisation with barrier weights ``sig`` on the kept columns:
+    per stage ``P_k``, ``K_k`` and the Cholesky factor ``L_k`` of ``M_vv``; False when a
+    pivot is not positive."""
+    H, AB, Dc, Dv, Dn, nr = qp[0], qp[2], qp[5], qp[6], qp[7], qp[8]
+    rtype, rel = el[0], el[1]
+    nx, nab, nwr = dims[0], dims[1], dims[2]
+    Pm, K, L, Li, M, PAB, sige = fw[0], fw[1], fw[2], fw[3], fw[4], fw[5], fw[7]
+    _weights(qp, el, dims, sig, fw)
+    N1 = H.shape[0]
+    nv = nwr - nx
+    for k in range(N1 - 1, -1, -1):
+        for i in range(nwr):
+            for j in range(nwr):
+                M[i, j] = H[k, i, j]
+        for r in range(nr[k]):  # + Dᵀ Σ D, row by row on its kept non-zeros
+            kind = rtype[k, r]
+            if kind == BOUND:
+                continue
+            skip = rel[k, r] if kind == COUPLING else -1
+            s = sige[k, r]
+            for a in range(Dn[k, r]):
+                if a == skip:
+                    continue
+                ia, va = Dc[k, r, a], s * Dv[k, r, a]
+                for b in range(Dn[k, r]):
+                    if b != skip:
+                        M[ia, Dc[k, r, b]] += va * Dv[k, r, b]
+        if k < N1 - 1:  # + [A B]ᵀ P_{k+1} [A B] on the non-zero columns (axpy form:
+            # the innermost loops run along rows, independent, so LLVM vectorises them)
+            for i in range(nx):
+                for j in range(nab):
+                    PAB[i, j] = 0.0
+                for m in range(nx):
+                    p = Pm[k + 1, i, m]
+                    for j in range(nab):
+                        PAB[i, j] += p * AB[k, m, j]
+            for m in range(nx):
+                for i in range(nab):
+                    a = AB[k, m, i]
+                    if a != 0.0:
+                        for j in range(nab):
+                            M[i, j] += a * PAB[m, j]
+        # Cholesky of M_vv (lower, in L[k]); Li[k] keeps the pivots' reciprocals
+        for j in range(nv):
+            s = M[nx + j, nx + j]
+            for m in range(j):
+                s -= L[k, j, m] * L[k, j, m]
+            if not s > 0.0:
+                return False
+            ljj = np.sqrt(s)
+            L[k, j, j] = ljj
+            inv = 1.0 / ljj
+            Li[k, j] = inv
+            for i in range(j + 1, nv):
+                s = M[nx + i, nx + j]
+                for m in range(j):
+                    s -= L[k, i, m] * L[k, j, m]
+                L[k, i, j] = s * inv
+        # K = -M_vv⁻¹ M_vx: both triangular solves on whole rows of K (vectorised over x)
+        for i in range(nv):
+            for c in range(nx):
+                K[k, i, c] = -M[nx + i, c]
+            for m in range(i):
+                lim = L[k, i, m]
+                for c in range(nx):
+                    K[k, i, c] -= lim * K[k, m, c]
+            inv = Li[k, i]
+            for c in range(nx):
+                K[k, i, c] *= inv
+        for i in range(nv - 1, -1, -1):
+            for m in range(i + 1, nv):
+                lmi = L[k, m, i]
+                for c in range(nx):
+                    K[k, i, c] -= lmi * K[k, m, c]
+            inv = Li[k, i]
+            for c in range(nx):
+                K[k, i, c] *= inv
+        # P_k = M_xx + M_xv K (then symmetrised)
+        for i in range(nx):
+            for j in range(nx):
+                Pm[k, i, j] = M[i, j]
+            for m in range(nv):
+                a = M[i, nx + m]
+                for j in range(nx):
+                    Pm[k, i, j] += a * K[k, m, j]
+        for i in range(nx):
+            for j in range(i):
+                v = 0.5 * (Pm[k, i, j] + Pm[k, j, i])
+                Pm[k, i, j] = v
+                Pm[k, j, i] = v
+    return True
+
+
+@jit
+def _reduce(qp, el, dims, sig, fw, g_hat):
+    """Fold each eliminated column's gradient into its coupling row's kept columns."""
+    Dc, Dv, Dn, nr = qp[5], qp[6], qp[7], qp[8]
+    rtype, rel = el[0], el[1]
+    nwr = dims[2]
+    dl = fw[6]
+    for k in range(g_hat.shape[0]):
+        for r in range(nr[k]):
+            if rtype[k, r] != COUPLING:
+                continue
+            a = rel[k, r]
+            j, sa = Dc[k, r, a], Dv[k, r, a]
+            de = dl[k, j - nwr]
+            f = -sig[k, r] * sa * g_hat[k, j] / (de + sig[k, r] * sa * sa)
+            for b in range(Dn[k, r]):
+                if b != a:
+                    g_hat[k, Dc[k, r, b]] += Dv[k, r, b] * f
+
+
+@jit
+def _expand(qp, el, dims, sig, fw, g_hat, dw):
+    """The eliminated columns' steps from the kept ones (their own Newton equation)."""
+    Dc, Dv, Dn = qp[5], qp[6], qp[7]
+    rel, crow = el[1], el[2]
+    nwr = dims[2]
+    dl = fw[6]
+    for k in range(dw.shape[0]):
+        for e in range(dw.shape[1] - nwr):
+            j = nwr + e
+            r = crow[k, e]
+            if r < 0:
+                dw[k, j] = -g_hat[k, j] / dl[k, e]
+                continue
+            a = rel[k, r]
+            sa = Dv[k, r, a]
+            acc = 0.0
+            for b in range(Dn[k, r]):
+                if b != a:
+                    acc += Dv[k, r, b] * dw[k, Dc[k, r, b]]
+            dw[k, j] = (-g_hat[k, j] - sig[k, r] * sa * acc) / (dl[k, e]
+                                                               + sig[k, r] * sa * sa)
+
+
+@jit
+def _solve(qp, dims, fw, g_hat, e, pv, kff, dw, dpi, tmp):
+    """The two vector passes of one Newton solve on the kept columns with the factorisation
+    in ``fw``: gradient ``g_hat`` (N1, nw), dynamics right-hand sides ``e`` (``e[0]`` the
+    initial state's, ``e[k+1]`` stage k's); writes the step ``dw`` and the costate step
+    ``dpi``."""
+    AB = qp[2]
+    nx, nab, nwr = dims[0], dims[1], dims[2]
+    Pm, K, L, Li = fw[0], fw[1], fw[2], fw[3]
+    N1 = g_hat.shape[0]
+    nv = nwr - nx
+    for k in range(N1 - 1, -1, -1):
+        for i in range(nwr):
+            tmp[i] = g_hat[k, i]
+        if k < N1 - 1:  # m += [A B]ᵀ (P_{k+1} e_{k+1} + p_{k+1})
+            for i in range(nx):
+                acc = pv[k + 1, i]
+                for m in range(nx):
+                    acc += Pm[k + 1, i, m] * e[k + 1, m]
+                dpi[k, i] = acc  # scratch
+            for m in range(nx):  # (axpy form: contiguous rows of AB)
+                sm = dpi[k, m]
+                for j in range(nab):
+                    tmp[j] += AB[k, m, j] * sm
+        for i in range(nv):  # kff = -M_vv⁻¹ m_v
+            s = -tmp[nx + i]
+            for m in range(i):
+                s -= L[k, i, m] * kff[k, m]
+            kff[k, i] = s * Li[k, i]
+        for i in range(nv - 1, -1, -1):
+            s = kff[k, i]
+            for m in range(i + 1, nv):
+                s -= L[k, m, i] * kff[k, m]
+            kff[k, i] = s * Li[k, i]
+        for i in range(nx):  # p_k = m_x + Kᵀ m_v
+            pv[k, i] = tmp[i]
+        for m in range(nv):
+            sm = tmp[nx + m]
+            for i in range(nx):
+                pv[k, i] += K[k, m, i] * sm
+    for i in range(nx):
+        dw[0, i] = e[0, i]
+    for k in range(N1):
+        for i in range(nv):
+            acc = kff[k, i]
+            for m in range(nx):
+                acc += K[k, i, m] * dw[k, m]
+            dw[k, nx + i] = acc
+        for i in range(nx):
+            acc = pv[k, i]
+            for m in range(nx):
+                acc += Pm[k, i, m] * dw[k, m]
+            dpi[k, i] = acc
+        if k < N1 - 1:
+            for i in range(nx):
+                acc = e[k + 1, i]
+                for j in range(nab):
+                    acc += AB[k, i, j] * dw[k, j]
+                dw[k + 1, i] = acc
+
+
+@jit
+def _newton(qp, el, dims, sig, fw, vw, g_hat, e):
+    """One Newton solve for the gradient ``g_hat`` (changed: its kept part is reduced) and
+    dynamics right-hand sides ``e``: the step in ``vw``'s ``dw`` and ``dpi``."""
+    pv, kff, dw, dpi, tmp = vw[0], vw[1], vw[2], vw[3], vw[4]
+    _reduce(qp, el, dims, sig, fw, g_hat)
+    _solve(qp, dims, fw, g_hat, e, pv, kff, dw, dpi, tmp)
+    _expand(qp, el, dims, sig, fw, g_hat, dw)
+
+
+@jit
+def _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs):
+    """Stationarity ``rw``, dynamics ``rd`` and inequality ``ri = D w + t - d`` residuals;
+    returns their ∞-norms in the QP's own units (unscaled by ``cs``, ``rs``), ``Σ λ t`` and
+    the number of inequality rows."""
+    H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
+    nx, nab = dims[0], dims[1]
+    N1, nw = H.shape[0], H.shape[1]
+    nrw = nrd = nri = gap = 0.0
+    nrows = 0
+    for i in range(nx):
+        rd[0, i] = x0[i] - w[0, i]
+        nrd = max(nrd, abs(rd[0, i]))
+    for k in range(N1):
+        for i in range(nw):
+            acc = g[k, i]
+            for j in range(nw):
+                acc += H[k, i, j] * w[k, j]
+            rw[k, i] = acc
+        for i in range(nx):
+            rw[k, i] -= pi[k, i]
+        if k < N1 - 1:
+            for j in range(nab):
+                acc = 0.0
+                for m in range(nx):
+                    acc += AB[k, m, j] * pi[k + 1, m]
+                rw[k, j] += acc
+            for i in range(nx):
+                acc = c[k, i] - w[k + 1, i]
+                for j in range(nab):
+                    acc += AB[k, i, j] * w[k, j]
+                rd[k + 1, i] = acc
+                nrd = max(nrd, abs(acc))
+        for r in range(nr[k]):
+            acc = t[k, r] - d[k, r]
+            for a in range(Dn[k, r]):
+                col = Dc[k, r, a]
+                acc += Dv[k, r, a] * w[k, col]
+                rw[k, col] += Dv[k, r, a] * lam[k, r]
+            ri[k, r] = acc
+            nri = max(nri, abs(acc) / rs[k, r])
+            gap += lam[k, r] * t[k, r]
+        nrows += nr[k]
+        for i in range(nw):
+            nrw = max(nrw, abs(rw[k, i]) / cs[k, i])
+    return nrw, nrd, nri, gap, nrows
+
+
+@jit
+def _newton_rhs(qp, rw, lam, t, ri, rc, g_hat):
+    """``ĝ = r_w + Dᵀ (λ r_in − r_c) / t`` for a complementarity right-hand side ``rc``."""
+    Dc, Dv, Dn, nr = qp[5], qp[6], qp[7], qp[8]
+    N1, nw = rw.shape[0], rw.shape[1]
+    for k in range(N1):
+        for i in range(nw):
+            g_hat[k, i] = rw[k, i]
+        for r in range(nr[k]):
+            f = (lam[k, r] * ri[k, r] - rc[k, r]) / t[k, r]
+            for a in range(Dn[k, r]):
+                g_hat[k, Dc[k, r, a]] += Dv[k, r, a] * f
+
+
+@jit
+def _recover(qp, lam, t, ri, rc, dw, dlam, dt) -> float:
+    """``Δt = −r_in − D Δw``, ``Δλ = (−r_c − λ Δt) / t``; returns the largest step in (0, 1]
+    keeping ``t`` and ``λ`` non-negative."""
+    Dc, Dv, Dn, nr = qp[5], qp[6], qp[7], qp[8]
+    amax = 1.0
+    for k in range(dw.shape[0]):
+        for r in range(nr[k]):
+            acc = -ri[k, r]
+            for a in range(Dn[k, r]):
+                acc -= Dv[k, r, a] * dw[k, Dc[k, r, a]]
+            dt[k, r] = acc
+            dlam[k, r] = (-rc[k, r] - lam[k, r] * acc) / t[k, r]
+            if acc < 0.0:
+                amax = min(amax, -t[k, r] / acc)
+            if dlam[k, r] < 0.0:
+                amax = min(amax, -lam[k, r] / dlam[k, r])
+    return amax
+
+
+@jit
+def _certificate(qp, dims, pi, lam, rw) -> float:
+    """Farkas test of primal infeasibility on the current multipliers: with ``λ ≥ 0`` and
+    ``π`` scaled to ``max λ = 1``, returns ``dᵀλ − x̂₀ᵀπ₀ − Σ c_kᵀπ_{k+1}`` (negative on a
+    certificate) when ``‖Dᵀλ + [A B]ᵀπ_{k+1} − π_k‖`` is small, else +1."""
+    H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
+    nx, nab = dims[0], dims[1]
+    N1, nw = rw.shape[0], rw.shape[1]
+    s = 0.0
+    for k in range(N1):
+        for r in range(nr[k]):
+            s = max(s, lam[k, r])
+    if not s > 0.0:
+        return 1.0
+    val, res = 0.0, 0.0
+    for i in range(nx):
+        val -= x0[i] * pi[0, i] / s
+    for k in range(N1):
+        for i in range(nw):
+            rw[k, i] = 0.0
+        for i in range(nx):
+            rw[k, i] -= pi[k, i] / s
+        if k < N1 - 1:
+            for j in range(nab):
+                acc = 0.0
+                for m in range(nx):
+                    acc += AB[k, m, j] * pi[k + 1, m]
+                rw[k, j] += acc / s
+            for i in range(nx):
+                val -= c[k, i] * pi[k + 1, i] / s
+        for r in range(nr[k]):
+            val += d[k, r] * lam[k, r] / s
+            for a in range(Dn[k, r]):
+                rw[k, Dc[k, r, a]] += Dv[k, r, a] * lam[k, r] / s
+        for i in range(nw):
+            res = max(res, abs(rw[k, i]))
+    return val if res < 1e-6 else 1.0
+
+
+@jit
+def _scale(qp, dims, cs, rs):
+    """Equilibrate in place: each input column by ``1/√H_jj`` (rotor speeds in rpm have
+    ``H_jj ≈ 2e-6``), then each inequality row to a largest entry of 1. States are not scaled
+    (they chain through the dynamics). ``cs``/``rs`` keep the factors."""
+    H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
+    nx, nab = dims[0], dims[1]
+    N1, nw = H.shape[0], H.shape[1]
+    for k in range(N1):
+        for j in range(nw):
+            f = 1.0
+            if j >= nx:
+                h = H[k, j, j]
+                if h > 1e-7:  # (a slack, H ≈ 0, keeps its unit: it is a distance)
+                    f = min(max(1.0 / np.sqrt(h), 1e-6), 1e6)
+            cs[k, j] = f
+        for i in range(nw):
+            for j in range(nw):
+                H[k, i, j] *= cs[k, i] * cs[k, j]
+            g[k, i] *= cs[k, i]
+        if k < N1 - 1:
+            for i in range(nx):
+                for j in range(nab):
+                    AB[k, i, j] *= cs[k, j]
+        for r in range(nr[k]):
+            big = 0.0
+            for a in range(Dn[k, r]):
+                Dv[k, r, a] *= cs[k, Dc[k, r, a]]
+                big = max(big, abs(Dv[k, r, a]))
+            f = 1.0 / big if big > 0.0 else 1.0
+            rs[k, r] = f
+            for a in range(Dn[k, r]):
+                Dv[k, r, a] *= f
+            d[k, r] *= f
+
+
+@jit
+def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd) -> bool:
+    """CVXOPT's starting point: ``w`` minimising ``½wᵀHw + gᵀw + ½‖Dw − d‖²`` on the
+    dynamics, ``t = d − Dw`` and ``λ = −t``, each shifted to at least 1 where not positive."""
+    H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
+    nx = dims[0]
+    w, pi, lam, t = st
+    N1, nw = H.shape[0], H.shape[1]
+    for k in range(N1):
+        for r in range(nr[k]):
+            sig[k, r] = 1.0
+    if not _factor(qp, el, dims, sig, fw):
+        return False
+    for i in range(nx):
+        rd[0, i] = x0[i]
+    for k in range(N1):
+        for i in range(nw):
+            g_hat[k, i] = g[k, i]
+        for r in range(nr[k]):
+            for a in range(Dn[k, r]):
+                g_hat[k, Dc[k, r, a]] -= Dv[k, r, a] * d[k, r]
+        if k < N1 - 1:
+            for i in range(nx):
+                rd[k + 1, i] = c[k, i]
+    _newton(qp, el, dims, sig, fw, vw, g_hat, rd)
+    dw, dpi = vw[2], vw[3]
+    smin = zmin = 1e300
+    for k in range(N1):
+        for i in range(nw):
+            w[k, i] = dw[k, i]
+        for i in range(nx):
+            pi[k, i] = dpi[k, i]
+        for r in range(nr[k]):
+            acc = d[k, r]
+            for a in range(Dn[k, r]):
+                acc -= Dv[k, r, a] * w[k, Dc[k, r, a]]
+            t[k, r] = acc
+            smin = min(smin, acc)
+            zmin = min(zmin, -acc)
+    ps = 0.0 if smin > 0.0 else 1.0 - smin
+    pz = 0.0 if zmin > 0.0 else 1.0 - zmin
+    for k in range(N1):
+        for r in range(nr[k]):
+            lam[k, r] = -t[k, r] + pz
+            t[k, r] += ps
+    return True
+
+
+@jit
+def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nrows) -> None:
+    """One Mehrotra predictor-corrector step (the factorisation is shared)."""
+    nr = qp[8]
+    w, pi, lam, t = st
+    dw, dpi = vw[2], vw[3]
+    N1 = w.shape[0]
+    # predictor (affine scaling): r_c = λ t
+    for k in range(N1):
+        for r in range(nr[k]):
+            rc[k, r] = lam[k, r] * t[k, r]
+    _newton_rhs(qp, rw, lam, t, ri, rc, g_hat)
+    _newton(qp, el, dims, sig, fw, vw, g_hat, rd)
+    a_aff = _recover(qp, lam, t, ri, rc, dw, dlam, dt)
+    mu_aff = 0.0
+    for k in range(N1):
+        for r in range(nr[k]):
+            mu_aff += (t[k, r] + a_aff * dt[k, r]) * (lam[k, r] + a_aff * dlam[k, r])
+    mu_aff /= max(nrows, 1)
+    sigma = min((mu_aff / mu) ** 3, 1.0) if mu > 0.0 else 0.0
+    # corrector: r_c = λ t + Δt_aff Δλ_aff − σ μ
+    for k in range(N1):
+        for r in range(nr[k]):
+            rc[k, r] = lam[k, r] * t[k, r] + dt[k, r] * dlam[k, r] - sigma * mu
+    _newton_rhs(qp, rw, lam, t, ri, rc, g_hat)
+    _newton(qp, el, dims, sig, fw, vw, g_hat, rd)
+    alpha = min(1.0, 0.995 * _recover(qp, lam, t, ri, rc, dw, dlam, dt))
+    for k in range(N1):
+        for i in range(w.shape[1]):
+            w[k, i] += alpha * dw[k, i]
+        for i in range(pi.shape[1]):
+            pi[k, i] += alpha * dpi[k, i]
+        for r in range(nr[k]):
+            t[k, r] = max(t[k, r] + alpha * dt[k, r], 1e-300)
+            lam[k, r] = max(lam[k, r] + alpha * dlam[k, r], 1e-300)
+
+
+@jit
+def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs, rs,
+              eps_abs, eps_rel, max_iter):
+    """Solve the stage QP ``qp = (H, g, AB, c, x0, Dc, Dv, Dn, nr, d)`` from scratch into
+    ``st = (w, π, λ, t)`` (``dims = (nx, nab, nwr)``, ``el`` the eliminated columns' rows,
+    ``fw``/``vw`` work arrays). ``qp``'s blocks are scaled in place. Returns
+    ``(status, iterations, primal residual, dual residual, gap)``; see the status codes."""
+    H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
+    w, pi, lam, t = st
+    N1, nx = H.shape[0], dims[0]
+    _scale(qp, dims, cs, rs)
+    scale_p = scale_d = 1.0
+    for k in range(N1):  # the data's size in its own units (as the residuals are measured)
+        for i in range(g.shape[1]):
+            scale_d = max(scale_d, abs(g[k, i]) / cs[k, i])
+        for r in range(nr[k]):
+            scale_p = max(scale_p, abs(d[k, r]) / rs[k, r])
+        if k < N1 - 1:
+            for i in range(nx):
+                scale_p = max(scale_p, abs(c[k, i]))
+    for i in range(nx):
+        scale_p = max(scale_p, abs(x0[i]))
+    tol_p, tol_d = eps_abs + eps_rel * scale_p, eps_abs + eps_rel * scale_d
+    if not _start(qp, el, dims, fw, vw, st, sig, g_hat, rd):
+        return FACTOR_FAILED, 0, 0.0, 0.0, 0.0
+    status, it = MAX_ITER, 0
+    nrw = nrd = nri = gap = 0.0
+    while True:
+        nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs)
+        if not (np.isfinite(nrw) and np.isfinite(nrd) and np.isfinite(nri) and np.isfinite(gap)):
+            status = NOT_FINITE
+            break
+        if nrd <= tol_p and nri <= tol_p and nrw <= tol_d and gap <= 0.01 * tol_d:
+            status = SOLVED
+            break
+        if it >= max_iter:
+            break
+        if it >= 8 and it % 4 == 0 and nri > 1e-6 * scale_p:
+            if _certificate(qp, dims, pi, lam, rw) < 0.0:
+                status = INFEASIBLE
+                break
+            nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs)
+        it += 1
+        for k in range(N1):
+            for r in range(nr[k]):
+                sig[k, r] = lam[k, r] / t[k, r]
+        if not _factor(qp, el, dims, sig, fw):
+            status = FACTOR_FAILED
+            break
+        _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt,
+              gap / max(nrows, 1), nrows)
+    if status == MAX_ITER and nri > tol_p and _certificate(qp, dims, pi, lam, rw) < 0.0:
+        status = INFEASIBLE
+    for k in range(N1):  # back to the QP's variables and multipliers
+        for i in range(w.shape[1]):
+            w[k, i] *= cs[k, i]
+        for r in range(nr[k]):
+            lam[k, r] *= rs[k, r]
+            t[k, r] /= rs[k, r]
+    return status, it, max(nrd, nri), nrw, gap

@@ -1,0 +1,282 @@
+"""``riccati``: superr's own structured interior point, and ``auto``, the default backend.
+
+The multiple-shooting QP of :class:`~superr.qp.QPStructure` is banded by knot: knot ``k``
+owns ``[δx_k, δu_k, its slacks]``, the dynamics rows couple knot ``k`` to ``k + 1`` only and
+each inequality row lies in one knot. :class:`RiccatiBackend` reads the CSC matrices into
+per-stage dense blocks (through index maps made once from their fixed patterns) and solves
+with the Riccati-structured predictor-corrector of :mod:`superr.kernels.ipm` — the approach
+of HPIPM, compiled with numba: linear in ``N``, no sparse factorisation, no allocation per
+solve. An interior point takes no warm start (``warm`` is unused).
+
+:class:`AutoBackend` (``qp="auto"``) runs it on every QP that has the structure and hands a
+QP it did not solve (or one given without a structure) to the persistent PIQP path, so the
+verdict on an infeasible or hard QP is PIQP's.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..exceptions import InputError
+from .base import QPBackend, QPResult
+
+#: tolerances as PIQP's defaults (absolute 1e-8, relative 1e-9), at most 60 iterations
+DEFAULTS = {"eps_abs": 1e-8, "eps_rel": 1e-9, "max_iter": 60, "eliminate": True}
+
+_WORDS = {0: "solved", 1: "max_iter", 2: "factorisation failed", 3: "primal infeasible",
+          4: "non-finite iterate"}
+
+
+class _Layout:
+    """Stage blocks of one QP pattern: where each CSC entry goes, and the work arrays."""
+
+    def __init__(self, st, P, A, G, eliminate=True):
+        N1, nx, nz = st.N + 1, st.ndx, st.nz
+        starts = np.r_[st.ix, nz]
+        stage = np.repeat(np.arange(N1), np.diff(starts))
+        local = np.arange(nz) - starts[stage]
+        self.nx, self.N1 = nx, N1
+        self.nw = nw = nx + int(max(np.diff(starts).max() - nx, 0))
+        self.fx = stage * nw + local  # flat (stage, local) of every QP column
+        self._hessian(P, stage, local)
+        self._dynamics(A, st, stage, local)
+        self._rows(G, stage, local)
+        self._eliminate(P, stage, local, eliminate)
+        self._work()
+
+    def _hessian(self, P, stage, local):
+        N1, nw = self.N1, self.nw
+        cols = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
+        rows = P.indices
+        if np.any(stage[rows] != stage[cols]):
+            raise ValueError("the Hessian couples two knots")
+        k = stage[cols]
+        self.h_ij = (k * nw + local[rows]) * nw + local[cols]
+        self.h_ji = (k * nw + local[cols]) * nw + local[rows]
+        self.H = np.zeros((N1, nw, nw))
+        size = np.bincount(stage, minlength=N1)
+        for s in range(N1):  # padded variables: unit Hessian, nothing else
+            for j in range(size[s], nw):
+                self.H[s, j, j] = 1.0
+        self.g = np.zeros((N1, nw))
+
+    def _dynamics(self, A, st, stage, local):
+        N1, nx, nw = self.N1, self.nx, self.nw
+        if A.shape[0] != N1 * nx:
+            raise ValueError("not one block of dynamics rows per knot")
+        cols = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
+        rows = A.indices
+        blk, ri = rows // nx, rows % nx
+        ident = (stage[cols] == blk) & (local[cols] == ri)
+        prev = stage[cols] == blk - 1
+        if not np.all(ident | prev) or int(ident.sum()) != N1 * nx:
+            raise ValueError("dynamics rows are not [I, -A, -B] by knot")
+        self.a_id = np.flatnonzero(ident)
+        self.a_src = np.flatnonzero(prev)
+        k = blk[prev] - 1
+        self.a_dst = (k * nx + ri[prev]) * nw + local[cols[prev]]
+        self.nab = int(local[cols[prev]].max()) + 1 if prev.any() else nx
+        self.nab = max(self.nab, min(nx + st.nu, nw))
+        self.AB = np.zeros((max(N1 - 1, 1), nx, nw))
+        self.c = np.zeros((max(N1 - 1, 1), nx))
+
+    def _rows(self, G, stage, local):
+        N1 = self.N1
+        m = G.shape[0]
+        cols = np.repeat(np.arange(G.shape[1]), np.diff(G.indptr))
+        rows = G.indices
+        rstage = np.zeros(m, dtype=np.int64)
+        rstage[rows] = stage[cols]
+        if np.any(rstage[rows] != stage[cols]):
+            raise ValueError("an inequality row spans two knots")
+        order = np.argsort(rstage, kind="stable")
+        self.nr = np.bincount(rstage, minlength=N1).astype(np.int64)
+        first = np.r_[0, np.cumsum(self.nr)[:-1]]
+        lrow = np.empty(m, dtype=np.int64)
+        lrow[order] = np.arange(m) - first[rstage[order]]
+        rmax = max(int(self.nr.max()) if m else 0, 1)
+        cnt = np.bincount(rows, minlength=m) if m else np.zeros(0, dtype=np.int64)
+        cmax = max(int(cnt.max()) if m else 0, 1)
+        # entries in CSC order: the a-th entry of each row (column order)
+        by_row = np.lexsort((cols, rows))
+        pos = np.empty(rows.size, dtype=np.int64)
+        pos[by_row] = np.arange(rows.size) - np.r_[0, np.cumsum(cnt)[:-1]][rows[by_row]]
+        self.Dn = np.zeros((N1, rmax), dtype=np.int64)
+        self.Dn[rstage, lrow] = cnt
+        self.Dc = np.zeros((N1, rmax, cmax), dtype=np.int64)
+        self.d_dst = (rstage * rmax + lrow)
+        self.g_dst = (rstage[rows] * rmax + lrow[rows]) * cmax + pos
+        self.Dc.reshape(-1)[self.g_dst] = local[cols]
+        self.Dv = np.zeros((N1, rmax, cmax))
+        self.d = np.zeros((N1, rmax))
+        self.rmax = rmax
+
+    def _eliminable(self, j, P_off, in_rows) -> bool:
+        """Column ``j`` (local, every stage) can be eliminated per row: no Hessian coupling,
+        not in the dynamics, in at most one row with other entries, the rest bounds."""
+        return j >= self.nab and not P_off[:, j].any() and in_rows[:, j].all()
+
+    def _eliminate(self, P, stage, local, eliminate):
+        """Columns from ``nwr`` on (slacks, padding) leave the Riccati recursion: each is
+        eliminated exactly through its rows (see :func:`superr.kernels.ipm._weights`)."""
+        N1, nw, rmax = self.N1, self.nw, self.rmax
+        cols = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
+        off = P.indices != cols
+        P_off = np.zeros((N1, nw), dtype=bool)
+        P_off[stage[cols[off]], local[cols[off]]] = True
+        P_off[stage[cols[off]], local[P.indices[off]]] = True
+        Dc, Dn = self.Dc, self.Dn
+        nwr = self.nab if eliminate else nw
+        while True:
+            ok = np.ones((N1, nw), dtype=bool)  # per (stage, column): elimination possible
+            kind = np.zeros((N1, rmax), dtype=np.int64)
+            rel = np.zeros((N1, rmax), dtype=np.int64)
+            crow = -np.ones((N1, max(nw - nwr, 1)), dtype=np.int64)
+            for k in range(N1):
+                for r in range(int(self.nr[k])):
+                    ent = Dc[k, r, : Dn[k, r]]
+                    el = np.flatnonzero(ent >= nwr)
+                    if el.size == 0:
+                        continue
+                    if Dn[k, r] == 1:
+                        kind[k, r] = 2
+                    elif el.size == 1 and crow[k, ent[el[0]] - nwr] < 0:
+                        kind[k, r], rel[k, r] = 1, el[0]
+                        crow[k, ent[el[0]] - nwr] = r
+                    else:  # two eliminated columns in one row, or a column in two rows
+                        ok[k, ent[el]] = False
+            bad = [j for j in range(nwr, nw) if not self._eliminable(j, P_off, ok)]
+            if not bad:
+                break
+            nwr = max(bad) + 1
+        self.nwr, self.rtype, self.rel, self.crow = nwr, kind, rel, crow
+
+    def _work(self):
+        N1, nx, nw, rmax, nwr = self.N1, self.nx, self.nw, self.rmax, self.nwr
+        nv, ne = nwr - nx, max(nw - nwr, 1)
+        z = np.zeros
+        self.x0 = z(nx)
+        self.qp = (self.H, self.g, self.AB, self.c, self.x0, self.Dc, self.Dv, self.Dn,
+                   self.nr, self.d)
+        self.el = (self.rtype, self.rel, self.crow)
+        self.dims = (nx, self.nab, nwr)
+        self.st = (z((N1, nw)), z((N1, nx)), z((N1, rmax)), z((N1, rmax)))
+        self.fw = (z((N1, nx, nx)), z((N1, nv, nx)), z((N1, nv, nv)), z((N1, nv)),
+                   z((nw, nw)), z((nx, nw)), z((N1, ne)), z((N1, rmax)))
+        self.vw = (z((N1, nx)), z((N1, nv)), z((N1, nw)), z((N1, nx)), z(nw))
+        self.rest = (z((N1, nw)), z((N1, nx)), z((N1, rmax)), z((N1, rmax)), z((N1, rmax)),
+                     z((N1, nw)), z((N1, rmax)), z((N1, rmax)), z((N1, nw)), z((N1, rmax)))
+
+    def load(self, ipm, P, q, A, b, G, h) -> bool:
+        """Copy the QP's values into the stage blocks (one compiled scatter); False when the
+        dynamics' identity blocks are not identities (then this is not the structure's QP)."""
+        cf = self.c.reshape(-1)[: (self.N1 - 1) * self.nx]
+        return ipm.load(self.H.reshape(-1), self.h_ij, self.h_ji, P.data, self.g.reshape(-1),
+                        self.fx, q, self.AB.reshape(-1), self.a_dst, self.a_src, A.data,
+                        self.a_id, self.x0, cf, b, self.Dv.reshape(-1), self.g_dst, G.data,
+                        self.d.reshape(-1), self.d_dst, h)
+
+
+class RiccatiBackend(QPBackend):
+    """The Riccati-structured interior point of :mod:`superr.kernels.ipm` (see the module
+    docstring). Options: ``eps_abs``, ``eps_rel`` (PIQP's meaning) and ``max_iter``."""
+
+    name = "riccati"
+    persistent = True
+
+    def __init__(self, **options):
+        unknown = set(options) - set(DEFAULTS)
+        if unknown:
+            raise InputError(f"qp option {sorted(unknown)[0]!r}",
+                             f"one of {sorted(DEFAULTS)} for the riccati backend",
+                             "an unknown name")
+        super().__init__(**{**DEFAULTS, **options})
+        from ..kernels import ipm
+
+        self._ipm = ipm
+        self._structure = None
+        self._layout = None
+
+    def configure(self, structure):
+        """Keep the structure (the stage blocks are read from it)."""
+        self._structure = structure
+        self._layout = None
+
+    def reset(self):
+        """Forget the index maps (made again at the next solve)."""
+        self._layout = None
+
+    def _layout_for(self, P, A, G):
+        st = self._structure
+        if st is None or P.shape[0] != st.nz:
+            return None
+        lay = self._layout
+        if lay is None or lay.fx.size != P.shape[0] or lay.h_ij.size != P.nnz \
+                or lay.g_dst.size != G.nnz or lay.a_dst.size + lay.a_id.size != A.nnz:
+            try:
+                lay = self._layout = _Layout(st, P, A, G, bool(self.options["eliminate"]))
+            except ValueError:
+                return None
+        return lay
+
+    def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
+        """Solve the structure's QP; any other QP is answered ``failed`` (say why)."""
+        t0 = time.perf_counter()
+        lay = self._layout_for(P, A, G)
+        if lay is None or not lay.load(self._ipm, P, q, A, b, G, h):
+            return QPResult("failed", solve_time=time.perf_counter() - t0,
+                            info="riccati: the QP is not the knot-banded QP of a QPStructure")
+        o = self.options
+        status, it, rp, rd, gap = self._ipm.ipm_solve(
+            lay.qp, lay.el, lay.dims, lay.st, lay.fw, lay.vw, *lay.rest, float(o["eps_abs"]),
+            float(o["eps_rel"]), int(o["max_iter"]))
+        w, pi, lam, _ = lay.st
+        info = (f"riccati: {_WORDS.get(status, 'failed')} after {it} iterations "
+                f"(primal {rp:.1e}, dual {rd:.1e}, gap {gap:.1e})")
+        if status != 0:
+            word = {1: "max_iter", 3: "infeasible"}.get(status, "failed")
+            return QPResult(word, iterations=it, solve_time=time.perf_counter() - t0,
+                            info=info)
+        x = w.reshape(-1)[lay.fx]
+        y = -pi.reshape(-1).copy()
+        z = lam.reshape(-1)[lay.d_dst]
+        return QPResult("solved", x=x, y=y, z=z, iterations=it,
+                        solve_time=time.perf_counter() - t0, info=info)
+
+
+class AutoBackend(QPBackend):
+    """``riccati`` where it applies, PIQP for every QP it did not solve (the default)."""
+
+    name = "auto"
+    persistent = True
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        from .piqp_fast import PiqpBackend
+
+        self.fast = RiccatiBackend(**options)
+        self.fallback = PiqpBackend()
+        self.fallbacks = 0
+
+    def configure(self, structure):
+        """Both solvers learn the structure."""
+        self.fast.configure(structure)
+        self.fallback.configure(structure)
+
+    def reset(self):
+        """Both solvers start afresh."""
+        self.fast.reset()
+        self.fallback.reset()
+
+    def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
+        """``riccati`` first; PIQP (its verdict, its words) when that did not solve."""
+        res = self.fast.solve(P, q, A, b, G, h, warm)
+        if res.ok:
+            return res
+        self.fallbacks += 1
+        out = self.fallback.solve(P, q, A, b, G, h, warm)
+        out.info = f"{out.info or 'piqp: ' + out.status} (after {res.info})"
+        out.solve_time += res.solve_time
+        return out

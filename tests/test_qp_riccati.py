@@ -1,0 +1,126 @@
+"""The Riccati interior point (``riccati``) and the default ``auto`` backend against PIQP on
+the QPs an MPC really solves: same optimum, multipliers that satisfy the QP's KKT conditions
+in PIQP's sign convention, the same verdicts, and PIQP's answer whenever it gives up."""
+
+import numpy as np
+import pytest
+
+import superr
+from superr.exceptions import InputError
+from superr.experiments import racetrack as rt
+from superr.experiments import toy
+from superr.experiments.closed_loop import build_mpc, hover_state
+from superr.qp import DEFAULT_QP, make_backend
+from superr.qp.base import kkt_residuals
+from superr.qp.piqp_fast import PiqpBackend
+
+
+def _objective(P, q, x):
+    return float(0.5 * x @ (P @ x + P.T @ x - P.diagonal() * x) + q @ x)
+
+
+@pytest.fixture(scope="module")
+def racetrack_qps():
+    """QPs of 25 racetrack MPC steps at N 20 (hard, slack on states, slack on everything)."""
+    from superr.bench import _nominal_loop
+
+    mpc = build_mpc("SuperR-MPC", rt.walls(), N=20, dt=0.025, control_dt=0.01, delta=0.02,
+                    Sp=5e-4 * np.eye(4), qp="piqp")
+    loop = _nominal_loop(mpc, hover_state([0, 0, 1]), rt.make_reference(20, 0.025), 0.01)
+    rec, be = [], mpc.solver.backend
+    solve = be.solve
+
+    def spy(*mats, warm=None):
+        rec.append((mpc.solver.structure, [m.copy() for m in mats]))
+        return solve(*mats, warm=warm)
+
+    be.solve = spy
+    loop.run(25)
+    solver = mpc.solver
+    for kind in ("state", "all"):  # the slack twins' QPs at the last plan
+        st, soft_be = solver.soft(kind)
+        soft_solve = soft_be.solve
+
+        def soft_spy(*mats, warm=None, st=st, soft_solve=soft_solve):
+            rec.append((st, [m.copy() for m in mats]))
+            return soft_solve(*mats, warm=warm)
+
+        soft_be.solve = soft_spy
+        solver.iterate(mpc.xs[0], mpc.p, mpc.bound, mpc.delta, mpc.xs, mpc.us, max_iter=2,
+                       soft=kind)
+    return rec
+
+
+def test_matches_piqp_on_mpc_qps(racetrack_qps):
+    worst_x = worst_obj = 0.0
+    kinds = set()
+    for st, mats in racetrack_qps:
+        r, p = make_backend("riccati"), PiqpBackend()
+        r.configure(st)
+        p.configure(st)
+        a, b = r.solve(*mats), p.solve(*mats)
+        assert a.status == b.status, (a.info, b.info)
+        if not b.ok:
+            continue
+        kinds.add(st.soft)
+        scale = max(1.0, float(np.max(np.abs(b.x))))
+        worst_x = max(worst_x, float(np.max(np.abs(a.x - b.x))) / scale)
+        fa, fb = _objective(mats[0], mats[1], a.x), _objective(mats[0], mats[1], b.x)
+        worst_obj = max(worst_obj, abs(fa - fb) / max(1.0, abs(fb)))
+        # stationarity, equalities, inequalities, complementarity in PIQP's convention
+        stat, prim_eq, comp = kkt_residuals(*mats, a.x, a.y, a.z)
+        assert stat < 1e-6 and prim_eq < 1e-9 and comp < 1e-6, (stat, prim_eq, comp)
+        assert np.all(a.z >= 0.0)
+        assert np.max(mats[4] @ a.x - mats[5]) < 1e-7
+    assert kinds == {None, "state", "all"}
+    assert worst_x < 1e-4 and worst_obj < 1e-7, (worst_x, worst_obj)
+
+
+def test_eliminating_slacks_changes_nothing_but_the_work(racetrack_qps):
+    """Slack columns eliminated row by row (the default) or kept in the recursion."""
+    for st, mats in racetrack_qps[-2:]:
+        a, b = make_backend("riccati"), make_backend("riccati", eliminate=False)
+        a.configure(st)
+        b.configure(st)
+        ra, rb = a.solve(*mats), b.solve(*mats)
+        assert ra.ok and rb.ok, (ra.info, rb.info)
+        assert a._layout.nwr < b._layout.nwr  # something was eliminated
+        np.testing.assert_allclose(ra.x, rb.x, atol=1e-6 * max(1.0, np.max(np.abs(rb.x))))
+
+
+def test_repeated_solves_are_identical(racetrack_qps):
+    st, mats = racetrack_qps[5]
+    r = make_backend("riccati")
+    r.configure(st)
+    first = r.solve(*mats).x.copy()
+    r.solve(*racetrack_qps[6][1])
+    np.testing.assert_array_equal(r.solve(*mats).x, first)
+
+
+def test_auto_is_the_default_and_falls_back_to_piqp(racetrack_qps):
+    assert DEFAULT_QP == "auto"
+    assert superr.Solver(toy.build()[0]).backend.name == "auto"
+    st, mats = racetrack_qps[3]
+    auto = make_backend("auto", max_iter=1)  # riccati cannot finish: PIQP answers
+    auto.configure(st)
+    res = auto.solve(*mats)
+    ref = PiqpBackend()
+    ref.configure(st)
+    assert res.ok and auto.fallbacks == 1 and "after riccati: max_iter" in res.info
+    np.testing.assert_allclose(res.x, ref.solve(*mats).x, atol=1e-8)
+    quick = make_backend("auto")
+    quick.configure(st)
+    assert quick.solve(*mats).ok and quick.fallbacks == 0
+
+
+def test_toy_infeasible_at_small_delta():
+    """The structured infeasible QP gets riccati's own certificate (Farkas test)."""
+    problem, solver, sources, x0 = toy.build("riccati")
+    det = solver.solve(x0)
+    plan = solver.solve(x0, sources=sources, delta=0.03, xs=det.xs, us=det.us)
+    assert plan.status == "infeasible" and "primal infeasible" in plan.qp.reason
+
+
+def test_bad_options_name_the_option():
+    with pytest.raises(InputError, match="tolerance"):
+        make_backend("riccati", tolerance=1e-3)
