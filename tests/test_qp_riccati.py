@@ -88,13 +88,35 @@ def test_eliminating_slacks_changes_nothing_but_the_work(racetrack_qps):
         np.testing.assert_allclose(ra.x, rb.x, atol=1e-6 * max(1.0, np.max(np.abs(rb.x))))
 
 
-def test_repeated_solves_are_identical(racetrack_qps):
+def test_cold_solves_repeat_exactly_and_warm_ones_to_tolerance(racetrack_qps):
     st, mats = racetrack_qps[5]
-    r = make_backend("riccati")
-    r.configure(st)
-    first = r.solve(*mats).x.copy()
-    r.solve(*racetrack_qps[6][1])
-    np.testing.assert_array_equal(r.solve(*mats).x, first)
+    cold = make_backend("riccati", warm_start=0.0)
+    cold.configure(st)
+    first = cold.solve(*mats).x.copy()
+    cold.solve(*racetrack_qps[6][1])
+    np.testing.assert_array_equal(cold.solve(*mats).x, first)
+    warm = make_backend("riccati")
+    warm.configure(st)
+    warm.solve(*racetrack_qps[6][1])
+    np.testing.assert_allclose(warm.solve(*mats).x, first, atol=1e-6 * np.max(np.abs(first)))
+
+
+def test_warm_start_saves_iterations_on_consecutive_mpc_qps(racetrack_qps):
+    """The previous QP's multipliers (kept ≥ 1 from the boundary) start the next one."""
+    counts = {}
+    for theta in (0.0, 1.0):
+        be, its = {}, []
+        for st, mats in racetrack_qps:
+            if st.soft is not None:
+                continue
+            if st.nz not in be:
+                be[st.nz] = make_backend("riccati", warm_start=theta)
+                be[st.nz].configure(st)
+            res = be[st.nz].solve(*mats)
+            assert res.ok, res.info
+            its.append(res.iterations)
+        counts[theta] = np.mean(its[1:])
+    assert counts[1.0] < 0.9 * counts[0.0], counts
 
 
 def test_auto_is_the_default_and_falls_back_to_piqp(racetrack_qps):

@@ -463,9 +463,11 @@ def _scale(qp, dims, cs, rs):
 
 
 @jit
-def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd) -> bool:
+def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta) -> bool:
     """CVXOPT's starting point: ``w`` minimising ``½wᵀHw + gᵀw + ½‖Dw − d‖²`` on the
-    dynamics, ``t = d − Dw`` and ``λ = −t``, each shifted to at least 1 where not positive."""
+    dynamics, ``t = d − Dw`` and ``λ = −t``, each shifted to at least 1 where not positive.
+    With ``theta > 0`` (a warm start) ``λ`` is the previous solve's ``lam0`` instead, and
+    both are kept at least ``theta`` from the boundary."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
     nx = dims[0]
     w, pi, lam, t = st
@@ -505,8 +507,12 @@ def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd) -> bool:
     pz = 0.0 if zmin > 0.0 else 1.0 - zmin
     for k in range(N1):
         for r in range(nr[k]):
-            lam[k, r] = -t[k, r] + pz
-            t[k, r] += ps
+            if theta > 0.0:
+                lam[k, r] = max(lam0[k, r] / rs[k, r], theta)
+                t[k, r] = max(t[k, r], theta)
+            else:
+                lam[k, r] = -t[k, r] + pz
+                t[k, r] += ps
     return True
 
 
@@ -549,7 +555,7 @@ def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nr
 
 @jit
 def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs, rs,
-              eps_abs, eps_rel, max_iter):
+              lam0, theta, eps_abs, eps_rel, max_iter):
     """Solve the stage QP ``qp = (H, g, AB, c, x0, Dc, Dv, Dn, nr, d)`` from scratch into
     ``st = (w, π, λ, t)`` (``dims = (nx, nab, nwr)``, ``el`` the eliminated columns' rows,
     ``fw``/``vw`` work arrays). ``qp``'s blocks are scaled in place. Returns
@@ -570,7 +576,7 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
     for i in range(nx):
         scale_p = max(scale_p, abs(x0[i]))
     tol_p, tol_d = eps_abs + eps_rel * scale_p, eps_abs + eps_rel * scale_d
-    if not _start(qp, el, dims, fw, vw, st, sig, g_hat, rd):
+    if not _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta):
         return FACTOR_FAILED, 0, 0.0, 0.0, 0.0
     status, it = MAX_ITER, 0
     nrw = nrd = nri = gap = 0.0

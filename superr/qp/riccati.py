@@ -23,7 +23,8 @@ from ..exceptions import InputError
 from .base import QPBackend, QPResult
 
 #: tolerances as PIQP's defaults (absolute 1e-8, relative 1e-9), at most 60 iterations
-DEFAULTS = {"eps_abs": 1e-8, "eps_rel": 1e-9, "max_iter": 60, "eliminate": True}
+DEFAULTS = {"eps_abs": 1e-8, "eps_rel": 1e-9, "max_iter": 60, "eliminate": True,
+            "warm_start": 1.0}
 
 _WORDS = {0: "solved", 1: "max_iter", 2: "factorisation failed", 3: "primal infeasible",
           4: "non-finite iterate"}
@@ -166,6 +167,8 @@ class _Layout:
         self.fw = (z((N1, nx, nx)), z((N1, nv, nx)), z((N1, nv, nv)), z((N1, nv)),
                    z((nw, nw)), z((nx, nw)), z((N1, ne)), z((N1, rmax)))
         self.vw = (z((N1, nx)), z((N1, nv)), z((N1, nw)), z((N1, nx)), z(nw))
+        self.lam0 = z((N1, rmax))
+        self.warm = False
         self.rest = (z((N1, nw)), z((N1, nx)), z((N1, rmax)), z((N1, rmax)), z((N1, rmax)),
                      z((N1, nw)), z((N1, rmax)), z((N1, rmax)), z((N1, nw)), z((N1, rmax)))
 
@@ -229,10 +232,14 @@ class RiccatiBackend(QPBackend):
             return QPResult("failed", solve_time=time.perf_counter() - t0,
                             info="riccati: the QP is not the knot-banded QP of a QPStructure")
         o = self.options
+        theta = float(o["warm_start"]) if lay.warm else 0.0
         status, it, rp, rd, gap = self._ipm.ipm_solve(
-            lay.qp, lay.el, lay.dims, lay.st, lay.fw, lay.vw, *lay.rest, float(o["eps_abs"]),
-            float(o["eps_rel"]), int(o["max_iter"]))
+            lay.qp, lay.el, lay.dims, lay.st, lay.fw, lay.vw, *lay.rest, lay.lam0, theta,
+            float(o["eps_abs"]), float(o["eps_rel"]), int(o["max_iter"]))
         w, pi, lam, _ = lay.st
+        lay.warm = status == 0
+        if lay.warm:
+            lay.lam0[:] = lam
         info = (f"riccati: {_WORDS.get(status, 'failed')} after {it} iterations "
                 f"(primal {rp:.1e}, dual {rd:.1e}, gap {gap:.1e})")
         if status != 0:
