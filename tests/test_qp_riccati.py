@@ -135,12 +135,29 @@ def test_auto_is_the_default_and_falls_back_to_piqp(racetrack_qps):
     assert quick.solve(*mats).ok and quick.fallbacks == 0
 
 
-def test_toy_infeasible_at_small_delta():
-    """The structured infeasible QP gets riccati's own certificate (Farkas test)."""
-    problem, solver, sources, x0 = toy.build("riccati")
+@pytest.mark.parametrize("qp", ["riccati", "auto"])
+def test_toy_infeasible_at_small_delta(qp):
+    """The structured infeasible QP gets riccati's own certificate (Farkas test), which
+    ``auto`` keeps (no PIQP solve)."""
+    problem, solver, sources, x0 = toy.build(qp)
     det = solver.solve(x0)
     plan = solver.solve(x0, sources=sources, delta=0.03, xs=det.xs, us=det.us)
-    assert plan.status == "infeasible" and "primal infeasible" in plan.qp.reason
+    assert plan.status == "infeasible" and "riccati: primal infeasible" in plan.qp.reason
+    if qp == "auto":
+        assert solver.backend.fallbacks == 0
+
+
+def test_infeasibility_verdicts_agree_with_piqp(racetrack_qps):
+    """Hard racetrack QPs tightened until infeasible: both say so; relaxed: both solve."""
+    st, mats = racetrack_qps[10]
+    P, q, A, b, G, h = mats
+    for shift, want in ((0.0, "solved"), (-1e4, "infeasible")):
+        hh = h + shift  # every row tightened by 1e4 (rotor rows contradict)
+        r, p = make_backend("riccati"), PiqpBackend()
+        r.configure(st)
+        p.configure(st)
+        a, c = r.solve(P, q, A, b, G, hh), p.solve(P, q, A, b, G, hh)
+        assert (a.status, c.status) == (want, want), (a.info, c.info)
 
 
 def test_bad_options_name_the_option():

@@ -389,9 +389,11 @@ def _recover(qp, lam, t, ri, rc, dw, dlam, dt) -> float:
 
 @jit
 def _certificate(qp, dims, pi, lam, rw) -> float:
-    """Farkas test of primal infeasibility on the current multipliers: with ``λ ≥ 0`` and
-    ``π`` scaled to ``max λ = 1``, returns ``dᵀλ − x̂₀ᵀπ₀ − Σ c_kᵀπ_{k+1}`` (negative on a
-    certificate) when ``‖Dᵀλ + [A B]ᵀπ_{k+1} − π_k‖`` is small, else +1."""
+    """Farkas test of primal infeasibility on the current multipliers, once they diverge
+    (``max λ > 1e6`` in the scaled QP): with ``λ ≥ 0`` and ``π`` scaled to ``max λ = 1``,
+    returns ``dᵀλ − x̂₀ᵀπ₀ − Σ c_kᵀπ_{k+1}`` when it is below −1e-6 and
+    ``‖Dᵀλ + [A B]ᵀπ_{k+1} − π_k‖ < 1e-9`` (a certificate: no ``w`` can satisfy the rows),
+    else +1."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
     nx, nab = dims[0], dims[1]
     N1, nw = rw.shape[0], rw.shape[1]
@@ -399,7 +401,7 @@ def _certificate(qp, dims, pi, lam, rw) -> float:
     for k in range(N1):
         for r in range(nr[k]):
             s = max(s, lam[k, r])
-    if not s > 0.0:
+    if not s > 1e6:  # the multipliers of an infeasible QP diverge; finite ones prove nothing
         return 1.0
     val, res = 0.0, 0.0
     for i in range(nx):
@@ -423,7 +425,7 @@ def _certificate(qp, dims, pi, lam, rw) -> float:
                 rw[k, Dc[k, r, a]] += Dv[k, r, a] * lam[k, r] / s
         for i in range(nw):
             res = max(res, abs(rw[k, i]))
-    return val if res < 1e-6 else 1.0
+    return val if res < 1e-9 and val < -1e-6 else 1.0
 
 
 @jit
@@ -604,7 +606,9 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
             break
         _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt,
               gap / max(nrows, 1), nrows)
-    if status == MAX_ITER and nri > tol_p and _certificate(qp, dims, pi, lam, rw) < 0.0:
+    # an iteration cap or a factorisation lost to diverging multipliers: is it infeasible?
+    if (status == MAX_ITER or status == FACTOR_FAILED) and nri > tol_p \
+            and _certificate(qp, dims, pi, lam, rw) < 0.0:
         status = INFEASIBLE
     for k in range(N1):  # back to the QP's variables and multipliers
         for i in range(w.shape[1]):

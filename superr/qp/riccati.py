@@ -8,9 +8,10 @@ with the Riccati-structured predictor-corrector of :mod:`superr.kernels.ipm` —
 of HPIPM, compiled with numba: linear in ``N``, no sparse factorisation, no allocation per
 solve. An interior point takes no warm start (``warm`` is unused).
 
-:class:`AutoBackend` (``qp="auto"``) runs it on every QP that has the structure and hands a
-QP it did not solve (or one given without a structure) to the persistent PIQP path, so the
-verdict on an infeasible or hard QP is PIQP's.
+:class:`AutoBackend` (``qp="auto"``, the default) runs it on every QP that has the structure
+and keeps its answer when it solved or certified infeasibility (a Farkas test on the diverging
+multipliers); a QP it stopped on (iteration cap, lost factorisation) or one given without a
+structure goes to the persistent PIQP path, whose verdict and words are then returned.
 """
 
 from __future__ import annotations
@@ -278,9 +279,10 @@ class AutoBackend(QPBackend):
         self.fallback.reset()
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
-        """``riccati`` first; PIQP (its verdict, its words) when that did not solve."""
+        """``riccati`` first; PIQP (its verdict, its words) when that neither solved nor
+        certified infeasibility."""
         res = self.fast.solve(P, q, A, b, G, h, warm)
-        if res.ok:
+        if res.ok or res.status == "infeasible":  # solved, or a Farkas certificate
             return res
         self.fallbacks += 1
         out = self.fallback.solve(P, q, A, b, G, h, warm)
