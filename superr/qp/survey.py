@@ -161,5 +161,5 @@ def format_row(s: Survey) -> str:
 def header(steps: int, repeats: int) -> str:
     """The first line of ``superr backends``: what each part of a row means."""
     return (f"{'backend':12s} suitable for MPC | median QP time per SQP iteration over {steps} "
-            f"racetrack SuperR-MPC steps, steps on the shifted plan, small infeasible QP "
+            f"racetrack SuperR-MPC steps, steps on the shifted plan, infeasible toy QP (δ 0.03) "
             f"certified | toy D-TO median of {repeats}, status, optimum")
