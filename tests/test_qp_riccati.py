@@ -163,3 +163,18 @@ def test_infeasibility_verdicts_agree_with_piqp(racetrack_qps):
 def test_bad_options_name_the_option():
     with pytest.raises(InputError, match="tolerance"):
         make_backend("riccati", tolerance=1e-3)
+
+
+def test_without_numba_auto_is_piqp_alone(monkeypatch, racetrack_qps):
+    import superr.kernels
+
+    monkeypatch.setattr(superr.kernels, "numba_available", lambda: False)
+    from superr.qp import available_backends
+
+    assert "riccati" not in available_backends() and "auto" in available_backends()
+    with pytest.raises(superr.UnknownNameError):
+        make_backend("riccati")
+    st, mats = racetrack_qps[2]
+    auto = make_backend("auto")
+    auto.configure(st)
+    assert auto.fast is None and auto.solve(*mats).ok

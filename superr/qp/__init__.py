@@ -36,9 +36,12 @@ _OWN = {"auto": ("riccati", "AutoBackend"), "riccati": ("riccati", "RiccatiBacke
 def available_backends() -> list[str]:
     """Names accepted by ``qp=``: superr's own (``auto``, ``riccati``), the fast paths, then
     every installed qpsolvers solver."""
+    from ..kernels import numba_available
+
     names = qpsolvers_names()
     fast = [n for n, (_, _, solver) in _FAST.items() if solver in names]
-    return list(_OWN) + fast + [n for n in names if n not in fast]
+    own = list(_OWN) if numba_available() else ["auto"]  # riccati is compiled with numba
+    return own + fast + [n for n in names if n not in fast]
 
 
 def _generic_names() -> list[str]:
@@ -53,7 +56,7 @@ def make_backend(name, **options) -> QPBackend:
         return name
     if not isinstance(name, str):
         raise UnknownNameError("qp", repr(name), available_backends())
-    if name in _OWN:
+    if name in _OWN and name in available_backends():
         import importlib
 
         mod, cls = _OWN[name]

@@ -262,25 +262,31 @@ class AutoBackend(QPBackend):
 
     def __init__(self, **options):
         super().__init__(**options)
+        from ..kernels import numba_available
         from .piqp_fast import PiqpBackend
 
-        self.fast = RiccatiBackend(**options)
+        # without numba (a broken install) auto is PIQP alone
+        self.fast = RiccatiBackend(**options) if numba_available() else None
         self.fallback = PiqpBackend()
         self.fallbacks = 0
 
     def configure(self, structure):
         """Both solvers learn the structure."""
-        self.fast.configure(structure)
+        if self.fast is not None:
+            self.fast.configure(structure)
         self.fallback.configure(structure)
 
     def reset(self):
         """Both solvers start afresh."""
-        self.fast.reset()
+        if self.fast is not None:
+            self.fast.reset()
         self.fallback.reset()
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
         """``riccati`` first; PIQP (its verdict, its words) when that neither solved nor
         certified infeasibility."""
+        if self.fast is None:
+            return self.fallback.solve(P, q, A, b, G, h, warm)
         res = self.fast.solve(P, q, A, b, G, h, warm)
         if res.ok or res.status == "infeasible":  # solved, or a Farkas certificate
             return res
