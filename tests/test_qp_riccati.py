@@ -4,6 +4,8 @@ in PIQP's sign convention, the same verdicts, and PIQP's answer whenever it give
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as hs
 
 import superr
 from superr.exceptions import InputError
@@ -178,3 +180,29 @@ def test_without_numba_auto_is_piqp_alone(monkeypatch, racetrack_qps):
     auto = make_backend("auto")
     auto.configure(st)
     assert auto.fast is None and auto.solve(*mats).ok
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(x0=hs.tuples(hs.floats(-0.5, 0.9), hs.floats(-0.15, 0.35)),
+       delta=hs.floats(0.02, 0.5), N=hs.integers(3, 25), cap=hs.floats(0.5, 8.0))
+def test_random_toy_problems_match_piqp(x0, delta, N, cap):
+    """Any start, risk, horizon and input limit of the toy: riccati and PIQP agree on the
+    verdict of every QP of the tightened SQP and, where solved, on the plan."""
+    settings_ = {"N": N, "u_max": cap, "x0": x0}
+    plans = {}
+    for qp in ("riccati", "piqp"):
+        _, solver, sources, x = toy.build(qp, settings_)
+        det = solver.solve(x, max_iter=15)
+        plans[qp] = (det, solver.solve(x, sources=sources, delta=delta, xs=det.xs, us=det.us,
+                                       max_iter=15))
+    for a, b in zip(plans["riccati"], plans["piqp"], strict=True):
+        assert (a.qp.status == "infeasible") == (b.qp.status == "infeasible"), (
+            a.qp.info, b.qp.info)
+        if a.status == b.status == "solved":
+            # the cost is what both pin down; the plans agree to the solvers' accuracy in the
+            # toy's weakly penalised input directions (R = 5e-3: PIQP was 1.3e-4 from DAQP's
+            # exact active-set answer where riccati was 5e-6, at the same cost to 1e-10)
+            assert a.cost == pytest.approx(b.cost, rel=1e-7, abs=1e-9)
+            scale = max(1.0, float(np.max(np.abs(b.us))))
+            np.testing.assert_allclose(a.us, b.us, atol=2e-3 * scale)
