@@ -592,7 +592,11 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
             break
         if it >= max_iter:
             break
-        if it >= 8 and it % 4 == 0 and nri > 1e-6 * scale_p:
+        lmax = 0.0  # diverging multipliers: time to ask for a certificate
+        for k in range(N1):
+            for r in range(nr[k]):
+                lmax = max(lmax, lam[k, r])
+        if it >= 2 and lmax > 1e6 and nri > tol_p:
             if _certificate(qp, dims, pi, lam, rw) < 0.0:
                 status = INFEASIBLE
                 break
