@@ -40,7 +40,8 @@ class QPResult:
     @property
     def ok(self) -> bool:
         """Solved, with a primal ``x`` that is all finite."""
-        return self.status == "solved" and self.x is not None and bool(np.all(np.isfinite(self.x)))
+        return (self.status == "solved" and self.x is not None
+                and bool(np.isfinite(self.x).all()))
 
 
 class QPBackend(ABC):

@@ -111,6 +111,9 @@ class QPStructure:
         sizes = ndx + nus + cnt
         base = np.r_[0, np.cumsum(sizes)[:-1]]
         self.ix, self.iu = base, base[:-1] + ndx
+        # column indices of every δx_k and δu_k (split/merge run at every SQP iteration)
+        self._xcols = self.ix[:, None] + np.arange(ndx)[None]
+        self._ucols = self.iu[:, None] + np.arange(nu)[None]
         self.nz = int(sizes.sum())
         self.neq = (N + 1) * ndx
         return base + ndx + nus  # next free slack column of each knot
@@ -334,13 +337,13 @@ class QPStructure:
 
     def split(self, z):
         """``(dxs (N+1, ndx), dus (N, nu))`` from a QP solution vector."""
-        return z[self.ix[:, None] + np.arange(self.ndx)], z[self.iu[:, None] + np.arange(self.nu)]
+        return z[self._xcols], z[self._ucols]
 
     def merge(self, dxs, dus):
         """QP vector ``z`` (nz,) from ``dxs`` (N+1, ndx) and ``dus`` (N, nu); slacks zero."""
         z = np.zeros(self.nz)
-        z[self.ix[:, None] + np.arange(self.ndx)] = dxs
-        z[self.iu[:, None] + np.arange(self.nu)] = dus
+        z[self._xcols] = dxs
+        z[self._ucols] = dus
         return z
 
     def slack(self, z):
