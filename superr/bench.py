@@ -123,6 +123,20 @@ def bench_toy(repeats: int = 200, qp: str = DEFAULT_QP) -> dict:
             "rows": rows}
 
 
+def bench_qp(repeats: int = 100, qp: str = DEFAULT_QP, Ns=(8, 20, 40, 80)) -> dict:
+    """Every suitable QP backend (or those named in ``qp``, comma-separated) on the same
+    recorded racetrack SuperR-MPC QP sequences: ``repeats`` MPC steps per horizon ``N``."""
+    from .qp.survey import qp_comparison
+
+    names = None if qp == DEFAULT_QP else [n.strip() for n in qp.split(",") if n.strip()]
+    rows = qp_comparison(Ns, repeats, names)
+    for r in rows:
+        r["notes"] = (f"{r['qps']} QPs, {r['iterations']:.0f} iterations (median), "
+                      f"{r['verdicts_differ']} verdicts differ from piqp's")
+    return {"benchmark": "qp", "qp": qp if names else "every suitable backend",
+            "kernels": get_kernels(), "repeats": repeats, "rows": rows}
+
+
 def format_rows(result: dict) -> str:
     """The rows of a bench result as a text table (median, p90, first call, phases)."""
     lines = [f"superr bench {result['benchmark']} (qp={result['qp']}, "
@@ -133,7 +147,8 @@ def format_rows(result: dict) -> str:
     for r in result["rows"]:
         ph = " ".join(f"{k}={v:.2f}" for k, v in r["phases_ms"].items())
         lines.append(f"{r['method']:44s} {str(r.get('N', '')):>3s} {r['median_ms']:7.2f}ms "
-                     f"{r['p90_ms']:7.2f}ms {r.get('first_call_ms', float('nan')):7.1f}ms  {ph}")
+                     f"{r['p90_ms']:7.2f}ms {r.get('first_call_ms', float('nan')):7.1f}ms  {ph}"
+                     + (f"  ({r['notes']})" if r.get("notes") else ""))
     return "\n".join(lines)
 
 

@@ -181,7 +181,7 @@ def cmd_bench(a):
     from . import bench
 
     targets = {"toy": bench.bench_toy, "quadrotor": bench.bench_quadrotor,
-               "obstacle": bench.bench_obstacle}
+               "obstacle": bench.bench_obstacle, "qp": bench.bench_qp}
     fn = targets.get(a.target)
     if fn is None:
         from .exceptions import UnknownNameError
@@ -342,10 +342,12 @@ def build_parser():
                             "D-MPC,PS-MPC,SuperR-MPC,Adaptive-SuperR-MPC)")
         e.set_defaults(fn=cmd_mpc)
     b = sub.add_parser("bench", help="timing medians of solves, by phase")
-    b.add_argument("target", choices=("toy", "quadrotor", "obstacle"),
-                   help="toy, quadrotor or obstacle")
+    b.add_argument("target", choices=("toy", "quadrotor", "obstacle", "qp"),
+                   help="toy, quadrotor, obstacle, or qp (every backend on the same "
+                        "recorded racetrack QPs, by horizon)")
     b.add_argument("--repeats", type=ca.positive_int, default=200)
-    b.add_argument("--qp", default=DEFAULT_QP)
+    b.add_argument("--qp", default=DEFAULT_QP,
+                   help="backend (for `bench qp`: comma-separated backends to compare)")
     b.add_argument("--json", dest="json_file", default=None)
     b.set_defaults(fn=cmd_bench)
     r = sub.add_parser("reproduce", help="all four experiments, ours beside the paper's")

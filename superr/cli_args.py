@@ -106,8 +106,10 @@ def check_common(a) -> None:
     """Checks shared by every command that takes the options (those absent are skipped)."""
     if getattr(a, "workers", None) is not None and a.workers < 1:
         raise ArgumentError("--workers", "a positive integer", str(a.workers))
-    if hasattr(a, "qp"):
-        check_backend(a.qp)
+    if hasattr(a, "qp"):  # `bench qp` compares a comma-separated list
+        names = a.qp.split(",") if getattr(a, "target", None) == "qp" else [a.qp]
+        for name in names:
+            check_backend(name.strip())
     if hasattr(a, "out"):
         check_out_dir(a.out)
     check_json_file(getattr(a, "json_file", None))

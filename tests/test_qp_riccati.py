@@ -206,3 +206,15 @@ def test_random_toy_problems_match_piqp(x0, delta, N, cap):
             assert a.cost == pytest.approx(b.cost, rel=1e-7, abs=1e-9)
             scale = max(1.0, float(np.max(np.abs(b.us))))
             np.testing.assert_allclose(a.us, b.us, atol=2e-3 * scale)
+
+
+def test_bench_qp_compares_backends_on_the_same_qps(capsys):
+    from superr import cli
+
+    assert cli.main(["bench", "qp", "--repeats", "3", "--qp", "riccati,piqp"]) == 0
+    out = capsys.readouterr().out
+    rows = [ln for ln in out.splitlines() if ln.startswith(("riccati ", "piqp "))]
+    assert len(rows) == 8  # two backends at N 8, 20, 40, 80
+    assert all("0 verdicts differ" in ln for ln in rows), rows
+    assert cli.main(["bench", "qp", "--qp", "riccati,nonsense"]) == 2
+    assert "nonsense" in capsys.readouterr().err

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import available_backends
+from . import available_backends, make_backend
 
 #: limits measured on full 500-step racetrack trials, beyond what a short run shows
 UNSUITABLE = {
@@ -163,3 +163,80 @@ def header(steps: int, repeats: int) -> str:
     return (f"{'backend':12s} suitable for MPC | median QP time per SQP iteration over {steps} "
             f"racetrack SuperR-MPC steps, steps on the shifted plan, infeasible toy QP (δ 0.03) "
             f"certified | toy D-TO median of {repeats}, status, optimum")
+
+
+def record_qps(N: int, steps: int, qp: str = "auto"):
+    """The QPs (with their structure) of ``steps`` racetrack SuperR-MPC steps at horizon
+    ``N`` (nominal plant, perfect estimate, 100 Hz) after the first (the MPC's warm start, 50
+    SQP iterations), in the order the MPC solved them: the hard QP and, where it fell back,
+    its slack twins."""
+    from ..bench import _nominal_loop
+    from ..experiments import racetrack as rt
+    from ..experiments.closed_loop import build_mpc, hover_state
+
+    mpc = build_mpc("SuperR-MPC", rt.walls(), N=N, dt=0.025, control_dt=CONTROL_DT,
+                    delta=0.02, Sp=5e-4 * np.eye(4), qp=qp)
+    solver, rec, on = mpc.solver, [], []
+    first_step = mpc.step
+
+    def step(*args, **kwargs):  # recording starts once the first step is done
+        out = first_step(*args, **kwargs)
+        on.append(True)
+        return out
+
+    def spy(structure, backend):
+        solve = backend.solve
+
+        def recorded(*mats, warm=None):
+            if on:
+                rec.append((structure, [m.copy() for m in mats]))
+            return solve(*mats, warm=warm)
+
+        backend.solve = recorded
+
+    mpc.step = step
+    spy(solver.structure, solver.backend)
+    for kind in ("state", "all"):
+        spy(*solver.soft(kind))
+    _nominal_loop(mpc, hover_state([0, 0, 1]), rt.make_reference(N, 0.025),
+                  CONTROL_DT).run(steps + 1)
+    return rec
+
+
+def replay(name: str, rec) -> dict:
+    """Solve a recorded QP sequence with a fresh backend ``name`` per structure (each kept
+    across the sequence, as in the MPC): wall times [s] and statuses."""
+    backends, times, statuses, iters = {}, [], [], []
+    for structure, mats in rec:
+        be = backends.get(id(structure))
+        if be is None:
+            be = backends[id(structure)] = make_backend(name)
+            be.configure(structure)
+        t = time.perf_counter()
+        res = be.solve(*mats)
+        times.append(time.perf_counter() - t)
+        statuses.append(res.status)
+        iters.append(res.iterations)
+    return {"times": np.asarray(times), "statuses": statuses, "iterations": iters}
+
+
+def qp_comparison(Ns=(8, 20, 40, 80), steps: int = 100, names=None) -> list[dict]:
+    """Each backend on the same recorded racetrack QP sequences, by horizon: median and p90
+    solve time, median iterations, and QPs whose verdict differs from PIQP's."""
+    names = list(names or [n for n in available_backends() if n not in UNSUITABLE])
+    rows = []
+    for N in Ns:
+        rec = record_qps(N, steps)
+        ref = replay("piqp", rec)["statuses"] if "piqp" in available_backends() else None
+        for name in names:
+            r = replay(name, rec)
+            t = r["times"] * 1e3
+            differ = (sum(a != b for a, b in zip(r["statuses"], ref, strict=True))
+                      if ref is not None else 0)
+            rows.append({"method": name, "N": N, "median_ms": float(np.median(t)),
+                         "p90_ms": float(np.percentile(t, 90)),
+                         "first_call_ms": float(t[0]), "qps": len(t),
+                         "iterations": float(np.median(r["iterations"])),
+                         "verdicts_differ": int(differ),
+                         "phases_ms": {"qp_solve": float(np.median(t))}})
+    return rows
