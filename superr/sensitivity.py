@@ -32,10 +32,11 @@ from .kernels import as_c as _c
 from .kernels import fast
 
 __all__ = ["propagate", "compute_psi", "compute_pi_theta", "propagate_noise",
-           "accumulate_noise", "sandwich"]
+           "propagate_covariance", "pi_theta_covariance", "accumulate_noise", "sandwich"]
 
 
 _NONE3 = np.zeros((0, 0, 0))  # "no array" for the compiled kernels' optional arguments
+_NONE2 = np.zeros((0, 0))
 
 
 def _consistent(Fx, forcing, Fu, K, G, Gu) -> bool:
@@ -198,6 +199,57 @@ def compute_pi_theta(Fx, Fu, Fp, K=None):
     Pi[0] = 0.0
     _recursion(Fx, Fp, Fu, K, Pi, Theta)
     return Pi, Theta
+
+
+def _pi_theta_fits(Fx, Fu, Fp, K, Sp) -> bool:
+    """Arrays whose shapes the compiled Π/Θ kernel can index safely (else NumPy runs)."""
+    if not all(type(a) is np.ndarray and a.ndim == 3 for a in (Fx, Fu, Fp)):
+        return False
+    N, n = Fx.shape[0], Fx.shape[1]
+    nu, m = Fu.shape[2], Fp.shape[2]
+    return (Fx.shape[2] == n and Fu.shape[:2] == (N, n) and Fp.shape[:2] == (N, n)
+            and type(Sp) is np.ndarray and Sp.shape == (m, m)
+            and (K is None or (type(K) is np.ndarray and K.shape == (N, nu, n))))
+
+
+def pi_theta_covariance(Fx, Fu, Fp, K, Sp):
+    """``(Π, Θ, Π_k Σ^p Π_kᵀ, Θ_k Σ^p Θ_kᵀ)``: :func:`compute_pi_theta` and the two
+    :func:`sandwich` es of eq. 21-22 (the Parameters source); one compiled call over the
+    horizon when the kernels are active, the same products in the same order."""
+    nb = fast()
+    if nb is not None and _pi_theta_fits(Fx, Fu, Fp, K, Sp):
+        N, n, nu, npar = Fx.shape[0], Fx.shape[1], Fu.shape[2], Fp.shape[2]
+        Pi, Theta = np.empty((N + 1, n, npar)), np.zeros((N, nu, npar))
+        Sx, Su = np.empty((N + 1, n, n)), np.empty((N, nu, nu))
+        Pi[0] = 0.0
+        closed = K is not None
+        nb.pi_theta_covariance(_c(Fx), _c(Fu), _c(Fp), _c(K) if closed else _NONE3, closed,
+                               _c(Sp), Pi, Theta, Sx, Su)
+        return Pi, Theta, Sx, Su
+    Pi, Theta = compute_pi_theta(Fx, Fu, Fp, K)
+    return Pi, Theta, sandwich(Pi, Sp), sandwich(Theta, Sp)
+
+
+def propagate_covariance(Fx: np.ndarray, S0: np.ndarray | None = None,
+                         SQ: np.ndarray | None = None) -> np.ndarray:
+    """``Σ_0 = S0`` (default 0), ``Σ_{k+1} = F_{x,k} Σ_k F_{x,k}ᵀ + Σ^Q`` (default no Σ^Q).
+
+    With ``SQ`` None this is ``Ψ_k S0 Ψ_kᵀ`` (eq. 17, 21) without forming Ψ: the same to
+    rounding, one product pair per knot. Returns (N+1, ndx, ndx).
+    """
+    N, n, _ = Fx.shape
+    out = np.empty((N + 1, n, n))
+    out[0] = 0.0 if S0 is None else S0
+    add = SQ is not None
+    nb = fast()
+    if nb is not None and Fx.shape[2] == n and (not add or np.shape(SQ) == (n, n)):
+        nb.lyapunov(_c(Fx), _c(SQ) if add else _NONE2, add, out)
+        return out
+    for k in range(N):
+        out[k + 1] = Fx[k] @ out[k] @ Fx[k].T
+        if add:
+            out[k + 1] += SQ
+    return out
 
 
 def propagate_noise(Fx: np.ndarray, SQ: np.ndarray) -> np.ndarray:

@@ -78,7 +78,7 @@ _NONE3 = np.zeros((0, 0, 0))
 
 
 def _fits(G, S, ks, g) -> bool:
-    if not (isinstance(G, np.ndarray) and isinstance(S, np.ndarray)):
+    if not (type(G) is np.ndarray and type(S) is np.ndarray):
         return False
     gs, ss = G.shape, S.shape
     return (len(gs) == 3 and gs[:2] == g.shape and len(ss) == 3 and ss[1] == ss[2] == gs[2]
@@ -94,6 +94,9 @@ def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
     """:func:`constraint_back_offs` through :func:`superr.kernels.linalg.back_off`, or None
     when a shape does not fit (then NumPy runs, and raises)."""
     out = []
+    Sx_c = _NONE3 if Sx is None else _c(Sx)
+    Su_c = _NONE3 if Su is None else _c(Su)
+    factor = None  # the solve's δ, checked on first use
     for cv, ks, c in zip(cons_values, knots, constraints, strict=False):
         g = cv.g
         if type(g) is not np.ndarray:
@@ -107,15 +110,23 @@ def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
         use_e = cv.Ge is not None and c in Se
         if use_e and not _fits(cv.Ge, Se[c], ks, g):
             return None
-        d = c.delta if c.delta is not None else delta
-        if d >= 0.5:
-            out.append(np.zeros_like(g))
-            continue
+        if c.delta is not None:
+            if c.delta >= 0.5:
+                out.append(np.zeros_like(g))
+                continue
+            f = chance_factor(c.delta)
+        else:
+            if factor is None:
+                factor = chance_factor(delta)
+            if factor == 0.0:  # δ = 0.5
+                out.append(np.zeros_like(g))
+                continue
+            f = factor
         use_x = use_x and not _zero_rows(cv.Gx)
         beta = np.empty(g.shape)
-        nb.back_off(_c(cv.Gx) if use_x else _NONE3, _c(Sx) if use_x else _NONE3,
-                    _c(cv.Gu) if use_u else _NONE3, _c(Su) if use_u else _NONE3,
+        nb.back_off(_c(cv.Gx) if use_x else _NONE3, Sx_c if use_x else _NONE3,
+                    _c(cv.Gu) if use_u else _NONE3, Su_c if use_u else _NONE3,
                     _c(cv.Ge) if use_e else _NONE3, _c(Se[c]) if use_e else _NONE3,
-                    np.asarray(ks, dtype=np.int64), chance_factor(d), beta)
+                    np.asarray(ks, dtype=np.int64), f, beta)
         out.append(beta)
     return out

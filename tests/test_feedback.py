@@ -104,7 +104,8 @@ def test_open_loop_model_is_the_default_and_misses_the_feedback(plan):
     pb, ctx = plan
     s = StateEstimate(SX0)
     c = s.contribute(ctx, s.create_data(pb))
-    np.testing.assert_array_equal(c.Sx, sandwich(compute_psi(ctx.Fx), SX0))
+    ref = sandwich(compute_psi(ctx.Fx), SX0)  # computed as F Σ Fᵀ without Ψ: to rounding
+    np.testing.assert_allclose(c.Sx, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
     assert c.Su is None and s.closed_loop is False
     q = ProcessNoise(SQ)
     assert q.contribute(ctx, q.create_data(pb)).Su is None and q.closed_loop is False

@@ -22,7 +22,15 @@ from superr.constraints import CylinderWall, HalfSpace, InputBounds, SphereObsta
 from superr.costs import QuadraticCost
 from superr.gains import active_input_rows, compute_gains
 from superr.qp import QPStructure
-from superr.sensitivity import compute_pi_theta, compute_psi, propagate, propagate_noise, sandwich
+from superr.sensitivity import (
+    compute_pi_theta,
+    compute_psi,
+    pi_theta_covariance,
+    propagate,
+    propagate_covariance,
+    propagate_noise,
+    sandwich,
+)
 from superr.uncertainty import ObstacleEstimate, Parameters, ProcessNoise, StateEstimate
 
 pytestmark = pytest.mark.skipif(not kernels.numba_available(), reason="numba not installed")
@@ -144,8 +152,12 @@ def test_every_model_through_the_pipeline(name):
         Pi, Th = compute_pi_theta(lin.Fx, lin.Fu, lin.Fp, K)
         Pi0, Th0 = compute_pi_theta(lin.Fx, lin.Fu, lin.Fp)
         S = np.diag(rng.uniform(0.5, 1.5, m.ndx))
+        Sp = np.diag(rng.uniform(0.5, 1.5, m.npar))
         return [lin.Fx, lin.Fu, lin.Fp, lin.gaps, lin.gx, lin.Hxx, K, psi, Pi, Th, Pi0, Th0,
-                propagate_noise(lin.Fx, S), sandwich(psi, S), sandwich(Th, np.eye(m.npar))]
+                propagate_noise(lin.Fx, S), sandwich(psi, S), sandwich(Th, np.eye(m.npar)),
+                propagate_covariance(lin.Fx, S), propagate_covariance(lin.Fx, S, 0.1 * S),
+                *pi_theta_covariance(lin.Fx, lin.Fu, lin.Fp, K, Sp),
+                *pi_theta_covariance(lin.Fx, lin.Fu, lin.Fp, None, Sp)]
 
     rng_state = rng.bit_generator.state
     ref = run()
@@ -354,6 +366,33 @@ def test_bench_rows_have_first_call_ms():
             assert {"method", "median_ms", "p90_ms", "phases_ms", "first_call_ms"} <= set(row)
             assert row["first_call_ms"] > 0 and "other" in row["phases_ms"]
         assert "first" in bench.format_rows(r)
+
+
+@pytest.mark.parametrize("kind", ["numpy", "numba"])
+def test_fused_covariances_match_their_definitions(kind):
+    """The recursion ``F Σ Fᵀ`` is ``Ψ Σ Ψᵀ`` and the fused Π/Θ call is Π, Θ and their
+    sandwiches, on either path, to rounding; sandwiches are symmetric (both branches)."""
+    rng = np.random.default_rng(11)
+    N, n, nu, npar = 9, 12, 4, 4
+    Fx = np.eye(n) + 0.2 * rng.normal(size=(N, n, n))
+    Fu, Fp = rng.normal(size=(N, n, nu)), rng.normal(size=(N, n, npar))
+    K = 0.3 * rng.normal(size=(N, nu, n))
+    A = rng.normal(size=(n, n))
+    S, Sp = A @ A.T, np.diag(rng.uniform(0.5, 2.0, npar))
+    with kernels.use_kernels(kind):
+        psi = compute_psi(Fx)
+        _close(propagate_covariance(Fx, S), np.matmul(np.matmul(psi, S), psi.transpose(0, 2, 1)))
+        _close(propagate_covariance(Fx, None, S), propagate_noise(Fx, S))
+        for gains in (K, None):
+            Pi, Th, Sx, Su = pi_theta_covariance(Fx, Fu, Fp, gains, Sp)
+            Pi0, Th0 = compute_pi_theta(Fx, Fu, Fp, gains)
+            for a, b in ((Pi, Pi0), (Th, Th0), (Sx, Pi0 @ Sp @ Pi0.transpose(0, 2, 1)),
+                         (Su, Th0 @ Sp @ Th0.transpose(0, 2, 1))):
+                _close(a, b)
+        for M, W in ((psi, S), (Pi0, Sp), (Th0, Sp)):
+            out = sandwich(M, W)
+            _close(out, np.matmul(np.matmul(M, W), M.transpose(0, 2, 1)))
+            _close(out, out.transpose(0, 2, 1), 1e-12)
 
 
 def test_wrong_shapes_raise_as_in_numpy():

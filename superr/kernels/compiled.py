@@ -8,7 +8,9 @@ from .linalg import (
     cost_value,
     euclid_quadratic,
     gamma,
+    lyapunov,
     noise,
+    pi_theta_covariance,
     riccati,
     row_variance_add,
     sandwich,
@@ -25,7 +27,8 @@ from .quadrotor import (
     so3_jdifference,
 )
 
-__all__ = ["back_off", "cost_value", "euclid_quadratic", "gamma", "noise", "riccati",
-           "row_variance_add", "sandwich", "scatter1", "scatter2", "scatter_flat", "scatter_rhs",
+__all__ = ["back_off", "cost_value", "euclid_quadratic", "gamma", "lyapunov", "noise",
+           "pi_theta_covariance", "riccati", "row_variance_add", "sandwich", "scatter1",
+           "scatter2", "scatter_flat", "scatter_rhs",
            "quad_rk4", "radial", "so3_difference", "so3_gauss_newton", "so3_integrate",
            "so3_jdifference"]

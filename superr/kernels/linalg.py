@@ -78,10 +78,13 @@ def riccati(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
     Arrays C-contiguous; the products go through BLAS (``np.dot`` with ``out``).
     """
     N, n, nu = Fu.shape[0], Fu.shape[1], Fu.shape[2]
+    w = n + nu
     V = np.empty((n, n))
     V[:, :] = Hxx[N]
-    VA = np.empty((n, n))
-    VB = np.empty((n, nu))
+    AB = np.empty((n, w))  # [A B]: the three blocks of Q in two products
+    ABt = np.empty((w, n))
+    VAB = np.empty((n, w))
+    Q = np.empty((w, w))
     Qxx = np.empty((n, n))
     Quu = np.empty((nu, nu))
     Qux = np.empty((nu, n))
@@ -91,19 +94,23 @@ def riccati(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
     T1 = np.empty((n, n))
     T2 = np.empty((nu, n))
     for k in range(N - 1, -1, -1):
-        A, B = Fx[k], Fu[k]
-        _dot(V, A, VA)
-        _dot(V, B, VB)
-        _dot(A.T, VA, Qxx)
         for i in range(n):
             for j in range(n):
-                Qxx[i, j] = Hxx[k, i, j] + Qxx[i, j]
-        _dot(B.T, VB, Quu)
+                AB[i, j] = Fx[k, i, j]
+            for j in range(nu):
+                AB[i, n + j] = Fu[k, i, j]
+        _dot(V, AB, VAB)
+        _transpose(AB, ABt)
+        _dot(ABt, VAB, Q)  # [Aᵀ V A, Aᵀ V B; Bᵀ V A, Bᵀ V B]
+        for i in range(n):
+            for j in range(n):
+                Qxx[i, j] = Hxx[k, i, j] + Q[i, j]
         for i in range(nu):
             for j in range(nu):
-                Quu[i, j] = Huu[k, i, j] + Quu[i, j]
+                Quu[i, j] = Huu[k, i, j] + Q[n + i, n + j]
             Quu[i, i] += reg
-        _dot(B.T, VA, Qux)
+            for j in range(n):
+                Qux[i, j] = Q[n + i, j]
         a = ptr[k + 1] - ptr[k]
         if a == 0:
             _lu_solve(Quu, Qux, LU, piv, Kk)
@@ -194,29 +201,59 @@ def _transpose(A, out):
 @jit
 def noise(Fx, SQ, out):
     """``Σ_{k+1} = F_x Σ_k F_xᵀ + Σ^Q``, ``Σ_0 = 0`` (superr.sensitivity.propagate_noise)."""
+    out[0] = 0.0
+    lyapunov(Fx, SQ, True, out)
+
+
+@jit
+def lyapunov(Fx, SQ, add, out):
+    """``Σ_{k+1} = (F_x Σ_k) F_xᵀ`` (``+ Σ^Q`` if ``add``) from the ``Σ_0`` in ``out[0]``
+    (superr.sensitivity.propagate_covariance)."""
     N, n = Fx.shape[0], Fx.shape[1]
     T = np.empty((n, n))
     Ft = np.empty((n, n))
-    out[0] = 0.0
     for k in range(N):
         _dot(Fx[k], out[k], T)
         _transpose(Fx[k], Ft)
         _dot(T, Ft, out[k + 1])
-        for i in range(n):
-            for j in range(n):
-                out[k + 1, i, j] += SQ[i, j]
+        if add:
+            for i in range(n):
+                for j in range(n):
+                    out[k + 1, i, j] += SQ[i, j]
 
 
 @jit
 def sandwich(M, S, out):
-    """``out_k = (M_k S) M_kᵀ`` (superr.sensitivity.sandwich)."""
-    a, b = M.shape[1], M.shape[2]
-    T = np.empty((a, b))
-    Mt = np.empty((b, a))
-    for k in range(M.shape[0]):
-        _dot(M[k], S, T)
-        _transpose(M[k], Mt)
-        _dot(T, Mt, out[k])
+    """``out_k = (M_k S) M_kᵀ`` (superr.sensitivity.sandwich): the first products of every
+    knot as one (K·a, b) × (b, b) product, then per knot BLAS for large blocks or, for
+    small ones, the upper triangle mirrored (the reference is symmetric to rounding)."""
+    K, a, b = M.shape[0], M.shape[1], M.shape[2]
+    T = np.dot(M.reshape(K * a, b), S)
+    if a * a * b > 400:
+        Mt = np.empty((b, a))
+        for k in range(K):
+            _transpose(M[k], Mt)
+            _dot(T[k * a:(k + 1) * a], Mt, out[k])
+        return
+    for k in range(K):
+        o = k * a
+        for i in range(a):
+            for j in range(i, a):
+                s = 0.0
+                for q in range(b):
+                    s += T[o + i, q] * M[k, j, q]
+                out[k, i, j] = s
+                out[k, j, i] = s
+
+
+@jit
+def pi_theta_covariance(Fx, Fu, Fp, K, closed, Sp, Pi, Theta, Sx, Su):
+    """Π, Θ (the Γ recursion with ``forcing=Fp``; ``Pi[0]`` set) and their sandwiches
+    ``Sx_k = Π_k Σ^p Π_kᵀ``, ``Su_k = Θ_k Σ^p Θ_kᵀ`` in one call (the Parameters source:
+    superr.sensitivity.pi_theta_covariance); ``Theta`` stays as given without ``closed``."""
+    gamma(Fx, Fp, False, Fu, K, closed, Pi, Theta)
+    sandwich(Pi, Sp, Sx)
+    sandwich(Theta, Sp, Su)
 
 
 # -- tightening.py -------------------------------------------------------------------------------

@@ -26,7 +26,13 @@ from typing import ClassVar
 import numpy as np
 
 from ..registry import Registry
-from ..sensitivity import compute_pi_theta, compute_psi
+from ..sensitivity import (
+    compute_pi_theta,
+    compute_psi,
+    pi_theta_covariance,
+    propagate_covariance,
+    sandwich,
+)
 
 SOURCES = Registry("uncertainty source", group="superr.uncertainty")
 
@@ -109,6 +115,24 @@ class PropagationContext:
         if "pi" not in self._cache:
             self._cache["pi"] = compute_pi_theta(self.Fx, self.Fu, self.Fp, self.K)
         return self._cache["pi"]
+
+    def psi_covariance(self, S0: np.ndarray) -> np.ndarray:
+        """``Ψ_k S0 Ψ_kᵀ`` (N+1, ndx, ndx), eq. 21: a sandwich of the memoised Ψ if a source
+        made it, else the recursion ``Σ_{k+1} = F_x Σ_k F_xᵀ`` (the same to rounding,
+        without forming Ψ)."""
+        if "psi" in self._cache:
+            return sandwich(self._cache["psi"], S0)
+        return propagate_covariance(self.Fx, S0)
+
+    def pi_theta_covariance(self, Sp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(Π_k Σ^p Π_kᵀ, Θ_k Σ^p Θ_kᵀ)``, eq. 21-22; Π, Θ are memoised on the way (one
+        compiled call with them when the kernels are active)."""
+        if "pi" in self._cache:
+            Pi, Theta = self._cache["pi"]
+            return sandwich(Pi, Sp), sandwich(Theta, Sp)
+        Pi, Theta, Sx, Su = pi_theta_covariance(self.Fx, self.Fu, self.Fp, self.K, Sp)
+        self._cache["pi"] = (Pi, Theta)
+        return Sx, Su
 
 
 class SourceData:

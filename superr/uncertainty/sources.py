@@ -99,7 +99,7 @@ class StateEstimate(_CovSource):
         if self.closed_loop and ctx.K is not None:
             G, Gu = propagate(ctx.Fx, None, Fu=ctx.Fu, K=ctx.K, initial=np.eye(ctx.Fx.shape[1]))
             return Contribution(Sx=sandwich(G, data.Sigma), Su=sandwich(Gu, data.Sigma))
-        return Contribution(Sx=sandwich(ctx.psi(), data.Sigma))
+        return Contribution(Sx=ctx.psi_covariance(data.Sigma))
 
 
 @register_source(name="parameters")
@@ -118,8 +118,7 @@ class Parameters(_CovSource):
 
     def contribute(self, ctx: PropagationContext, data) -> Contribution:
         """Σ^x_k = Π_k Σ^p Π_kᵀ and Σ^u_k = Θ_k Σ^p Θ_kᵀ."""
-        Pi, Theta = ctx.pi_theta()
-        return Contribution(Sx=sandwich(Pi, data.Sigma), Su=sandwich(Theta, data.Sigma))
+        return Contribution(*ctx.pi_theta_covariance(data.Sigma))
 
 
 @register_source(name="process_noise")
