@@ -187,25 +187,30 @@ def test_without_numba_auto_is_piqp_alone(monkeypatch, racetrack_qps):
 @given(x0=hs.tuples(hs.floats(-0.5, 0.9), hs.floats(-0.15, 0.35)),
        delta=hs.floats(0.02, 0.5), N=hs.integers(3, 25), cap=hs.floats(0.5, 8.0))
 def test_random_toy_problems_match_piqp(x0, delta, N, cap):
-    """Any start, risk, horizon and input limit of the toy: riccati and PIQP agree on the
-    verdict of every QP of the tightened SQP and, where solved, on the plan."""
+    """Any start, risk, horizon and input limit of the toy, D-TO then SuperR-TO: riccati is
+    never wrong — what it solves PIQP solves at the same cost, what it calls infeasible PIQP
+    does too; where it gives up (a QP without interior, e.g. the start on a constraint's
+    boundary) ``auto``'s PIQP answers, so ``auto`` and PIQP agree on every verdict."""
     settings_ = {"N": N, "u_max": cap, "x0": x0}
     plans = {}
-    for qp in ("riccati", "piqp"):
+    for qp in ("riccati", "auto", "piqp"):
         _, solver, sources, x = toy.build(qp, settings_)
         det = solver.solve(x, max_iter=15)
         plans[qp] = (det, solver.solve(x, sources=sources, delta=delta, xs=det.xs, us=det.us,
                                        max_iter=15))
-    for a, b in zip(plans["riccati"], plans["piqp"], strict=True):
+    for r, a, b in zip(plans["riccati"], plans["auto"], plans["piqp"], strict=True):
         assert (a.qp.status == "infeasible") == (b.qp.status == "infeasible"), (
             a.qp.info, b.qp.info)
-        if a.status == b.status == "solved":
-            # the cost is what both pin down; the plans agree to the solvers' accuracy in the
-            # toy's weakly penalised input directions (R = 5e-3: PIQP was 1.3e-4 from DAQP's
-            # exact active-set answer where riccati was 5e-6, at the same cost to 1e-10)
-            assert a.cost == pytest.approx(b.cost, rel=1e-7, abs=1e-9)
-            scale = max(1.0, float(np.max(np.abs(b.us))))
-            np.testing.assert_allclose(a.us, b.us, atol=2e-3 * scale)
+        if r.qp.status == "infeasible":
+            assert b.qp.status == "infeasible", (r.qp.info, b.qp.info)
+        for mine in (r, a):
+            if mine.status == b.status == "solved":
+                # the cost is what both pin down; the plans agree to the solvers' accuracy in
+                # the weakly penalised input directions (R = 5e-3: PIQP was 1.3e-4 from
+                # DAQP's exact active-set answer where riccati was 5e-6, same cost to 1e-10)
+                assert mine.cost == pytest.approx(b.cost, rel=1e-7, abs=1e-9)
+                scale = max(1.0, float(np.max(np.abs(b.us))))
+                np.testing.assert_allclose(mine.us, b.us, atol=2e-3 * scale)
 
 
 def test_bench_qp_compares_backends_on_the_same_qps(capsys):

@@ -142,10 +142,12 @@ def _factor(qp, el, dims, sig, fw) -> bool:
         # Cholesky of M_vv (lower, in L[k]); Li[k] keeps the pivots' reciprocals
         for j in range(nv):
             s = M[nx + j, nx + j]
-            for m in range(j):
+            floor = 1e-13 * s  # near convergence huge barrier weights cancel in the pivot:
+            for m in range(j):  # a pivot below 1e-13 of its diagonal is raised to it
                 s -= L[k, j, m] * L[k, j, m]
-            if not s > 0.0:
+            if not floor > 0.0:
                 return False
+            s = max(s, floor)
             ljj = np.sqrt(s)
             L[k, j, j] = ljj
             inv = 1.0 / ljj
@@ -368,11 +370,16 @@ def _newton_rhs(qp, rw, lam, t, ri, rc, g_hat):
 
 
 @jit
-def _recover(qp, lam, t, ri, rc, dw, dlam, dt) -> float:
+def _recover(qp, el, dims, sig, rw, lam, t, ri, rc, dw, dlam, dt) -> float:
     """``Δt = −r_in − D Δw``, ``Δλ = (−r_c − λ Δt) / t``; returns the largest step in (0, 1]
-    keeping ``t`` and ``λ`` non-negative."""
-    Dc, Dv, Dn, nr = qp[5], qp[6], qp[7], qp[8]
-    amax = 1.0
+    keeping ``t`` and ``λ`` non-negative.
+
+    For an eliminated column the multiplier of its row with the largest weight is taken from
+    the column's own stationarity instead (and that row's ``Δt`` from complementarity): there
+    ``σ (D Δw + r_in)`` multiplies a difference of nearly equal numbers by up to 1e20."""
+    H, Dc, Dv, Dn, nr = qp[0], qp[5], qp[6], qp[7], qp[8]
+    rel, crow, brow = el[1], el[2], el[3]
+    nwr = dims[2]
     for k in range(dw.shape[0]):
         for r in range(nr[k]):
             acc = -ri[k, r]
@@ -380,8 +387,32 @@ def _recover(qp, lam, t, ri, rc, dw, dlam, dt) -> float:
                 acc -= Dv[k, r, a] * dw[k, Dc[k, r, a]]
             dt[k, r] = acc
             dlam[k, r] = (-rc[k, r] - lam[k, r] * acc) / t[k, r]
-            if acc < 0.0:
-                amax = min(amax, -t[k, r] / acc)
+        for e in range(dw.shape[1] - nwr):
+            j = nwr + e
+            best, coef = -1, 0.0  # the column's row with the largest weight
+            rr = crow[k, e]
+            if rr >= 0:
+                best, coef = rr, Dv[k, rr, rel[k, rr]]
+            for b in range(2):
+                rb = brow[k, e, b]
+                if rb >= 0 and (best < 0 or sig[k, rb] > sig[k, best]):
+                    best, coef = rb, Dv[k, rb, 0]
+            if best < 0 or coef == 0.0:
+                continue
+            acc = rw[k, j] + H[k, j, j] * dw[k, j]
+            if rr >= 0 and rr != best:
+                acc += Dv[k, rr, rel[k, rr]] * dlam[k, rr]
+            for b in range(2):
+                rb = brow[k, e, b]
+                if rb >= 0 and rb != best:
+                    acc += Dv[k, rb, 0] * dlam[k, rb]
+            dlam[k, best] = -acc / coef
+            dt[k, best] = (-rc[k, best] - t[k, best] * dlam[k, best]) / lam[k, best]
+    amax = 1.0
+    for k in range(dw.shape[0]):
+        for r in range(nr[k]):
+            if dt[k, r] < 0.0:
+                amax = min(amax, -t[k, r] / dt[k, r])
             if dlam[k, r] < 0.0:
                 amax = min(amax, -lam[k, r] / dlam[k, r])
     return amax
@@ -531,7 +562,7 @@ def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nr
             rc[k, r] = lam[k, r] * t[k, r]
     _newton_rhs(qp, rw, lam, t, ri, rc, g_hat)
     _newton(qp, el, dims, sig, fw, vw, g_hat, rd)
-    a_aff = _recover(qp, lam, t, ri, rc, dw, dlam, dt)
+    a_aff = _recover(qp, el, dims, sig, rw, lam, t, ri, rc, dw, dlam, dt)
     mu_aff = 0.0
     for k in range(N1):
         for r in range(nr[k]):
@@ -544,7 +575,7 @@ def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nr
             rc[k, r] = lam[k, r] * t[k, r] + dt[k, r] * dlam[k, r] - sigma * mu
     _newton_rhs(qp, rw, lam, t, ri, rc, g_hat)
     _newton(qp, el, dims, sig, fw, vw, g_hat, rd)
-    alpha = min(1.0, 0.995 * _recover(qp, lam, t, ri, rc, dw, dlam, dt))
+    alpha = min(1.0, 0.995 * _recover(qp, el, dims, sig, rw, lam, t, ri, rc, dw, dlam, dt))
     for k in range(N1):
         for i in range(w.shape[1]):
             w[k, i] += alpha * dw[k, i]

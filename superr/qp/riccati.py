@@ -136,6 +136,7 @@ class _Layout:
             kind = np.zeros((N1, rmax), dtype=np.int64)
             rel = np.zeros((N1, rmax), dtype=np.int64)
             crow = -np.ones((N1, max(nw - nwr, 1)), dtype=np.int64)
+            brow = -np.ones((N1, max(nw - nwr, 1), 2), dtype=np.int64)
             for k in range(N1):
                 for r in range(int(self.nr[k])):
                     ent = Dc[k, r, : Dn[k, r]]
@@ -144,6 +145,12 @@ class _Layout:
                         continue
                     if Dn[k, r] == 1:
                         kind[k, r] = 2
+                        e = ent[0] - nwr
+                        slot = np.flatnonzero(brow[k, e] < 0)
+                        if slot.size:
+                            brow[k, e, slot[0]] = r
+                        else:  # a third bound on one column
+                            ok[k, ent[0]] = False
                     elif el.size == 1 and crow[k, ent[el[0]] - nwr] < 0:
                         kind[k, r], rel[k, r] = 1, el[0]
                         crow[k, ent[el[0]] - nwr] = r
@@ -153,7 +160,7 @@ class _Layout:
             if not bad:
                 break
             nwr = max(bad) + 1
-        self.nwr, self.rtype, self.rel, self.crow = nwr, kind, rel, crow
+        self.nwr, self.rtype, self.rel, self.crow, self.brow = nwr, kind, rel, crow, brow
 
     def _work(self):
         N1, nx, nw, rmax, nwr = self.N1, self.nx, self.nw, self.rmax, self.nwr
@@ -162,7 +169,7 @@ class _Layout:
         self.x0 = z(nx)
         self.qp = (self.H, self.g, self.AB, self.c, self.x0, self.Dc, self.Dv, self.Dn,
                    self.nr, self.d)
-        self.el = (self.rtype, self.rel, self.crow)
+        self.el = (self.rtype, self.rel, self.crow, self.brow)
         self.dims = (nx, self.nab, nwr)
         self.st = (z((N1, nw)), z((N1, nx)), z((N1, rmax)), z((N1, rmax)))
         self.fw = (z((N1, nx, nx)), z((N1, nv, nx)), z((N1, nv, nv)), z((N1, nv)),
