@@ -120,11 +120,13 @@ def active_input_rows(problem, lin, duals, tol: float = 1e-6) -> ActiveRows:
         ndx, nu = problem.model.ndx, problem.model.nu
         out.Cx, out.Cu = np.zeros((0, ndx)), np.zeros((0, nu))
         return out
-    kk = np.concatenate(kk)
+    one = len(kk) == 1  # one constraint's rows: nothing to join
+    kk, Cx, Cu = ((kk[0], cxs[0], cus[0]) if one else
+                  (np.concatenate(kk), np.concatenate(cxs), np.concatenate(cus)))
     order = np.argsort(kk, kind="stable")
     kk = kk[order]
-    out.Cx = np.ascontiguousarray(np.concatenate(cxs)[order], dtype=float)
-    out.Cu = np.ascontiguousarray(np.concatenate(cus)[order], dtype=float)
+    out.Cx = np.ascontiguousarray(Cx[order], dtype=float)
+    out.Cu = np.ascontiguousarray(Cu[order], dtype=float)
     np.cumsum(np.bincount(kk, minlength=N)[:N], out=out.ptr[1:])
     for k in np.unique(kk):
         a, b = out.ptr[k], out.ptr[k + 1]

@@ -22,6 +22,8 @@ from .costs import QuadraticCost
 from .exceptions import InputError, ShapeError
 from .validation import as_vector
 
+_max = np.maximum.reduce  # np.max without its Python wrapper
+
 
 @dataclass
 class ProblemLinearization:
@@ -225,6 +227,12 @@ class ShootingProblem:
         return max(self.max_violation(xs, us),
                    float(np.max(np.abs(self.defects(xs, us, p)), initial=0.0)))
 
+    def violation_at(self, lin: ProblemLinearization) -> float:
+        """:meth:`violation` of the trajectory a linearisation was made at, from its gaps and
+        constraint values (nothing evaluated again)."""
+        v = [float(_max(cv.g, axis=None, initial=0.0)) for cv in lin.cons]
+        return max(max(v, default=0.0), float(_max(np.abs(lin.gaps), axis=None, initial=0.0)))
+
     def max_violation(self, xs, us) -> float:
         """Largest deterministic constraint violation ``max(g, 0)`` along a trajectory."""
         v = [float(np.max(cv.g, initial=0.0)) for cv in self.evaluate_constraints(xs, us)]
@@ -252,9 +260,7 @@ class ShootingProblem:
             last = self._b1.xnext
         ext = np.concatenate((xs, last))
         j, j1, a, ju = self._shift_indices(float(fraction))
-        e = ext[j]
-        xs2 = S.integrate_batch(e, a * S.difference_batch(e, ext[j1]))
-        return xs2, us[ju]  # a gather: already a new array
+        return S.interpolate_batch(ext, j, j1, a), us[ju]  # new arrays
 
     def _shift_indices(self, fraction: float):
         """``(j, j + 1, weights (N+1, 1), input indices)`` of a shift by ``fraction``, made

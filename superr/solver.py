@@ -195,15 +195,20 @@ def _check_shapes(name: str, c, problem) -> None:
             raise ShapeError(f"{name}: Se[{con.name}]", f"shape {shape}", str(np.shape(S)))
 
 
-def _nonnegative_diagonal(where: str, S) -> None:
+def _nonnegative_diagonal(name: str, part, S) -> None:
     d = S.diagonal(0, 1, 2)
     lo = _min(d, axis=None, initial=0.0)
     if lo < 0.0:  # lo == 0 passes whatever the largest entry is
         hi = _max(d, axis=None, initial=0.0)
         if lo < -1e-12 * max(1.0, hi, -lo):
             k = int(np.argmin(np.min(d, axis=1)))
-            raise CovarianceError(where, "a non-negative diagonal",
+            raise CovarianceError(_where(name, part), "a non-negative diagonal",
                                   f"{float(d.min()):.3g} at knot {k}")
+
+
+def _where(name: str, part) -> str:
+    """``"source: Sx"``, ``"source: Su"`` or ``"source: Se[constraint]"`` (made when raising)."""
+    return f"{name}: {part}" if isinstance(part, str) else f"{name}: Se[{part.name}]"
 
 
 def _check_values(contributions: dict, u: Uncertainty) -> None:
@@ -215,15 +220,17 @@ def _check_values(contributions: dict, u: Uncertainty) -> None:
     finite = all(S is None or np.isfinite(_sum(S, axis=None))
                  for S in (u.Sx, u.Su, *u.Se.values()))
     for name, c in contributions.items():
-        stacks = [(f"{name}: Sx", c.Sx), (f"{name}: Su", c.Su)]
-        stacks += [(f"{name}: Se[{con.name}]", S) for con, S in c.Se.items()]
-        for where, S in stacks:
+        stacks = [("Sx", c.Sx), ("Su", c.Su)]
+        if c.Se:
+            stacks += c.Se.items()  # (constraint, stack): named only when raising
+        for part, S in stacks:
             if S is None:
                 continue
-            S = np.asarray(S)
+            if type(S) is not np.ndarray:
+                S = np.asarray(S)
             if not finite and not np.isfinite(_sum(S, axis=None)):
-                raise CovarianceError(where, "finite covariances", "NaN or inf")
-            _nonnegative_diagonal(where, S)
+                raise CovarianceError(_where(name, part), "finite covariances", "NaN or inf")
+            _nonnegative_diagonal(name, part, S)
 
 
 def check_contribution(name: str, c, problem) -> Contribution:
@@ -495,9 +502,10 @@ class Solver:
         it = self.iterate(x0, p, bound, delta, xs.copy(), us.copy(),
                           max_iter=max_iter or self.max_iter, timings=T,
                           line_search=self.line_search_enabled)
-        unc, status = it.uncertainty, it.status
+        unc, status, final = it.uncertainty, it.status, None
         if it.usable and bound:  # covariances at the final trajectory, for reports and plots
-            unc = self.uncertainty(self.linearize(it.xs, it.us, p), bound, delta, it.K)
+            final = self.linearize(it.xs, it.us, p)
+            unc = self.uncertainty(final, bound, delta, it.K)
         if status == "failed":
             status = self.classify_failure(it, x0)
         return Plan(xs=it.xs, us=it.us, p=p, delta=delta, status=status,
@@ -505,7 +513,8 @@ class Solver:
                     Su=unc.Su, Se=unc.Se, contributions=unc.contributions,
                     backoffs=unc.backoffs, K=it.K, qp=it.qp, timings=T,
                     reason=getattr(it.qp, "info", "") or "",
-                    violation=pb.violation(it.xs, it.us, p),
+                    violation=(pb.violation(it.xs, it.us, p) if final is None
+                               else pb.violation_at(final)),
                     feasibility_tol=self.feasibility_tol)
 
     def classify_failure(self, it: Iteration, x0) -> str:

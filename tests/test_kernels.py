@@ -106,6 +106,7 @@ def test_quadrotor_rk4_batch():
 
 
 def test_quadrotor_state_helpers():
+    """Integrate, difference, their Jacobians, the shift's interpolation and the cost model."""
     rng = np.random.default_rng(1)
     m = QuadrotorModel(0.025)
     S = m.state
@@ -115,10 +116,13 @@ def test_quadrotor_state_helpers():
     W = np.broadcast_to(np.diag(rng.uniform(0.1, 2.0, 12)), (7, 12, 12)).copy()
     cost_data = QuadraticCost(Q=np.diag(W[0]), QT=np.diag(W[0])).create_data(m, 6)
     cost_data.set_reference(x_ref=x0)
+    j = np.array([0, 1, 1, 2, 4, 5, 6])  # a shift's gather: repeated knots, the last one held
+    j1, a = np.minimum(j + 1, 6), rng.uniform(0.0, 1.0, (7, 1))
 
     def run():
         out = [S.integrate_batch(x0, dx), S.difference_batch(x0, x1), *S.Jdifference_batch(x0, x1),
-               S.integrate(x0[0], dx[0]), S.difference(x0[0], x1[0])]
+               S.integrate(x0[0], dx[0]), S.difference(x0[0], x1[0]),
+               S.interpolate_batch(x0, j, j1, a)]
         gx, gu, Hxx, _ = QuadraticCost().quadratic(cost_data, x1, np.zeros((6, 4)))
         return out + [gx, Hxx, cost_data.cost.value(cost_data, x1, np.zeros((6, 4)))]
 

@@ -81,3 +81,25 @@ def test_a_non_finite_sum_names_the_source_that_made_it():
     s = Solver(pb)
     with pytest.raises(superr.CovarianceError, match="nan_source: Sx"):
         s.solve([0.0, 0.1], sources=[StateEstimate(1e-4), Nan()], delta=0.1)
+
+
+@pytest.mark.parametrize("kernels", ["numpy", "numba"])
+def test_violation_read_off_a_linearisation(kernels):
+    """A plan's violation from its final linearisation is the one evaluated afresh."""
+    from superr import kernels as kn
+    from superr.experiments import toy
+
+    if kernels == "numba" and not kn.numba_available():
+        pytest.skip("numba not installed")
+    rng = np.random.default_rng(4)
+    with kn.use_kernels(kernels):
+        problem, solver, sources, x0 = toy.build()
+        us = 3.0 * rng.normal(size=(problem.N, problem.model.nu))
+        xs = problem.rollout(x0, us) + 0.05 * rng.normal(size=(problem.N + 1, 2))
+        p = problem.model.p_nominal
+        lin = problem.linearize(xs, us, p)
+        assert problem.violation_at(lin) == pytest.approx(problem.violation(xs, us, p),
+                                                          rel=1e-12, abs=1e-15)
+        plan = solver.solve(x0, sources=sources, delta=0.1)
+        assert plan.violation == pytest.approx(problem.violation(plan.xs, plan.us, plan.p),
+                                               rel=1e-12, abs=1e-15)

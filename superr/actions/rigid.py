@@ -158,6 +158,19 @@ class StateQuadrotor(StateAbstract):
     integrate = integrate_batch
     difference = difference_batch
 
+    def interpolate_batch(self, xs, j, j1, a):
+        """``x_j ⊕ a (x_{j1} ⊖ x_j)`` row-wise (:meth:`StateAbstract.interpolate_batch`),
+        one compiled call for a plain (n, 13) stack when the kernels are active."""
+        nb = fast()
+        if (nb is not None and type(xs) is np.ndarray and xs.ndim == 2 and xs.shape[1] == 13
+                and xs.dtype == np.float64 and xs.flags.c_contiguous and type(a) is np.ndarray
+                and a.shape == (len(j), 1) and len(j1) == len(j)):
+            out = np.empty((len(j), 13))
+            nb.so3_interpolate(xs, np.asarray(j, dtype=np.int64), np.asarray(j1, dtype=np.int64),
+                               as_c(a).reshape(-1), out)
+            return out
+        return super().interpolate_batch(xs, j, j1, a)
+
     def gauss_newton_batch(self, x_refs, xs, W, gx, Hxx) -> bool:
         """Compiled Gauss-Newton model of ``Σ r_kᵀ W_k r_k``, ``r_k = x_k ⊖ x_ref,k``, into
         ``gx`` (K, 12) and ``Hxx`` (K, 12, 12); returns False (nothing written) when the

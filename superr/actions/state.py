@@ -47,6 +47,14 @@ class StateAbstract(ABC):
         """``difference`` row by row; subclasses may vectorise."""
         return np.stack([self.difference(a, b) for a, b in zip(x0s, x1s, strict=False)])
 
+    def interpolate_batch(self, xs: np.ndarray, j: np.ndarray, j1: np.ndarray,
+                          a: np.ndarray) -> np.ndarray:
+        """``x_j ⊕ a (x_{j1} ⊖ x_j)`` row-wise: points a fraction ``a`` (K, 1) along the
+        geodesics between the states ``xs[j]`` and ``xs[j1]`` (knot indices (K,); the
+        MPC's shift). Subclasses may fuse it (the reference is this composition)."""
+        e = xs[j]
+        return self.integrate_batch(e, a * self.difference_batch(e, xs[j1]))
+
     def Jdifference_batch(self, x0s: np.ndarray, x1s: np.ndarray):
         """``Jdifference`` row by row, stacked (n, ndx, ndx) each; subclasses may vectorise."""
         J = [self.Jdifference(a, b) for a, b in zip(x0s, x1s, strict=False)]

@@ -108,10 +108,14 @@ def fast():
     return mod
 
 
+_F8 = np.dtype(np.float64)
+
+
 def as_c(a):
     """``a`` as a C-ordered, writable float64 array, without a copy when it already is one
     (what the kernels take: one compiled specialisation per kernel)."""
-    if (type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous
-            and a.flags.writeable):
-        return a
+    if type(a) is np.ndarray and a.dtype is _F8:  # the native float64 singleton
+        f = a.flags  # one flags object (each .flags makes a new one)
+        if f.c_contiguous and f.writeable:
+            return a
     return np.array(a, dtype=np.float64, order="C")

@@ -24,6 +24,7 @@ from .quadrotor import (
     so3_difference,
     so3_gauss_newton,
     so3_integrate,
+    so3_interpolate,
     so3_jdifference,
 )
 
@@ -31,4 +32,4 @@ __all__ = ["back_off", "cost_value", "euclid_quadratic", "gamma", "lyapunov", "n
            "pi_theta_covariance", "riccati", "row_variance_add", "sandwich", "scatter1",
            "scatter2", "scatter_flat", "scatter_rhs",
            "quad_rk4", "radial", "so3_difference", "so3_gauss_newton", "so3_integrate",
-           "so3_jdifference"]
+           "so3_interpolate", "so3_jdifference"]

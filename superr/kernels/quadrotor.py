@@ -380,6 +380,25 @@ def so3_difference(x0s, x1s, out):
 
 
 @jit
+def so3_interpolate(xs, j, j1, a, out):
+    """``x_j ⊕ a (x_{j1} ⊖ x_j)`` row-wise for knot indices ``j``, ``j1`` into ``xs`` and
+    weights ``a`` (StateAbstract.interpolate_batch: so3_difference, scaled, so3_integrate)."""
+    d = np.empty(12)
+    n = xs.shape[0]
+    for k in range(out.shape[0]):
+        if j[k] < 0 or j[k] >= n or j1[k] < 0 or j1[k] >= n:
+            raise IndexError("knot index out of range of the states")
+        x0, x1, w = xs[j[k]], xs[j1[k]], a[k]
+        for i in range(6):
+            d[i] = w * (x1[i] - x0[i])
+        r0, r1, r2 = _log_rel(x0, x1)
+        d[6], d[7], d[8] = w * r0, w * r1, w * r2
+        for i in range(3):
+            d[9 + i] = w * (x1[10 + i] - x0[10 + i])
+        _integrate_one(x0, d, out[k])
+
+
+@jit
 def _jlog_into(p0, p1, p2, Jl):
     """``Jr⁻¹(φ) = I + K/2 + c K²`` (StateQuadrotor.Jdifference_batch)."""
     t2 = p0 * p0 + p1 * p1 + p2 * p2
