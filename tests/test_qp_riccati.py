@@ -99,22 +99,26 @@ def test_cold_solves_repeat_exactly_and_warm_ones_to_tolerance(racetrack_qps):
     np.testing.assert_array_equal(cold.solve(*mats).x, first)
     warm = make_backend("riccati")
     warm.configure(st)
-    warm.solve(*racetrack_qps[6][1])
-    np.testing.assert_allclose(warm.solve(*mats).x, first, atol=1e-6 * np.max(np.abs(first)))
+    other = warm.solve(*racetrack_qps[6][1])
+    np.testing.assert_array_equal(warm.solve(*mats).x, first)  # no warm result: cold
+    again = warm.solve(*mats, warm=other)
+    assert again.iterations != cold.solve(*mats).iterations or not np.array_equal(again.x,
+                                                                                  first)
+    np.testing.assert_allclose(again.x, first, atol=1e-6 * np.max(np.abs(first)))
 
 
 def test_warm_start_saves_iterations_on_consecutive_mpc_qps(racetrack_qps):
     """The previous QP's multipliers (kept ≥ 1 from the boundary) start the next one."""
     counts = {}
     for theta in (0.0, 1.0):
-        be, its = {}, []
+        be, its, res = {}, [], None
         for st, mats in racetrack_qps:
             if st.soft is not None:
                 continue
             if st.nz not in be:
                 be[st.nz] = make_backend("riccati", warm_start=theta)
                 be[st.nz].configure(st)
-            res = be[st.nz].solve(*mats)
+            res = be[st.nz].solve(*mats, warm=res)
             assert res.ok, res.info
             its.append(res.iterations)
         counts[theta] = np.mean(its[1:])

@@ -233,14 +233,19 @@ class RiccatiBackend(QPBackend):
         return lay
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
-        """Solve the structure's QP; any other QP is answered ``failed`` (say why)."""
+        """Solve the structure's QP; any other QP is answered ``failed`` (say why). Given a
+        ``warm`` result (any: the multipliers are this backend's own, kept from its last
+        solve), the interior point starts from them."""
         t0 = time.perf_counter()
         lay = self._layout_for(P, A, G)
         if lay is None or not lay.load(self._ipm, P, q, A, b, G, h):
             return QPResult("failed", solve_time=time.perf_counter() - t0,
                             info="riccati: the QP is not the knot-banded QP of a QPStructure")
         o = self.options
-        theta = float(o["warm_start"]) if lay.warm else 0.0
+        # warm only when the caller passes the last solve's answer (the solver does from the
+        # second QP of a solve and between MPC steps): a new solve starts cold, so it does not
+        # depend on what this backend solved before
+        theta = float(o["warm_start"]) if lay.warm and warm is not None else 0.0
         status, it, rp, rd, gap = self._ipm.ipm_solve(
             lay.qp, lay.el, lay.dims, lay.st, lay.fw, lay.vw, *lay.rest, lay.lam0, theta,
             float(o["eps_abs"]), float(o["eps_rel"]), int(o["max_iter"]))

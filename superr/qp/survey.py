@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import available_backends, make_backend
+from .base import QPResult
 
 #: limits measured on full 500-step racetrack trials, beyond what a short run shows
 UNSUITABLE = {
@@ -206,14 +207,17 @@ def record_qps(N: int, steps: int, qp: str = "auto"):
 def replay(name: str, rec) -> dict:
     """Solve a recorded QP sequence with a fresh backend ``name`` per structure (each kept
     across the sequence, as in the MPC): wall times [s] and statuses."""
-    backends, times, statuses, iters = {}, [], [], []
+    backends, last, times, statuses, iters = {}, {}, [], [], []
     for structure, mats in rec:
         be = backends.get(id(structure))
         if be is None:
             be = backends[id(structure)] = make_backend(name)
             be.configure(structure)
+        prev = last.get(id(structure))  # warm-started as the solver does (delta form)
+        warm = None if prev is None or prev.x is None else QPResult(
+            "solved", x=np.zeros_like(prev.x), y=prev.y, z=prev.z)
         t = time.perf_counter()
-        res = be.solve(*mats)
+        res = last[id(structure)] = be.solve(*mats, warm=warm)
         times.append(time.perf_counter() - t)
         statuses.append(res.status)
         iters.append(res.iterations)
