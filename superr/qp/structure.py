@@ -290,18 +290,21 @@ class QPStructure:
     def _fits(self, lin, backoffs) -> bool:
         """Blocks of the shapes the pattern was built for (else NumPy runs, and raises)."""
         N, ndx, nu = self.N, self.ndx, self.nu
-        if (np.shape(lin.Hxx) != (N + 1, ndx, ndx) or np.shape(lin.Huu) != (N, nu, nu)
-                or np.shape(lin.Fx) != (N, ndx, ndx) or np.shape(lin.Fu) != (N, ndx, nu)
-                or np.shape(lin.gx) != (N + 1, ndx) or np.shape(lin.gu) != (N, nu)
-                or len(lin.cons) != len(self.con_rows) or len(backoffs) != len(self.con_rows)):
+        try:  # attribute reads, not np.shape: this runs at every SQP iteration
+            if (lin.Hxx.shape != (N + 1, ndx, ndx) or lin.Huu.shape != (N, nu, nu)
+                    or lin.Fx.shape != (N, ndx, ndx) or lin.Fu.shape != (N, ndx, nu)
+                    or lin.gx.shape != (N + 1, ndx) or lin.gu.shape != (N, nu)
+                    or len(lin.cons) != len(self.con_rows)
+                    or len(backoffs) != len(self.con_rows)):
+                return False
+            for rows, cv, beta in zip(self.con_rows, lin.cons, backoffs, strict=False):
+                K, m = rows.shape
+                if cv.g.shape != (K, m) or beta.shape != (K, m) or cv.Gx.shape != (K, m, ndx):
+                    return False
+                if cv.Gu is not None and cv.Gu.shape != (K, m, nu):
+                    return False
+        except AttributeError:  # not arrays: the NumPy path converts or raises
             return False
-        for rows, cv, beta in zip(self.con_rows, lin.cons, backoffs, strict=False):
-            K, m = rows.shape
-            if np.shape(cv.g) != (K, m) or np.shape(beta) != (K, m):
-                return False
-            if np.shape(cv.Gx) != (K, m, ndx) or (cv.Gu is not None
-                                                  and np.shape(cv.Gu) != (K, m, nu)):
-                return False
         return True
 
     def _fill_compiled(self, nb, lin, dx0, backoffs, reg):
