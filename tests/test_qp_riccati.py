@@ -227,3 +227,20 @@ def test_bench_qp_compares_backends_on_the_same_qps(capsys):
     assert all("0 verdicts differ" in ln for ln in rows), rows
     assert cli.main(["bench", "qp", "--qp", "riccati,nonsense"]) == 2
     assert "nonsense" in capsys.readouterr().err
+
+
+def test_a_new_pattern_of_the_same_size_is_read_afresh(racetrack_qps):
+    """Index maps belong to a pattern: the same QP with its inequality rows in reverse order
+    (as many entries, another pattern) gets new maps and the same answer, rows permuted."""
+    st, mats = racetrack_qps[4]
+    P, q, A, b, G, h = mats
+    r = make_backend("riccati")
+    r.configure(st)
+    first = r.solve(*mats)
+    perm = np.arange(G.shape[0])[::-1]
+    G2 = G[perm].tocsc()
+    assert G2.nnz == G.nnz and not np.array_equal(G2.indices, G.indices)
+    again = r.solve(P, q, A, b, G2, h[perm])
+    assert first.ok and again.ok
+    np.testing.assert_allclose(again.x, first.x, atol=1e-7 * max(1.0, np.max(np.abs(first.x))))
+    np.testing.assert_allclose(again.z, first.z[perm], atol=1e-7 * max(1.0, np.max(first.z)))

@@ -35,6 +35,7 @@ class _Layout:
     """Stage blocks of one QP pattern: where each CSC entry goes, and the work arrays."""
 
     def __init__(self, st, P, A, G, eliminate=True):
+        self._patterns = [(M.indptr, M.indices) for M in (P, A, G)]
         N1, nx, nz = st.N + 1, st.ndx, st.nz
         starts = np.r_[st.ix, nz]
         stage = np.repeat(np.arange(N1), np.diff(starts))
@@ -180,6 +181,16 @@ class _Layout:
         self.rest = (z((N1, nw)), z((N1, nx)), z((N1, rmax)), z((N1, rmax)), z((N1, rmax)),
                      z((N1, nw)), z((N1, rmax)), z((N1, rmax)), z((N1, nw)), z((N1, rmax)))
 
+    def same_pattern(self, P, A, G) -> bool:
+        """The matrices have the patterns the maps were made from (the structure's own
+        matrices are the same arrays every solve: an identity check; others are compared)."""
+        for M, (ptr, ind) in zip((P, A, G), self._patterns, strict=True):
+            if M.indptr is ptr and M.indices is ind:
+                continue
+            if not (np.array_equal(M.indptr, ptr) and np.array_equal(M.indices, ind)):
+                return False
+        return True
+
     def load(self, ipm, P, q, A, b, G, h) -> bool:
         """Copy the QP's values into the stage blocks (one compiled scatter); False when the
         dynamics' identity blocks are not identities (then this is not the structure's QP)."""
@@ -224,8 +235,7 @@ class RiccatiBackend(QPBackend):
         if st is None or P.shape[0] != st.nz:
             return None
         lay = self._layout
-        if lay is None or lay.fx.size != P.shape[0] or lay.h_ij.size != P.nnz \
-                or lay.g_dst.size != G.nnz or lay.a_dst.size + lay.a_id.size != A.nnz:
+        if lay is None or not lay.same_pattern(P, A, G):
             try:
                 lay = self._layout = _Layout(st, P, A, G, bool(self.options["eliminate"]))
             except ValueError:
