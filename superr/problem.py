@@ -43,6 +43,7 @@ class ProblemLinearization:
     Huu: np.ndarray
     cons: list                  # ConstraintValues per constraint, at that constraint's knots
     tail: tuple | None = None   # (f(x_N, u_{N-1}), its Fx, Fu): the knot past the horizon
+    merit_base: tuple | None = None  # (J, Σ|gap|) once a merit asked (Solver.merit)
 
 
 class ShootingProblem:

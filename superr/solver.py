@@ -180,11 +180,10 @@ def _check_shapes(name: str, c, problem) -> None:
     if not isinstance(c, Contribution):
         raise InputError(f"{name}.contribute", "a Contribution", type(c).__name__)
     m, N = problem.model, problem.N
-    for where, S, shape in ((f"{name}: Sx", c.Sx, (N + 1, m.ndx, m.ndx)),
-                            (f"{name}: Su", c.Su, (N, m.nu, m.nu))):
+    for part, S, shape in (("Sx", c.Sx, (N + 1, m.ndx, m.ndx)), ("Su", c.Su, (N, m.nu, m.nu))):
         if S is not None and (not isinstance(S, np.ndarray) or S.shape != shape):
-            raise ShapeError(where, f"shape {shape}", str(getattr(S, "shape",
-                                                                  type(S).__name__)))
+            raise ShapeError(f"{name}: {part}", f"shape {shape}",
+                             str(getattr(S, "shape", type(S).__name__)))
     for con, S in c.Se.items():
         ne = int(getattr(con, "ne", 0))
         if ne < 1 or not any(con is k for k in problem.constraints):
@@ -380,8 +379,11 @@ class Solver:
         viol = 0
         for cv, b in zip(lin.cons, betas, strict=True):  # np.sum is add.reduce(axis=None)
             viol += float(_sum(np.maximum(cv.g + b, 0.0), axis=None))
-        return (self.problem.cost_value(lin.xs, lin.us)
-                + mu * (float(_sum(np.abs(lin.gaps), axis=None)) + viol))
+        if lin.merit_base is None:  # the line search and the next step ask at one lin
+            lin.merit_base = (self.problem.cost_value(lin.xs, lin.us),
+                              float(_sum(np.abs(lin.gaps), axis=None)))
+        J, gaps = lin.merit_base
+        return J + mu * (gaps + viol)
 
     def line_search(self, lin, p, last):
         """Step 6: halve the last step while the merit rose; returns ``(xs, us, lin)``.
