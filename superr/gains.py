@@ -108,7 +108,7 @@ def active_input_rows(problem, lin, duals, tol: float = 1e-6) -> ActiveRows:
         if not c.uses_input or z is None:
             continue
         z = np.asarray(z)
-        scale = max(1.0, float(np.max(np.abs(z), initial=0.0)))
+        scale = max(1.0, float(np.maximum.reduce(np.abs(z), axis=None, initial=0.0)))
         jj, rr = np.nonzero(z > tol * scale)
         if jj.size:
             kk.append(np.asarray(ks)[jj])

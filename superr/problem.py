@@ -81,6 +81,7 @@ class ShootingProblem:
         self._bN = model.create_batch_data(self.N)  # defects of a whole trajectory
         self._us_ext = np.zeros((self.N + 1, model.nu))
         self._shift_index: dict = {}  # fraction -> the shift's knot indices and weights
+        self._knot_slices = None  # see _knot_index
         self.t0 = 0.0
 
     @property
@@ -193,9 +194,20 @@ class ShootingProblem:
     def evaluate_constraints(self, xs, us) -> list[ConstraintValues]:
         """Every constraint's :class:`~superr.constraints.ConstraintValues` at its knots."""
         out = []
-        for c, d in zip(self.constraints, self.constraint_data, strict=True):
-            ks = d.knots
+        for c, d, ks in zip(self.constraints, self.constraint_data, self._knot_index(),
+                            strict=True):
             out.append(c.evaluate(d, xs[ks], us[ks] if c.uses_input else None))
+        return out
+
+    def _knot_index(self) -> list:
+        """Each constraint's knots as a slice when they are consecutive (a view of the
+        trajectory instead of a gather: the same values), else the index array; made once
+        (a constraint's knots are fixed when the problem is built)."""
+        out = self._knot_slices
+        if out is None:
+            out = self._knot_slices = [
+                slice(int(k[0]), int(k[-1]) + 1) if k.size and np.array_equal(
+                    k, np.arange(k[0], k[-1] + 1)) else k for k in self.knots]
         return out
 
     def linearize(self, xs, us, p) -> ProblemLinearization:

@@ -103,3 +103,20 @@ def test_violation_read_off_a_linearisation(kernels):
         plan = solver.solve(x0, sources=sources, delta=0.1)
         assert plan.violation == pytest.approx(problem.violation(plan.xs, plan.us, plan.p),
                                                rel=1e-12, abs=1e-15)
+
+
+def test_consecutive_knots_read_as_views_others_gathered():
+    """evaluate_constraints gives every constraint its own knots' rows (a slice when they
+    are consecutive, a gather otherwise): the values of an explicit gather."""
+    from superr.constraints import HalfSpace, InputBounds
+
+    cons = [HalfSpace([0.0, 1.0], 0.2), HalfSpace([1.0, 0.0], 2.0, knots=[2, 5, 7]),
+            InputBounds(-3.0, 3.0), InputBounds(-2.0, 2.0, knots=[1, 2, 3])]
+    pb = _toy_problem(8, cons)
+    rng = np.random.default_rng(2)
+    xs, us = rng.normal(size=(9, 2)), rng.normal(size=(8, 2))
+    got = pb.evaluate_constraints(xs, us)
+    for c, d, cv in zip(pb.constraints, pb.constraint_data, got, strict=True):
+        ref = c.evaluate(d, xs[d.knots], us[d.knots] if c.uses_input else None)
+        np.testing.assert_array_equal(cv.g, ref.g)
+        assert len(cv.g) == len(d.knots)
