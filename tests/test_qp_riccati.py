@@ -108,9 +108,12 @@ def test_cold_solves_repeat_exactly_and_warm_ones_to_tolerance(racetrack_qps):
 
 
 def test_warm_start_saves_iterations_on_consecutive_mpc_qps(racetrack_qps):
-    """The previous QP's multipliers (kept ≥ 1 from the boundary) start the next one."""
+    """The previous QP's multipliers (kept off the boundary, centred) start the next one."""
+    from superr.qp.riccati import DEFAULTS
+
     counts = {}
-    for theta in (0.0, 1.0):
+    theta_default = DEFAULTS["warm_start"]
+    for theta in (0.0, theta_default):
         be, its, res = {}, [], None
         for st, mats in racetrack_qps:
             if st.soft is not None:
@@ -122,7 +125,7 @@ def test_warm_start_saves_iterations_on_consecutive_mpc_qps(racetrack_qps):
             assert res.ok, res.info
             its.append(res.iterations)
         counts[theta] = np.mean(its[1:])
-    assert counts[1.0] < 0.9 * counts[0.0], counts
+    assert counts[theta_default] < 0.9 * counts[0.0], counts
 
 
 def test_auto_is_the_default_and_falls_back_to_piqp(racetrack_qps):

@@ -68,6 +68,8 @@ def load(Hf, h_ij, h_ji, Pd, gf, fx, q, ABf, a_dst, a_src, Ad, a_id, x0, cf, b, 
 SOLVED, MAX_ITER, FACTOR_FAILED, INFEASIBLE, NOT_FINITE = 0, 1, 2, 3, 4
 # row kinds: on kept columns only; one eliminated column among kept ones; a bound on one
 NORMAL, COUPLING, BOUND = 0, 1, 2
+# a warm start's products λ t are raised to at least CENTRE times their mean (ratios kept)
+CENTRE = 0.2
 
 
 @jit
@@ -117,8 +119,8 @@ def _factor(qp, el, dims, sig, fw) -> bool:
                 continue
             skip = rel[k, r] if kind == COUPLING else -1
             s = sige[k, r]
-            for a in range(Dn[k, r]):
-                if a == skip:
+            for a in range(Dn[k, r]):  # (stored zeros skipped: box rows keep every input)
+                if a == skip or Dv[k, r, a] == 0.0:
                     continue
                 ia, va = Dc[k, r, a], s * Dv[k, r, a]
                 for b in range(Dn[k, r]):
@@ -499,8 +501,11 @@ def _scale(qp, dims, cs, rs):
 def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta) -> bool:
     """CVXOPT's starting point: ``w`` minimising ``½wᵀHw + gᵀw + ½‖Dw − d‖²`` on the
     dynamics, ``t = d − Dw`` and ``λ = −t``, each shifted to at least 1 where not positive.
-    With ``theta > 0`` (a warm start) ``λ`` is the previous solve's ``lam0`` instead, and
-    both are kept at least ``theta`` from the boundary."""
+    With ``theta > 0`` (a warm start) ``λ`` is the previous solve's ``lam0`` instead, both
+    are kept at least ``theta`` from the boundary, and a row whose product ``λ t`` falls below
+    ``CENTRE`` times the mean has both raised by the same factor (its ratio, the active-set
+    guess, is kept; a start far off the central path costs more iterations than a cold one:
+    10 obstacles, 29 against 13)."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
     nx = dims[0]
     w, pi, lam, t = st
@@ -546,6 +551,20 @@ def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta) -> bool:
             else:
                 lam[k, r] = -t[k, r] + pz
                 t[k, r] += ps
+    if theta > 0.0:  # centre the warm start: no product far below the mean
+        mu, cnt = 0.0, 0
+        for k in range(N1):
+            for r in range(nr[k]):
+                mu += lam[k, r] * t[k, r]
+                cnt += 1
+        mu /= max(cnt, 1)
+        for k in range(N1):
+            for r in range(nr[k]):
+                prod = lam[k, r] * t[k, r]
+                if prod < CENTRE * mu:
+                    f = np.sqrt(CENTRE * mu / prod)
+                    lam[k, r] *= f
+                    t[k, r] *= f
     return True
 
 

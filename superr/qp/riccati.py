@@ -23,9 +23,11 @@ import numpy as np
 from ..exceptions import InputError
 from .base import QPBackend, QPResult
 
-#: tolerances as PIQP's defaults (absolute 1e-8, relative 1e-9), at most 60 iterations
+#: tolerances as PIQP's defaults (absolute 1e-8, relative 1e-9; the gap 100× tighter), at
+#: most 60 iterations, slacks eliminated, warm starts kept 0.1 from the boundary (measured
+#: over recorded racetrack N 20/80 and 10-obstacle sequences: 0.1-0.3 alike, 1 worse)
 DEFAULTS = {"eps_abs": 1e-8, "eps_rel": 1e-9, "max_iter": 60, "eliminate": True,
-            "warm_start": 1.0}
+            "warm_start": 0.1}
 
 _WORDS = {0: "solved", 1: "max_iter", 2: "factorisation failed", 3: "primal infeasible",
           4: "non-finite iterate"}
