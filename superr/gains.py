@@ -27,6 +27,8 @@ import numpy as np
 
 from .kernels import as_c, fast
 
+_max = np.maximum.reduce
+
 
 class ActiveRows(list):
     """Per-knot active rows ``None`` or ``(Cx (a, ndx), Cu (a, nu))`` (a list, as
@@ -107,9 +109,14 @@ def active_input_rows(problem, lin, duals, tol: float = 1e-6) -> ActiveRows:
     for c, ks, cv, z in zip(problem.constraints, problem.knots, lin.cons, duals, strict=False):
         if not c.uses_input or z is None:
             continue
-        z = np.asarray(z)
-        scale = max(1.0, float(np.maximum.reduce(np.abs(z), axis=None, initial=0.0)))
-        jj, rr = np.nonzero(z > tol * scale)
+        if type(z) is not np.ndarray:
+            z = np.asarray(z)
+        if z.size == 0:
+            continue
+        thr = tol * max(1.0, float(_max(np.abs(z), axis=None)))
+        if _max(z, axis=None) <= thr:  # none above the threshold: no active row (NaN: look)
+            continue
+        jj, rr = np.nonzero(z > thr)
         if jj.size:
             kk.append(np.asarray(ks)[jj])
             cxs.append(cv.Gx[jj, rr])

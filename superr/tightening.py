@@ -34,6 +34,21 @@ def _factor(d: float) -> float:
     return float(erfinv(1.0 - 2.0 * d) * np.sqrt(2.0))
 
 
+_FACTORS: dict = {}  # δ (a float already checked) -> chance_factor(δ), the hot path's table
+
+
+def _known_factor(delta) -> float:
+    """:func:`chance_factor` through a plain dict for the δs seen before (checked once)."""
+    f = _FACTORS.get(delta) if type(delta) is float else None
+    if f is None:
+        f = chance_factor(delta)
+        if type(delta) is float:
+            if len(_FACTORS) > 256:
+                _FACTORS.clear()
+            _FACTORS[delta] = f
+    return f
+
+
 def row_variance(G: np.ndarray, S: np.ndarray) -> np.ndarray:
     """Variance of each row of ``G δ`` for stacked ``G`` (K, m, n) and ``S`` (K, n, n): (K, m)."""
     return np.sum(np.matmul(G, S) * G, axis=-1)
@@ -90,6 +105,13 @@ def _zero_rows(G) -> bool:
     return G.strides[0] == 0 and not G[0].any() if len(G) else True
 
 
+def _int_knots(ks) -> np.ndarray:
+    """``ks`` as an int64 array (the problem's knots already are: no conversion)."""
+    if type(ks) is np.ndarray and ks.dtype == np.int64:
+        return ks
+    return np.asarray(ks, dtype=np.int64)
+
+
 def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
     """:func:`constraint_back_offs` through :func:`superr.kernels.linalg.back_off`, or None
     when a shape does not fit (then NumPy runs, and raises)."""
@@ -114,10 +136,10 @@ def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
             if c.delta >= 0.5:
                 out.append(np.zeros_like(g))
                 continue
-            f = chance_factor(c.delta)
+            f = _known_factor(c.delta)
         else:
             if factor is None:
-                factor = chance_factor(delta)
+                factor = _known_factor(delta)
             if factor == 0.0:  # δ = 0.5
                 out.append(np.zeros_like(g))
                 continue
@@ -127,6 +149,6 @@ def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
         nb.back_off(_c(cv.Gx) if use_x else _NONE3, Sx_c if use_x else _NONE3,
                     _c(cv.Gu) if use_u else _NONE3, Su_c if use_u else _NONE3,
                     _c(cv.Ge) if use_e else _NONE3, _c(Se[c]) if use_e else _NONE3,
-                    np.asarray(ks, dtype=np.int64), f, beta)
+                    _int_knots(ks), f, beta)
         out.append(beta)
     return out

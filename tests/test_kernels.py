@@ -423,3 +423,27 @@ def test_back_offs_knots_out_of_range_raise():
         with kernels.use_kernels(name), pytest.raises(IndexError):
             constraint_back_offs([cv], [np.array([1, 7])], [c], np.ones((4, 3, 3)), None, {},
                                  0.1)
+
+
+def test_constant_jacobian_and_known_factor():
+    """InputBounds' constant Gu is a contiguous read-only tile with the broadcast's values;
+    the back-offs' δ table gives chance_factor's value."""
+    from superr.constraints import InputBounds
+    from superr.constraints.base import ConstraintData
+    from superr.tightening import _known_factor, chance_factor
+
+    c = InputBounds(-1.0, 1.0)
+
+    class _M:
+        nu, ndx, dt = 2, 3, 0.1
+
+    d = c.create_data(_M(), 5)
+    assert isinstance(d, ConstraintData)
+    G = d.constant("Gu", d.Gu)
+    K = len(d.knots)
+    assert G.flags.c_contiguous and not G.flags.writeable and K > 1
+    np.testing.assert_array_equal(G, np.broadcast_to(d.Gu, (K,) + d.Gu.shape))
+    assert d.constant("Gu", d.Gu) is G
+    for delta in (0.02, 0.1, 0.5):
+        assert _known_factor(delta) == chance_factor(delta)
+        assert _known_factor(delta) == chance_factor(delta)

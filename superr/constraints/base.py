@@ -77,6 +77,17 @@ class ConstraintData:
             out = self.cache[key] = np.broadcast_to(M, (len(self.knots),) + M.shape)
         return out
 
+    def constant(self, key: str, M: np.ndarray) -> np.ndarray:
+        """A constant per-knot array ``M`` tiled to a C-contiguous, read-only (K,) + M.shape,
+        made once: the same values as :meth:`broadcast`, but the compiled kernels read it
+        without a copy per call."""
+        out = self.cache.get(key)
+        if out is None:
+            out = np.ascontiguousarray(np.broadcast_to(M, (len(self.knots),) + M.shape))
+            out.flags.writeable = False
+            self.cache[key] = out
+        return out
+
 
 class ConstraintAbstract(ABC):
     """Base class of constraints.

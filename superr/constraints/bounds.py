@@ -58,4 +58,4 @@ class InputBounds(ConstraintAbstract):
         """``g = [u - upper, lower - u]`` with constant ``Gu``."""
         g = np.concatenate((us - data.upper, data.lower - us), axis=1)  # hstack, inlined
         return ConstraintValues(g=g, Gx=data.broadcast("Gx", data.Gx),
-                                Gu=data.broadcast("Gu", data.Gu))
+                                Gu=data.constant("Gu", data.Gu))
