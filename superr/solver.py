@@ -25,6 +25,7 @@ import numpy as np
 
 from .exceptions import CovarianceError, InfeasibleError, InputError, QPError, ShapeError
 from .gains import active_input_rows, compute_gains
+from .kernels import fast
 from .problem import ProblemLinearization, ShootingProblem
 from .qp import DEFAULT_QP, QPResult, QPStructure, make_backend
 from .tightening import constraint_back_offs
@@ -152,6 +153,7 @@ def _positive(name, v) -> float:
 
 
 _sum, _min, _max = np.add.reduce, np.minimum.reduce, np.maximum.reduce
+_F8 = np.dtype(np.float64)
 
 
 def _add(a, b):
@@ -159,7 +161,11 @@ def _add(a, b):
 
 
 def _step_size(S, xs, us, dxs, dus) -> float:
-    """Largest step relative to the variables' size (tangent coordinates)."""
+    """Largest step relative to the variables' size (tangent coordinates); one compiled
+    pass when the kernels are active (the NumPy below is the reference)."""
+    nb = fast()
+    if nb is not None and dxs.ndim == 2 and dus.ndim == 2:
+        return nb.step_size(xs, us, dxs, dus, S.nx == S.ndx)
     ax = np.abs(dxs)
     if S.nx == S.ndx:  # on a manifold (nx != ndx) the state part is the absolute step
         ax /= 1.0 + np.abs(xs[:, : S.ndx])
@@ -210,26 +216,49 @@ def _where(name: str, part) -> str:
     return f"{name}: {part}" if isinstance(part, str) else f"{name}: Se[{part.name}]"
 
 
+def diagonal_range(S: np.ndarray) -> tuple[float, float, bool]:
+    """``(min(0, min diagonal), max(0, max diagonal), all entries finite)`` of a stack
+    (K, n, n): one compiled pass when the kernels are active (float64, C order), else the
+    NumPy reductions (the reference)."""
+    nb = fast()
+    if nb is not None and S.dtype == np.float64 and S.flags.c_contiguous:
+        return nb.diagonal_range(S)
+    d = S.diagonal(0, 1, 2)
+    return (float(_min(d, axis=None, initial=0.0)), float(_max(d, axis=None, initial=0.0)),
+            bool(np.isfinite(S).all()))
+
+
+def _stacks(contributions: dict):
+    """``(name, part, stack)`` of every contribution's stacks, in order."""
+    for name, c in contributions.items():
+        for part, S in (("Sx", c.Sx), ("Su", c.Su), *(c.Se.items() if c.Se else ())):
+            if S is not None:  # part: "Sx", "Su" or a constraint (named only when raising)
+                yield name, part, (S if type(S) is np.ndarray else np.asarray(S))
+
+
 def _check_values(contributions: dict, u: Uncertainty) -> None:
     """Finite covariances with non-negative diagonals, or an error naming the source.
 
-    Finiteness is read off the sums (a NaN or inf in any contribution makes its sum
-    non-finite): one reduction per summed stack, and only when one fails are the
-    contributions checked one by one, in order, for the error to name the source."""
-    finite = all(S is None or np.isfinite(_sum(S, axis=None))
-                 for S in (u.Sx, u.Su, *u.Se.values()))
-    for name, c in contributions.items():
-        stacks = [("Sx", c.Sx), ("Su", c.Su)]
-        if c.Se:
-            stacks += c.Se.items()  # (constraint, stack): named only when raising
-        for part, S in stacks:
-            if S is None:
-                continue
-            if type(S) is not np.ndarray:
-                S = np.asarray(S)
-            if not finite and not np.isfinite(_sum(S, axis=None)):
-                raise CovarianceError(_where(name, part), "finite covariances", "NaN or inf")
-            _nonnegative_diagonal(name, part, S)
+    Compiled kernels: every contribution stack in one call (``first_failing``; stacks that
+    are not float64 in C order take the reference). The reference reads finiteness off the
+    sums (a NaN or inf in any contribution makes its sum non-finite): one reduction per
+    summed stack. Only when a check fails are the contributions checked one by one, in
+    order, for the error to name the first failing source."""
+    stacks = list(_stacks(contributions))
+    nb = fast()
+    arrays = tuple(S for _, _, S in stacks)
+    if nb is not None and arrays and all(S.dtype is _F8 and S.flags.c_contiguous
+                                         for S in arrays):
+        if nb.first_failing(arrays) < 0:
+            return
+        finite = False
+    else:
+        finite = all(S is None or np.isfinite(_sum(S, axis=None))
+                     for S in (u.Sx, u.Su, *u.Se.values()))
+    for name, part, S in stacks:
+        if not finite and not np.isfinite(_sum(S, axis=None)):
+            raise CovarianceError(_where(name, part), "finite covariances", "NaN or inf")
+        _nonnegative_diagonal(name, part, S)
 
 
 def check_contribution(name: str, c, problem) -> Contribution:
@@ -437,7 +466,8 @@ class Solver:
                 out.status = "infeasible" if res.status == "infeasible" else "failed"
                 break
             dxs, dus = st.split(res.x)
-            out.slack = float(_max(st.slack(res.x), axis=None, initial=0.0))
+            out.slack = (float(_max(st.slack(res.x), axis=None, initial=0.0))
+                         if st.slack_cols.size else 0.0)  # the hard QP has no slacks
             if line_search:
                 mu = 10.0 * (1.0 + max(float(_max(np.abs(res.y), axis=None, initial=0.0)),
                                        float(_max(np.abs(res.z), axis=None, initial=0.0))))

@@ -447,3 +447,61 @@ def test_constant_jacobian_and_known_factor():
     for delta in (0.02, 0.1, 0.5):
         assert _known_factor(delta) == chance_factor(delta)
         assert _known_factor(delta) == chance_factor(delta)
+
+
+def test_diagonal_range_and_first_failing_match_the_reference():
+    """The contributions' value check: the compiled one-pass range (smallest / largest
+    diagonal, finiteness from the exponent bits) equals the NumPy reductions, and the stack
+    ``first_failing`` names is the first the reference rejects."""
+    from superr.solver import diagonal_range
+
+    rng = np.random.default_rng(5)
+    stacks = [np.abs(rng.normal(size=(21, 12, 12))), np.abs(rng.normal(size=(20, 4, 4))),
+              np.zeros((3, 2, 2)), np.abs(rng.normal(size=(5, 1, 1)))]
+    for bad in (np.nan, np.inf, -np.inf, -1e300):
+        S = np.abs(rng.normal(size=(6, 3, 3)))
+        S[2, 0, 1] = bad
+        stacks.append(S)
+    S = np.abs(rng.normal(size=(6, 3, 3)))
+    S[4, 1, 1] = -1e-14  # within the tolerance
+    stacks.append(S)
+    for S in stacks:
+        with kernels.use_kernels("numpy"):
+            ref = diagonal_range(S)
+        with kernels.use_kernels("numba"):
+            got = diagonal_range(S)
+        assert got[2] == ref[2]
+        _close(got[:2], ref[:2])
+
+    def reference(group):
+        for t, S in enumerate(group):
+            lo, hi, ok = diagonal_range(S)
+            if not ok or (lo < 0.0 and lo < -1e-12 * max(1.0, hi, -lo)):
+                return t
+        return -1
+
+    from superr.kernels.compiled import first_failing
+
+    for group in (stacks[:4], stacks[4:], stacks[:1] + stacks[-1:], stacks[1:2] + stacks[5:],
+                  [rng.normal(size=(20, 4, 4))] + stacks[:2]):
+        with kernels.use_kernels("numpy"):
+            assert first_failing(tuple(group)) == reference(group)
+    assert first_failing(tuple(stacks[:4])) == -1 and first_failing(tuple(stacks[4:])) == 0
+
+
+def test_step_size_matches_the_reference():
+    """The SQP step's relative size: the compiled pass equals the NumPy reductions, on a
+    vector state (relative to |x|) and on the quadrotor's manifold (absolute state step)."""
+    from superr.solver import _step_size
+
+    rng = np.random.default_rng(9)
+    for state in (LinearToyModel().state, QuadrotorModel(0.025).state):
+        xs, us = rng.normal(size=(11, state.nx)), rng.normal(size=(10, 3))
+        dxs, dus = rng.normal(size=(11, state.ndx)), rng.normal(size=(10, 3))
+        for scale in (1.0, 0.0):
+            with kernels.use_kernels("numpy"):
+                ref = _step_size(state, xs, us, scale * dxs, scale * dus)
+            with kernels.use_kernels("numba"):
+                got = _step_size(state, xs, us, scale * dxs, scale * dus)
+            _close(got, ref)
+            assert (got == 0.0) == (scale == 0.0)

@@ -256,6 +256,58 @@ def pi_theta_covariance(Fx, Fu, Fp, K, closed, Sp, Pi, Theta, Sx, Su):
     sandwich(Theta, Sp, Su)
 
 
+# -- solver.py -----------------------------------------------------------------------------------
+@jit
+def diagonal_range(S):
+    """``(min(0, min diag), max(0, max diag), all finite)`` of a C-ordered stack (K, n, n)
+    (superr.solver.diagonal_range). Finiteness from the bits: an entry is NaN or ±inf
+    exactly when its exponent bits are all set (an integer max, which vectorises)."""
+    lo, hi = 0.0, 0.0
+    for k in range(S.shape[0]):
+        for i in range(S.shape[1]):
+            d = S[k, i, i]
+            if d < lo:
+                lo = d
+            if d > hi:
+                hi = d
+    bits = S.reshape(-1).view(np.int64)
+    top = np.int64(0)
+    for i in range(bits.size):
+        top = max(top, bits[i] & 0x7FF0000000000000)
+    return lo, hi, top != 0x7FF0000000000000
+
+
+@jit
+def first_failing(stacks):
+    """Index of the first stack of a tuple that is not finite or has a diagonal below
+    ``-1e-12 max(1, largest diagonal, |smallest|)``, or -1 (superr.solver._check_values)."""
+    for t in range(len(stacks)):
+        lo, hi, ok = diagonal_range(stacks[t])
+        if not ok or (lo < 0.0 and lo < -1e-12 * max(1.0, hi, -lo)):
+            return t
+    return -1
+
+
+@jit
+def step_size(xs, us, dxs, dus, relative):
+    """``max(|dx| (/ (1 + |x|) when ``relative``), |du| / (1 + |u|), 0)`` over the knots
+    (superr.solver._step_size; ``xs`` (N+1, ≥ ndx), ``dxs`` (N+1, ndx))."""
+    top = 0.0
+    for k in range(dxs.shape[0]):
+        for i in range(dxs.shape[1]):
+            a = abs(dxs[k, i])
+            if relative:
+                a /= 1.0 + abs(xs[k, i])
+            if a > top:
+                top = a
+    for k in range(dus.shape[0]):
+        for i in range(dus.shape[1]):
+            a = abs(dus[k, i]) / (1.0 + abs(us[k, i]))
+            if a > top:
+                top = a
+    return top
+
+
 # -- tightening.py -------------------------------------------------------------------------------
 @jit
 def row_variance_add(G, S, ks, var):
