@@ -256,18 +256,9 @@ def propagate_noise(Fx: np.ndarray, SQ: np.ndarray) -> np.ndarray:
     """Covariance of accumulated additive process noise, Σ^Q_{k+1} = F_x Σ^Q_k F_xᵀ + Σ^Q.
 
     Exact for linear dynamics; the paper's cruder ``k Σ^Q`` is :func:`accumulate_noise`.
-    Returns (N+1, ndx, ndx) with Σ^Q_0 = 0.
+    Returns (N+1, ndx, ndx) with Σ^Q_0 = 0 (:func:`propagate_covariance` from zero).
     """
-    N, n, _ = Fx.shape
-    out = np.empty((N + 1, n, n))
-    nb = fast()
-    if nb is not None and np.shape(SQ) == (n, n) and Fx.shape[2] == n:
-        nb.noise(_c(Fx), _c(SQ), out)
-        return out
-    out[0] = 0.0
-    for k in range(N):
-        out[k + 1] = Fx[k] @ out[k] @ Fx[k].T + SQ
-    return out
+    return propagate_covariance(Fx, None, SQ)
 
 
 def accumulate_noise(N: int, SQ: np.ndarray) -> np.ndarray:

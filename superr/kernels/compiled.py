@@ -11,7 +11,6 @@ from .linalg import (
     first_failing,
     gamma,
     lyapunov,
-    noise,
     pi_theta_covariance,
     riccati,
     row_variance_add,
@@ -32,7 +31,7 @@ from .quadrotor import (
 )
 
 __all__ = ["back_off", "cost_value", "diagonal_range", "euclid_quadratic", "first_failing",
-           "gamma", "lyapunov", "noise", "pi_theta_covariance", "riccati", "row_variance_add",
+           "gamma", "lyapunov", "pi_theta_covariance", "riccati", "row_variance_add",
            "sandwich", "scatter1", "scatter2", "scatter_flat", "scatter_rhs",
            "step_size",
            "quad_rk4", "radial", "so3_difference", "so3_gauss_newton", "so3_integrate",

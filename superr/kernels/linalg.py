@@ -199,16 +199,9 @@ def _transpose(A, out):
 
 
 @jit
-def noise(Fx, SQ, out):
-    """``Σ_{k+1} = F_x Σ_k F_xᵀ + Σ^Q``, ``Σ_0 = 0`` (superr.sensitivity.propagate_noise)."""
-    out[0] = 0.0
-    lyapunov(Fx, SQ, True, out)
-
-
-@jit
 def lyapunov(Fx, SQ, add, out):
     """``Σ_{k+1} = (F_x Σ_k) F_xᵀ`` (``+ Σ^Q`` if ``add``) from the ``Σ_0`` in ``out[0]``
-    (superr.sensitivity.propagate_covariance)."""
+    (superr.sensitivity.propagate_covariance, propagate_noise)."""
     N, n = Fx.shape[0], Fx.shape[1]
     T = np.empty((n, n))
     Ft = np.empty((n, n))
