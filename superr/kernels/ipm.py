@@ -13,8 +13,8 @@ solved by one backward Riccati factorisation (``O(N)``; HPIPM's approach) and tw
 vector passes (predictor and corrector share the factorisation). The inequality rows are kept
 sparse (column indices and values per row): box rows on the inputs cost one entry each.
 
-Everything here is allocation-free: the caller owns every array (``RiccatiWorkspace`` in
-:mod:`superr.qp.riccati`). There is no NumPy twin: this is a QP solver, checked in the tests
+Everything here is allocation-free: the caller owns every array (made once per QP pattern
+by :mod:`superr.qp.riccati`). There is no NumPy twin: this is a QP solver, checked in the tests
 against PIQP's optimum, multipliers and verdicts (no reference kernel to match to rounding).
 """
 

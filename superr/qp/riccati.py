@@ -6,7 +6,8 @@ each inequality row lies in one knot. :class:`RiccatiBackend` reads the CSC matr
 per-stage dense blocks (through index maps made once from their fixed patterns) and solves
 with the Riccati-structured predictor-corrector of :mod:`superr.kernels.ipm` — the approach
 of HPIPM, compiled with numba: linear in ``N``, no sparse factorisation, no allocation per
-solve. An interior point takes no warm start (``warm`` is unused).
+solve. Given the last answer as ``warm`` (the solver passes it from the second QP of a solve
+and between MPC steps), it starts from its own last multipliers, centred.
 
 :class:`AutoBackend` (``qp="auto"``, the default) runs it on every QP that has the structure
 and keeps its answer when it solved or certified infeasibility (a Farkas test on the diverging
@@ -29,8 +30,10 @@ from .base import QPBackend, QPResult
 DEFAULTS = {"eps_abs": 1e-8, "eps_rel": 1e-9, "max_iter": 60, "eliminate": True,
             "warm_start": 0.1}
 
+#: the kernel's status codes (superr.kernels.ipm) in words, and as QPResult statuses
 _WORDS = {0: "solved", 1: "max_iter", 2: "factorisation failed", 3: "primal infeasible",
           4: "non-finite iterate"}
+_STATUS = {0: "solved", 1: "max_iter", 3: "infeasible"}  # the rest: "failed"
 
 
 class _Layout:
@@ -82,8 +85,9 @@ class _Layout:
         self.a_src = np.flatnonzero(prev)
         k = blk[prev] - 1
         self.a_dst = (k * nx + ri[prev]) * nw + local[cols[prev]]
-        self.nab = int(local[cols[prev]].max()) + 1 if prev.any() else nx
-        self.nab = max(self.nab, min(nx + st.nu, nw))
+        # columns [A B] may fill: the inputs at least, more if the dynamics reach further
+        used = int(local[cols[prev]].max()) + 1 if prev.any() else nx
+        self.nab = max(used, min(nx + st.nu, nw))
         self.AB = np.zeros((max(N1 - 1, 1), nx, nw))
         self.c = np.zeros((max(N1 - 1, 1), nx))
 
@@ -205,7 +209,9 @@ class _Layout:
 
 class RiccatiBackend(QPBackend):
     """The Riccati-structured interior point of :mod:`superr.kernels.ipm` (see the module
-    docstring). Options: ``eps_abs``, ``eps_rel`` (PIQP's meaning) and ``max_iter``."""
+    docstring). Options (:data:`DEFAULTS`): ``eps_abs``, ``eps_rel`` (PIQP's meaning),
+    ``max_iter``, ``eliminate`` (slack columns out of the recursion) and ``warm_start`` (the
+    warm start's distance from the boundary; 0: always cold)."""
 
     name = "riccati"
     persistent = True
@@ -262,13 +268,13 @@ class RiccatiBackend(QPBackend):
             lay.qp, lay.el, lay.dims, lay.st, lay.fw, lay.vw, *lay.rest, lay.lam0, theta,
             float(o["eps_abs"]), float(o["eps_rel"]), int(o["max_iter"]))
         w, pi, lam, _ = lay.st
-        lay.warm = status == 0
+        word = _STATUS.get(status, "failed")
+        lay.warm = word == "solved"
         if lay.warm:
             lay.lam0[:] = lam
         info = (f"riccati: {_WORDS.get(status, 'failed')} after {it} iterations "
                 f"(primal {rp:.1e}, dual {rd:.1e}, gap {gap:.1e})")
-        if status != 0:
-            word = {1: "max_iter", 3: "infeasible"}.get(status, "failed")
+        if not lay.warm:
             return QPResult(word, iterations=it, solve_time=time.perf_counter() - t0,
                             info=info)
         x = w.reshape(-1)[lay.fx]

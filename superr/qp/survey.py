@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import available_backends, make_backend
-from .base import QPResult
 
 #: limits measured on full 500-step racetrack trials, beyond what a short run shows
 UNSUITABLE = {
@@ -207,17 +206,16 @@ def record_qps(N: int, steps: int, qp: str = "auto"):
 def replay(name: str, rec) -> dict:
     """Solve a recorded QP sequence with a fresh backend ``name`` per structure (each kept
     across the sequence, as in the MPC): wall times [s] and statuses."""
+    from ..solver import Solver
+
     backends, last, times, statuses, iters = {}, {}, [], [], []
     for structure, mats in rec:
         be = backends.get(id(structure))
         if be is None:
             be = backends[id(structure)] = make_backend(name)
             be.configure(structure)
-        prev = last.get(id(structure))  # warm-started as the solver does (delta form)
-        warm = None if prev is None or prev.x is None else QPResult(
-            "solved", x=np.zeros_like(prev.x), y=prev.y, z=prev.z)
-        t = time.perf_counter()
-        res = last[id(structure)] = be.solve(*mats, warm=warm)
+        t = time.perf_counter()  # warm-started as the solver does (its own step 5)
+        res = last[id(structure)] = Solver.solve_qp(be, mats, last.get(id(structure)))
         times.append(time.perf_counter() - t)
         statuses.append(res.status)
         iters.append(res.iterations)
