@@ -84,6 +84,17 @@ def _skew_into(a0, a1, a2, S):
 
 
 @jit(inline=True)
+def _sub_skew(Y, c, a0, a1, a2):
+    """``Y[:, c:c+3] -= skew(a)`` (off the diagonal: skew's diagonal is zero)."""
+    Y[0, c + 1] += a2
+    Y[0, c + 2] -= a1
+    Y[1, c] -= a2
+    Y[1, c + 2] += a0
+    Y[2, c] += a1
+    Y[2, c + 1] -= a0
+
+
+@jit(inline=True)
 def _stage(R, v0, v1, v2, w, u, p, mixs, mix, J, Jinv, grav, xdot, Hs, jac, wk):
     """One evaluation of the closed-form dynamics (QuadrotorDynamics.batch) at ``R, v, ω``.
 
@@ -156,31 +167,15 @@ def _stage(R, v0, v1, v2, w, u, p, mixs, mix, J, Jinv, grav, xdot, Hs, jac, wk):
         Yb[0, j] = -r2 * dwd[1, j] + r1 * dwd[2, j]
         Yb[1, j] = r2 * dwd[0, j] - r0 * dwd[2, j]
         Yb[2, j] = -r1 * dwd[0, j] + r0 * dwd[1, j]
-    # ∂(R b)/∂δθ = −R skew(b)
-    Yb[0, 1] += b2
-    Yb[0, 2] -= b1
-    Yb[1, 0] -= b2
-    Yb[1, 2] += b0
-    Yb[2, 0] += b1
-    Yb[2, 1] -= b0
+    _sub_skew(Yb, 0, b0, b1, b2)  # ∂(R b)/∂δθ = −R skew(b)
     # + skew(ω × r) + skew(ω) skew(r) on δω; − (skew(ω̇) + skew(ω)²) on r
     _skew_into(r0, r1, r2, S)
     for i in range(3):
         for j in range(3):
             Yb[i, 3 + j] += (S2[i, 0] * S[0, j] + S2[i, 1] * S[1, j] + S2[i, 2] * S[2, j])
             Yb[i, 11 + j] -= (S2[i, 0] * S2[0, j] + S2[i, 1] * S2[1, j] + S2[i, 2] * S2[2, j])
-    Yb[0, 4] -= wr2
-    Yb[0, 5] += wr1
-    Yb[1, 3] += wr2
-    Yb[1, 5] -= wr0
-    Yb[2, 3] -= wr1
-    Yb[2, 4] += wr0
-    Yb[0, 12] += wd2
-    Yb[0, 13] -= wd1
-    Yb[1, 11] -= wd2
-    Yb[1, 13] += wd0
-    Yb[2, 11] += wd1
-    Yb[2, 12] -= wd0
+    _sub_skew(Yb, 3, -wr0, -wr1, -wr2)  # + skew(ω × r) on δω
+    _sub_skew(Yb, 11, wd0, wd1, wd2)
     for j in range(4):
         Yb[2, 6 + j] += dW[0, j] / m
     Yb[2, 10] -= T / m ** 2
