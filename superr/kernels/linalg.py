@@ -392,28 +392,21 @@ def scatter_rhs(dst, rows, g, beta):
 def cost_value(r, du, Q, R, QT):
     """``Σ_k r_kᵀ Q r_k + du_kᵀ R du_k`` over the stages plus ``r_Nᵀ Q_T r_N``
     (superr.costs.QuadraticCost.value)."""
-    N, n, m = du.shape[0], r.shape[1], du.shape[1]
-    sx = 0.0
-    for k in range(N):
-        for i in range(n):
+    N = du.shape[0]
+    return _quad_sum(r, 0, N, Q) + _quad_sum(du, 0, N, R) + _quad_sum(r, N, N + 1, QT)
+
+
+@jit(inline=True)
+def _quad_sum(x, k0, k1, M):
+    """``Σ_{k0 ≤ k < k1} x_kᵀ M x_k``."""
+    s = 0.0
+    for k in range(k0, k1):
+        for i in range(x.shape[1]):
             t = 0.0
-            for j in range(n):
-                t += r[k, j] * Q[j, i]
-            sx += t * r[k, i]
-    su = 0.0
-    for k in range(N):
-        for i in range(m):
-            t = 0.0
-            for j in range(m):
-                t += du[k, j] * R[j, i]
-            su += t * du[k, i]
-    st = 0.0
-    for i in range(n):
-        t = 0.0
-        for j in range(n):
-            t += r[N, j] * QT[j, i]
-        st += t * r[N, i]
-    return sx + su + st
+            for j in range(x.shape[1]):
+                t += x[k, j] * M[j, i]
+            s += t * x[k, i]
+    return s
 
 
 @jit
