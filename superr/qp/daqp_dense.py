@@ -121,14 +121,11 @@ class DaqpBackend(QPBackend):
         hc = h - Gx @ tx
         nin = G.shape[0]
         ds = np.asarray(warm.z) if warm is not None and warm.z is not None else None
-        x, _, flag, info = self._call(H * D[:, None] * D[None, :], f * D, C * D[None, :], hc,
-                                      np.full(nin, -1e30), np.zeros(nin, dtype=np.int32), ds)
-        status, it, reason = self._verdict(flag, info)
-        dt = time.perf_counter() - t
-        zf = np.asarray(x) * D
-        if status != "solved" or not np.all(np.isfinite(zf)):
-            return QPResult(status if status != "solved" else "failed", iterations=it,
-                            solve_time=dt, info=reason)
+        out = self._run(t, D, H * D[:, None] * D[None, :], f * D, C * D[None, :], hc,
+                        np.full(nin, -1e30), np.zeros(nin, dtype=np.int32), ds)
+        if isinstance(out, QPResult):
+            return out
+        zf, info, it, reason = out
         lam = np.maximum(np.asarray(info["lam"]), 0.0)
         z = np.empty(P.shape[0])
         z[free], z[xs] = zf, tx - M @ zf
@@ -147,14 +144,22 @@ class DaqpBackend(QPBackend):
         sense = np.r_[np.full(neq, 5), np.zeros(nin)].astype(np.int32)
         ds = (np.r_[warm.y, warm.z] if warm is not None and warm.y is not None
               and warm.z is not None else None)
-        x, _, flag, info = self._call(H, q * D, C, np.r_[b, h], np.r_[b, np.full(nin, -1e30)],
-                                      sense, ds)
+        out = self._run(t, D, H, q * D, C, np.r_[b, h], np.r_[b, np.full(nin, -1e30)], sense,
+                        ds)
+        if isinstance(out, QPResult):
+            return out
+        x, info, it, reason = out
+        lam = np.asarray(info["lam"])
+        return QPResult("solved", x=x, y=lam[:neq].copy(), z=np.maximum(lam[neq:], 0.0),
+                        iterations=it, solve_time=time.perf_counter() - t, info=reason)
+
+    def _run(self, t, D, H, f, C, bu, bl, sense, ds):
+        """DAQP on the scaled QP: ``(x unscaled, info, iterations, reason)``, or the
+        :class:`QPResult` of a solve that gave no finite solution."""
+        x, _, flag, info = self._call(H, f, C, bu, bl, sense, ds)
         status, it, reason = self._verdict(flag, info)
-        dt = time.perf_counter() - t
         x = np.asarray(x) * D
         if status != "solved" or not np.all(np.isfinite(x)):
             return QPResult(status if status != "solved" else "failed", iterations=it,
-                            solve_time=dt, info=reason)
-        lam = np.asarray(info["lam"])
-        return QPResult("solved", x=x, y=lam[:neq].copy(), z=np.maximum(lam[neq:], 0.0),
-                        iterations=it, solve_time=dt, info=reason)
+                            solve_time=time.perf_counter() - t, info=reason)
+        return x, info, it, reason
