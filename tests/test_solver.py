@@ -115,9 +115,7 @@ def test_gains_match_finite_difference_of_first_input():
     act = active_input_rows(pb, lin, duals)
     assert any(a is not None for a in act), "the test wants an active bound"
     K = compute_gains(lin.Fx, lin.Fu, lin.Hxx, lin.Huu, act)
-    # an interior point leaves an active bound's slack at ≈ gap / λ (1e-10 here), which moves
-    # with x0: its share of the difference quotient falls as 1/h (h = 1e-5 left 1e-5)
-    h = 1e-4
+    h = 1e-5
     fd = np.zeros((2, 2))
     for i in range(2):
         e = np.zeros(2)
