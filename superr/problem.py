@@ -99,7 +99,7 @@ class ShootingProblem:
             raise ShapeError("xs", f"shape ({N + 1}, {m.nx})", str(xs.shape))
         if us.shape != (N, m.nu):
             raise ShapeError("us", f"shape ({N}, {m.nu})", str(us.shape))
-        if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
+        if not (np.isfinite(xs).all() and np.isfinite(us).all()):
             raise InputError("xs/us", "finite values", "NaN or inf")
         return xs, us
 

@@ -203,12 +203,13 @@ def compute_pi_theta(Fx, Fu, Fp, K=None):
 
 def _pi_theta_fits(Fx, Fu, Fp, K, Sp) -> bool:
     """Arrays whose shapes the compiled Π/Θ kernel can index safely (else NumPy runs)."""
-    if not all(type(a) is np.ndarray and a.ndim == 3 for a in (Fx, Fu, Fp)):
+    if not (type(Fx) is np.ndarray and type(Fu) is np.ndarray and type(Fp) is np.ndarray
+            and type(Sp) is np.ndarray and Fx.ndim == 3 and Fu.ndim == 3 and Fp.ndim == 3):
         return False
-    N, n = Fx.shape[0], Fx.shape[1]
+    N, n, n2 = Fx.shape
     nu, m = Fu.shape[2], Fp.shape[2]
-    return (Fx.shape[2] == n and Fu.shape[:2] == (N, n) and Fp.shape[:2] == (N, n)
-            and type(Sp) is np.ndarray and Sp.shape == (m, m)
+    return (n2 == n and Fu.shape[0] == N and Fu.shape[1] == n and Fp.shape[0] == N
+            and Fp.shape[1] == n and Sp.shape == (m, m)
             and (K is None or (type(K) is np.ndarray and K.shape == (N, nu, n))))
 
 

@@ -236,17 +236,18 @@ def _stacks(contributions: dict):
                 yield name, part, (S if type(S) is np.ndarray else np.asarray(S))
 
 
-def _check_values(contributions: dict, u: Uncertainty) -> None:
+def _check_values(contributions: dict, u: Uncertainty, arrays: tuple | None = None) -> None:
     """Finite covariances with non-negative diagonals, or an error naming the source.
 
     Compiled kernels: every contribution stack in one call (``first_failing``; stacks that
-    are not float64 in C order take the reference). The reference reads finiteness off the
-    sums (a NaN or inf in any contribution makes its sum non-finite): one reduction per
-    summed stack. Only when a check fails are the contributions checked one by one, in
-    order, for the error to name the first failing source."""
-    stacks = list(_stacks(contributions))
+    are not float64 in C order take the reference). ``arrays`` are those stacks when the
+    caller gathered them already (in :func:`_stacks` order). The reference reads
+    finiteness off the sums (a NaN or inf in any contribution makes its sum non-finite): one
+    reduction per summed stack. Only when a check fails are the contributions checked one
+    by one, in order, for the error to name the first failing source."""
     nb = fast()
-    arrays = tuple(S for _, _, S in stacks)
+    if arrays is None:
+        arrays = tuple(S for _, _, S in _stacks(contributions))
     if nb is not None and arrays and all(S.dtype is _F8 and S.flags.c_contiguous
                                          for S in arrays):
         if nb.first_failing(arrays) < 0:
@@ -255,7 +256,7 @@ def _check_values(contributions: dict, u: Uncertainty) -> None:
     else:
         finite = all(S is None or np.isfinite(_sum(S, axis=None))
                      for S in (u.Sx, u.Su, *u.Se.values()))
-    for name, part, S in stacks:
+    for name, part, S in _stacks(contributions):
         if not finite and not np.isfinite(_sum(S, axis=None)):
             raise CovarianceError(_where(name, part), "finite covariances", "NaN or inf")
         _nonnegative_diagonal(name, part, S)
@@ -305,6 +306,8 @@ class Solver:
         self.backend = make_backend(qp, **(qp_options or {}))
         self.qp_name = qp if isinstance(qp, str) else self.backend.name
         self.structure = QPStructure(problem)
+        m = problem.model  # a contribution's Sx and Su shapes
+        self._shapes = ((problem.N + 1, m.ndx, m.ndx), (problem.N, m.nu, m.nu))
         self.backend.configure(self.structure)
         self._qp_spec = (qp, dict(qp_options or {}))
         self._soft = {}
@@ -377,18 +380,34 @@ class Solver:
         ctx = PropagationContext(pb, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu, lin.Fp, K, t0=pb.t0)
         u = Uncertainty()
         cs = u.contributions
+        shapes = self._shapes
+        arrays = []  # every stack, in _stacks order, for one value check
+        Sx = Su = None
         for b in bound:
             c = b.source.contribute(ctx, b.data)
-            _check_shapes(b.name, c, pb)
-            key = b.name
+            src = b.source
+            key = src.name or type(src).__name__
+            cx, cu = (c.Sx, c.Su) if type(c) is Contribution else (None, None)
+            if (cx is None and cu is None) or c.Se or not (
+                    (cx is None or (type(cx) is np.ndarray and cx.shape == shapes[0]))
+                    and (cu is None or (type(cu) is np.ndarray and cu.shape == shapes[1]))):
+                _check_shapes(key, c, pb)  # the general case (and the errors)
+                cx, cu = c.Sx, c.Su
             if key in cs:  # two sources of one class: keep both
                 key = f"{key}#{sum(k.split('#')[0] == key for k in cs) + 1}"
             cs[key] = c
-            u.Sx, u.Su = _add(u.Sx, c.Sx), _add(u.Su, c.Su)
+            if cx is not None:
+                Sx = cx if Sx is None else Sx + cx
+                arrays.append(cx)
+            if cu is not None:
+                Su = cu if Su is None else Su + cu
+                arrays.append(cu)
             for con, S in c.Se.items():
                 u.Se[con] = S if con not in u.Se else u.Se[con] + S
-        _check_values(cs, u)
-        u.backoffs = constraint_back_offs(lin.cons, pb.knots, pb.constraints, u.Sx, u.Su, u.Se,
+                arrays.append(S if type(S) is np.ndarray else np.asarray(S))
+        u.Sx, u.Su = Sx, Su
+        _check_values(cs, u, tuple(arrays))
+        u.backoffs = constraint_back_offs(lin.cons, pb.knots, pb.constraints, Sx, Su, u.Se,
                                           delta)
         return u
 

@@ -91,18 +91,36 @@ def constraint_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta: flo
 
 _NONE3 = np.zeros((0, 0, 0))
 
+#: id -> (array, all zero): constant Jacobians a constraint broadcasts from read-only data
+_ZERO: dict = {}
 
-def _fits(G, S, ks, g) -> bool:
+
+def _fits(G, S, ks, gs) -> bool:
+    """``G`` (K, m, n) over ``g``'s (K, m) and ``S`` (·, n, n), ``ks`` K knots."""
     if not (type(G) is np.ndarray and type(S) is np.ndarray):
         return False
-    gs, ss = G.shape, S.shape
-    return (len(gs) == 3 and gs[:2] == g.shape and len(ss) == 3 and ss[1] == ss[2] == gs[2]
-            and len(ks) == gs[0])
+    s = G.shape
+    return (len(s) == 3 and s[0] == gs[0] and s[1] == gs[1] and S.shape[1:] == (s[2], s[2])
+            and len(ks) == s[0] and S.ndim == 3)
 
 
 def _zero_rows(G) -> bool:
-    """A constant all-zero Jacobian broadcast over the knots (no variance to add)."""
-    return G.strides[0] == 0 and not G[0].any() if len(G) else True
+    """A constant all-zero Jacobian broadcast over the knots (no variance to add). A
+    broadcast view of a read-only block is checked once (its values cannot change)."""
+    if not len(G):
+        return True
+    if G.strides[0] != 0:
+        return False
+    kept = _ZERO.get(id(G))
+    if kept is not None and kept[0] is G:
+        return kept[1]
+    zero = not G[0].any()
+    base = G.base
+    if type(base) is np.ndarray and not base.flags.writeable and not G.flags.writeable:
+        if len(_ZERO) > 256:
+            _ZERO.clear()
+        _ZERO[id(G)] = (G, zero)  # the reference keeps the id from being reused
+    return zero
 
 
 def _int_knots(ks) -> np.ndarray:
@@ -121,34 +139,37 @@ def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
     factor = None  # the solve's δ, checked on first use
     for cv, ks, c in zip(cons_values, knots, constraints, strict=False):
         g = cv.g
-        if type(g) is not np.ndarray:
+        if type(g) is not np.ndarray or g.ndim != 2:
             return None
+        gs = g.shape
+        Gx, Gu, Ge = cv.Gx, cv.Gu, cv.Ge
         use_x = Sx is not None
-        if use_x and not _fits(cv.Gx, Sx, ks, g):
+        if use_x and not _fits(Gx, Sx, ks, gs):
             return None
-        use_u = cv.Gu is not None and Su is not None
-        if use_u and not _fits(cv.Gu, Su, ks, g):
+        use_u = Gu is not None and Su is not None
+        if use_u and not _fits(Gu, Su, ks, gs):
             return None
-        use_e = cv.Ge is not None and c in Se
-        if use_e and not _fits(cv.Ge, Se[c], ks, g):
+        use_e = Ge is not None and c in Se
+        if use_e and not _fits(Ge, Se[c], ks, gs):
             return None
-        if c.delta is not None:
-            if c.delta >= 0.5:
-                out.append(np.zeros_like(g))
+        d = c.delta
+        if d is not None:
+            if d >= 0.5:
+                out.append(np.zeros(gs))
                 continue
-            f = _known_factor(c.delta)
+            f = _known_factor(d)
         else:
             if factor is None:
                 factor = _known_factor(delta)
             if factor == 0.0:  # δ = 0.5
-                out.append(np.zeros_like(g))
+                out.append(np.zeros(gs))
                 continue
             f = factor
-        use_x = use_x and not _zero_rows(cv.Gx)
-        beta = np.empty(g.shape)
-        nb.back_off(_c(cv.Gx) if use_x else _NONE3, Sx_c if use_x else _NONE3,
-                    _c(cv.Gu) if use_u else _NONE3, Su_c if use_u else _NONE3,
-                    _c(cv.Ge) if use_e else _NONE3, _c(Se[c]) if use_e else _NONE3,
+        use_x = use_x and not _zero_rows(Gx)
+        beta = np.empty(gs)
+        nb.back_off(_c(Gx) if use_x else _NONE3, Sx_c if use_x else _NONE3,
+                    _c(Gu) if use_u else _NONE3, Su_c if use_u else _NONE3,
+                    _c(Ge) if use_e else _NONE3, _c(Se[c]) if use_e else _NONE3,
                     _int_knots(ks), f, beta)
         out.append(beta)
     return out

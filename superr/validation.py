@@ -19,7 +19,7 @@ __all__ = [
 
 
 def _finite(name: str, a: np.ndarray) -> np.ndarray:
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():  # the method: np.all's dispatch costs twice the test
         raise InputError(name, "finite values", "NaN or inf")
     return a
 

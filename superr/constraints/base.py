@@ -71,9 +71,11 @@ class ConstraintData:
         self.cache: dict = {}
 
     def broadcast(self, key: str, M: np.ndarray) -> np.ndarray:
-        """A constant per-knot array ``M`` broadcast to (K,) + M.shape, made once."""
+        """A constant per-knot array ``M`` broadcast to (K,) + M.shape, made once; ``M`` is
+        made read-only (a constant: the kernels may keep what they learnt of it)."""
         out = self.cache.get(key)
         if out is None:
+            M.flags.writeable = False
             out = self.cache[key] = np.broadcast_to(M, (len(self.knots),) + M.shape)
         return out
 

@@ -181,7 +181,7 @@ class UnscentedKalmanFilter:
             S.integrate, self._euclid)
         P = D.T @ (self.Wc[:, None] * D) + self.Q
         P = 0.5 * (P + P.T)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
             raise SuperrError(f"UKF predict produced a non-finite state (u={u}, p={p})")
         self._x, self._P, self._p = np.array(x, dtype=float), P, p.copy()
         self.t += m.dt

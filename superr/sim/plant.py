@@ -47,7 +47,7 @@ class Plant:
     def step(self, u) -> np.ndarray:
         """Apply ``u`` for one period; returns the new true state (a copy)."""
         u = np.asarray(u, dtype=float)
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             raise InputError("u", "finite inputs", "NaN or inf")
         ua = u
         if self.u_min is not None:
