@@ -8,6 +8,7 @@ from .linalg import (
     cost_value,
     diagonal_range,
     euclid_quadratic,
+    fill_stages,
     first_failing,
     gamma,
     lyapunov,
@@ -30,9 +31,9 @@ from .quadrotor import (
     so3_jdifference,
 )
 
-__all__ = ["back_off", "cost_value", "diagonal_range", "euclid_quadratic", "first_failing",
-           "gamma", "lyapunov", "pi_theta_covariance", "riccati", "row_variance_add",
-           "sandwich", "scatter1", "scatter2", "scatter_flat", "scatter_rhs",
+__all__ = ["back_off", "cost_value", "diagonal_range", "euclid_quadratic", "fill_stages",
+           "first_failing", "gamma", "lyapunov", "pi_theta_covariance", "riccati",
+           "row_variance_add", "sandwich", "scatter1", "scatter2", "scatter_flat", "scatter_rhs",
            "step_size",
            "quad_rk4", "radial", "so3_difference", "so3_gauss_newton", "so3_integrate",
            "so3_interpolate", "so3_jdifference"]

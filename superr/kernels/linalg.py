@@ -365,6 +365,30 @@ def scatter_flat(dst, idx, src, scale):
 
 
 @jit
+def fill_stages(Pd, Ad, Gd, q, b, consts, xx, Hxx, uu, Huu, fx, Fx, fu, Fu, qx, gx, qu, gu,
+                dx0, gaps):
+    """The stage part of :meth:`superr.qp.QPStructure.fill` in one call: the constant
+    entries ``consts = (P idx, P vals, A idx, A vals, G idx, G vals)``, the Hessian blocks
+    into ``Pd``, ``-Fx``, ``-Fu`` into ``Ad``, ``gx``, ``gu`` into ``q``, ``[dx0, gaps]``
+    into ``b`` (every block C-ordered; the maps as for :func:`scatter_flat`)."""
+    scatter1(Pd, consts[0], consts[1])
+    scatter1(Ad, consts[2], consts[3])
+    scatter1(Gd, consts[4], consts[5])
+    scatter_flat(Pd, xx, Hxx.reshape(-1), 1.0)
+    scatter_flat(Pd, uu, Huu.reshape(-1), 1.0)
+    scatter_flat(Ad, fx, Fx.reshape(-1), -1.0)
+    scatter_flat(Ad, fu, Fu.reshape(-1), -1.0)
+    scatter2(q, qx, gx)
+    scatter2(q, qu, gu)
+    n = dx0.shape[0]
+    for i in range(n):
+        b[i] = dx0[i]
+    g = gaps.reshape(-1)
+    for i in range(g.shape[0]):
+        b[n + i] = g[i]
+
+
+@jit
 def scatter1(dst, idx, vals):
     """``dst[idx[t]] = vals[t]``."""
     for t in range(idx.shape[0]):

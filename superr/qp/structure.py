@@ -281,6 +281,7 @@ class QPStructure:
                     var[v[0]] = True
             idx = np.flatnonzero(~var).astype(np.int64)
             maps["const"].append((M.matrix, idx, M.matrix.data[idx].copy()))
+        maps["consts"] = tuple(a for _, idx, vals in maps["const"] for a in (idx, vals))
         maps["qx"] = (self.ix[:, None] + np.arange(self.ndx)).astype(np.int64)
         maps["qu"] = (self.iu[:, None] + np.arange(self.nu)).astype(np.int64)
         maps["h"] = [np.ascontiguousarray(r, dtype=np.int64) for r in self.con_rows]
@@ -314,17 +315,11 @@ class QPStructure:
         Hxx = lin.Hxx
         if reg:
             Hxx = Hxx + reg * np.eye(self.ndx)
-        for M, idx, vals in maps["const"]:
-            nb.scatter1(M.data, idx, vals)
-        nb.scatter_flat(P.data, maps["xx"], as_c(Hxx).reshape(-1), 1.0)
-        nb.scatter_flat(P.data, maps["uu"], as_c(lin.Huu).reshape(-1), 1.0)
-        nb.scatter_flat(A.data, maps["Fx"], as_c(lin.Fx).reshape(-1), -1.0)
-        nb.scatter_flat(A.data, maps["Fu"], as_c(lin.Fu).reshape(-1), -1.0)
         q = self.q
-        nb.scatter2(q, maps["qx"], as_c(lin.gx))
-        nb.scatter2(q, maps["qu"], as_c(lin.gu))
-        self.b[: self.ndx] = dx0
-        self.b[self.ndx:] = lin.gaps.ravel()
+        nb.fill_stages(P.data, A.data, G.data, q, self.b, maps["consts"], maps["xx"], as_c(Hxx),
+                       maps["uu"], as_c(lin.Huu), maps["Fx"], as_c(lin.Fx), maps["Fu"],
+                       as_c(lin.Fu), maps["qx"], as_c(lin.gx), maps["qu"], as_c(lin.gu),
+                       as_c(dx0), as_c(lin.gaps))
         h = self.h
         for ci, (cv, beta) in enumerate(zip(lin.cons, backoffs, strict=False)):
             mp = maps.get(("x", ci))
