@@ -100,6 +100,16 @@ class QuadraticCost:
         S = data.model.state
         return S.difference_batch(data.x_ref, xs), S.Jdifference_batch(data.x_ref, xs)[1]
 
+    @staticmethod
+    def _input_gradient(data, us):
+        """``gu = 2 (u − u_ref) R`` (N, nu): one compiled pass when the kernels are active."""
+        nb = fast()
+        if nb is not None and type(us) is np.ndarray and us.shape == data.u_ref.shape:
+            gu = np.empty(us.shape)
+            nb.input_gradient(as_c(us), data.u_ref, data.R, gu)
+            return gu
+        return 2.0 * (us - data.u_ref) @ data.R
+
     def value(self, data: CostData, xs, us) -> float:
         """The cost ``J`` of a trajectory (eq. 29)."""
         r = (xs - data.x_ref if data.euclidean
@@ -124,14 +134,14 @@ class QuadraticCost:
             K, ndx = len(xs), data.model.ndx
             gx, Hxx = np.empty((K, ndx)), np.empty((K, ndx, ndx))
             if gn(data.x_ref, xs, data.W, gx, Hxx):
-                return gx, 2.0 * (us - data.u_ref) @ data.R, Hxx, data.Huu
+                return gx, self._input_gradient(data, us), Hxx, data.Huu
         r, J = self._residuals(data, xs)
         W = data.W
         nb = fast() if J is None else None
         if nb is not None:
             gx, Hxx = np.empty(r.shape), np.empty(W.shape)
             nb.euclid_quadratic(W, as_c(r), gx, Hxx)
-            return gx, 2.0 * (us - data.u_ref) @ data.R, Hxx, data.Huu
+            return gx, self._input_gradient(data, us), Hxx, data.Huu
         if J is None:
             gx = 2.0 * np.einsum("kij,kj->ki", W, r)
             Hxx = 2.0 * W

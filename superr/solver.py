@@ -136,6 +136,17 @@ class Plan:
                 f" cost={self.cost:.6g})")
 
 
+def _hinge_fits(gs, betas) -> bool:
+    """Constraint values and back-offs the compiled hinge sum takes as they are: float64
+    (K, m) pairs of one shape in C order."""
+    for g, b in zip(gs, betas, strict=False):
+        if not (type(g) is np.ndarray and type(b) is np.ndarray and g.dtype is _F8
+                and b.dtype is _F8 and g.ndim == 2 and g.shape == b.shape
+                and g.flags.c_contiguous and b.flags.c_contiguous):
+            return False
+    return True
+
+
 def _check_count(name, n) -> int:
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise InputError(name, "a positive integer", repr(n))
@@ -424,9 +435,16 @@ class Solver:
 
     def merit(self, lin, betas, mu) -> float:
         """ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` at a linearisation, back-offs fixed."""
-        viol = 0
-        for cv, b in zip(lin.cons, betas, strict=True):  # np.sum is add.reduce(axis=None)
-            viol += float(_sum(np.maximum(cv.g + b, 0.0), axis=None))
+        gs = tuple(cv.g for cv in lin.cons)
+        if len(gs) != len(betas):
+            raise ValueError("merit: one back-off array per constraint")
+        nb = fast()
+        if nb is not None and gs and _hinge_fits(gs, betas):
+            viol = nb.hinge_sum(gs, tuple(betas))  # the loop below, to the bit
+        else:
+            viol = 0
+            for g, b in zip(gs, betas, strict=True):  # np.sum is add.reduce(axis=None)
+                viol += float(_sum(np.maximum(g + b, 0.0), axis=None))
         if lin.merit_base is None:  # the line search and the next step ask at one lin
             lin.merit_base = (self.problem.cost_value(lin.xs, lin.us),
                               float(_sum(np.abs(lin.gaps), axis=None)))

@@ -505,3 +505,31 @@ def test_step_size_matches_the_reference():
                 got = _step_size(state, xs, us, scale * dxs, scale * dus)
             _close(got, ref)
             assert (got == 0.0) == (scale == 0.0)
+
+
+def test_merit_hinge_sum_is_numpys_to_the_bit():
+    """The ℓ1 merit's constraint part: the compiled hinge sum equals NumPy's pairwise
+    reductions exactly (the line search compares merits), for sizes below, inside and above
+    NumPy's 8- and 128-element blocks, with NaN propagated and mismatched pairs refused."""
+    from types import SimpleNamespace
+
+    from superr.solver import Solver
+
+    problem = superr.ShootingProblem(LinearToyModel(), N=4, cost=QuadraticCost())
+    solver = Solver(problem, qp="piqp")
+    rng = np.random.default_rng(3)
+    for sizes in ([(1, 1)], [(3, 2), (5, 1)], [(20, 2), (16, 8), (7, 3)], [(40, 9), (1, 300)]):
+        cons = [SimpleNamespace(g=rng.normal(size=s) * 10.0 ** rng.integers(-4, 4))
+                for s in sizes]
+        betas = [np.abs(rng.normal(size=s)) for s in sizes]
+        lin = SimpleNamespace(cons=cons, merit_base=(1.25, 0.5), xs=None, us=None)
+        with kernels.use_kernels("numpy"):
+            ref = solver.merit(lin, betas, 10.0)
+        with kernels.use_kernels("numba"):
+            got = solver.merit(lin, betas, 10.0)
+        assert got == ref
+    cons[0].g[0, 0] = np.nan
+    with kernels.use_kernels("numba"):
+        assert np.isnan(solver.merit(lin, betas, 10.0))
+        with pytest.raises(ValueError):
+            solver.merit(lin, betas[:1], 10.0)

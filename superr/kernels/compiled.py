@@ -11,6 +11,8 @@ from .linalg import (
     fill_stages,
     first_failing,
     gamma,
+    hinge_sum,
+    input_gradient,
     lyapunov,
     pi_theta_covariance,
     riccati,
@@ -32,7 +34,8 @@ from .quadrotor import (
 )
 
 __all__ = ["back_off", "cost_value", "diagonal_range", "euclid_quadratic", "fill_stages",
-           "first_failing", "gamma", "lyapunov", "pi_theta_covariance", "riccati",
+           "first_failing", "gamma", "hinge_sum", "input_gradient",
+           "lyapunov", "pi_theta_covariance", "riccati",
            "row_variance_add", "sandwich", "scatter1", "scatter2", "scatter_flat", "scatter_rhs",
            "step_size",
            "quad_rk4", "radial", "so3_difference", "so3_gauss_newton", "so3_integrate",
