@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..exceptions import InputError
+from ..kernels import as_c, fast
 from .base import DifferentialActionModelAbstract, IntegratedActionModelEuler
 from .visual import Visual, planar_poses
 
@@ -78,12 +79,26 @@ class LinearToyModel(IntegratedActionModelEuler):
         kept = getattr(bdata, "toy_constants", None)
         if kept is None or kept[0] != key or kept[1] is not A or not (kept[2] == A).all():
             B = self.differential.B(p)
-            kept = bdata.toy_constants = (key, A, A.copy(), A.T, B.T,
-                                          np.eye(2) + self.dt * A, self.dt * B)
+            kept = bdata.toy_constants = (key, A, A.copy(), *(np.ascontiguousarray(M) for M in (
+                A.T, B.T, np.eye(2) + self.dt * A, self.dt * B)))
         return kept[3:]
+
+    def _compiled(self, bdata, xs, us, p, jac) -> bool:
+        """The batch step through :func:`superr.kernels.linalg.toy_euler` (plain (n, 2) rows
+        filling the buffers); False when the kernels are off or the arrays do not fit."""
+        nb = fast()
+        if (nb is None or type(xs) is not np.ndarray or type(us) is not np.ndarray
+                or xs.shape != bdata.xnext.shape or us.shape != xs.shape):
+            return False
+        At, Bt, Fx, Fu = self._constants(bdata, p)
+        nb.toy_euler(as_c(xs), as_c(us), At, Bt, self.dt, Fx, Fu, bdata.xnext, bdata.Fx,
+                     bdata.Fu, bdata.Fp, jac)
+        return True
 
     def calc_diff_batch(self, bdata, xs, us, p):
         """Vectorised :meth:`calc_diff` over the rows of ``xs`` (n, 2) and ``us`` (n, 2)."""
+        if self._compiled(bdata, xs, us, p, True):
+            return
         dt = self.dt
         At, Bt, Fx, Fu = self._constants(bdata, p)
         bdata.xnext[:] = xs + dt * (xs @ At + us @ Bt)
@@ -95,5 +110,7 @@ class LinearToyModel(IntegratedActionModelEuler):
 
     def calc_batch(self, bdata, xs, us, p):
         """Vectorised :meth:`calc` over the rows of ``xs`` (n, 2) and ``us`` (n, 2)."""
+        if self._compiled(bdata, xs, us, p, False):
+            return
         At, Bt = self._constants(bdata, p)[:2]
         bdata.xnext[:] = xs + self.dt * (xs @ At + us @ Bt)

@@ -23,6 +23,7 @@ from .linalg import (
     scatter_flat,
     scatter_rhs,
     step_size,
+    toy_euler,
 )
 from .quadrotor import (
     quad_rk4,
@@ -37,6 +38,6 @@ __all__ = ["back_off", "cost_value", "diagonal_range", "euclid_quadratic", "fill
            "first_failing", "gamma", "hinge_sum", "input_gradient",
            "lyapunov", "pi_theta_covariance", "riccati",
            "row_variance_add", "sandwich", "scatter1", "scatter2", "scatter_flat", "scatter_rhs",
-           "step_size",
+           "step_size", "toy_euler",
            "quad_rk4", "radial", "so3_difference", "so3_gauss_newton", "so3_integrate",
            "so3_interpolate", "so3_jdifference"]
