@@ -47,7 +47,8 @@ class _CovSource(UncertaintySource):
         kept = _SIZED.get(self)
         S = self.Sigma
         if (kept is None or kept[0] != n or type(S) is not type(kept[1])
-                or not np.array_equal(S, kept[1])):
+                or not (S == kept[1] if type(S) is float
+                        else S.shape == kept[1].shape and (S == kept[1]).all())):
             kept = (n, S if type(S) is float else np.copy(S), as_covariance(self._arg, S, n))
             _SIZED[self] = kept
         data.Sigma = kept[2].copy()
