@@ -107,6 +107,13 @@ def _plain(a, b, na, nb_) -> bool:
             and b.flags.c_contiguous)
 
 
+def _single(a, b, na, nb_) -> bool:
+    """Both one C-contiguous float64 vector, of sizes ``na`` and ``nb_``."""
+    return (type(a) is np.ndarray and type(b) is np.ndarray and a.shape == (na,)
+            and b.shape == (nb_,) and a.dtype == np.float64 and b.dtype == np.float64
+            and a.flags.c_contiguous and b.flags.c_contiguous)
+
+
 class StateQuadrotor(StateAbstract):
     """R³ × R³ × SO(3) × R³: ``nx = 13`` (unit quaternion), ``ndx = 12`` (δθ in the body frame)."""
 
@@ -124,6 +131,10 @@ class StateQuadrotor(StateAbstract):
             out = np.empty(xs.shape)
             nb.so3_integrate(xs, dxs, out)
             return out
+        if nb is not None and _single(xs, dxs, 13, 12):  # one state: a one-row stack
+            out = np.empty((1, 13))
+            nb.so3_integrate(xs[None], dxs[None], out)
+            return out[0]
         xs, dxs = np.asarray(xs, float), np.asarray(dxs, float)
         if nb is not None and _stacks(xs, dxs, 13, 12):
             out = np.empty(xs.shape)
@@ -143,6 +154,10 @@ class StateQuadrotor(StateAbstract):
             d = np.empty((x0s.shape[0], 12))
             nb.so3_difference(x0s, x1s, d)
             return d
+        if nb is not None and _single(x0s, x1s, 13, 13):  # one state: a one-row stack
+            d = np.empty((1, 12))
+            nb.so3_difference(x0s[None], x1s[None], d)
+            return d[0]
         x0s, x1s = np.asarray(x0s, float), np.asarray(x1s, float)
         if nb is not None and _stacks(x0s, x1s, 13, 13):
             d = np.empty(x0s.shape[:-1] + (12,))
