@@ -127,20 +127,51 @@ def _factor(qp, el, dims, sig, fw) -> bool:
                     if b != skip:
                         M[ia, Dc[k, r, b]] += va * Dv[k, r, b]
         if k < N1 - 1:  # + [A B]ᵀ P_{k+1} [A B] on the non-zero columns (axpy form:
-            # the innermost loops run along rows, independent, so LLVM vectorises them)
+            # the innermost loops run along rows, independent, so LLVM vectorises them; four
+            # rows at a time share each load and a quarter of the loops, the sums in the
+            # order of one row at a time)
             for i in range(nx):
                 for j in range(nab):
                     PAB[i, j] = 0.0
+            i = 0
+            while i + 4 <= nx:
+                for m in range(nx):
+                    p0, p1 = Pm[k + 1, i, m], Pm[k + 1, i + 1, m]
+                    p2, p3 = Pm[k + 1, i + 2, m], Pm[k + 1, i + 3, m]
+                    for j in range(nab):
+                        a = AB[k, m, j]
+                        PAB[i, j] += p0 * a
+                        PAB[i + 1, j] += p1 * a
+                        PAB[i + 2, j] += p2 * a
+                        PAB[i + 3, j] += p3 * a
+                i += 4
+            while i < nx:
                 for m in range(nx):
                     p = Pm[k + 1, i, m]
                     for j in range(nab):
                         PAB[i, j] += p * AB[k, m, j]
-            for m in range(nx):
-                for i in range(nab):
+                i += 1
+            i = 0
+            while i + 4 <= nab:
+                for m in range(nx):
+                    a0, a1 = AB[k, m, i], AB[k, m, i + 1]
+                    a2, a3 = AB[k, m, i + 2], AB[k, m, i + 3]
+                    if a0 == 0.0 and a1 == 0.0 and a2 == 0.0 and a3 == 0.0:
+                        continue  # (a zero block of [A B] skipped)
+                    for j in range(nab):
+                        q = PAB[m, j]
+                        M[i, j] += a0 * q
+                        M[i + 1, j] += a1 * q
+                        M[i + 2, j] += a2 * q
+                        M[i + 3, j] += a3 * q
+                i += 4
+            while i < nab:
+                for m in range(nx):
                     a = AB[k, m, i]
                     if a != 0.0:
                         for j in range(nab):
                             M[i, j] += a * PAB[m, j]
+                i += 1
         # Cholesky of M_vv (lower, in L[k]); Li[k] keeps the pivots' reciprocals
         for j in range(nv):
             s = M[nx + j, nx + j]
