@@ -341,10 +341,10 @@ def _newton(qp, el, dims, sig, fw, vw, g_hat, e):
 
 
 @jit
-def _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs):
+def _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs, tmp):
     """Stationarity ``rw``, dynamics ``rd`` and inequality ``ri = D w + t - d`` residuals;
     returns their ∞-norms in the QP's own units (unscaled by ``cs``, ``rs``), ``Σ λ t`` and
-    the number of inequality rows."""
+    the number of inequality rows (``tmp``: scratch of ``nw``)."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
     nx, nab = dims[0], dims[1]
     N1, nw = H.shape[0], H.shape[1]
@@ -361,12 +361,15 @@ def _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs):
             rw[k, i] = acc
         for i in range(nx):
             rw[k, i] -= pi[k, i]
-        if k < N1 - 1:
+        if k < N1 - 1:  # + [A B]ᵀ π_{k+1} (axpy form: along the rows of [A B])
             for j in range(nab):
-                acc = 0.0
-                for m in range(nx):
-                    acc += AB[k, m, j] * pi[k + 1, m]
-                rw[k, j] += acc
+                tmp[j] = 0.0
+            for m in range(nx):
+                pm = pi[k + 1, m]
+                for j in range(nab):
+                    tmp[j] += AB[k, m, j] * pm
+            for j in range(nab):
+                rw[k, j] += tmp[j]
             for i in range(nx):
                 acc = c[k, i] - w[k + 1, i]
                 for j in range(nab):
@@ -664,7 +667,7 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
     status, it = MAX_ITER, 0
     nrw = nrd = nri = gap = 0.0
     while True:
-        nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs)
+        nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs, vw[4])
         if not (np.isfinite(nrw) and np.isfinite(nrd) and np.isfinite(nri) and np.isfinite(gap)):
             status = NOT_FINITE
             break
@@ -681,7 +684,8 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
             if _certificate(qp, dims, pi, lam, rw) < 0.0:
                 status = INFEASIBLE
                 break
-            nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs)
+            nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs,
+                                                   vw[4])
         it += 1
         for k in range(N1):
             for r in range(nr[k]):
