@@ -63,7 +63,9 @@ class CostData:
         self.x_ref = np.tile(model.state.zero(), (N + 1, 1))
         self.u_ref = np.zeros((N, model.nu))
         self.W = np.concatenate([np.broadcast_to(self.Q, (N,) + self.Q.shape), self.QT[None]])
-        self.Huu = np.broadcast_to(2.0 * self.R, (N,) + self.R.shape)
+        # constant: one C-ordered read-only tile (the kernels read it without a copy)
+        self.Huu = np.ascontiguousarray(np.broadcast_to(2.0 * self.R, (N,) + self.R.shape))
+        self.Huu.flags.writeable = False
         self.set_reference(cost.x_ref, cost.u_ref)
 
     def set_reference(self, x_ref=None, u_ref=None) -> None:

@@ -264,6 +264,12 @@ class ShootingProblem:
         simulation (the same to first order, and free).
         """
         m, S = self.model, self.model.state
+        fused = getattr(S, "shift_batch", None)
+        if fused is not None and lin is not None and lin.tail is not None:
+            j, j1, a, ju = self._shift_indices(float(fraction))
+            out = fused(xs, lin.tail, lin.xs[-1], us[-1] - lin.us[-1], j, j1, a)
+            if out is not None:  # the composition below in one compiled call
+                return out, us[ju]
         if lin is not None and lin.tail is not None:
             f, Fx, Fu = lin.tail  # one-row stacks: the batch kernels' hot path
             dx = Fx @ S.difference_batch(lin.xs[-1:], xs[-1:])[0] + Fu @ (us[-1] - lin.us[-1])

@@ -259,8 +259,12 @@ def _check_values(contributions: dict, u: Uncertainty, arrays: tuple | None = No
     nb = fast()
     if arrays is None:
         arrays = tuple(S for _, _, S in _stacks(contributions))
-    if nb is not None and arrays and all(S.dtype is _F8 and S.flags.c_contiguous
-                                         for S in arrays):
+    plain = nb is not None and len(arrays) > 0
+    for S in arrays if plain else ():
+        if not (S.dtype is _F8 and S.flags.c_contiguous):
+            plain = False
+            break
+    if plain:
         if nb.first_failing(arrays) < 0:
             return
         finite = False
@@ -435,7 +439,7 @@ class Solver:
 
     def merit(self, lin, betas, mu) -> float:
         """ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` at a linearisation, back-offs fixed."""
-        gs = tuple(cv.g for cv in lin.cons)
+        gs = tuple([cv.g for cv in lin.cons])
         if len(gs) != len(betas):
             raise ValueError("merit: one back-off array per constraint")
         nb = fast()

@@ -18,8 +18,11 @@ __all__ = [
 ]
 
 
+_all = np.logical_and.reduce
+
+
 def _finite(name: str, a: np.ndarray) -> np.ndarray:
-    if not np.isfinite(a).all():  # the method: np.all's dispatch costs twice the test
+    if not _all(np.isfinite(a), axis=None):  # np.all's dispatch costs twice the test
         raise InputError(name, "finite values", "NaN or inf")
     return a
 

@@ -186,6 +186,25 @@ class StateQuadrotor(StateAbstract):
             return out
         return super().interpolate_batch(xs, j, j1, a)
 
+    def shift_batch(self, xs, tail, x_lin, du, j, j1, a):
+        """The MPC's shift (:meth:`superr.ShootingProblem.shift` with a linearisation) in
+        one compiled call: ``[xs; f ⊕ (F_x (x_N ⊖ x_lin) + F_u du)]`` interpolated at
+        ``j``, ``j1``, ``a``; None when the kernels are off or the arrays do not fit (the
+        caller then composes :meth:`difference_batch`, :meth:`integrate_batch` and
+        :meth:`interpolate_batch`, the reference)."""
+        nb = fast()
+        f, Fx, Fu = tail
+        if not (nb is not None and type(xs) is np.ndarray and xs.ndim == 2 and xs.shape[1] == 13
+                and xs.dtype == np.float64 and xs.flags.c_contiguous and f.shape == (13,)
+                and Fx.shape == (12, 12) and Fu.shape == (12, du.shape[0])
+                and x_lin.shape == (13,) and a.shape == (len(j), 1) and len(j1) == len(j)):
+            return None
+        out = np.empty((len(j), 13))
+        nb.so3_shift(xs, as_c(f), as_c(Fx), as_c(Fu), as_c(x_lin), as_c(du),
+                     np.asarray(j, dtype=np.int64), np.asarray(j1, dtype=np.int64),
+                     as_c(a).reshape(-1), out)
+        return out
+
     def gauss_newton_batch(self, x_refs, xs, W, gx, Hxx) -> bool:
         """Compiled Gauss-Newton model of ``Σ r_kᵀ W_k r_k``, ``r_k = x_k ⊖ x_ref,k``, into
         ``gx`` (K, 12) and ``Hxx`` (K, 12, 12); returns False (nothing written) when the

@@ -53,4 +53,4 @@ class HalfSpace(ConstraintAbstract):
     def evaluate(self, data, xs, us):
         """``g = A x[indices] - b`` with a constant ``Gx``."""
         g = xs[:, data.indices] @ self.A.T - self.b
-        return ConstraintValues(g=g, Gx=data.broadcast("Gx", data.Gx))
+        return ConstraintValues(g=g, Gx=data.constant("Gx", data.Gx))

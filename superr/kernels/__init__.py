@@ -112,10 +112,9 @@ _F8 = np.dtype(np.float64)
 
 
 def as_c(a):
-    """``a`` as a C-ordered, writable float64 array, without a copy when it already is one
-    (what the kernels take: one compiled specialisation per kernel)."""
-    if type(a) is np.ndarray and a.dtype is _F8:  # the native float64 singleton
-        f = a.flags  # one flags object (each .flags makes a new one)
-        if f.c_contiguous and f.writeable:
-            return a
+    """``a`` as a C-ordered float64 array, without a copy when it already is one (what the
+    kernels take). A read-only array (a constant Jacobian, a weight) is passed as it is: the
+    kernels only read their inputs, and numba keeps one more specialisation for it."""
+    if type(a) is np.ndarray and a.dtype is _F8 and a.flags.c_contiguous:
+        return a  # (dtype is the native float64 singleton)
     return np.array(a, dtype=np.float64, order="C")

@@ -32,6 +32,7 @@ from .quadrotor import (
     so3_integrate,
     so3_interpolate,
     so3_jdifference,
+    so3_shift,
 )
 
 __all__ = ["back_off", "cost_value", "diagonal_range", "euclid_quadratic", "fill_stages",
@@ -40,4 +41,4 @@ __all__ = ["back_off", "cost_value", "diagonal_range", "euclid_quadratic", "fill
            "row_variance_add", "sandwich", "scatter1", "scatter2", "scatter_flat", "scatter_rhs",
            "step_size", "toy_euler",
            "quad_rk4", "radial", "so3_difference", "so3_gauss_newton", "so3_integrate",
-           "so3_interpolate", "so3_jdifference"]
+           "so3_interpolate", "so3_jdifference", "so3_shift"]

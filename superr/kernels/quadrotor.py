@@ -394,6 +394,46 @@ def so3_interpolate(xs, j, j1, a, out):
 
 
 @jit
+def so3_shift(xs, f, Fx, Fu, x_lin, du, j, j1, a, out):
+    """The MPC's shift in one pass (superr.ShootingProblem.shift with a linearisation):
+    the state past the horizon ``f ⊕ (F_x (x_N ⊖ x̄_N) + F_u du)``, then
+    ``e_j ⊕ a (e_{j1} ⊖ e_j)`` row-wise over ``e = [xs; that state]`` (so3_difference,
+    so3_integrate, so3_interpolate)."""
+    n = xs.shape[0]
+    d = np.empty(12)
+    dx = np.empty(12)
+    last = np.empty(13)
+    xN = xs[n - 1]
+    for i in range(6):
+        d[i] = xN[i] - x_lin[i]
+    d[6], d[7], d[8] = _log_rel(x_lin, xN)
+    for i in range(3):
+        d[9 + i] = xN[10 + i] - x_lin[10 + i]
+    for i in range(12):
+        s = 0.0
+        for m in range(12):
+            s += Fx[i, m] * d[m]
+        t = 0.0
+        for m in range(Fu.shape[1]):
+            t += Fu[i, m] * du[m]
+        dx[i] = s + t
+    _integrate_one(f, dx, last)
+    for k in range(out.shape[0]):
+        if j[k] < 0 or j[k] > n or j1[k] < 0 or j1[k] > n:
+            raise IndexError("knot index out of range of the states")
+        x0 = last if j[k] == n else xs[j[k]]
+        x1 = last if j1[k] == n else xs[j1[k]]
+        w = a[k]
+        for i in range(6):
+            d[i] = w * (x1[i] - x0[i])
+        r0, r1, r2 = _log_rel(x0, x1)
+        d[6], d[7], d[8] = w * r0, w * r1, w * r2
+        for i in range(3):
+            d[9 + i] = w * (x1[10 + i] - x0[10 + i])
+        _integrate_one(x0, d, out[k])
+
+
+@jit
 def _jlog_into(p0, p1, p2, Jl):
     """``Jr⁻¹(φ) = I + K/2 + c K²`` (StateQuadrotor.Jdifference_batch)."""
     t2 = p0 * p0 + p1 * p1 + p2 * p2

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+_all = np.logical_and.reduce  # ndarray.all without its Python frame
+
 
 @dataclass
 class QPResult:
@@ -41,7 +43,7 @@ class QPResult:
     def ok(self) -> bool:
         """Solved, with a primal ``x`` that is all finite."""
         return (self.status == "solved" and self.x is not None
-                and bool(np.isfinite(self.x).all()))
+                and bool(_all(np.isfinite(self.x), axis=None)))
 
 
 class QPBackend(ABC):
