@@ -533,3 +533,25 @@ def test_merit_hinge_sum_is_numpys_to_the_bit():
         assert np.isnan(solver.merit(lin, betas, 10.0))
         with pytest.raises(ValueError):
             solver.merit(lin, betas[:1], 10.0)
+
+
+def test_quadrotor_shift_matches_the_composition():
+    """The MPC's shift with a linearisation: the compiled tail prediction and interpolation
+    (StateQuadrotor.shift_batch) equal the reference composition of difference, integrate
+    and interpolate, for a fractional and a whole-knot shift."""
+    model = QuadrotorModel(0.025)
+    problem = superr.ShootingProblem(model, N=6, cost=QuadraticCost(Q=1.0, R=1e-6))
+    rng = np.random.default_rng(11)
+    S, p = model.state, model.p_nominal
+    us = np.full((6, 4), 5000.0) + rng.normal(size=(6, 4)) * 50.0
+    xs = problem.rollout(S.integrate(S.zero(), rng.normal(size=12) * 0.1), us, p)
+    lin = problem.linearize(xs, us, p)
+    xs2 = S.integrate_batch(xs, rng.normal(size=(7, 12)) * 1e-2)
+    us2 = us + rng.normal(size=us.shape)
+    for fraction in (0.4, 1.0):
+        with kernels.use_kernels("numpy"):
+            ref = problem.shift(xs2, us2, p, fraction, lin=lin)
+        with kernels.use_kernels("numba"):
+            got = problem.shift(xs2, us2, p, fraction, lin=lin)
+        _close(got[0], ref[0])
+        assert np.array_equal(got[1], ref[1])
