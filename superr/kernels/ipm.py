@@ -706,3 +706,80 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
             lam[k, r] *= rs[k, r]
             t[k, r] /= rs[k, r]
     return status, it, max(nrd, nri), nrw, gap
+
+
+# -- one call per QP: the layout's arrays packed into two buffers ---------------------------------
+#: the packed float arrays in order, with their dimensions (superr.qp.riccati._Layout packs
+#: them in this order; :func:`solve_packed` unpacks them by these positions)
+FLOATS = (("H", 3), ("g", 2), ("AB", 3), ("c", 2), ("x0", 1), ("Dv", 3), ("d", 2),
+          ("w", 2), ("pi", 2), ("lam", 2), ("t", 2),
+          ("Pm", 3), ("K", 3), ("L", 3), ("Li", 2), ("M", 2), ("PAB", 2), ("dl", 2), ("sige", 2),
+          ("pv", 2), ("kff", 2), ("dw", 2), ("dpi", 2), ("tmp", 1),
+          ("rw", 2), ("rd", 2), ("ri", 2), ("rc", 2), ("sig", 2), ("g_hat", 2), ("dlam", 2),
+          ("dt", 2), ("cs", 2), ("rs", 2), ("lam0", 2))
+#: the packed integer arrays in order: the stage rows, then the scatter maps of :func:`load`
+INTS = (("Dc", 3), ("Dn", 2), ("nr", 1), ("rtype", 2), ("rel", 2), ("crow", 2), ("brow", 3),
+        ("h_ij", 1), ("h_ji", 1), ("fx", 1), ("a_dst", 1), ("a_src", 1), ("a_id", 1),
+        ("g_dst", 1), ("d_dst", 1))
+
+
+@jit
+def _v1(B, meta, i):
+    o = meta[i, 0]
+    return B[o:o + meta[i, 1]]
+
+
+@jit
+def _v2(B, meta, i):
+    o, a, b = meta[i, 0], meta[i, 1], meta[i, 2]
+    return B[o:o + a * b].reshape((a, b))
+
+
+@jit
+def _v3(B, meta, i):
+    o, a, b, c = meta[i, 0], meta[i, 1], meta[i, 2], meta[i, 3]
+    return B[o:o + a * b * c].reshape((a, b, c))
+
+
+@jit
+def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_rel, max_iter,
+                 x, y, z):
+    """:func:`load` then :func:`ipm_solve` on the arrays packed in ``F`` / ``Z`` (row ``i``
+    of ``fm`` / ``im``: offset and shape of the ``i``-th entry of :data:`FLOATS` /
+    :data:`INTS`), in one call (one dispatch of a few arrays instead of some sixty). Solved:
+    ``x`` (the QP's variables), ``y`` (equality multipliers, PIQP's sign), ``z`` (inequality
+    multipliers) are written and the multipliers kept for a warm start. Returns
+    ``(status, iterations, primal, dual, gap)``; status -1: not the structure's QP."""
+    H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
+    Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
+    w, pi, lam, t = _v2(F, fm, 7), _v2(F, fm, 8), _v2(F, fm, 9), _v2(F, fm, 10)
+    fw = (_v3(F, fm, 11), _v3(F, fm, 12), _v3(F, fm, 13), _v2(F, fm, 14), _v2(F, fm, 15),
+          _v2(F, fm, 16), _v2(F, fm, 17), _v2(F, fm, 18))
+    vw = (_v2(F, fm, 19), _v2(F, fm, 20), _v2(F, fm, 21), _v2(F, fm, 22), _v1(F, fm, 23))
+    lam0 = _v2(F, fm, 34)
+    Dc, Dn, nr = _v3(Z, im, 0), _v2(Z, im, 1), _v1(Z, im, 2)
+    el = (_v2(Z, im, 3), _v2(Z, im, 4), _v2(Z, im, 5), _v3(Z, im, 6))
+    fx, d_dst = _v1(Z, im, 9), _v1(Z, im, 14)
+    nx = dims[0]
+    cf = c.reshape(-1)[: (H.shape[0] - 1) * nx]
+    if not load(H.reshape(-1), _v1(Z, im, 7), _v1(Z, im, 8), Pd, g.reshape(-1), fx, q,
+                AB.reshape(-1), _v1(Z, im, 10), _v1(Z, im, 11), Ad, _v1(Z, im, 12), x0, cf, b,
+                Dv.reshape(-1), _v1(Z, im, 13), Gd, d.reshape(-1), d_dst, h):
+        return -1, 0, 0.0, 0.0, 0.0
+    qp = (H, g, AB, c, x0, Dc, Dv, Dn, nr, d)
+    st = (w, pi, lam, t)
+    status, it, rp, rd, gap = ipm_solve(
+        qp, el, dims, st, fw, vw, _v2(F, fm, 24), _v2(F, fm, 25), _v2(F, fm, 26),
+        _v2(F, fm, 27), _v2(F, fm, 28), _v2(F, fm, 29), _v2(F, fm, 30), _v2(F, fm, 31),
+        _v2(F, fm, 32), _v2(F, fm, 33), lam0, theta, eps_abs, eps_rel, max_iter)
+    if status == SOLVED:
+        wf, lf, pf, l0 = w.reshape(-1), lam.reshape(-1), pi.reshape(-1), lam0.reshape(-1)
+        for i in range(fx.size):
+            x[i] = wf[fx[i]]
+        for i in range(pf.size):
+            y[i] = -pf[i]
+        for i in range(d_dst.size):
+            z[i] = lf[d_dst[i]]
+        for i in range(lf.size):
+            l0[i] = lf[i]
+    return status, it, rp, rd, gap

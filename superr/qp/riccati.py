@@ -36,6 +36,15 @@ _WORDS = {0: "solved", 1: "max_iter", 2: "factorisation failed", 3: "primal infe
 _STATUS = {0: "solved", 1: "max_iter", 3: "infeasible"}  # the rest: "failed"
 
 
+def _plain(*arrays) -> bool:
+    """Float64 vectors in C order (what the compiled scatter reads as it is)."""
+    for a in arrays:
+        if not (type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == 1
+                and a.flags.c_contiguous):
+            return False
+    return True
+
+
 class _Layout:
     """Stage blocks of one QP pattern: where each CSC entry goes, and the work arrays."""
 
@@ -183,9 +192,64 @@ class _Layout:
                    z((nw, nw)), z((nx, nw)), z((N1, ne)), z((N1, rmax)))
         self.vw = (z((N1, nx)), z((N1, nv)), z((N1, nw)), z((N1, nx)), z(nw))
         self.lam0 = z((N1, rmax))
+        self.ny = N1 * nx  # equality multipliers
         self.warm = False
         self.rest = (z((N1, nw)), z((N1, nx)), z((N1, rmax)), z((N1, rmax)), z((N1, rmax)),
                      z((N1, nw)), z((N1, rmax)), z((N1, rmax)), z((N1, nw)), z((N1, rmax)))
+        self._pack()
+
+    def _pack(self):
+        """Every array into two buffers (floats, integers) in the order of
+        :data:`superr.kernels.ipm.FLOATS` / ``INTS``, the attributes re-pointed at views of
+        them: a solve passes four arrays and two tables (``solve_packed``) instead of some
+        sixty arrays, whose dispatch alone cost more than the QP's own scatter."""
+        from ..kernels.ipm import FLOATS, INTS
+
+        st, fw, vw, rest = self.st, self.fw, self.vw, self.rest
+        floats = {"H": self.H, "g": self.g, "AB": self.AB, "c": self.c, "x0": self.x0,
+                  "Dv": self.Dv, "d": self.d, "lam0": self.lam0,
+                  **dict(zip(("w", "pi", "lam", "t"), st, strict=True)),
+                  **dict(zip(("Pm", "K", "L", "Li", "M", "PAB", "dl", "sige"), fw, strict=True)),
+                  **dict(zip(("pv", "kff", "dw", "dpi", "tmp"), vw, strict=True)),
+                  **dict(zip(("rw", "rd", "ri", "rc", "sig", "g_hat", "dlam", "dt", "cs", "rs"),
+                             rest, strict=True))}
+        ints = {k: getattr(self, k) for k, _ in INTS}
+        self.F, self.fm, floats = self._buffer(FLOATS, floats, np.float64)
+        self.Z, self.im, ints = self._buffer(INTS, ints, np.int64)
+        for k in ("H", "g", "AB", "c", "x0", "Dv", "d", "lam0"):
+            setattr(self, k, floats[k])
+        for k, _ in INTS:
+            setattr(self, k, ints[k])
+        self.qp = (self.H, self.g, self.AB, self.c, self.x0, self.Dc, self.Dv, self.Dn,
+                   self.nr, self.d)
+        self.el = (self.rtype, self.rel, self.crow, self.brow)
+        self.st = tuple(floats[k] for k in ("w", "pi", "lam", "t"))
+        self.fw = tuple(floats[k] for k in ("Pm", "K", "L", "Li", "M", "PAB", "dl", "sige"))
+        self.vw = tuple(floats[k] for k in ("pv", "kff", "dw", "dpi", "tmp"))
+        self.rest = tuple(floats[k] for k in ("rw", "rd", "ri", "rc", "sig", "g_hat", "dlam",
+                                              "dt", "cs", "rs"))
+
+    @staticmethod
+    def _buffer(order, arrays, dtype):
+        """``(buffer, table, views)``: the arrays copied into one buffer; row ``i`` of the
+        table is ``[offset, shape...]`` of ``order[i]``."""
+        table = np.zeros((len(order), 4), dtype=np.int64)
+        size = 0
+        for i, (k, nd) in enumerate(order):
+            a = np.asarray(arrays[k])
+            if a.ndim != nd:
+                raise ValueError(f"packed array {k} has {a.ndim} dimensions, not {nd}")
+            table[i, 0] = size
+            table[i, 1:1 + nd] = a.shape
+            size += a.size
+        buf = np.zeros(max(size, 1), dtype=dtype)
+        views = {}
+        for i, (k, _) in enumerate(order):
+            a = np.asarray(arrays[k])
+            v = buf[table[i, 0]:table[i, 0] + a.size].reshape(a.shape)
+            v[...] = a
+            views[k] = v
+        return buf, table, views
 
     def same_pattern(self, P, A, G) -> bool:
         """The matrices have the patterns the maps were made from (the structure's own
@@ -196,15 +260,6 @@ class _Layout:
             if not (np.array_equal(M.indptr, ptr) and np.array_equal(M.indices, ind)):
                 return False
         return True
-
-    def load(self, ipm, P, q, A, b, G, h) -> bool:
-        """Copy the QP's values into the stage blocks (one compiled scatter); False when the
-        dynamics' identity blocks are not identities (then this is not the structure's QP)."""
-        cf = self.c.reshape(-1)[: (self.N1 - 1) * self.nx]
-        return ipm.load(self.H.reshape(-1), self.h_ij, self.h_ji, P.data, self.g.reshape(-1),
-                        self.fx, q, self.AB.reshape(-1), self.a_dst, self.a_src, A.data,
-                        self.a_id, self.x0, cf, b, self.Dv.reshape(-1), self.g_dst, G.data,
-                        self.d.reshape(-1), self.d_dst, h)
 
 
 class RiccatiBackend(QPBackend):
@@ -223,6 +278,10 @@ class RiccatiBackend(QPBackend):
                              f"one of {sorted(DEFAULTS)} for the riccati backend",
                              "an unknown name")
         super().__init__(**{**DEFAULTS, **options})
+        o = self.options
+        # (warm start, eps_abs, eps_rel, max_iter) as the kernel takes them, converted once
+        self._opts = (float(o["warm_start"]), float(o["eps_abs"]), float(o["eps_rel"]),
+                      int(o["max_iter"]))
         from ..kernels import ipm
 
         self._ipm = ipm
@@ -256,32 +315,33 @@ class RiccatiBackend(QPBackend):
         solve), the interior point starts from them."""
         t0 = time.perf_counter()
         lay = self._layout_for(P, A, G)
-        if lay is None or not lay.load(self._ipm, P, q, A, b, G, h):
-            return QPResult("failed", solve_time=time.perf_counter() - t0,
-                            info="riccati: the QP is not the knot-banded QP of a QPStructure")
-        o = self.options
+        if lay is None or not _plain(q, b, h, P.data, A.data, G.data):
+            return self._not_structured(t0)
+        o = self._opts
         # warm only when the caller passes the last solve's answer (the solver does from the
         # second QP of a solve and between MPC steps): a new solve starts cold, so it does not
         # depend on what this backend solved before
-        theta = float(o["warm_start"]) if lay.warm and warm is not None else 0.0
-        status, it, rp, rd, gap = self._ipm.ipm_solve(
-            lay.qp, lay.el, lay.dims, lay.st, lay.fw, lay.vw, *lay.rest, lay.lam0, theta,
-            float(o["eps_abs"]), float(o["eps_rel"]), int(o["max_iter"]))
-        w, pi, lam, _ = lay.st
+        theta = o[0] if lay.warm and warm is not None else 0.0
+        x, y, z = np.empty(lay.fx.size), np.empty(lay.ny), np.empty(lay.d_dst.size)
+        status, it, rp, rd, gap = self._ipm.solve_packed(
+            lay.F, lay.fm, lay.Z, lay.im, lay.dims, P.data, q, A.data, b, G.data, h, theta,
+            o[1], o[2], o[3], x, y, z)
+        if status < 0:  # the dynamics' identity entries are not identities
+            return self._not_structured(t0)
         word = _STATUS.get(status, "failed")
         lay.warm = word == "solved"
-        if lay.warm:
-            lay.lam0[:] = lam
         info = (f"riccati: {_WORDS.get(status, 'failed')} after {it} iterations "
                 f"(primal {rp:.1e}, dual {rd:.1e}, gap {gap:.1e})")
         if not lay.warm:
             return QPResult(word, iterations=it, solve_time=time.perf_counter() - t0,
                             info=info)
-        x = w.reshape(-1)[lay.fx]
-        y = -pi.reshape(-1).copy()
-        z = lam.reshape(-1)[lay.d_dst]
         return QPResult("solved", x=x, y=y, z=z, iterations=it,
                         solve_time=time.perf_counter() - t0, info=info)
+
+    @staticmethod
+    def _not_structured(t0) -> QPResult:
+        return QPResult("failed", solve_time=time.perf_counter() - t0,
+                        info="riccati: the QP is not the knot-banded QP of a QPStructure")
 
 
 class AutoBackend(QPBackend):
