@@ -384,8 +384,12 @@ class Solver:
               structure: QPStructure) -> np.ndarray:
         """Step 2: Riccati gains (N, nu, ndx) with the input rows active in the last QP."""
         pb = self.problem
-        duals = (structure.constraint_duals(qp.z) if qp is not None and qp.ok
-                 else [None] * len(pb.constraints))
+        if qp is not None and qp.ok:  # only input constraints' rows can be active here
+            z = qp.z
+            duals = [z[r] if c.uses_input else None
+                     for c, r in zip(pb.constraints, structure.con_rows, strict=False)]
+        else:
+            duals = [None] * len(pb.constraints)
         return compute_gains(lin.Fx, lin.Fu, lin.Hxx, lin.Huu, active_input_rows(pb, lin, duals))
 
     def uncertainty(self, lin: ProblemLinearization, bound: list[BoundSource], delta: float,
@@ -434,7 +438,7 @@ class Solver:
     def solve_qp(backend, mats, previous: QPResult | None) -> QPResult:
         """Step 5: solve, warm-started in delta form (zero step, the previous multipliers)."""
         ws = None if previous is None or previous.x is None else QPResult(
-            "solved", x=np.zeros_like(previous.x), y=previous.y, z=previous.z)
+            "solved", x=np.zeros(previous.x.shape), y=previous.y, z=previous.z)
         return backend.solve(*mats, warm=ws)
 
     def merit(self, lin, betas, mu) -> float:
@@ -528,7 +532,7 @@ class Solver:
     def _timed_uncertainty(self, lin, bound, delta, res, st, feedback, uncertain, out, T):
         """Steps 2-3 with their timings; zero back-offs when nothing is uncertain."""
         if not uncertain:
-            return Uncertainty(backoffs=[np.zeros_like(cv.g) for cv in lin.cons])
+            return Uncertainty(backoffs=[np.zeros(cv.g.shape) for cv in lin.cons])
         if feedback:
             t = time.perf_counter()
             out.K = self.gains(lin, res, st)

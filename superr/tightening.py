@@ -90,6 +90,7 @@ def constraint_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta: flo
 
 
 _NONE3 = np.zeros((0, 0, 0))
+_I8 = np.dtype(np.int64)
 
 #: id -> (array, all zero): constant Jacobians a constraint broadcasts from read-only data
 _ZERO: dict = {}
@@ -130,46 +131,65 @@ def _int_knots(ks) -> np.ndarray:
     return np.asarray(ks, dtype=np.int64)
 
 
+def _square_stack(S) -> int:
+    """``n`` of a C-ordered float64 stack (K, n, n), or -1 (then NumPy runs, and raises)."""
+    if type(S) is not np.ndarray or S.ndim != 3 or S.shape[1] != S.shape[2]:
+        return -1
+    return S.shape[1]
+
+
 def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
     """:func:`constraint_back_offs` through :func:`superr.kernels.linalg.back_off`, or None
     when a shape does not fit (then NumPy runs, and raises)."""
     out = []
-    Sx_c = _NONE3 if Sx is None else _c(Sx)
-    Su_c = _NONE3 if Su is None else _c(Su)
+    nx = nu = 0
+    if Sx is not None:
+        nx = _square_stack(Sx)
+        if nx < 0:
+            return None
+        Sx_c = _c(Sx)
+    if Su is not None:
+        nu = _square_stack(Su)
+        if nu < 0:
+            return None
+        Su_c = _c(Su)
     factor = None  # the solve's δ, checked on first use
     for cv, ks, c in zip(cons_values, knots, constraints, strict=False):
         g = cv.g
-        if type(g) is not np.ndarray or g.ndim != 2:
+        if type(g) is not np.ndarray or g.ndim != 2 or len(ks) != g.shape[0]:
             return None
-        gs = g.shape
+        K, m = g.shape
         Gx, Gu, Ge = cv.Gx, cv.Gu, cv.Ge
         use_x = Sx is not None
-        if use_x and not _fits(Gx, Sx, ks, gs):
+        if use_x and not (type(Gx) is np.ndarray and Gx.shape == (K, m, nx)):
             return None
         use_u = Gu is not None and Su is not None
-        if use_u and not _fits(Gu, Su, ks, gs):
+        if use_u and not (type(Gu) is np.ndarray and Gu.shape == (K, m, nu)):
             return None
         use_e = Ge is not None and c in Se
-        if use_e and not _fits(Ge, Se[c], ks, gs):
+        if use_e and not _fits(Ge, Se[c], ks, g.shape):
             return None
         d = c.delta
         if d is not None:
             if d >= 0.5:
-                out.append(np.zeros(gs))
+                out.append(np.zeros((K, m)))
                 continue
             f = _known_factor(d)
         else:
             if factor is None:
                 factor = _known_factor(delta)
             if factor == 0.0:  # δ = 0.5
-                out.append(np.zeros(gs))
+                out.append(np.zeros((K, m)))
                 continue
             f = factor
-        use_x = use_x and not _zero_rows(Gx)
-        beta = np.empty(gs)
+        if use_x and Gx.strides[0] == 0 and _zero_rows(Gx):
+            use_x = False
+        if not (type(ks) is np.ndarray and ks.dtype is _I8):
+            ks = _int_knots(ks)
+        beta = np.empty((K, m))
         nb.back_off(_c(Gx) if use_x else _NONE3, Sx_c if use_x else _NONE3,
                     _c(Gu) if use_u else _NONE3, Su_c if use_u else _NONE3,
                     _c(Ge) if use_e else _NONE3, _c(Se[c]) if use_e else _NONE3,
-                    _int_knots(ks), f, beta)
+                    ks, f, beta)
         out.append(beta)
     return out

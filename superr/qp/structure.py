@@ -285,6 +285,9 @@ class QPStructure:
         maps["qx"] = (self.ix[:, None] + np.arange(self.ndx)).astype(np.int64)
         maps["qu"] = (self.iu[:, None] + np.arange(self.nu)).astype(np.int64)
         maps["h"] = [np.ascontiguousarray(r, dtype=np.int64) for r in self.con_rows]
+        # per constraint, in order: its Gx map, Gu map (None: not in the pattern), rhs rows
+        maps["cons"] = [(maps.get(("x", ci)), maps.get(("u", ci)), maps["h"][ci])
+                        for ci in range(len(self.con_rows))]
         self._maps = maps
         return maps
 
@@ -320,15 +323,13 @@ class QPStructure:
                        maps["uu"], as_c(lin.Huu), maps["Fx"], as_c(lin.Fx), maps["Fu"],
                        as_c(lin.Fu), maps["qx"], as_c(lin.gx), maps["qu"], as_c(lin.gu),
                        as_c(dx0), as_c(lin.gaps))
-        h = self.h
-        for ci, (cv, beta) in enumerate(zip(lin.cons, backoffs, strict=False)):
-            mp = maps.get(("x", ci))
-            if mp is not None:
-                nb.scatter_flat(G.data, mp, as_c(cv.Gx).reshape(-1), 1.0)
-            mp = maps.get(("u", ci))
-            if mp is not None:
-                nb.scatter_flat(G.data, mp, as_c(cv.Gu).reshape(-1), 1.0)
-            nb.scatter_rhs(h, maps["h"][ci], as_c(cv.g), as_c(beta))
+        h, Gd = self.h, G.data
+        for (mx, mu, rows), cv, beta in zip(maps["cons"], lin.cons, backoffs, strict=False):
+            if mx is not None:
+                nb.scatter_flat(Gd, mx, as_c(cv.Gx).reshape(-1), 1.0)
+            if mu is not None:
+                nb.scatter_flat(Gd, mu, as_c(cv.Gu).reshape(-1), 1.0)
+            nb.scatter_rhs(h, rows, as_c(cv.g), as_c(beta))
         for ci, rows in self._caps:
             h[rows] = backoffs[ci].ravel()
         return P, q, A, self.b, G, h
