@@ -219,11 +219,12 @@ class ShootingProblem:
         m.calc_diff_batch(b, xs, ue, p)  # one call, vectorised models pay ~nothing for row N
         gaps = m.state.difference_batch(xs[1:], b.xnext[:N])
         gx, gu, Hxx, Huu = self.cost.quadratic(self.cost_data, xs, us)
-        return ProblemLinearization(xs=xs.copy(), us=us.copy(), p=p.copy(), Fx=b.Fx[:N].copy(),
-                                    Fu=b.Fu[:N].copy(), Fp=b.Fp[:N].copy(), gaps=gaps, gx=gx,
+        Fx, Fu = b.Fx.copy(), b.Fu.copy()  # rows 0..N-1 for the QP, row N for the tail
+        return ProblemLinearization(xs=xs.copy(), us=us.copy(), p=p.copy(), Fx=Fx[:N],
+                                    Fu=Fu[:N], Fp=b.Fp[:N].copy(), gaps=gaps, gx=gx,
                                     gu=gu, Hxx=Hxx, Huu=Huu,
                                     cons=self.evaluate_constraints(xs, us),
-                                    tail=(b.xnext[N].copy(), b.Fx[N].copy(), b.Fu[N].copy()))
+                                    tail=(b.xnext[N].copy(), Fx[N], Fu[N]))
 
     def cost_value(self, xs, us) -> float:
         """The cost ``J`` of a trajectory (eq. 29) with this problem's references."""
