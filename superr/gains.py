@@ -30,6 +30,11 @@ from .kernels import as_c, fast
 _max = np.maximum.reduce
 
 
+def _shape(a):
+    """``np.shape(a)`` without its Python frames for an array (the hot path)."""
+    return a.shape if type(a) is np.ndarray else np.shape(a)
+
+
 class ActiveRows(list):
     """Per-knot active rows ``None`` or ``(Cx (a, ndx), Cu (a, nu))`` (a list, as
     :func:`compute_gains` takes it), also packed: rows ``ptr[k]:ptr[k+1]`` of ``Cx``, ``Cu``
@@ -62,8 +67,8 @@ def compute_gains(Fx, Fu, Hxx, Huu, active=None, reg: float = 1e-9) -> np.ndarra
     """Gains (N, nu, ndx). ``active[k]`` is ``None`` or ``(Cx (a, ndx), Cu (a, nu))``."""
     N, ndx, nu = Fu.shape
     nb = fast()
-    if nb is not None and (np.shape(Fx) == (N, ndx, ndx) and np.shape(Hxx) == (N + 1, ndx, ndx)
-                           and np.shape(Huu) == (N, nu, nu)):  # else NumPy raises
+    if nb is not None and (_shape(Fx) == (N, ndx, ndx) and _shape(Hxx) == (N + 1, ndx, ndx)
+                           and _shape(Huu) == (N, nu, nu)):  # else NumPy raises
         K = np.empty((N, nu, ndx))
         ptr, Cx, Cu = _packed(active, N, ndx, nu)
         nb.riccati(as_c(Fx), as_c(Fu), as_c(Hxx), as_c(Huu), float(reg), ptr, Cx, Cu, K)

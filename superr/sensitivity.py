@@ -243,7 +243,7 @@ def propagate_covariance(Fx: np.ndarray, S0: np.ndarray | None = None,
     out[0] = 0.0 if S0 is None else S0
     add = SQ is not None
     nb = fast()
-    if nb is not None and Fx.shape[2] == n and (not add or np.shape(SQ) == (n, n)):
+    if nb is not None and Fx.shape[2] == n and (not add or getattr(SQ, "shape", None) == (n, n)):
         nb.lyapunov(_c(Fx), _c(SQ) if add else _NONE2, add, out)
         return out
     for k in range(N):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..exceptions import InputError
+from ..kernels import as_c, fast
 from .base import ConstraintAbstract, ConstraintData, ConstraintValues
 
 
@@ -56,6 +57,12 @@ class InputBounds(ConstraintAbstract):
 
     def evaluate(self, data: ConstraintData, xs, us):
         """``g = [u - upper, lower - u]`` with constant ``Gu``."""
-        g = np.concatenate((us - data.upper, data.lower - us), axis=1)  # hstack, inlined
+        nb = fast()
+        if (nb is not None and type(us) is np.ndarray and us.ndim == 2
+                and us.shape[1] == data.upper.shape[0]):
+            g = np.empty((len(us), 2 * us.shape[1]))
+            nb.box_rows(as_c(us), data.lower, data.upper, g)
+        else:
+            g = np.concatenate((us - data.upper, data.lower - us), axis=1)  # hstack, inlined
         return ConstraintValues(g=g, Gx=data.broadcast("Gx", data.Gx),
                                 Gu=data.constant("Gu", data.Gu))

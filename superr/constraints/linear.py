@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..exceptions import InputError, ShapeError
+from ..kernels import as_c, fast
 from ..validation import as_vector
 from .base import ConstraintAbstract, ConstraintValues, check_position_indices
 
@@ -46,11 +47,17 @@ class HalfSpace(ConstraintAbstract):
             raise InputError("A", f"at most ndx={model.ndx} columns (one per state index)",
                              str(self.A.shape[1]))
         data.indices = data.support = idx
+        data.idx64 = np.ascontiguousarray(idx, dtype=np.int64)
         data.Gx = np.zeros((self.nrows, model.ndx))
         data.Gx[:, idx] = self.A
         return data
 
     def evaluate(self, data, xs, us):
         """``g = A x[indices] - b`` with a constant ``Gx``."""
-        g = xs[:, data.indices] @ self.A.T - self.b
+        nb = fast()
+        if nb is not None and type(xs) is np.ndarray and xs.ndim == 2:
+            g = np.empty((len(xs), self.nrows))
+            nb.halfspace(as_c(xs), data.idx64, as_c(self.A), as_c(self.b), g)
+        else:
+            g = xs[:, data.indices] @ self.A.T - self.b
         return ConstraintValues(g=g, Gx=data.constant("Gx", data.Gx))

@@ -1,8 +1,10 @@
 """numba kernels of the constraints' evaluations along a horizon.
 
-The NumPy reference is :meth:`superr.constraints.sphere._Radial.evaluate`; the kernel runs
-the same arithmetic in the same order (the squared distance summed coordinate by
-coordinate, ``a = d / max(‖d‖, 1e-12)``), one call per constraint and horizon.
+The NumPy references are :meth:`superr.constraints.sphere._Radial.evaluate`,
+:meth:`superr.constraints.HalfSpace.evaluate` and :meth:`superr.constraints.InputBounds.evaluate`;
+the kernels run the same arithmetic (the squared distance summed coordinate by coordinate,
+``a = d / max(‖d‖, 1e-12)``; a half-space row's products summed column by column), one call
+per constraint and horizon.
 """
 
 from __future__ import annotations
@@ -31,3 +33,25 @@ def radial(xs, idx, c, sign, clearance, g, Gx, Ge):
             sa = a if sign == 1.0 else sign * a
             Ge[k, 0, i] = sa
             Gx[k, 0, idx[i]] = -sa
+
+
+@jit
+def halfspace(xs, idx, A, b, g):
+    """``g (K, m) = A x[idx] − b`` at every knot (HalfSpace.evaluate)."""
+    K, m, d = xs.shape[0], A.shape[0], A.shape[1]
+    for k in range(K):
+        for r in range(m):
+            s = 0.0
+            for j in range(d):
+                s += xs[k, idx[j]] * A[r, j]
+            g[k, r] = s - b[r]
+
+
+@jit
+def box_rows(us, lower, upper, g):
+    """``g (K, 2 nu) = [u − upper, lower − u]`` at every knot (InputBounds.evaluate)."""
+    nu = us.shape[1]
+    for k in range(us.shape[0]):
+        for i in range(nu):
+            g[k, i] = us[k, i] - upper[i]
+            g[k, nu + i] = lower[i] - us[k, i]

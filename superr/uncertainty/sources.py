@@ -60,7 +60,7 @@ class _CovSource(UncertaintySource):
         S = None if name is None else getattr(estimate, name, None)
         if S is None:
             return
-        if getattr(estimate, "checked", False) and np.shape(S) == (data.n, data.n):
+        if getattr(estimate, "checked", False) and getattr(S, "shape", None) == (data.n, data.n):
             data.Sigma = S  # the MPC checked it already
         else:
             data.Sigma = as_covariance(f"estimate.{name}", S, data.n)  # raises before storing
