@@ -7,6 +7,10 @@ accounting (derivatives, gains, sensitivities, QP build, QP solve) plus ``other`
 of each step or solve, so that the phases add up to the total (each phase's column is the
 median of its per-step values).
 
+Trajectory-optimisation rows also have ``sqp_iteration_ms``: the median time of one SQP
+iteration (the solver's iterations alone, per iteration: the phases and their bookkeeping,
+without the solve's set-up and the covariances it reports at the final trajectory).
+
 Every row also has ``first_call_ms``: the wall time of the row's first call, what a user
 waits for before the first answer — the first solve (``toy``), or the MPC's warm start plus
 its first step (``quadrotor``, ``obstacle``: one step of the closed loop, after which the
@@ -83,16 +87,22 @@ def _timed(fn, repeats, warmup=3):
     first = _first(fn)[1]
     for _ in range(warmup - 1):
         fn()
-    wall, phases = [], {k: [] for k in PHASES}
+    wall, phases, per_it = [], {k: [] for k in PHASES}, []
     for _ in range(repeats):
         t = time.perf_counter()
         plan = fn()
         wall.append(time.perf_counter() - t)
         for k in PHASES:
             phases[k].append(plan.timings.get(k, 0.0))
+        if "sqp" in plan.timings:
+            per_it.append(plan.timings["sqp"] / max(plan.iterations, 1))
     out = _stats(wall)
     out["phases_ms"] = _phases_ms(np.asarray(wall), {k: np.asarray(v) for k, v in phases.items()})
     out["iterations"] = int(plan.iterations)
+    if per_it:  # one SQP iteration: the solve's iterations alone, without its set-up and report
+        out["sqp_iteration_ms"] = float(np.median(per_it) * 1e3)
+        out["notes"] = (f"{out['iterations']} SQP iterations, "
+                        f"{out['sqp_iteration_ms']:.3f} ms each")
     out["status"] = plan.status
     out["first_call_ms"] = first
     return out
@@ -116,6 +126,7 @@ def bench_toy(repeats: int = 200, qp: str = DEFAULT_QP) -> dict:
         s = solver.solve(x0, sources=sources, delta=0.1, xs=d.xs, us=d.us)
         for k in PHASES:
             s.timings[k] += d.timings[k]
+        s.timings.pop("sqp", None)  # two solves: no one per-iteration figure
         return s
 
     rows.append({"method": "SuperR-TO total (D-TO + fixed point)", **_timed(full, repeats)})

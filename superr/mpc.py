@@ -42,6 +42,8 @@ from .qp import DEFAULT_QP
 from .solver import PHASES, Iteration, Solver
 from .validation import as_covariance, as_vector, check_delta
 
+_all = np.logical_and.reduce  # ndarray.all without its Python frame
+
 
 def hard_input_bounds(problem):
     """``(lower, upper)`` (nu,) the commands must respect: the model's ``u_min``/``u_max``
@@ -211,7 +213,7 @@ class MPC:
         it, status, qp_status, n = self._solve(x0, p, T)  # lines 8-10
         xs, us = (it.xs, it.us) if status != "shifted" else (self.xs, self.us)
         u, plan_status = self._command(us[0]), status  # line 11: SENDCOMMAND
-        if not (u == us[0]).all():  # np.array_equal, same shapes
+        if not _all(u == us[0], axis=None):  # np.array_equal, same shapes
             status = "projected"
         self._shift(xs, us, p, it, plan_status)  # line 12: SHIFTSOLUTION
         T["total"] = time.perf_counter() - t0
@@ -242,7 +244,7 @@ class MPC:
         if type(S) is not np.ndarray or S.dtype != np.float64 or S.shape != (n, n):
             return as_covariance(name, S, n)
         last = self._checked_covs.get(name)
-        if last is not None and (last[0] == S).all():  # NaN never equals: checked (raises)
+        if last is not None and _all(last[0] == S, axis=None):  # NaN never equals: checked
             return last[1].copy()
         out = as_covariance(name, S, n)
         self._checked_covs[name] = (S.copy(), out.copy())
@@ -255,7 +257,7 @@ class MPC:
         if lo is None:
             return u.copy()
         fin = np.isfinite(u)
-        if not fin.all():
+        if not _all(fin, axis=None):
             u = np.where(fin, u, self._u_safe)
         return np.minimum(np.maximum(u, lo), hi)
 

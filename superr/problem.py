@@ -22,6 +22,8 @@ from .costs import QuadraticCost
 from .exceptions import InputError, ShapeError
 from .validation import as_vector
 
+_all = np.logical_and.reduce  # ndarray.all without its Python frame
+
 _max = np.maximum.reduce  # np.max without its Python wrapper
 
 
@@ -99,7 +101,7 @@ class ShootingProblem:
             raise ShapeError("xs", f"shape ({N + 1}, {m.nx})", str(xs.shape))
         if us.shape != (N, m.nu):
             raise ShapeError("us", f"shape ({N}, {m.nu})", str(us.shape))
-        if not (np.isfinite(xs).all() and np.isfinite(us).all()):
+        if not (_all(np.isfinite(xs), axis=None) and _all(np.isfinite(us), axis=None)):
             raise InputError("xs/us", "finite values", "NaN or inf")
         return xs, us
 

@@ -576,9 +576,11 @@ class Solver:
             xs = pb.rollout(x0, us, p)
         xs, us = pb.check_trajectory(xs, us)
         T = dict.fromkeys(PHASES, 0.0)
+        t = time.perf_counter()
         it = self.iterate(x0, p, bound, delta, xs.copy(), us.copy(),
                           max_iter=max_iter or self.max_iter, timings=T,
                           line_search=self.line_search_enabled)
+        T["sqp"] = time.perf_counter() - t  # the SQP iterations alone (the phases and the rest)
         unc, status, final = it.uncertainty, it.status, None
         if it.usable and bound:  # covariances at the final trajectory, for reports and plots
             final = self.linearize(it.xs, it.us, p)

@@ -77,7 +77,8 @@ class LinearToyModel(IntegratedActionModelEuler):
         A = self.differential.A
         key = (float(p[0]), float(p[1]))
         kept = getattr(bdata, "toy_constants", None)
-        if kept is None or kept[0] != key or kept[1] is not A or not (kept[2] == A).all():
+        if (kept is None or kept[0] != key or kept[1] is not A
+                or not np.logical_and.reduce(kept[2] == A, axis=None)):
             B = self.differential.B(p)
             kept = bdata.toy_constants = (key, A, A.copy(), *(np.ascontiguousarray(M) for M in (
                 A.T, B.T, np.eye(2) + self.dt * A, self.dt * B)))

@@ -11,6 +11,8 @@ from ..sensitivity import accumulate_noise, propagate, propagate_noise, sandwich
 from ..validation import as_covariance
 from .base import Contribution, PropagationContext, SourceData, UncertaintySource, register_source
 
+_all = np.logical_and.reduce
+
 #: source -> (size, the covariance it had, that covariance checked and sized)
 _SIZED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -48,7 +50,7 @@ class _CovSource(UncertaintySource):
         S = self.Sigma
         if (kept is None or kept[0] != n or type(S) is not type(kept[1])
                 or not (S == kept[1] if type(S) is float
-                        else S.shape == kept[1].shape and (S == kept[1]).all())):
+                        else S.shape == kept[1].shape and bool(_all(S == kept[1], axis=None)))):
             kept = (n, S if type(S) is float else np.copy(S), as_covariance(self._arg, S, n))
             _SIZED[self] = kept
         data.Sigma = kept[2].copy()
