@@ -370,6 +370,13 @@ def test_bench_rows_have_first_call_ms():
             assert {"method", "median_ms", "p90_ms", "phases_ms", "first_call_ms"} <= set(row)
             assert row["first_call_ms"] > 0 and "other" in row["phases_ms"]
         assert "first" in bench.format_rows(r)
+    # one SQP iteration of each single solve: the iterate loop's share, per iteration (no
+    # timing assertion: only that it is part of the solve and printed)
+    toy_rows = bench.bench_toy(repeats=2)["rows"]
+    for row in toy_rows[:2]:
+        assert 0 < row["sqp_iteration_ms"] * row["iterations"] <= 1.5 * row["p90_ms"] + 1.0
+        assert f"{row['iterations']} SQP iterations" in row["notes"]
+    assert "sqp_iteration_ms" not in toy_rows[2]
 
 
 @pytest.mark.parametrize("kind", ["numpy", "numba"])
