@@ -97,6 +97,18 @@ def _weights(qp, el, dims, sig, fw):
                 sige[k, r] = sig[k, r]
 
 
+@numba.njit(inline="always", fastmath=_FAST, **_OPTS)
+def _axpy4(D, i, c0, c1, c2, c3, x, n):
+    """Rows ``i … i+3`` of ``D`` += ``c_r x`` over the first ``n`` columns (four rows per
+    load of ``x``: the jammed loops of :func:`_factor`)."""
+    for j in range(n):
+        q = x[j]
+        D[i, j] += c0 * q
+        D[i + 1, j] += c1 * q
+        D[i + 2, j] += c2 * q
+        D[i + 3, j] += c3 * q
+
+
 @jit
 def _factor(qp, el, dims, sig, fw) -> bool:
     """Backward Riccati factorisation with barrier weights ``sig`` on the kept columns:
@@ -136,14 +148,8 @@ def _factor(qp, el, dims, sig, fw) -> bool:
             i = 0
             while i + 4 <= nx:
                 for m in range(nx):
-                    p0, p1 = Pm[k + 1, i, m], Pm[k + 1, i + 1, m]
-                    p2, p3 = Pm[k + 1, i + 2, m], Pm[k + 1, i + 3, m]
-                    for j in range(nab):
-                        a = AB[k, m, j]
-                        PAB[i, j] += p0 * a
-                        PAB[i + 1, j] += p1 * a
-                        PAB[i + 2, j] += p2 * a
-                        PAB[i + 3, j] += p3 * a
+                    _axpy4(PAB, i, Pm[k + 1, i, m], Pm[k + 1, i + 1, m], Pm[k + 1, i + 2, m],
+                           Pm[k + 1, i + 3, m], AB[k, m], nab)
                 i += 4
             while i < nx:
                 for m in range(nx):
@@ -158,12 +164,7 @@ def _factor(qp, el, dims, sig, fw) -> bool:
                     a2, a3 = AB[k, m, i + 2], AB[k, m, i + 3]
                     if a0 == 0.0 and a1 == 0.0 and a2 == 0.0 and a3 == 0.0:
                         continue  # (a zero block of [A B] skipped)
-                    for j in range(nab):
-                        q = PAB[m, j]
-                        M[i, j] += a0 * q
-                        M[i + 1, j] += a1 * q
-                        M[i + 2, j] += a2 * q
-                        M[i + 3, j] += a3 * q
+                    _axpy4(M, i, a0, a1, a2, a3, PAB[m], nab)
                 i += 4
             while i < nab:
                 for m in range(nx):

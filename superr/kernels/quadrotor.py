@@ -362,16 +362,22 @@ def _log_rel(x0, x1):
     return f * qx, f * qy, f * qz
 
 
+@jit(inline=True)
+def _scaled_difference(x0, x1, w, d):
+    """``d = w (x1 ⊖ x0)`` (12) of two states (13)."""
+    for i in range(6):
+        d[i] = w * (x1[i] - x0[i])
+    r0, r1, r2 = _log_rel(x0, x1)
+    d[6], d[7], d[8] = w * r0, w * r1, w * r2
+    for i in range(3):
+        d[9 + i] = w * (x1[10 + i] - x0[10 + i])
+
+
 @jit
 def so3_difference(x0s, x1s, out):
     """``x1 ⊖ x0`` row-wise (StateQuadrotor.difference_batch)."""
     for k in range(x0s.shape[0]):
-        a, b, o = x0s[k], x1s[k], out[k]
-        for i in range(6):
-            o[i] = b[i] - a[i]
-        o[6], o[7], o[8] = _log_rel(a, b)
-        for i in range(3):
-            o[9 + i] = b[10 + i] - a[10 + i]
+        _scaled_difference(x0s[k], x1s[k], 1.0, out[k])
 
 
 @jit
@@ -383,13 +389,8 @@ def so3_interpolate(xs, j, j1, a, out):
     for k in range(out.shape[0]):
         if j[k] < 0 or j[k] >= n or j1[k] < 0 or j1[k] >= n:
             raise IndexError("knot index out of range of the states")
-        x0, x1, w = xs[j[k]], xs[j1[k]], a[k]
-        for i in range(6):
-            d[i] = w * (x1[i] - x0[i])
-        r0, r1, r2 = _log_rel(x0, x1)
-        d[6], d[7], d[8] = w * r0, w * r1, w * r2
-        for i in range(3):
-            d[9 + i] = w * (x1[10 + i] - x0[10 + i])
+        x0 = xs[j[k]]
+        _scaled_difference(x0, xs[j1[k]], a[k], d)
         _integrate_one(x0, d, out[k])
 
 
@@ -403,12 +404,7 @@ def so3_shift(xs, f, Fx, Fu, x_lin, du, j, j1, a, out):
     d = np.empty(12)
     dx = np.empty(12)
     last = np.empty(13)
-    xN = xs[n - 1]
-    for i in range(6):
-        d[i] = xN[i] - x_lin[i]
-    d[6], d[7], d[8] = _log_rel(x_lin, xN)
-    for i in range(3):
-        d[9 + i] = xN[10 + i] - x_lin[10 + i]
+    _scaled_difference(x_lin, xs[n - 1], 1.0, d)
     for i in range(12):
         s = 0.0
         for m in range(12):
@@ -422,14 +418,7 @@ def so3_shift(xs, f, Fx, Fu, x_lin, du, j, j1, a, out):
         if j[k] < 0 or j[k] > n or j1[k] < 0 or j1[k] > n:
             raise IndexError("knot index out of range of the states")
         x0 = last if j[k] == n else xs[j[k]]
-        x1 = last if j1[k] == n else xs[j1[k]]
-        w = a[k]
-        for i in range(6):
-            d[i] = w * (x1[i] - x0[i])
-        r0, r1, r2 = _log_rel(x0, x1)
-        d[6], d[7], d[8] = w * r0, w * r1, w * r2
-        for i in range(3):
-            d[9 + i] = w * (x1[10 + i] - x0[10 + i])
+        _scaled_difference(x0, last if j1[k] == n else xs[j1[k]], a[k], d)
         _integrate_one(x0, d, out[k])
 
 
