@@ -164,12 +164,11 @@ def test_every_model_through_the_pipeline(name):
                 *pi_theta_covariance(lin.Fx, lin.Fu, lin.Fp, None, Sp)]
 
     rng_state = rng.bit_generator.state
-    ref = run()
+    with kernels.use_kernels("numpy"):  # the reference (the default would be numba twice)
+        ref = run()
     rng.bit_generator.state = rng_state
     with kernels.use_kernels("numba"):
         fast = run()
-    with kernels.use_kernels("numpy"):
-        pass
     for a, b in zip(ref, fast, strict=False):
         _close(a, b)
 
@@ -270,7 +269,8 @@ def test_every_source_and_constraint():
         return out
 
     rng_fixed = np.random.default_rng(6)
-    ref = run()
+    with kernels.use_kernels("numpy"):  # the reference (the default would be numba twice)
+        ref = run()
     rng_fixed = np.random.default_rng(6)
     with kernels.use_kernels("numba"):
         fast = run()
