@@ -121,9 +121,9 @@ def active_input_rows(problem, lin, duals, tol: float = 1e-6) -> ActiveRows:
         thr = tol * max(1.0, float(_max(np.abs(z), axis=None)))
         if _max(z, axis=None) <= thr:  # none above the threshold: no active row (NaN: look)
             continue
-        jj, rr = np.nonzero(z > thr)
+        jj, rr = (z > thr).nonzero()  # (the method: np.nonzero's frame costs as much)
         if jj.size:
-            kk.append(np.asarray(ks)[jj])
+            kk.append((ks if type(ks) is np.ndarray else np.asarray(ks))[jj])
             cxs.append(cv.Gx[jj, rr])
             cus.append(cv.Gu[jj, rr])
     out = ActiveRows([None] * N)
@@ -132,15 +132,21 @@ def active_input_rows(problem, lin, duals, tol: float = 1e-6) -> ActiveRows:
         ndx, nu = problem.model.ndx, problem.model.nu
         out.Cx, out.Cu = np.zeros((0, ndx)), np.zeros((0, nu))
         return out
-    one = len(kk) == 1  # one constraint's rows: nothing to join
-    kk, Cx, Cu = ((kk[0], cxs[0], cus[0]) if one else
-                  (np.concatenate(kk), np.concatenate(cxs), np.concatenate(cus)))
-    order = np.argsort(kk, kind="stable")
-    kk = kk[order]
-    out.Cx = np.ascontiguousarray(Cx[order], dtype=float)
-    out.Cu = np.ascontiguousarray(Cu[order], dtype=float)
-    np.cumsum(np.bincount(kk, minlength=N)[:N], out=out.ptr[1:])
-    for k in np.unique(kk):
-        a, b = out.ptr[k], out.ptr[k + 1]
-        out[k] = (out.Cx[a:b], out.Cu[a:b])
+    if len(kk) == 1:  # one constraint's rows: in knot order already (its knots are sorted)
+        kk, Cx, Cu = kk[0], cxs[0], cus[0]
+        if not (kk[1:] >= kk[:-1]).all():  # a hand-made knot list out of order
+            order = kk.argsort(kind="stable")
+            kk, Cx, Cu = kk[order], Cx[order], Cu[order]
+    else:
+        kk, Cx, Cu = np.concatenate(kk), np.concatenate(cxs), np.concatenate(cus)
+        order = kk.argsort(kind="stable")
+        kk, Cx, Cu = kk[order], Cx[order], Cu[order]
+    out.Cx = Cx = np.ascontiguousarray(Cx, dtype=float)
+    out.Cu = Cu = np.ascontiguousarray(Cu, dtype=float)
+    counts = np.bincount(kk, minlength=N)[:N]
+    counts.cumsum(out=out.ptr[1:])
+    ptr = out.ptr.tolist()  # Python ints: the per-knot views below index with them
+    for k in counts.nonzero()[0].tolist():
+        a, b = ptr[k], ptr[k + 1]
+        out[k] = (Cx[a:b], Cu[a:b])
     return out

@@ -186,6 +186,12 @@ def test_gains_with_active_rows():
     active[5] = (rng.normal(size=(2, n)), np.eye(nu)[[0, 2]])
     a, b = both(lambda: compute_gains(Fx, Fu, Hxx, Huu, active))
     _close(a, b)
+    # a rank-deficient active set (one row twice): the least-squares answer, as the reference
+    row = (rng.normal(size=(1, n)), np.eye(nu)[1:2])
+    active[3] = (np.vstack([row[0]] * 2), np.vstack([row[1]] * 2))
+    a, b = both(lambda: compute_gains(Fx, Fu, Hxx, Huu, active))
+    assert np.isfinite(b).all()
+    _close(a, b)
 
 
 @pytest.mark.parametrize("case", ["open", "closed", "held", "initial"])

@@ -35,16 +35,27 @@ def _dot(A, B, out):
 
 
 @jit
-def _lu_solve(A, B, LU, piv, X):
-    """``X = A⁻¹ B`` by LU with partial pivoting (LAPACK gesv's algorithm); A is kept."""
+def _lu_solve(A, B, LU, piv, X, rtol=-1.0) -> bool:
+    """``X = A⁻¹ B`` by LU with partial pivoting (LAPACK gesv's algorithm); A is kept.
+    With ``rtol >= 0`` it gives up (False, X unfinished) on a pivot at most ``rtol`` times
+    the largest entry of ``A``: singular, or nearly (the caller decides what then)."""
     n = A.shape[0]
     LU[:, :] = A
     X[:, :] = B
+    floor = -1.0
+    if rtol >= 0.0:
+        floor = 0.0
+        for i in range(n):
+            for j in range(n):
+                floor = max(floor, abs(A[i, j]))
+        floor *= rtol
     for c in range(n):
         p, best = c, abs(LU[c, c])
         for i in range(c + 1, n):
             if abs(LU[i, c]) > best:
                 p, best = i, abs(LU[i, c])
+        if floor >= 0.0 and not best > floor:
+            return False
         piv[c] = p
         if p != c:
             for j in range(n):
@@ -67,6 +78,7 @@ def _lu_solve(A, B, LU, piv, X):
             for q in range(c + 1, n):
                 s -= LU[c, q] * X[q, j]
             X[c, j] = s / d
+    return True
 
 
 # -- gains.py ------------------------------------------------------------------------------------
@@ -136,7 +148,12 @@ def riccati(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
                     KKT[j, nu + r] = Cu[ptr[k] + r, j]
                 for j in range(n):
                     rhs[nu + r, j] = -Cx[ptr[k] + r, j]
-            sol = np.linalg.lstsq(KKT, rhs, 2.220446049250313e-16 * m)[0]
+            # a nonsingular KKT (the usual case: distinct bounds at their limit) by LU, else
+            # the least-squares answer of the reference (a rank-deficient active set)
+            sol = np.empty((m, n))
+            if not _lu_solve(KKT, rhs, np.empty((m, m)), np.empty(m, dtype=np.int64), sol,
+                             1e-9):
+                sol = np.linalg.lstsq(KKT, rhs, 2.220446049250313e-16 * m)[0]
             for i in range(nu):
                 for j in range(n):
                     Kk[i, j] = sol[i, j]
