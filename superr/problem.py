@@ -267,13 +267,13 @@ class ShootingProblem:
         simulation (the same to first order, and free).
         """
         m, S = self.model, self.model.state
-        fused = getattr(S, "shift_batch", None)
-        if fused is not None and lin is not None and lin.tail is not None:
-            j, j1, a, ju = self._shift_indices(float(fraction))
-            out = fused(xs, lin.tail, lin.xs[-1], us[-1] - lin.us[-1], j, j1, a)
-            if out is not None:  # the composition below in one compiled call
-                return out, us[ju]
+        j, j1, a, ju = self._shift_indices(float(fraction))
         if lin is not None and lin.tail is not None:
+            fused = getattr(S, "shift_batch", None)  # the composition below in one call
+            out = (None if fused is None else
+                   fused(xs, lin.tail, lin.xs[-1], us[-1] - lin.us[-1], j, j1, a))
+            if out is not None:
+                return out, us[ju]
             f, Fx, Fu = lin.tail  # one-row stacks: the batch kernels' hot path
             dx = Fx @ S.difference_batch(lin.xs[-1:], xs[-1:])[0] + Fu @ (us[-1] - lin.us[-1])
             last = S.integrate_batch(f[None], dx[None])
@@ -281,7 +281,6 @@ class ShootingProblem:
             m.calc_batch(self._b1, xs[-1:], us[-1:], p)
             last = self._b1.xnext
         ext = np.concatenate((xs, last))
-        j, j1, a, ju = self._shift_indices(float(fraction))
         return S.interpolate_batch(ext, j, j1, a), us[ju]  # new arrays
 
     def _shift_indices(self, fraction: float):

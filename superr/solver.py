@@ -404,8 +404,7 @@ class Solver:
         Sx = Su = None
         for b in bound:
             c = b.source.contribute(ctx, b.data)
-            src = b.source
-            key = src.name or type(src).__name__
+            key = b.name
             cx, cu = (c.Sx, c.Su) if type(c) is Contribution else (None, None)
             if (cx is None and cu is None) or c.Se or not (
                     (cx is None or (type(cx) is np.ndarray and cx.shape == shapes[0]))

@@ -90,7 +90,6 @@ def constraint_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta: flo
 
 
 _NONE3 = np.zeros((0, 0, 0))
-_I8 = np.dtype(np.int64)
 
 #: id -> (array, all zero): constant Jacobians a constraint broadcasts from read-only data
 _ZERO: dict = {}
@@ -124,15 +123,8 @@ def _zero_rows(G) -> bool:
     return zero
 
 
-def _int_knots(ks) -> np.ndarray:
-    """``ks`` as an int64 array (the problem's knots already are: no conversion)."""
-    if type(ks) is np.ndarray and ks.dtype == np.int64:
-        return ks
-    return np.asarray(ks, dtype=np.int64)
-
-
 def _square_stack(S) -> int:
-    """``n`` of a C-ordered float64 stack (K, n, n), or -1 (then NumPy runs, and raises)."""
+    """``n`` of a stack of square matrices (K, n, n), or -1 (then NumPy runs, and raises)."""
     if type(S) is not np.ndarray or S.ndim != 3 or S.shape[1] != S.shape[2]:
         return -1
     return S.shape[1]
@@ -182,14 +174,12 @@ def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
                 out.append(np.zeros((K, m)))
                 continue
             f = factor
-        if use_x and Gx.strides[0] == 0 and _zero_rows(Gx):
+        if use_x and _zero_rows(Gx):
             use_x = False
-        if not (type(ks) is np.ndarray and ks.dtype is _I8):
-            ks = _int_knots(ks)
         beta = np.empty((K, m))
         nb.back_off(_c(Gx) if use_x else _NONE3, Sx_c if use_x else _NONE3,
                     _c(Gu) if use_u else _NONE3, Su_c if use_u else _NONE3,
                     _c(Ge) if use_e else _NONE3, _c(Se[c]) if use_e else _NONE3,
-                    ks, f, beta)
+                    np.asarray(ks, dtype=np.int64), f, beta)  # (no copy: knots are int64)
         out.append(beta)
     return out

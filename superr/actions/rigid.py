@@ -114,6 +114,26 @@ def _single(a, b, na, nb_) -> bool:
             and a.flags.c_contiguous and b.flags.c_contiguous)
 
 
+def _row_kernel(kernel, a, b, na, nb_, nout):
+    """``kernel(a, b, out)`` of a row-wise state kernel for a plain stack (no conversion), one
+    state (a one-row view) or any stack of rows (converted); None when the shapes are not
+    the kernel's (then the NumPy composition runs, and raises)."""
+    if _plain(a, b, na, nb_):
+        out = np.empty((a.shape[0], nout))
+        kernel(a, b, out)
+        return out
+    if _single(a, b, na, nb_):
+        out = np.empty((1, nout))
+        kernel(a[None], b[None], out)
+        return out[0]
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if _stacks(a, b, na, nb_):
+        out = np.empty(a.shape[:-1] + (nout,))
+        kernel(_rows(a), _rows(b), out.reshape(-1, nout))
+        return out
+    return None
+
+
 class StateQuadrotor(StateAbstract):
     """R³ × R³ × SO(3) × R³: ``nx = 13`` (unit quaternion), ``ndx = 12`` (δθ in the body frame)."""
 
@@ -127,19 +147,11 @@ class StateQuadrotor(StateAbstract):
     def integrate_batch(self, xs, dxs):
         """``x ⊕ dx`` row-wise (also works on single vectors); quaternions are renormalised."""
         nb = fast()
-        if nb is not None and _plain(xs, dxs, 13, 12):
-            out = np.empty(xs.shape)
-            nb.so3_integrate(xs, dxs, out)
-            return out
-        if nb is not None and _single(xs, dxs, 13, 12):  # one state: a one-row stack
-            out = np.empty((1, 13))
-            nb.so3_integrate(xs[None], dxs[None], out)
-            return out[0]
+        if nb is not None:
+            out = _row_kernel(nb.so3_integrate, xs, dxs, 13, 12, 13)
+            if out is not None:
+                return out
         xs, dxs = np.asarray(xs, float), np.asarray(dxs, float)
-        if nb is not None and _stacks(xs, dxs, 13, 12):
-            out = np.empty(xs.shape)
-            nb.so3_integrate(_rows(xs), _rows(dxs), out.reshape(-1, 13))
-            return out
         out = np.empty(np.broadcast_shapes(xs.shape[:-1], dxs.shape[:-1]) + (13,))
         out[..., :6] = xs[..., :6] + dxs[..., :6]
         q = _quat_mul(xs[..., 6:10], _quat_exp(dxs[..., 6:9]))
@@ -150,19 +162,11 @@ class StateQuadrotor(StateAbstract):
     def difference_batch(self, x0s, x1s):
         """``x1 ⊖ x0`` row-wise; ``δθ = log(R0ᵀ R1)``."""
         nb = fast()
-        if nb is not None and _plain(x0s, x1s, 13, 13):
-            d = np.empty((x0s.shape[0], 12))
-            nb.so3_difference(x0s, x1s, d)
-            return d
-        if nb is not None and _single(x0s, x1s, 13, 13):  # one state: a one-row stack
-            d = np.empty((1, 12))
-            nb.so3_difference(x0s[None], x1s[None], d)
-            return d[0]
+        if nb is not None:
+            d = _row_kernel(nb.so3_difference, x0s, x1s, 13, 13, 12)
+            if d is not None:
+                return d
         x0s, x1s = np.asarray(x0s, float), np.asarray(x1s, float)
-        if nb is not None and _stacks(x0s, x1s, 13, 13):
-            d = np.empty(x0s.shape[:-1] + (12,))
-            nb.so3_difference(_rows(x0s), _rows(x1s), d.reshape(-1, 12))
-            return d
         q0 = x0s[..., 6:10] * np.array([1.0, -1.0, -1.0, -1.0])
         d = np.empty(np.broadcast_shapes(x0s.shape[:-1], x1s.shape[:-1]) + (12,))
         d[..., :6] = x1s[..., :6] - x0s[..., :6]

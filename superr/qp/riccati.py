@@ -179,55 +179,38 @@ class _Layout:
         self.nwr, self.rtype, self.rel, self.crow, self.brow = nwr, kind, rel, crow, brow
 
     def _work(self):
+        """The work arrays, then every array packed (:meth:`_pack`)."""
         N1, nx, nw, rmax, nwr = self.N1, self.nx, self.nw, self.rmax, self.nwr
         nv, ne = nwr - nx, max(nw - nwr, 1)
-        z = np.zeros
-        self.x0 = z(nx)
-        self.qp = (self.H, self.g, self.AB, self.c, self.x0, self.Dc, self.Dv, self.Dn,
-                   self.nr, self.d)
-        self.el = (self.rtype, self.rel, self.crow, self.brow)
         self.dims = (nx, self.nab, nwr)
-        self.st = (z((N1, nw)), z((N1, nx)), z((N1, rmax)), z((N1, rmax)))
-        self.fw = (z((N1, nx, nx)), z((N1, nv, nx)), z((N1, nv, nv)), z((N1, nv)),
-                   z((nw, nw)), z((nx, nw)), z((N1, ne)), z((N1, rmax)))
-        self.vw = (z((N1, nx)), z((N1, nv)), z((N1, nw)), z((N1, nx)), z(nw))
-        self.lam0 = z((N1, rmax))
         self.ny = N1 * nx  # equality multipliers
         self.warm = False
-        self.rest = (z((N1, nw)), z((N1, nx)), z((N1, rmax)), z((N1, rmax)), z((N1, rmax)),
-                     z((N1, nw)), z((N1, rmax)), z((N1, rmax)), z((N1, nw)), z((N1, rmax)))
-        self._pack()
+        shapes = {"x0": (nx,), "w": (N1, nw), "pi": (N1, nx), "lam": (N1, rmax),
+                  "t": (N1, rmax), "Pm": (N1, nx, nx), "K": (N1, nv, nx), "L": (N1, nv, nv),
+                  "Li": (N1, nv), "M": (nw, nw), "PAB": (nx, nw), "dl": (N1, ne),
+                  "sige": (N1, rmax), "pv": (N1, nx), "kff": (N1, nv), "dw": (N1, nw),
+                  "dpi": (N1, nx), "tmp": (nw,), "rw": (N1, nw), "rd": (N1, nx),
+                  "ri": (N1, rmax), "rc": (N1, rmax), "sig": (N1, rmax), "g_hat": (N1, nw),
+                  "dlam": (N1, rmax), "dt": (N1, rmax), "cs": (N1, nw), "rs": (N1, rmax),
+                  "lam0": (N1, rmax)}
+        self._pack({**{k: getattr(self, k) for k in ("H", "g", "AB", "c", "Dv", "d")},
+                    **{k: np.zeros(sh) for k, sh in shapes.items()}})
 
-    def _pack(self):
+    def _pack(self, floats):
         """Every array into two buffers (floats, integers) in the order of
-        :data:`superr.kernels.ipm.FLOATS` / ``INTS``, the attributes re-pointed at views of
-        them: a solve passes four arrays and two tables (``solve_packed``) instead of some
-        sixty arrays, whose dispatch alone cost more than the QP's own scatter."""
+        :data:`superr.kernels.ipm.FLOATS` / ``INTS``, the stage and map attributes re-pointed
+        at views of them: a solve passes four arrays and two tables (``solve_packed``)
+        instead of some sixty arrays, whose dispatch alone cost more than the QP's own
+        scatter."""
         from ..kernels.ipm import FLOATS, INTS
 
-        st, fw, vw, rest = self.st, self.fw, self.vw, self.rest
-        floats = {"H": self.H, "g": self.g, "AB": self.AB, "c": self.c, "x0": self.x0,
-                  "Dv": self.Dv, "d": self.d, "lam0": self.lam0,
-                  **dict(zip(("w", "pi", "lam", "t"), st, strict=True)),
-                  **dict(zip(("Pm", "K", "L", "Li", "M", "PAB", "dl", "sige"), fw, strict=True)),
-                  **dict(zip(("pv", "kff", "dw", "dpi", "tmp"), vw, strict=True)),
-                  **dict(zip(("rw", "rd", "ri", "rc", "sig", "g_hat", "dlam", "dt", "cs", "rs"),
-                             rest, strict=True))}
-        ints = {k: getattr(self, k) for k, _ in INTS}
         self.F, self.fm, floats = self._buffer(FLOATS, floats, np.float64)
-        self.Z, self.im, ints = self._buffer(INTS, ints, np.int64)
-        for k in ("H", "g", "AB", "c", "x0", "Dv", "d", "lam0"):
+        self.Z, self.im, ints = self._buffer(INTS, {k: getattr(self, k) for k, _ in INTS},
+                                             np.int64)
+        for k in ("H", "g", "AB", "c", "Dv", "d"):
             setattr(self, k, floats[k])
         for k, _ in INTS:
             setattr(self, k, ints[k])
-        self.qp = (self.H, self.g, self.AB, self.c, self.x0, self.Dc, self.Dv, self.Dn,
-                   self.nr, self.d)
-        self.el = (self.rtype, self.rel, self.crow, self.brow)
-        self.st = tuple(floats[k] for k in ("w", "pi", "lam", "t"))
-        self.fw = tuple(floats[k] for k in ("Pm", "K", "L", "Li", "M", "PAB", "dl", "sige"))
-        self.vw = tuple(floats[k] for k in ("pv", "kff", "dw", "dpi", "tmp"))
-        self.rest = tuple(floats[k] for k in ("rw", "rd", "ri", "rc", "sig", "g_hat", "dlam",
-                                              "dt", "cs", "rs"))
 
     @staticmethod
     def _buffer(order, arrays, dtype):
