@@ -27,7 +27,7 @@ from .exceptions import CovarianceError, InfeasibleError, InputError, QPError, S
 from .gains import active_input_rows, compute_gains
 from .kernels import fast
 from .problem import ProblemLinearization, ShootingProblem
-from .qp import DEFAULT_QP, QPResult, QPStructure, make_backend
+from .qp import DEFAULT_QP, QPResult, QPStructure, StagedQP, make_backend
 from .tightening import constraint_back_offs
 from .uncertainty.base import Contribution, PropagationContext, SourceData, UncertaintySource
 from .validation import as_vector, check_delta
@@ -429,15 +429,26 @@ class Solver:
                                           delta)
         return u
 
-    def build_qp(self, structure: QPStructure, lin: ProblemLinearization, x0, backoffs):
-        """Step 4: the tightened QP ``(P, q, A, b, G, h)`` at ``lin`` from the estimate ``x0``."""
-        return structure.fill(lin, self.problem.model.state.difference(lin.xs[0], x0), backoffs)
+    def build_qp(self, structure: QPStructure, lin: ProblemLinearization, x0, backoffs,
+                 backend=None):
+        """Step 4: the tightened QP ``(P, q, A, b, G, h)`` at ``lin`` from the estimate ``x0``;
+        given the ``backend`` that will solve it, the :class:`~superr.qp.StagedQP` it wrote
+        into its own blocks when it can (``riccati``: no CSC matrices in between)."""
+        dx0 = self.problem.model.state.difference(lin.xs[0], x0)
+        if backend is not None:
+            staged = backend.stage(structure, lin, dx0, backoffs)
+            if staged is not None:
+                return staged
+        return structure.fill(lin, dx0, backoffs)
 
     @staticmethod
     def solve_qp(backend, mats, previous: QPResult | None) -> QPResult:
-        """Step 5: solve, warm-started in delta form (zero step, the previous multipliers)."""
+        """Step 5: solve, warm-started in delta form (zero step, the previous multipliers);
+        ``mats`` are the matrices or a :class:`~superr.qp.StagedQP` of :meth:`build_qp`."""
         ws = None if previous is None or previous.x is None else QPResult(
             "solved", x=np.zeros(previous.x.shape), y=previous.y, z=previous.z)
+        if type(mats) is StagedQP:
+            return backend.solve_staged(mats, warm=ws)
         return backend.solve(*mats, warm=ws)
 
     def merit(self, lin, betas, mu) -> float:
@@ -500,7 +511,7 @@ class Solver:
             T["derivatives"] += time.perf_counter() - t
             unc = self._timed_uncertainty(lin, bound, delta, res, st, feedback, uncertain, out, T)
             t = time.perf_counter()
-            mats = self.build_qp(st, lin, x0, unc.backoffs)
+            mats = self.build_qp(st, lin, x0, unc.backoffs, backend)
             T["qp_build"] += time.perf_counter() - t
             t = time.perf_counter()
             res = self.solve_qp(backend, mats, res)

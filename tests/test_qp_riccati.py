@@ -247,3 +247,88 @@ def test_a_new_pattern_of_the_same_size_is_read_afresh(racetrack_qps):
     assert first.ok and again.ok
     np.testing.assert_allclose(again.x, first.x, atol=1e-7 * max(1.0, np.max(np.abs(first.x))))
     np.testing.assert_allclose(again.z, first.z[perm], atol=1e-7 * max(1.0, np.max(first.z)))
+
+
+@pytest.fixture(scope="module")
+def racetrack_fills():
+    """What 12 racetrack MPC steps at N 20 built their QPs from, ``(structure, lin, dx0,
+    back-offs)``, with the slack twins' at the last plan (hard, slack on states, on all)."""
+    from superr.bench import _nominal_loop
+    from superr.solver import Solver
+
+    mpc = build_mpc("SuperR-MPC", rt.walls(), N=20, dt=0.025, control_dt=0.01, delta=0.02,
+                    Sp=5e-4 * np.eye(4), qp="auto")
+    loop = _nominal_loop(mpc, hover_state([0, 0, 1]), rt.make_reference(20, 0.025), 0.01)
+    rec, build = [], Solver.build_qp
+
+    def spy(self, structure, lin, x0, backoffs, backend=None):
+        rec.append((structure, lin, self.problem.model.state.difference(lin.xs[0], x0),
+                    [b.copy() for b in backoffs]))
+        return build(self, structure, lin, x0, backoffs, backend)
+
+    solver = mpc.solver
+    solver.build_qp = spy.__get__(solver)
+    loop.run(12)
+    for kind in ("state", "all"):
+        solver.iterate(mpc.xs[0], mpc.p, mpc.bound, mpc.delta, mpc.xs, mpc.us, max_iter=2,
+                       soft=kind)
+    return rec
+
+
+def test_staged_fill_solves_to_the_bit_as_the_matrices(racetrack_fills):
+    """The staged path (the QP written straight into the stage blocks) gives the answer of
+    the CSC matrices, to the bit, on hard and slack QPs; the matrices it fills when asked
+    are the CSC path's."""
+    kinds = set()
+    for st, lin, dx0, betas in racetrack_fills:
+        a, b = make_backend("riccati"), make_backend("riccati")
+        a.configure(st)
+        b.configure(st)
+        staged = a.stage(st, lin, dx0, betas)
+        assert staged is not None
+        ra = a.solve_staged(staged)
+        mats = st.fill(lin, dx0, betas)
+        rb = b.solve(*mats)
+        assert ra.status == rb.status == "solved" and ra.iterations == rb.iterations
+        assert np.array_equal(ra.x, rb.x) and np.array_equal(ra.y, rb.y)
+        assert np.array_equal(ra.z, rb.z)
+        kinds.add(st.soft)
+        mats = [m.copy() for m in mats]
+        again = staged.matrices()
+        for m, n in zip(mats, again, strict=True):
+            assert np.array_equal(getattr(m, "data", m), getattr(n, "data", n))
+    assert kinds == {None, "state", "all"}
+
+
+def test_staged_qp_once_then_through_its_matrices(racetrack_fills):
+    """A staged QP is solved from the blocks once (the solve scales them in place); a second
+    solve, or another backend, goes through its matrices: the same answer."""
+    st, lin, dx0, betas = racetrack_fills[-1]
+    r, p = make_backend("riccati"), PiqpBackend()
+    r.configure(st)
+    p.configure(st)
+    staged = r.stage(st, lin, dx0, betas)
+    first, second = r.solve_staged(staged), r.solve_staged(staged)
+    assert np.array_equal(first.x, second.x)
+    ref = PiqpBackend()
+    ref.configure(st)
+    assert np.allclose(p.solve_staged(staged).x, ref.solve(*staged.matrices()).x, atol=1e-10)
+
+
+def test_auto_falls_back_on_a_staged_qp_with_its_matrices(racetrack_fills):
+    """auto on a staged QP riccati stops on (an iteration cap of 1): PIQP's answer on the
+    matrices, filled then; blocks that are not plain C arrays take the matrices' path."""
+    st, lin, dx0, betas = racetrack_fills[0]
+    auto = make_backend("auto", max_iter=1)
+    auto.configure(st)
+    staged = auto.stage(st, lin, dx0, betas)
+    assert staged is not None
+    res = auto.solve_staged(staged)
+    assert auto.fallbacks == 1 and res.ok and "piqp" in res.info and "riccati" in res.info
+    ref = PiqpBackend()
+    ref.configure(st)
+    assert np.array_equal(res.x, ref.solve(*st.fill(lin, dx0, betas)).x)
+    from dataclasses import replace
+
+    fortran = replace(lin, Hxx=np.asfortranarray(lin.Hxx))
+    assert auto.stage(st, fortran, dx0, betas) is None

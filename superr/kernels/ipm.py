@@ -22,8 +22,10 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+from numba import literal_unroll
 
 from ._jit import _OPTS
+from ._jit import jit as _exact_jit  # no fast-math: the staged fill copies, to the bit
 
 # a solver, not a reference twin: reassociation and fused multiply-adds let LLVM vectorise the
 # small dot products (NaN/inf semantics kept: no "nnan"/"ninf")
@@ -744,13 +746,15 @@ def _v3(B, meta, i):
 
 @jit
 def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_rel, max_iter,
-                 x, y, z):
+                 x, y, z, staged=False):
     """:func:`load` then :func:`ipm_solve` on the arrays packed in ``F`` / ``Z`` (row ``i``
     of ``fm`` / ``im``: offset and shape of the ``i``-th entry of :data:`FLOATS` /
     :data:`INTS`), in one call (one dispatch of a few arrays instead of some sixty). Solved:
     ``x`` (the QP's variables), ``y`` (equality multipliers, PIQP's sign), ``z`` (inequality
     multipliers) are written and the multipliers kept for a warm start. Returns
-    ``(status, iterations, primal, dual, gap)``; status -1: not the structure's QP."""
+    ``(status, iterations, primal, dual, gap)``; status -1: not the structure's QP. With
+    ``staged`` the stage blocks were written by :func:`fill_staged` (the CSC arguments are
+    not read)."""
     H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
     Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
     w, pi, lam, t = _v2(F, fm, 7), _v2(F, fm, 8), _v2(F, fm, 9), _v2(F, fm, 10)
@@ -763,9 +767,10 @@ def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_re
     fx, d_dst = _v1(Z, im, 9), _v1(Z, im, 14)
     nx = dims[0]
     cf = c.reshape(-1)[: (H.shape[0] - 1) * nx]
-    if not load(H.reshape(-1), _v1(Z, im, 7), _v1(Z, im, 8), Pd, g.reshape(-1), fx, q,
-                AB.reshape(-1), _v1(Z, im, 10), _v1(Z, im, 11), Ad, _v1(Z, im, 12), x0, cf, b,
-                Dv.reshape(-1), _v1(Z, im, 13), Gd, d.reshape(-1), d_dst, h):
+    if not staged and not load(
+            H.reshape(-1), _v1(Z, im, 7), _v1(Z, im, 8), Pd, g.reshape(-1), fx, q,
+            AB.reshape(-1), _v1(Z, im, 10), _v1(Z, im, 11), Ad, _v1(Z, im, 12), x0, cf, b,
+            Dv.reshape(-1), _v1(Z, im, 13), Gd, d.reshape(-1), d_dst, h):
         return -1, 0, 0.0, 0.0, 0.0
     qp = (H, g, AB, c, x0, Dc, Dv, Dn, nr, d)
     st = (w, pi, lam, t)
@@ -784,3 +789,99 @@ def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_re
         for i in range(lf.size):
             l0[i] = lf[i]
     return status, it, rp, rd, gap
+
+
+# -- the staged fill: a QPStructure's blocks straight into the stage arrays ----------------------
+#: rows of the staged fill's map table (superr.qp.riccati._StageMaps builds them): the maps of
+#: the constant entries, then one per constraint block (a dummy first), one per constraint's
+#: right-hand side and one per constraint's slack caps (each with a dummy first)
+STAGED_FIXED = ("pc", "ac", "qc", "gc", "hc")
+
+
+@_exact_jit
+def _map(S, sm, i):
+    o, a, b = sm[i, 0], sm[i, 1], sm[i, 2]
+    return S[o:o + a * b].reshape((a, b))
+
+
+@_exact_jit
+def fill_staged(F, fm, S, sm, V, vm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, q, h, blocks, rhs):
+    """What :meth:`superr.qp.QPStructure.fill` writes into the CSC matrices and :func:`load`
+    then reads into the stage blocks, in one pass, every value unchanged (the same bits):
+    knot ``k``'s stage holds ``[δx_k, δu_k, slacks]``, so the Hessian's upper triangles
+    (mirrored, as the load does), ``[F_x F_u]`` (``−(−F)``: the fill's sign, then the
+    load's), the gradients, ``δx_0`` and the gaps are copied block by block; the constant
+    entries and the constraints go through the composed maps ``S``/``sm`` (rows of
+    :data:`STAGED_FIXED`, then the constraints'), the constants' values in ``V``/``vm``;
+    ``q``/``h``: the structure's vectors (their constant entries); ``blocks``: the
+    constraints' Jacobian blocks with a map (a dummy first); ``rhs``: ``(g, β)`` per
+    constraint (a dummy first)."""
+    H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
+    Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
+    Hf, gf, ABf, Dvf, df = H.reshape(-1), g.reshape(-1), AB.reshape(-1), Dv.reshape(-1), \
+        d.reshape(-1)
+    N1, n, nu = Hxx.shape[0], Hxx.shape[1], Huu.shape[1]
+    for k in range(N1):
+        for i in range(n):
+            for j in range(i, n):
+                v = Hxx[k, i, j]
+                H[k, i, j] = v
+                H[k, j, i] = v
+            g[k, i] = gx[k, i]
+        if k < N1 - 1:
+            for i in range(nu):
+                for j in range(i, nu):
+                    v = Huu[k, i, j]
+                    H[k, n + i, n + j] = v
+                    H[k, n + j, n + i] = v
+                g[k, n + i] = gu[k, i]
+            for i in range(n):
+                for j in range(n):
+                    AB[k, i, j] = -(-1.0 * Fx[k, i, j])
+                for j in range(nu):
+                    AB[k, i, n + j] = -(-1.0 * Fu[k, i, j])
+    m = _map(S, sm, 0)
+    pv = V[vm[0, 0]:vm[0, 0] + vm[0, 1]]
+    for t in range(m.shape[1]):
+        Hf[m[0, t]] = pv[t]
+        Hf[m[1, t]] = pv[t]
+    m = _map(S, sm, 1)
+    av = V[vm[1, 0]:vm[1, 0] + vm[1, 1]]
+    for t in range(m.shape[1]):
+        ABf[m[0, t]] = -av[t]
+    _gather(gf, _map(S, sm, 2), q)
+    for i in range(n):
+        x0[i] = dx0[i]
+    for k in range(N1 - 1):
+        for i in range(n):
+            c[k, i] = gaps[k, i]
+    m = _map(S, sm, 3)
+    gv = V[vm[2, 0]:vm[2, 0] + vm[2, 1]]
+    for t in range(m.shape[1]):
+        Dvf[m[0, t]] = gv[t]
+    _gather(df, _map(S, sm, 4), h)
+    row = 5
+    for blk in literal_unroll(blocks):
+        _gather(Dvf, _map(S, sm, row), blk.reshape(-1))
+        row += 1
+    cap = row + len(rhs)
+    for gb in literal_unroll(rhs):
+        _rhs(df, _map(S, sm, row), _map(S, sm, cap), gb[0].reshape(-1), gb[1].reshape(-1))
+        row += 1
+        cap += 1
+
+
+@_exact_jit
+def _rhs(df, rows, caps, g, beta):
+    """A constraint's tightened right-hand sides ``−g − β`` and its slack caps ``β``."""
+    for t in range(rows.shape[1]):
+        df[rows[0, t]] = -g[t] - beta[t]
+    for t in range(caps.shape[1]):
+        df[caps[0, t]] = beta[t]
+
+
+@_exact_jit
+def _gather(dst, m, src):
+    """``dst[m[0, t]] = src[m[1, t]]``."""
+    for t in range(m.shape[1]):
+        dst[m[0, t]] = src[m[1, t]]

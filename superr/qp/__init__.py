@@ -9,7 +9,7 @@ path, ``"clarabel"`` Clarabel's own API; any other name in :func:`available_back
 from __future__ import annotations
 
 from ..exceptions import UnknownNameError
-from .base import QPBackend, QPResult
+from .base import QPBackend, QPResult, StagedQP
 from .structure import QPStructure
 
 #: the backend used when none is named (``qp=`` of every solver, MPC, experiment and command)
@@ -75,5 +75,5 @@ def make_backend(name, **options) -> QPBackend:
     raise UnknownNameError("qp", name, available_backends() + _generic_names())
 
 
-__all__ = ["DEFAULT_QP", "QPBackend", "QPResult", "QPStructure", "available_backends",
+__all__ = ["DEFAULT_QP", "QPBackend", "QPResult", "QPStructure", "StagedQP", "available_backends",
            "make_backend"]

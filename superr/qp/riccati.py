@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from ..exceptions import InputError
-from .base import QPBackend, QPResult
+from .base import QPBackend, QPResult, StagedQP
 
 #: tolerances as PIQP's defaults (absolute 1e-8, relative 1e-9; the gap 100× tighter), at
 #: most 60 iterations, slacks eliminated, warm starts kept 0.1 from the boundary (measured
@@ -45,11 +45,52 @@ def _plain(*arrays) -> bool:
     return True
 
 
+def _same(kept, now) -> bool:
+    """The matrices and vectors of this solve are the objects checked before, and the
+    matrices still hold the data and pattern arrays they held then."""
+    P, A, G = now[0], now[1], now[2]
+    return (kept[0] is P and kept[1] is A and kept[2] is G and kept[3] is now[3]
+            and kept[4] is now[4] and kept[5] is now[5] and kept[6] is P.data
+            and kept[7] is A.data and kept[8] is G.data and kept[9] is P.indptr
+            and kept[10] is P.indices and kept[11] is A.indptr and kept[12] is A.indices
+            and kept[13] is G.indptr and kept[14] is G.indices)
+
+
+class _Result(QPResult):
+    """A riccati answer: its words are written when first read (formatting them took
+    longer than the rest of the answer), and :attr:`ok` scans ``x`` once (the solver, the
+    gains and the MPC each ask)."""
+
+    @property
+    def info(self) -> str:
+        words = self.__dict__["_info"]
+        if type(words) is tuple:
+            status, it, rp, rd, gap = words
+            words = self.__dict__["_info"] = (
+                f"riccati: {_WORDS.get(status, 'failed')} after {it} iterations "
+                f"(primal {rp:.1e}, dual {rd:.1e}, gap {gap:.1e})")
+        return words
+
+    @info.setter
+    def info(self, words) -> None:
+        self.__dict__["_info"] = words
+
+    @property
+    def ok(self) -> bool:
+        ok = self.__dict__.get("_ok")
+        if ok is None:
+            ok = self.__dict__["_ok"] = QPResult.ok.fget(self)
+        return ok
+
+
 class _Layout:
     """Stage blocks of one QP pattern: where each CSC entry goes, and the work arrays."""
 
     def __init__(self, st, P, A, G, eliminate=True):
         self._patterns = [(M.indptr, M.indices) for M in (P, A, G)]
+        self.inputs = None  # the objects of the last checked solve (RiccatiBackend.solve)
+        self.stage_maps = None  # the staged fill's maps (RiccatiBackend.stage), made once
+        self.staged = None  # the StagedQP the stage blocks hold, until it is solved
         N1, nx, nz = st.N + 1, st.ndx, st.nz
         starts = np.r_[st.ix, nz]
         stage = np.repeat(np.arange(N1), np.diff(starts))
@@ -245,6 +286,165 @@ class _Layout:
         return True
 
 
+_DUMMY3 = np.zeros((0, 0, 0))
+_DUMMY2 = np.zeros((0, 0))
+_DUMMY1 = np.zeros(0)
+
+
+class _StageMaps:
+    """The staged fill's maps (:func:`superr.kernels.ipm.fill_staged`): each value of a
+    :class:`~superr.qp.QPStructure` fill composed with the layout's load, from the
+    linearisation's block straight to its stage entry; made once per structure and
+    layout. ``ok`` is False when the structure's constant entries are not what the load
+    expects (then the CSC path runs)."""
+
+    def __init__(self, lay, st):
+        from ..kernels.ipm import STAGED_FIXED
+
+        maps = getattr(st, "_maps", None) or st._scatter_maps()
+        Ad = st.A.matrix.data
+        inv_a = np.full(Ad.size, -1, dtype=np.int64)
+        inv_a[lay.a_src] = lay.a_dst
+        self.ok = bool(np.all(Ad[lay.a_id] == 1.0))  # the dynamics' identities
+        pi, pv, ai, av, gi, gv = maps["consts"]
+        a_const = inv_a[ai] >= 0
+        # every A entry is an identity, a stage entry from Fx / Fu or a constant one
+        covered = np.zeros(Ad.size, dtype=bool)
+        covered[lay.a_id] = True
+        covered[maps["Fx"][0]] = covered[maps["Fu"][0]] = True
+        covered[ai[a_const]] = True
+        self.ok = self.ok and bool(covered.all()) and bool(np.all(inv_a[maps["Fx"][0]] >= 0)) \
+            and bool(np.all(inv_a[maps["Fu"][0]] >= 0))
+        fx, d_dst = lay.fx, lay.d_dst
+        self.ok = self.ok and self._blocks_in_place(lay, st, maps, inv_a)
+        qcols = np.ones(st.nz, dtype=bool)
+        qcols[maps["qx"].ravel()] = qcols[maps["qu"].ravel()] = False
+        qc = np.flatnonzero(qcols)
+        hrows = np.ones(st.h.size, dtype=bool)
+        for rows in st.con_rows:
+            hrows[rows.ravel()] = False
+        caps = dict(st._caps)
+        for rows in caps.values():
+            hrows[rows] = False
+        hc = np.flatnonzero(hrows)
+        fixed = {
+            "pc": np.stack([lay.h_ij[pi], lay.h_ji[pi]]),
+            "ac": inv_a[ai[a_const]][None],
+            "qc": np.stack([fx[qc], qc]),
+            "gc": lay.g_dst[gi][None],
+            "hc": np.stack([d_dst[hc], hc]),
+        }
+        blocks = [np.zeros((2, 0), dtype=np.int64)]  # the dummy block's
+        self.blocks = []  # (constraint, "x" | "u") in the order the kernel takes them
+        for ci, (mx, mu, _) in enumerate(maps["cons"]):
+            for kind, m in (("x", mx), ("u", mu)):
+                if m is not None:
+                    blocks.append(np.stack([lay.g_dst[m[0]], m[1]]))
+                    K, r = st.con_rows[ci].shape
+                    self.blocks.append((ci, kind, (K, r, st.ndx if kind == "x" else st.nu)))
+        empty = np.zeros((1, 0), dtype=np.int64)
+        rhs = [empty] + [d_dst[r.ravel()][None] for r in st.con_rows]
+        cap = [empty] + [d_dst[caps[ci]][None] if ci in caps else empty
+                         for ci in range(len(st.con_rows))]
+        order = [fixed[k] for k in STAGED_FIXED] + blocks + rhs + cap
+        self.S, self.sm = _concat(order, np.int64)
+        vals = [pv[None], av[a_const][None], gv[None]]
+        self.V, vm = _concat(vals, np.float64)
+        self.vm = np.ascontiguousarray(vm[:, [0, 2]])  # (offset, length) of each constant set
+        self.ncons = len(st.con_rows)
+        self.con_shapes = [r.shape for r in st.con_rows]
+        N, n, nu = st.N, st.ndx, st.nu
+        self.shapes = ((N + 1, n, n), (N, nu, nu), (N, n, n), (N, n, nu), (N + 1, n), (N, nu),
+                       (n,), (N, n))
+
+    def args(self, lin, dx0, backoffs):
+        """``(Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps)`` for the kernel when every block it reads
+        is a float64 C array of the pattern's shape (else None: the CSC path runs, and
+        checks)."""
+        out = (lin.Hxx, lin.Huu, lin.Fx, lin.Fu, lin.gx, lin.gu, dx0, lin.gaps)
+        for a, shape in zip(out, self.shapes, strict=True):
+            if not (type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64
+                    and a.flags.c_contiguous):
+                return None
+        cons = lin.cons
+        if len(cons) != self.ncons or len(backoffs) != self.ncons:
+            return None
+        for cv, beta, rows in zip(cons, backoffs, self.con_shapes, strict=True):
+            g = cv.g
+            if not (type(g) is np.ndarray and g.shape == rows and type(beta) is np.ndarray
+                    and beta.shape == rows and g.dtype == np.float64
+                    and beta.dtype == np.float64 and g.flags.c_contiguous
+                    and beta.flags.c_contiguous):
+                return None
+        for ci, kind, shape in self.blocks:
+            a = cons[ci].Gx if kind == "x" else cons[ci].Gu
+            if not (type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64
+                    and a.flags.c_contiguous):
+                return None
+        return out
+
+    @staticmethod
+    def _blocks_in_place(lay, st, maps, inv_a) -> bool:
+        """The fill and the load, composed, put the Hessian blocks, ``[F_x F_u]`` and the
+        gradients where the kernel copies them block by block: ``δx_k`` first in knot
+        ``k``'s stage, ``δu_k`` next (checked entry by entry, once)."""
+        N, n, nu, nw = st.N, st.ndx, st.nu, lay.nw
+        if lay.nx != n or lay.N1 != N + 1 or nw < n + nu:
+            return False
+
+        def at(k, i, j):  # flat stage index of (knot, local row, local column)
+            return (k * nw + i) * nw + j
+
+        def src(key, shape):
+            return np.unravel_index(maps[key][1], shape)
+
+        k, i, j = src("xx", (N + 1, n, n))
+        ok = np.array_equal(lay.h_ij[maps["xx"][0]], at(k, i, j)) and np.array_equal(
+            lay.h_ji[maps["xx"][0]], at(k, j, i)) and bool(np.all(i <= j))
+        k, i, j = src("uu", (N, nu, nu))
+        ok = ok and np.array_equal(lay.h_ij[maps["uu"][0]], at(k, n + i, n + j)) \
+            and np.array_equal(lay.h_ji[maps["uu"][0]], at(k, n + j, n + i)) \
+            and bool(np.all(i <= j))
+        ab = lambda k, i, j: (k * n + i) * nw + j  # noqa: E731 (AB is (N, nx, nw))
+        k, i, j = src("Fx", (N, n, n))
+        ok = ok and np.array_equal(inv_a[maps["Fx"][0]], ab(k, i, j))
+        k, i, j = src("Fu", (N, n, nu))
+        ok = ok and np.array_equal(inv_a[maps["Fu"][0]], ab(k, i, n + j))
+        K = np.arange(N + 1)[:, None]
+        ok = ok and np.array_equal(lay.fx[maps["qx"]], K * nw + np.arange(n))
+        ok = ok and np.array_equal(lay.fx[maps["qu"]], K[:N] * nw + n + np.arange(nu))
+        # every upper-triangle entry of the blocks is in the pattern (the kernel writes all)
+        return bool(ok and maps["xx"].shape[1] == (N + 1) * n * (n + 1) // 2
+                    and maps["uu"].shape[1] == N * nu * (nu + 1) // 2
+                    and maps["Fx"].shape[1] == N * n * n and maps["Fu"].shape[1] == N * n * nu)
+
+
+def _constraint_args(sm, cons, backoffs):
+    """The kernel's constraint tuples: the mapped Jacobian blocks and ``(g, β)`` per
+    constraint, each after a dummy (:func:`superr.kernels.ipm.fill_staged`)."""
+    blocks = [_DUMMY3]
+    for ci, kind, _ in sm.blocks:
+        blocks.append(cons[ci].Gx if kind == "x" else cons[ci].Gu)
+    rhs = [(_DUMMY2, _DUMMY2)]
+    for cv, beta in zip(cons, backoffs, strict=True):
+        rhs.append((cv.g, beta))
+    return tuple(blocks), tuple(rhs)
+
+
+def _concat(arrays, dtype):
+    """``(buffer, table)``: 2-D arrays one after another; table row ``i`` is
+    ``[offset, rows, columns]`` of ``arrays[i]``."""
+    table = np.zeros((len(arrays), 3), dtype=np.int64)
+    size = 0
+    for i, a in enumerate(arrays):
+        table[i] = size, a.shape[0], a.shape[1]
+        size += a.size
+    buf = np.zeros(max(size, 1), dtype=dtype)
+    for i, a in enumerate(arrays):
+        buf[table[i, 0]:table[i, 0] + a.size] = np.asarray(a, dtype=dtype).ravel()
+    return buf, table
+
+
 class RiccatiBackend(QPBackend):
     """The Riccati-structured interior point of :mod:`superr.kernels.ipm` (see the module
     docstring). Options (:data:`DEFAULTS`): ``eps_abs``, ``eps_rel`` (PIQP's meaning),
@@ -297,9 +497,16 @@ class RiccatiBackend(QPBackend):
         ``warm`` result (any: the multipliers are this backend's own, kept from its last
         solve), the interior point starts from them."""
         t0 = time.perf_counter()
-        lay = self._layout_for(P, A, G)
-        if lay is None or not _plain(q, b, h, P.data, A.data, G.data):
-            return self._not_structured(t0)
+        lay = self._layout
+        if lay is None or lay.inputs is None or not _same(lay.inputs, (P, A, G, q, b, h)):
+            lay = self._layout_for(P, A, G)
+            if lay is None or not _plain(q, b, h, P.data, A.data, G.data):
+                return self._not_structured(t0)
+            # these objects are checked: the next solve that passes them again skips both
+            # checks (an array's pattern arrays, dtype and order cannot change in place)
+            lay.inputs = (P, A, G, q, b, h, P.data, A.data, G.data, P.indptr, P.indices,
+                          A.indptr, A.indices, G.indptr, G.indices)
+        lay.staged = None  # the load below overwrites the blocks
         o = self._opts
         # warm only when the caller passes the last solve's answer (the solver does from the
         # second QP of a solve and between MPC steps): a new solve starts cold, so it does not
@@ -311,15 +518,57 @@ class RiccatiBackend(QPBackend):
             o[1], o[2], o[3], x, y, z)
         if status < 0:  # the dynamics' identity entries are not identities
             return self._not_structured(t0)
+        return self._answer(lay, status, it, rp, rd, gap, x, y, z, t0)
+
+    @staticmethod
+    def _answer(lay, status, it, rp, rd, gap, x, y, z, t0) -> QPResult:
         word = _STATUS.get(status, "failed")
         lay.warm = word == "solved"
-        info = (f"riccati: {_WORDS.get(status, 'failed')} after {it} iterations "
-                f"(primal {rp:.1e}, dual {rd:.1e}, gap {gap:.1e})")
         if not lay.warm:
-            return QPResult(word, iterations=it, solve_time=time.perf_counter() - t0,
-                            info=info)
-        return QPResult("solved", x=x, y=y, z=z, iterations=it,
-                        solve_time=time.perf_counter() - t0, info=info)
+            return _Result(word, iterations=it, solve_time=time.perf_counter() - t0,
+                           info=(status, it, rp, rd, gap))
+        return _Result("solved", x=x, y=y, z=z, iterations=it,
+                       solve_time=time.perf_counter() - t0, info=(status, it, rp, rd, gap))
+
+    def stage(self, structure, lin, dx0, backoffs):
+        """The QP of ``structure`` (the configured one) at ``lin`` written straight into the
+        stage blocks (:func:`superr.kernels.ipm.fill_staged`: the values the CSC fill and
+        the load would put there, unchanged), or None when its blocks are not plain float64
+        arrays in C order of the pattern's shapes (then the CSC path runs)."""
+        if structure is not self._structure:
+            return None
+        lay = self._layout
+        if lay is None or lay.stage_maps is None:
+            st = structure
+            lay = self._layout_for(st.P.matrix, st.A.matrix, st.G.matrix)
+            if lay is None:
+                return None
+            lay.stage_maps = _StageMaps(lay, st)
+        sm = lay.stage_maps
+        args = sm.args(lin, dx0, backoffs) if sm.ok else None
+        if args is None:
+            return None
+        self._ipm.fill_staged(lay.F, lay.fm, sm.S, sm.sm, sm.V, sm.vm, *args, structure.q,
+                              structure.h, *_constraint_args(sm, lin.cons, backoffs))
+        staged = StagedQP(structure, lin, dx0, backoffs, self)
+        lay.staged = staged  # what the stage blocks now hold
+        return staged
+
+    def solve_staged(self, staged, warm=None) -> QPResult:
+        """Solve a QP :meth:`stage` wrote (another's: through its matrices)."""
+        lay = self._layout
+        if staged.backend is not self or lay is None or lay.staged is not staged:
+            return self.solve(*staged.matrices(), warm=warm)
+        t0 = time.perf_counter()
+        lay.staged = None  # the solve scales the blocks in place: once only
+        o = self._opts
+        theta = o[0] if lay.warm and warm is not None else 0.0
+        x, y, z = np.empty(lay.fx.size), np.empty(lay.ny), np.empty(lay.d_dst.size)
+        e = _DUMMY1
+        status, it, rp, rd, gap = self._ipm.solve_packed(
+            lay.F, lay.fm, lay.Z, lay.im, lay.dims, e, e, e, e, e, e, theta, o[1], o[2], o[3],
+            x, y, z, True)
+        return self._answer(lay, status, it, rp, rd, gap, x, y, z, t0)
 
     @staticmethod
     def _not_structured(t0) -> QPResult:
@@ -354,6 +603,24 @@ class AutoBackend(QPBackend):
         if self.fast is not None:
             self.fast.reset()
         self.fallback.reset()
+
+    def stage(self, structure, lin, dx0, backoffs):
+        """``riccati``'s staged fill (None without numba)."""
+        return None if self.fast is None else self.fast.stage(structure, lin, dx0, backoffs)
+
+    def solve_staged(self, staged, warm=None) -> QPResult:
+        """As :meth:`solve`, on a QP ``riccati`` wrote into its blocks; PIQP gets its
+        matrices, filled then."""
+        if self.fast is None or staged.backend is not self.fast:
+            return self.solve(*staged.matrices(), warm=warm)
+        res = self.fast.solve_staged(staged, warm)
+        if res.ok or res.status == "infeasible":
+            return res
+        self.fallbacks += 1
+        out = self.fallback.solve(*staged.matrices(), warm=warm)
+        out.info = f"{out.info or 'piqp: ' + out.status} (after {res.info})"
+        out.solve_time += res.solve_time
+        return out
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
         """``riccati`` first; PIQP (its verdict, its words) when that neither solved nor

@@ -192,7 +192,14 @@ def record_qps(N: int, steps: int, qp: str = "auto"):
                 rec.append((structure, [m.copy() for m in mats]))
             return solve(*mats, warm=warm)
 
+        def recorded_staged(staged, warm=None):  # the staged path: its matrices, filled
+            if on:
+                rec.append((structure, [m.copy() for m in staged.matrices()]))
+            return solve_staged(staged, warm=warm)
+
+        solve_staged = backend.solve_staged
         backend.solve = recorded
+        backend.solve_staged = recorded_staged
 
     mpc.step = step
     spy(solver.structure, solver.backend)
