@@ -146,7 +146,6 @@ def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
             return None
         Su_c = _c(Su)
     factor = None  # the solve's δ, checked on first use
-    items = []
     for cv, ks, c in zip(cons_values, knots, constraints, strict=False):
         g = cv.g
         if type(g) is not np.ndarray or g.ndim != 2 or len(ks) != g.shape[0]:
@@ -178,11 +177,9 @@ def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
         if use_x and _zero_rows(Gx):
             use_x = False
         beta = np.empty((K, m))
-        items.append((_c(Gx) if use_x else _NONE3, Sx_c if use_x else _NONE3,
-                      _c(Gu) if use_u else _NONE3, Su_c if use_u else _NONE3,
-                      _c(Ge) if use_e else _NONE3, _c(Se[c]) if use_e else _NONE3,
-                      np.asarray(ks, dtype=np.int64), f, beta))  # (no copy: knots are int64)
+        nb.back_off(_c(Gx) if use_x else _NONE3, Sx_c if use_x else _NONE3,
+                    _c(Gu) if use_u else _NONE3, Su_c if use_u else _NONE3,
+                    _c(Ge) if use_e else _NONE3, _c(Se[c]) if use_e else _NONE3,
+                    np.asarray(ks, dtype=np.int64), f, beta)  # (no copy: knots are int64)
         out.append(beta)
-    if items:  # every constraint's in one call
-        nb.back_offs(tuple(items))
     return out

@@ -11,10 +11,7 @@ from __future__ import annotations
 
 import math
 
-from numba import literal_unroll
-
 from ._jit import jit
-from .linalg import back_off
 
 
 @jit
@@ -58,12 +55,3 @@ def box_rows(us, lower, upper, g):
         for i in range(nu):
             g[k, i] = us[k, i] - upper[i]
             g[k, nu + i] = lower[i] - us[k, i]
-
-
-@jit
-def back_offs(items):
-    """Every constraint's back-offs in one call: ``items`` holds one
-    ``(Gx, Sx, Gu, Su, Ge, Se, ks, factor, out)`` per constraint, the arguments of
-    :func:`superr.kernels.linalg.back_off` (superr.tightening.constraint_back_offs)."""
-    for it in literal_unroll(items):
-        back_off(it[0], it[1], it[2], it[3], it[4], it[5], it[6], it[7], it[8])
