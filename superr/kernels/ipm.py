@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from numba import literal_unroll
 
 from ._jit import _OPTS
 from ._jit import jit as _exact_jit  # no fast-math: the staged fill copies, to the bit
@@ -793,8 +792,8 @@ def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_re
 
 # -- the staged fill: a QPStructure's blocks straight into the stage arrays ----------------------
 #: rows of the staged fill's map table (superr.qp.riccati._StageMaps builds them): the maps of
-#: the constant entries, then one per constraint block (a dummy first), one per constraint's
-#: right-hand side and one per constraint's slack caps (each with a dummy first)
+#: the constant entries, then four per constraint (its Gx block, Gu block, right-hand sides,
+#: slack caps; empty where it has none)
 STAGED_FIXED = ("pc", "ac", "qc", "gc", "hc")
 
 
@@ -805,17 +804,15 @@ def _map(S, sm, i):
 
 
 @_exact_jit
-def fill_staged(F, fm, S, sm, V, vm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, q, h, blocks, rhs):
+def fill_staged(F, fm, S, sm, V, vm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, q, h):
     """What :meth:`superr.qp.QPStructure.fill` writes into the CSC matrices and :func:`load`
-    then reads into the stage blocks, in one pass, every value unchanged (the same bits):
-    knot ``k``'s stage holds ``[δx_k, δu_k, slacks]``, so the Hessian's upper triangles
-    (mirrored, as the load does), ``[F_x F_u]`` (``−(−F)``: the fill's sign, then the
-    load's), the gradients, ``δx_0`` and the gaps are copied block by block; the constant
-    entries and the constraints go through the composed maps ``S``/``sm`` (rows of
-    :data:`STAGED_FIXED`, then the constraints'), the constants' values in ``V``/``vm``;
-    ``q``/``h``: the structure's vectors (their constant entries); ``blocks``: the
-    constraints' Jacobian blocks with a map (a dummy first); ``rhs``: ``(g, β)`` per
-    constraint (a dummy first)."""
+    then reads into the stage blocks, in one pass, every value unchanged (the same bits),
+    but the constraints' (:func:`stage_constraint`): knot ``k``'s stage holds
+    ``[δx_k, δu_k, slacks]``, so the Hessian's upper triangles (mirrored, as the load does),
+    ``[F_x F_u]`` (``−(−F)``: the fill's sign, then the load's), the gradients, ``δx_0``
+    and the gaps are copied block by block; the constant entries go through the composed
+    maps ``S``/``sm`` (rows of :data:`STAGED_FIXED`), their values in ``V``/``vm``;
+    ``q``/``h``: the structure's vectors (their constant entries)."""
     H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
     Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
     Hf, gf, ABf, Dvf, df = H.reshape(-1), g.reshape(-1), AB.reshape(-1), Dv.reshape(-1), \
@@ -860,24 +857,27 @@ def fill_staged(F, fm, S, sm, V, vm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, q, h, 
     for t in range(m.shape[1]):
         Dvf[m[0, t]] = gv[t]
     _gather(df, _map(S, sm, 4), h)
-    row = 5
-    for blk in literal_unroll(blocks):
-        _gather(Dvf, _map(S, sm, row), blk.reshape(-1))
-        row += 1
-    cap = row + len(rhs)
-    for gb in literal_unroll(rhs):
-        _rhs(df, _map(S, sm, row), _map(S, sm, cap), gb[0].reshape(-1), gb[1].reshape(-1))
-        row += 1
-        cap += 1
 
 
 @_exact_jit
-def _rhs(df, rows, caps, g, beta):
-    """A constraint's tightened right-hand sides ``−g − β`` and its slack caps ``β``."""
-    for t in range(rows.shape[1]):
-        df[rows[0, t]] = -g[t] - beta[t]
-    for t in range(caps.shape[1]):
-        df[caps[0, t]] = beta[t]
+def stage_constraint(F, fm, S, sm, row, Gx, Gu, g, beta):
+    """One constraint's part of :func:`fill_staged`: its ``Gx``, ``Gu`` blocks (maps
+    ``row``, ``row + 1``; a block without a map is not read), its tightened right-hand sides
+    ``−g − β`` (``row + 2``) and slack caps ``β`` (``row + 3``)."""
+    Dvf, df = _v3(F, fm, 5).reshape(-1), _v2(F, fm, 6).reshape(-1)
+    m = _map(S, sm, row)
+    if m.shape[1]:
+        _gather(Dvf, m, Gx.reshape(-1))
+    m = _map(S, sm, row + 1)
+    if m.shape[1]:
+        _gather(Dvf, m, Gu.reshape(-1))
+    gr, br = g.reshape(-1), beta.reshape(-1)
+    m = _map(S, sm, row + 2)
+    for t in range(m.shape[1]):
+        df[m[0, t]] = -gr[t] - br[t]
+    m = _map(S, sm, row + 3)
+    for t in range(m.shape[1]):
+        df[m[0, t]] = br[t]
 
 
 @_exact_jit

@@ -334,19 +334,17 @@ class _StageMaps:
             "gc": lay.g_dst[gi][None],
             "hc": np.stack([d_dst[hc], hc]),
         }
-        blocks = [np.zeros((2, 0), dtype=np.int64)]  # the dummy block's
-        self.blocks = []  # (constraint, "x" | "u") in the order the kernel takes them
-        for ci, (mx, mu, _) in enumerate(maps["cons"]):
-            for kind, m in (("x", mx), ("u", mu)):
-                if m is not None:
-                    blocks.append(np.stack([lay.g_dst[m[0]], m[1]]))
-                    K, r = st.con_rows[ci].shape
-                    self.blocks.append((ci, kind, (K, r, st.ndx if kind == "x" else st.nu)))
         empty = np.zeros((1, 0), dtype=np.int64)
-        rhs = [empty] + [d_dst[r.ravel()][None] for r in st.con_rows]
-        cap = [empty] + [d_dst[caps[ci]][None] if ci in caps else empty
-                         for ci in range(len(st.con_rows))]
-        order = [fixed[k] for k in STAGED_FIXED] + blocks + rhs + cap
+        order = [fixed[k] for k in STAGED_FIXED]
+        self.cons = []  # per constraint: (first map row, Gx shape or None, Gu shape or None)
+        for ci, (mx, mu, _) in enumerate(maps["cons"]):
+            K, r = st.con_rows[ci].shape
+            self.cons.append((len(order), None if mx is None else (K, r, st.ndx),
+                              None if mu is None else (K, r, st.nu)))
+            order += [empty if m is None else np.stack([lay.g_dst[m[0]], m[1]])
+                      for m in (mx, mu)]
+            order.append(d_dst[st.con_rows[ci].ravel()][None])
+            order.append(d_dst[caps[ci]][None] if ci in caps else empty)
         self.S, self.sm = _concat(order, np.int64)
         vals = [pv[None], av[a_const][None], gv[None]]
         self.V, vm = _concat(vals, np.float64)
@@ -376,11 +374,12 @@ class _StageMaps:
                     and beta.dtype == np.float64 and g.flags.c_contiguous
                     and beta.flags.c_contiguous):
                 return None
-        for ci, kind, shape in self.blocks:
-            a = cons[ci].Gx if kind == "x" else cons[ci].Gu
-            if not (type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64
-                    and a.flags.c_contiguous):
-                return None
+        for cv, (_, sx, su) in zip(cons, self.cons, strict=True):
+            for a, shape in ((cv.Gx, sx), (cv.Gu, su)):
+                if shape is not None and not (type(a) is np.ndarray and a.shape == shape
+                                              and a.dtype == np.float64
+                                              and a.flags.c_contiguous):
+                    return None
         return out
 
     @staticmethod
@@ -417,18 +416,6 @@ class _StageMaps:
         return bool(ok and maps["xx"].shape[1] == (N + 1) * n * (n + 1) // 2
                     and maps["uu"].shape[1] == N * nu * (nu + 1) // 2
                     and maps["Fx"].shape[1] == N * n * n and maps["Fu"].shape[1] == N * n * nu)
-
-
-def _constraint_args(sm, cons, backoffs):
-    """The kernel's constraint tuples: the mapped Jacobian blocks and ``(g, β)`` per
-    constraint, each after a dummy (:func:`superr.kernels.ipm.fill_staged`)."""
-    blocks = [_DUMMY3]
-    for ci, kind, _ in sm.blocks:
-        blocks.append(cons[ci].Gx if kind == "x" else cons[ci].Gu)
-    rhs = [(_DUMMY2, _DUMMY2)]
-    for cv, beta in zip(cons, backoffs, strict=True):
-        rhs.append((cv.g, beta))
-    return tuple(blocks), tuple(rhs)
 
 
 def _concat(arrays, dtype):
@@ -548,8 +535,11 @@ class RiccatiBackend(QPBackend):
         args = sm.args(lin, dx0, backoffs) if sm.ok else None
         if args is None:
             return None
-        self._ipm.fill_staged(lay.F, lay.fm, sm.S, sm.sm, sm.V, sm.vm, *args, structure.q,
-                              structure.h, *_constraint_args(sm, lin.cons, backoffs))
+        ipm, F, fm, S, tab = self._ipm, lay.F, lay.fm, sm.S, sm.sm
+        ipm.fill_staged(F, fm, S, tab, sm.V, sm.vm, *args, structure.q, structure.h)
+        for cv, beta, (row, sx, su) in zip(lin.cons, backoffs, sm.cons, strict=True):
+            ipm.stage_constraint(F, fm, S, tab, row, _DUMMY3 if sx is None else cv.Gx,
+                                 _DUMMY3 if su is None else cv.Gu, cv.g, beta)
         staged = StagedQP(structure, lin, dx0, backoffs, self)
         lay.staged = staged  # what the stage blocks now hold
         return staged
