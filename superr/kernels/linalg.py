@@ -81,14 +81,247 @@ def _lu_solve(A, B, LU, piv, X, rtol=-1.0) -> bool:
     return True
 
 
+# -- 16-wide padded rows --------------------------------------------------------------------------
+# The horizon kernels keep their blocks (up to 16 × 16) in one flat scratch ``w`` at fixed offsets,
+# every row 16 wide and zero-padded. A product is then, per output row, one loop over 16 columns
+# whose body holds the whole reduction (_rows16), which LLVM vectorises: numba runs no SLP
+# vectoriser, and a BLAS call on a 12×12 block costs several times such a loop. Larger blocks
+# take the BLAS paths (_dot).
+_RW = 16
+
+
+@jit(inline=True)
+def _rows16(w, c, d, rd, A, a, ra, sa, nq, b, nr):
+    """Rows ``i < nr`` of a product in 16-wide padded rows of ``w``: ``w[c + 16 i + j] =
+    w[d + rd i + j] + Σ_{q<nq} A[a + ra i + sa q] · w[b + 16 q + j]`` for ``j < 16``
+    (``nq ≤ 16``; the rows of ``B`` up to ``max(nq, 5)`` rounded up to a multiple of 4 must
+    be finite: zero pads). The terms go in blocks of four, each summed pairwise, the blocks
+    added in order (short dependency chains); each row is one loop over ``j`` holding the
+    whole reduction, which LLVM vectorises (numba runs no SLP vectoriser)."""
+    t = max((nq + 3) // 4, 2)  # a 4-term loop would be unrolled, not vectorised
+    for i in range(nr):
+        o = a + ra * i
+        e = d + rd * i
+        r = c + 16 * i
+        a0 = A[o] if nq > 0 else 0.0
+        a1 = A[o + sa * 1] if nq > 1 else 0.0
+        a2 = A[o + sa * 2] if nq > 2 else 0.0
+        a3 = A[o + sa * 3] if nq > 3 else 0.0
+        a4 = A[o + sa * 4] if nq > 4 else 0.0
+        a5 = A[o + sa * 5] if nq > 5 else 0.0
+        a6 = A[o + sa * 6] if nq > 6 else 0.0
+        a7 = A[o + sa * 7] if nq > 7 else 0.0
+        a8 = A[o + sa * 8] if nq > 8 else 0.0
+        a9 = A[o + sa * 9] if nq > 9 else 0.0
+        a10 = A[o + sa * 10] if nq > 10 else 0.0
+        a11 = A[o + sa * 11] if nq > 11 else 0.0
+        a12 = A[o + sa * 12] if nq > 12 else 0.0
+        a13 = A[o + sa * 13] if nq > 13 else 0.0
+        a14 = A[o + sa * 14] if nq > 14 else 0.0
+        a15 = A[o + sa * 15] if nq > 15 else 0.0
+        if t == 2:
+            for j in range(16):
+                p0 = (a0 * w[b + j] + a1 * w[b + 16 + j])
+                p0 += (a2 * w[b + 32 + j] + a3 * w[b + 48 + j])
+                p1 = (a4 * w[b + 64 + j] + a5 * w[b + 80 + j])
+                p1 += (a6 * w[b + 96 + j] + a7 * w[b + 112 + j])
+                w[r + j] = w[e + j] + p0 + p1
+        elif t == 3:
+            for j in range(16):
+                p0 = (a0 * w[b + j] + a1 * w[b + 16 + j])
+                p0 += (a2 * w[b + 32 + j] + a3 * w[b + 48 + j])
+                p1 = (a4 * w[b + 64 + j] + a5 * w[b + 80 + j])
+                p1 += (a6 * w[b + 96 + j] + a7 * w[b + 112 + j])
+                p2 = (a8 * w[b + 128 + j] + a9 * w[b + 144 + j])
+                p2 += (a10 * w[b + 160 + j] + a11 * w[b + 176 + j])
+                w[r + j] = w[e + j] + p0 + p1 + p2
+        else:
+            for j in range(16):
+                p0 = (a0 * w[b + j] + a1 * w[b + 16 + j])
+                p0 += (a2 * w[b + 32 + j] + a3 * w[b + 48 + j])
+                p1 = (a4 * w[b + 64 + j] + a5 * w[b + 80 + j])
+                p1 += (a6 * w[b + 96 + j] + a7 * w[b + 112 + j])
+                p2 = (a8 * w[b + 128 + j] + a9 * w[b + 144 + j])
+                p2 += (a10 * w[b + 160 + j] + a11 * w[b + 176 + j])
+                p3 = (a12 * w[b + 192 + j] + a13 * w[b + 208 + j])
+                p3 += (a14 * w[b + 224 + j] + a15 * w[b + 240 + j])
+                w[r + j] = w[e + j] + p0 + p1 + p2 + p3
+
+
+@jit(inline=True)
+def _lu16(w, lu, x, n):
+    """``X = A⁻¹ X`` in place for ``A`` (n, n) at ``w[lu]`` and ``X`` (n, 16) at ``w[x]``
+    (rows 16 apart, ``A`` overwritten by its LU): :func:`_lu_solve`'s pivoting and operations
+    in its order, the right-hand sides 16 wide."""
+    for c in range(n):
+        p, best = c, abs(w[lu + 16 * c + c])
+        for i in range(c + 1, n):
+            if abs(w[lu + 16 * i + c]) > best:
+                p, best = i, abs(w[lu + 16 * i + c])
+        if p != c:
+            for j in range(n):
+                t = w[lu + 16 * c + j]
+                w[lu + 16 * c + j] = w[lu + 16 * p + j]
+                w[lu + 16 * p + j] = t
+            for j in range(16):
+                t = w[x + 16 * c + j]
+                w[x + 16 * c + j] = w[x + 16 * p + j]
+                w[x + 16 * p + j] = t
+        d = w[lu + 16 * c + c]
+        for i in range(c + 1, n):
+            w[lu + 16 * i + c] /= d
+            f = w[lu + 16 * i + c]
+            if f != 0.0:
+                for j in range(c + 1, n):
+                    w[lu + 16 * i + j] -= f * w[lu + 16 * c + j]
+                for j in range(16):
+                    w[x + 16 * i + j] -= f * w[x + 16 * c + j]
+    for c in range(n - 1, -1, -1):
+        d = w[lu + 16 * c + c]
+        for q in range(c + 1, n):
+            f = w[lu + 16 * c + q]
+            for j in range(16):
+                w[x + 16 * c + j] -= f * w[x + 16 * q + j]
+        for j in range(16):
+            w[x + 16 * c + j] /= d
+
+
 # -- gains.py ------------------------------------------------------------------------------------
 @jit
 def riccati(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
     """Backward Riccati recursion (superr.gains.compute_gains) into K (N, nu, ndx).
 
     Knot k keeps active input rows ``Cx[ptr[k]:ptr[k+1]]``, ``Cu[...]`` (none if equal).
-    Arrays C-contiguous; the products go through BLAS (``np.dot`` with ``out``).
+    Arrays C-contiguous; blocks of up to 16 columns (``ndx + nu ≤ 16``) in padded rows
+    (:func:`_riccati16`), larger ones through BLAS (:func:`_riccati_blas`).
     """
+    if Fu.shape[1] + Fu.shape[2] <= _RW:
+        _riccati16(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K)
+    else:
+        _riccati_blas(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K)
+
+
+# riccati's scratch (16-wide rows): V, [A B], V [A B], Q = [A B]ᵀ V [A B], the gain's right-hand
+# side / gain, Quu's LU, the unsymmetrised next V, a zero row
+_QV, _QAB, _QVAB, _QQ, _QX, _QLU, _QVN, _QZ, _QEND = 0, 256, 512, 768, 1024, 1280, 1536, 1792, 1808
+
+
+@jit
+def _riccati16(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
+    """:func:`riccati` for ``ndx + nu ≤ 16``: ``Q``'s blocks as two padded-row products,
+    the unconstrained gain by :func:`_lu16`, ``V`` symmetrised from its two triangles."""
+    N, n, nu = Fu.shape[0], Fu.shape[1], Fu.shape[2]
+    w = np.zeros(_QEND)
+    for i in range(n):
+        for j in range(n):
+            w[_QV + 16 * i + j] = Hxx[N, i, j]
+    Qxx = np.empty((n, n))  # the active-set branch's blocks
+    Quu = np.empty((nu, nu))
+    Qux = np.empty((nu, n))
+    Kk = np.empty((nu, n))
+    V = np.empty((n, n))
+    for k in range(N - 1, -1, -1):
+        for i in range(n):
+            o = _QAB + 16 * i
+            for j in range(n):
+                w[o + j] = Fx[k, i, j]
+            for j in range(nu):
+                w[o + n + j] = Fu[k, i, j]
+        _rows16(w, _QVAB, _QZ, 0, w, _QV, 16, 1, n, _QAB, n)  # V [A B]
+        _rows16(w, _QQ, _QZ, 0, w, _QAB, 1, 16, n, _QVAB, n + nu)  # [A B]ᵀ (V [A B])
+        for i in range(n):
+            o = _QQ + 16 * i
+            for j in range(n):
+                w[o + j] = Hxx[k, i, j] + w[o + j]  # Qxx
+        a = ptr[k + 1] - ptr[k]
+        if a == 0:
+            for r in range(nu):
+                o = _QQ + 16 * (n + r)
+                for c in range(nu):
+                    w[_QLU + 16 * r + c] = Huu[k, r, c] + w[o + n + c]
+                w[_QLU + 17 * r] += reg
+                for j in range(16):
+                    w[_QX + 16 * r + j] = -w[o + j] if j < n else 0.0
+            _lu16(w, _QLU, _QX, nu)  # K = Quu⁻¹ (−Qux)
+            # V = Qxx + Quxᵀ K (Quu K + Qux = 0 at the unconstrained optimum)
+            _rows16(w, _QVN, _QQ, 16, w, _QQ + 16 * n, 1, 16, nu, _QX, n)
+            for r in range(nu):
+                for j in range(n):
+                    K[k, r, j] = w[_QX + 16 * r + j]
+        else:
+            for i in range(n):
+                for j in range(n):
+                    Qxx[i, j] = w[_QQ + 16 * i + j]
+            for r in range(nu):
+                o = _QQ + 16 * (n + r)
+                for c in range(nu):
+                    Quu[r, c] = Huu[k, r, c] + w[o + n + c]
+                Quu[r, r] += reg
+                for j in range(n):
+                    Qux[r, j] = w[o + j]
+            _active_gain(Qxx, Quu, Qux, ptr[k], a, Cx, Cu, Kk, V)
+            for r in range(nu):
+                for j in range(n):
+                    K[k, r, j] = Kk[r, j]
+            for i in range(n):
+                for j in range(n):
+                    w[_QVN + 16 * i + j] = V[i, j]
+        for i in range(n):
+            for j in range(i, n):
+                s = 0.5 * (w[_QVN + 16 * i + j] + w[_QVN + 16 * j + i])
+                w[_QV + 16 * i + j] = s
+                w[_QV + 16 * j + i] = s
+
+
+@jit
+def _active_gain(Qxx, Quu, Qux, lo, a, Cx, Cu, Kk, V):
+    """The gain ``Kk`` and the (unsymmetrised) ``V`` of a knot with the ``a`` active rows
+    ``Cx[lo:lo+a]``, ``Cu[lo:lo+a]`` kept: the KKT system by LU, or the least-squares answer
+    of the reference when it is (nearly) singular (a rank-deficient active set)."""
+    n, nu = Qxx.shape[0], Quu.shape[0]
+    m = nu + a
+    KKT = np.zeros((m, m))
+    rhs = np.empty((m, n))
+    for i in range(nu):
+        for j in range(nu):
+            KKT[i, j] = Quu[i, j]
+        for j in range(n):
+            rhs[i, j] = -Qux[i, j]
+    for r in range(a):
+        for j in range(nu):
+            KKT[nu + r, j] = Cu[lo + r, j]
+            KKT[j, nu + r] = Cu[lo + r, j]
+        for j in range(n):
+            rhs[nu + r, j] = -Cx[lo + r, j]
+    # a nonsingular KKT (the usual case: distinct bounds at their limit) by LU, else
+    # the least-squares answer of the reference (a rank-deficient active set)
+    sol = np.empty((m, n))
+    if not _lu_solve(KKT, rhs, np.empty((m, m)), np.empty(m, dtype=np.int64), sol, 1e-9):
+        sol = np.linalg.lstsq(KKT, rhs, 2.220446049250313e-16 * m)[0]
+    for i in range(nu):
+        for j in range(n):
+            Kk[i, j] = sol[i, j]
+    # V = Qxx + Quxᵀ K + Kᵀ Qux + Kᵀ Quu K
+    T1 = np.empty((n, n))
+    T2 = np.empty((nu, n))
+    _dot(Qux.T, Kk, T1)
+    for i in range(n):
+        for j in range(n):
+            V[i, j] = Qxx[i, j] + T1[i, j]
+    _dot(Kk.T, Qux, T1)
+    for i in range(n):
+        for j in range(n):
+            V[i, j] += T1[i, j]
+    _dot(Quu, Kk, T2)
+    _dot(Kk.T, T2, T1)
+    for i in range(n):
+        for j in range(n):
+            V[i, j] += T1[i, j]
+
+
+@jit
+def _riccati_blas(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
+    """:func:`riccati` for large blocks: the products through BLAS (``np.dot`` with ``out``)."""
     N, n, nu = Fu.shape[0], Fu.shape[1], Fu.shape[2]
     w = n + nu
     V = np.empty((n, n))
@@ -104,7 +337,6 @@ def riccati(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
     LU = np.empty((nu, nu))
     piv = np.empty(nu, dtype=np.int64)
     T1 = np.empty((n, n))
-    T2 = np.empty((nu, n))
     for k in range(N - 1, -1, -1):
         for i in range(n):
             for j in range(n):
@@ -134,43 +366,7 @@ def riccati(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
                 for j in range(n):
                     V[i, j] = Qxx[i, j] + T1[i, j]
         else:
-            m = nu + a
-            KKT = np.zeros((m, m))
-            rhs = np.empty((m, n))
-            for i in range(nu):
-                for j in range(nu):
-                    KKT[i, j] = Quu[i, j]
-                for j in range(n):
-                    rhs[i, j] = -Qux[i, j]
-            for r in range(a):
-                for j in range(nu):
-                    KKT[nu + r, j] = Cu[ptr[k] + r, j]
-                    KKT[j, nu + r] = Cu[ptr[k] + r, j]
-                for j in range(n):
-                    rhs[nu + r, j] = -Cx[ptr[k] + r, j]
-            # a nonsingular KKT (the usual case: distinct bounds at their limit) by LU, else
-            # the least-squares answer of the reference (a rank-deficient active set)
-            sol = np.empty((m, n))
-            if not _lu_solve(KKT, rhs, np.empty((m, m)), np.empty(m, dtype=np.int64), sol,
-                             1e-9):
-                sol = np.linalg.lstsq(KKT, rhs, 2.220446049250313e-16 * m)[0]
-            for i in range(nu):
-                for j in range(n):
-                    Kk[i, j] = sol[i, j]
-            # V = Qxx + Quxᵀ K + Kᵀ Qux + Kᵀ Quu K
-            _dot(Qux.T, Kk, T1)
-            for i in range(n):
-                for j in range(n):
-                    V[i, j] = Qxx[i, j] + T1[i, j]
-            _dot(Kk.T, Qux, T1)
-            for i in range(n):
-                for j in range(n):
-                    V[i, j] += T1[i, j]
-            _dot(Quu, Kk, T2)
-            _dot(Kk.T, T2, T1)
-            for i in range(n):
-                for j in range(n):
-                    V[i, j] += T1[i, j]
+            _active_gain(Qxx, Quu, Qux, ptr[k], a, Cx, Cu, Kk, V)
         for i in range(nu):
             for j in range(n):
                 K[k, i, j] = Kk[i, j]
@@ -210,14 +406,26 @@ def toy_euler(xs, us, At, Bt, dt, Fx0, Fu0, xnext, Fx, Fu, Fp, jac):
 
 
 # -- sensitivity.py ------------------------------------------------------------------------------
+# gamma's and sandwich's scratch (16-wide rows): Γ_k, F_x Γ_k, Γ^u_k, Γ_{k+1}, a zero row;
+# sandwich's: S, M_kᵀ, M_k S, the product; lyapunov's: F_xᵀ, Σ_k, F_x Σ_k
+_GG, _GX, _GU, _GN, _GZ, _GEND = 0, 256, 512, 768, 1024, 1040
+_SS, _SMT, _ST, _SO, _SZ, _SEND = 0, 256, 512, 768, 1024, 1040
+_LFT, _LS, _LT, _LZ, _LEND = 0, 256, 512, 768, 784
+
+
 @jit
 def gamma(Fx, forcing, held, Fu, K, closed, G, Gu):
     """The Γ recursion (superr.sensitivity._recursion); ``G[0]`` is set.
 
     ``forcing`` (N or 1, ndx, m) with ``held`` (one matrix for every knot), or (0, ndx, m)
-    for none; ``closed`` uses ``Fu``, ``K`` and fills ``Gu``. Arrays C-contiguous.
+    for none; ``closed`` uses ``Fu``, ``K`` and fills ``Gu``. Arrays C-contiguous; blocks of
+    up to 16 rows and columns in padded rows (:func:`_gamma16`), larger ones through BLAS.
     """
-    N, n, m = Fx.shape[0], G.shape[1], G.shape[2]
+    n, m = G.shape[1], G.shape[2]
+    if n <= _RW and m <= _RW and (not closed or K.shape[1] <= _RW):
+        _gamma16(Fx, forcing, held, Fu, K, closed, G, Gu)
+        return
+    N = Fx.shape[0]
     nf = forcing.shape[0]
     tmp = np.empty((n, m))
     for k in range(N):
@@ -236,6 +444,42 @@ def gamma(Fx, forcing, held, Fu, K, closed, G, Gu):
 
 
 @jit
+def _gamma16(Fx, forcing, held, Fu, K, closed, G, Gu):
+    """:func:`gamma` in padded rows: ``Γ_{k+1} = (F_x Γ_k + F_u (K Γ_k)) + forcing``."""
+    N, n, m = Fx.shape[0], G.shape[1], G.shape[2]
+    nu = K.shape[1] if closed else 0
+    nf = forcing.shape[0]
+    w = np.zeros(_GEND)
+    F = Fx.reshape(-1)
+    Kf = K.reshape(-1)
+    Bf = Fu.reshape(-1)
+    for i in range(n):
+        for j in range(m):
+            w[_GG + 16 * i + j] = G[0, i, j]
+    for k in range(N):
+        if closed:
+            _rows16(w, _GX, _GZ, 0, F, k * n * n, n, 1, n, _GG, n)  # F_x Γ
+            _rows16(w, _GU, _GZ, 0, Kf, k * nu * n, n, 1, n, _GG, nu)  # Γ^u = K Γ
+            _rows16(w, _GG, _GX, 16, Bf, k * n * nu, nu, 1, nu, _GU, n)  # + F_u Γ^u
+            for r in range(nu):
+                for j in range(m):
+                    Gu[k, r, j] = w[_GU + 16 * r + j]
+        else:
+            _rows16(w, _GN, _GZ, 0, F, k * n * n, n, 1, n, _GG, n)
+            for i in range(n):
+                for j in range(m):
+                    w[_GG + 16 * i + j] = w[_GN + 16 * i + j]
+        if nf > 0:
+            kf = 0 if held else k
+            for i in range(n):
+                for j in range(m):
+                    w[_GG + 16 * i + j] += forcing[kf, i, j]
+        for i in range(n):
+            for j in range(m):
+                G[k + 1, i, j] = w[_GG + 16 * i + j]
+
+
+@jit
 def _transpose(A, out):
     """``out = Aᵀ`` (contiguous: BLAS then multiplies without a transposed operand)."""
     for i in range(A.shape[0]):
@@ -246,8 +490,12 @@ def _transpose(A, out):
 @jit
 def lyapunov(Fx, SQ, add, out):
     """``Σ_{k+1} = (F_x Σ_k) F_xᵀ`` (``+ Σ^Q`` if ``add``) from the ``Σ_0`` in ``out[0]``
-    (superr.sensitivity.propagate_covariance, propagate_noise)."""
+    (superr.sensitivity.propagate_covariance, propagate_noise); up to 16 states in padded
+    rows, more through BLAS."""
     N, n = Fx.shape[0], Fx.shape[1]
+    if n <= _RW:
+        _lyapunov16(Fx, SQ, add, out)
+        return
     T = np.empty((n, n))
     Ft = np.empty((n, n))
     for k in range(N):
@@ -261,11 +509,40 @@ def lyapunov(Fx, SQ, add, out):
 
 
 @jit
+def _lyapunov16(Fx, SQ, add, out):
+    """:func:`lyapunov` in padded rows: ``F Σ`` with ``F``'s rows as coefficients, then
+    ``(F Σ) Fᵀ`` against ``Fᵀ``'s rows."""
+    N, n = Fx.shape[0], Fx.shape[1]
+    w = np.zeros(_LEND)
+    F = Fx.reshape(-1)
+    for i in range(n):
+        for j in range(n):
+            w[_LS + 16 * i + j] = out[0, i, j]
+    for k in range(N):
+        for i in range(n):
+            for j in range(n):
+                w[_LFT + 16 * j + i] = Fx[k, i, j]
+        _rows16(w, _LT, _LZ, 0, F, k * n * n, n, 1, n, _LS, n)  # F Σ
+        _rows16(w, _LS, _LZ, 0, w, _LT, 16, 1, n, _LFT, n)  # (F Σ) Fᵀ
+        if add:
+            for i in range(n):
+                for j in range(n):
+                    w[_LS + 16 * i + j] += SQ[i, j]
+        for i in range(n):
+            for j in range(n):
+                out[k + 1, i, j] = w[_LS + 16 * i + j]
+
+
+@jit
 def sandwich(M, S, out):
-    """``out_k = (M_k S) M_kᵀ`` (superr.sensitivity.sandwich): the first products of every
-    knot as one (K·a, b) × (b, b) product, then per knot BLAS for large blocks or, for
-    small ones, the upper triangle mirrored (the reference is symmetric to rounding)."""
+    """``out_k = (M_k S) M_kᵀ`` (superr.sensitivity.sandwich). Small blocks: the first
+    products of every knot as one (K·a, b) × (b, b) product, then the upper triangle
+    mirrored (the reference is symmetric to rounding); larger ones up to 16 rows and columns
+    in padded rows (:func:`_sandwich16`), else per knot BLAS."""
     K, a, b = M.shape[0], M.shape[1], M.shape[2]
+    if a * a * b > 400 and a <= _RW and b <= _RW:
+        _sandwich16(M, S, out)
+        return
     T = np.dot(M.reshape(K * a, b), S)
     if a * a * b > 400:
         Mt = np.empty((b, a))
@@ -282,6 +559,27 @@ def sandwich(M, S, out):
                     s += T[o + i, q] * M[k, j, q]
                 out[k, i, j] = s
                 out[k, j, i] = s
+
+
+@jit
+def _sandwich16(M, S, out):
+    """:func:`sandwich` for ``a, b ≤ 16``: ``M_k S`` with ``M_k``'s rows as coefficients,
+    then against ``M_kᵀ``'s rows (every entry: ``S`` need not be symmetric)."""
+    K, a, b = M.shape[0], M.shape[1], M.shape[2]
+    w = np.zeros(_SEND)
+    Mf = M.reshape(-1)
+    for i in range(b):
+        for j in range(b):
+            w[_SS + 16 * i + j] = S[i, j]
+    for k in range(K):
+        for i in range(a):
+            for j in range(b):
+                w[_SMT + 16 * j + i] = M[k, i, j]
+        _rows16(w, _ST, _SZ, 0, Mf, k * a * b, b, 1, b, _SS, a)  # M S
+        _rows16(w, _SO, _SZ, 0, w, _ST, 16, 1, b, _SMT, a)  # (M S) Mᵀ
+        for i in range(a):
+            for j in range(a):
+                out[k, i, j] = w[_SO + 16 * i + j]
 
 
 @jit
