@@ -63,6 +63,17 @@ def _packed(active, N, ndx, nu):
     return ptr, np.ascontiguousarray(np.vstack(cx)), np.ascontiguousarray(np.vstack(cu))
 
 
+_EMPTY: dict = {}
+
+
+def _no_rows(ndx, nu):
+    """``(Cx (0, ndx), Cu (0, nu))``, made once per size."""
+    out = _EMPTY.get((ndx, nu))
+    if out is None:
+        out = _EMPTY[(ndx, nu)] = (np.zeros((0, ndx)), np.zeros((0, nu)))
+    return out
+
+
 def compute_gains(Fx, Fu, Hxx, Huu, active=None, reg: float = 1e-9) -> np.ndarray:
     """Gains (N, nu, ndx). ``active[k]`` is ``None`` or ``(Cx (a, ndx), Cu (a, nu))``."""
     N, ndx, nu = Fu.shape
@@ -128,9 +139,8 @@ def active_input_rows(problem, lin, duals, tol: float = 1e-6) -> ActiveRows:
             cus.append(cv.Gu[jj, rr])
     out = ActiveRows([None] * N)
     out.ptr = np.zeros(N + 1, dtype=np.int64)
-    if not kk:
-        ndx, nu = problem.model.ndx, problem.model.nu
-        out.Cx, out.Cu = np.zeros((0, ndx)), np.zeros((0, nu))
+    if not kk:  # no active row (the empty blocks are shared: nothing in them can change)
+        out.Cx, out.Cu = _no_rows(problem.model.ndx, problem.model.nu)
         return out
     if len(kk) == 1:  # one constraint's rows: in knot order already (its knots are sorted)
         kk, Cx, Cu = kk[0], cxs[0], cus[0]

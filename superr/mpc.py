@@ -37,6 +37,7 @@ import numpy as np
 
 from .estimate import Estimate
 from .exceptions import InputError
+from .kernels import fast
 from .problem import ShootingProblem
 from .qp import DEFAULT_QP
 from .solver import PHASES, Iteration, Solver
@@ -212,8 +213,8 @@ class MPC:
         self.solver.prepare(self.bound, self.t)
         it, status, qp_status, n = self._solve(x0, p, T)  # lines 8-10
         xs, us = (it.xs, it.us) if status != "shifted" else (self.xs, self.us)
-        u, plan_status = self._command(us[0]), status  # line 11: SENDCOMMAND
-        if not _all(u == us[0], axis=None):  # np.array_equal, same shapes
+        (u, projected), plan_status = self._command(us[0]), status  # line 11: SENDCOMMAND
+        if projected:
             status = "projected"
         self._shift(xs, us, p, it, plan_status)  # line 12: SHIFTSOLUTION
         T["total"] = time.perf_counter() - t0
@@ -251,15 +252,21 @@ class MPC:
         return out
 
     def _command(self, u):
-        """``u`` projected onto the hard input bounds (a non-finite entry: the bounds' middle,
-        or 0 clipped into a one-sided bound)."""
+        """``(command, projected)``: ``u`` projected onto the hard input bounds (a non-finite
+        entry: the bounds' middle, or 0 clipped into a one-sided bound), and whether that
+        changed it (one compiled pass when the kernels are active)."""
         lo, hi = self.u_lower, self.u_upper
         if lo is None:
-            return u.copy()
+            return u.copy(), not bool(_all(u == u, axis=None))  # NaN: not as planned
+        nb = fast()
+        if nb is not None and type(u) is np.ndarray and u.dtype == np.float64 \
+                and u.shape == lo.shape:
+            out = np.empty(u.shape)
+            return out, nb.command(u, lo, hi, self._u_safe, out)
         fin = np.isfinite(u)
-        if not _all(fin, axis=None):
-            u = np.where(fin, u, self._u_safe)
-        return np.minimum(np.maximum(u, lo), hi)
+        c = u if _all(fin, axis=None) else np.where(fin, u, self._u_safe)
+        c = np.minimum(np.maximum(c, lo), hi)
+        return c, not bool(_all(c == u, axis=None))  # np.array_equal, same shapes
 
     def _solve(self, x0, p, T) -> tuple[Iteration, str, str, int]:
         """The QP variants in turn until one is solved: ``(iteration, status, qp_status, n)``."""

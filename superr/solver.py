@@ -402,6 +402,7 @@ class Solver:
         shapes = self._shapes
         arrays = []  # every stack, in _stacks order, for one value check
         Sx = Su = None
+        own_x = False  # Sx is the step's own sum (not a source's array)
         for b in bound:
             c = b.source.contribute(ctx, b.data)
             key = b.name
@@ -414,8 +415,10 @@ class Solver:
             if key in cs:  # two sources of one class: keep both
                 key = f"{key}#{sum(k.split('#')[0] == key for k in cs) + 1}"
             cs[key] = c
-            if cx is not None:
-                Sx = cx if Sx is None else Sx + cx
+            if cx is not None:  # a sum of two is a new array: add the third on in place
+                Sx = cx if Sx is None else (Sx.__iadd__(cx) if own_x and cx.dtype is _F8
+                                            else Sx + cx)
+                own_x = len(arrays) > 0 and Sx is not cx and Sx.dtype is _F8
                 arrays.append(cx)
             if cu is not None:
                 Su = cu if Su is None else Su + cu

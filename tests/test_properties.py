@@ -125,3 +125,32 @@ def test_mpc_step_commands_stay_in_bounds(mpc, x, Sx, p, Sp, dt):
         assert np.all(np.abs(r.u) <= 6.0), (r.u, r.status)
     good = mpc.step(superr.Estimate(x=[0.0, 0.1]))  # a bad estimate never sticks
     assert np.all(np.abs(good.u) <= 6.0)
+
+
+@given(u=hnp.arrays(np.float64, 4, elements=st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([960.0, 6000.0, -0.0]))),
+    one_sided=st.booleans())
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
+def test_command_projection_compiled_equals_numpy(u, one_sided):
+    """The MPC's command (SENDCOMMAND): the compiled projection gives the NumPy reference's
+    command and verdict on any vector, NaN and ±inf included, with two- or one-sided bounds,
+    and the command is finite and within the bounds."""
+    from superr import kernels
+    from superr.experiments.closed_loop import build_mpc
+
+    mpc = _COMMAND_MPC.get(one_sided)
+    if mpc is None:
+        mpc = _COMMAND_MPC[one_sided] = build_mpc("D-MPC", [], N=4, dt=0.025, control_dt=0.025,
+                                                  delta=0.5, Sp=5e-4 * np.eye(4))
+        if one_sided:
+            mpc.u_upper = np.full(4, np.inf)
+            mpc._u_safe = np.clip(np.zeros(4), mpc.u_lower, mpc.u_upper)
+    with kernels.use_kernels("numpy"):
+        ref, ref_changed = mpc._command(u)
+    with kernels.use_kernels("numba"):
+        got, changed = mpc._command(u)
+    assert np.array_equal(got, ref) and changed == ref_changed
+    assert np.all(np.isfinite(got)) and np.all(got >= mpc.u_lower) and np.all(got <= mpc.u_upper)
+
+
+_COMMAND_MPC: dict = {}

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .constraints import box_rows, halfspace, radial
+from .constraints import box_rows, command, halfspace, radial
 from .linalg import (
     back_off,
     cost_value,
@@ -35,7 +35,7 @@ from .quadrotor import (
     so3_shift,
 )
 
-__all__ = ["back_off", "box_rows", "cost_value", "diagonal_range", "euclid_quadratic",
+__all__ = ["back_off", "box_rows", "command", "cost_value", "diagonal_range", "euclid_quadratic",
            "fill_stages", "first_failing", "gamma", "halfspace", "hinge_sum", "input_gradient",
            "lyapunov", "pi_theta_covariance", "quad_rk4", "radial", "riccati", "row_variance_add",
            "sandwich", "scatter1", "scatter2", "scatter_flat", "scatter_rhs", "so3_difference",

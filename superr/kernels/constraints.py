@@ -55,3 +55,19 @@ def box_rows(us, lower, upper, g):
         for i in range(nu):
             g[k, i] = us[k, i] - upper[i]
             g[k, nu + i] = lower[i] - us[k, i]
+
+
+@jit
+def command(u, lo, hi, safe, out) -> bool:
+    """``out`` = ``u`` projected onto ``[lo, hi]``, a non-finite entry replaced by ``safe``
+    first (superr.MPC._command); True when ``out`` differs from ``u`` anywhere."""
+    changed = False
+    for i in range(u.shape[0]):
+        v = u[i]
+        if not math.isfinite(v):
+            v = safe[i]
+        v = min(max(v, lo[i]), hi[i])  # np.minimum(np.maximum(v, lo), hi) for finite v
+        out[i] = v
+        if not v == u[i]:
+            changed = True
+    return changed
