@@ -12,6 +12,7 @@ are never changed, so they can be shared by any number of problems.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,7 +121,7 @@ class ShootingProblem:
     def set_time(self, t0: float) -> None:
         """Start time of the horizon [s] (for moving obstacles and time-varying references)."""
         t0 = float(t0)
-        if not np.isfinite(t0):
+        if not math.isfinite(t0):
             raise InputError("t", "a finite time [s]", repr(t0))
         self.t0 = t0
         for d in self.constraint_data:

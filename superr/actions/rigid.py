@@ -95,7 +95,9 @@ def _stacks(a, b, na, nb_) -> bool:
 
 
 def _rows(a):
-    return as_c(a).reshape(-1, a.shape[-1])
+    """``a`` as C-ordered float64 rows (a 2-D C array is passed as it is)."""
+    a = as_c(a)
+    return a if a.ndim == 2 else a.reshape(-1, a.shape[-1])
 
 
 def _plain(a, b, na, nb_) -> bool:
