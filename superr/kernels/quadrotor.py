@@ -692,43 +692,135 @@ def so3_jdifference(x0s, x1s, J0, J1):
                                         + Jl[i, 2] * E[j, 2])
 
 
+@jit(inline=True)
+def _log_rows(X0, i0, X1, i1):
+    """``log(q0* ⊗ q1)`` (shortest rotation) of rows ``X0[i0]``, ``X1[i1]`` (_log_rel)."""
+    aw, ax, ay, az = X0[i0, 6], -X0[i0, 7], -X0[i0, 8], -X0[i0, 9]
+    bw, bx, by, bz = X1[i1, 6], X1[i1, 7], X1[i1, 8], X1[i1, 9]
+    qw = aw * bw - ax * bx - ay * by - az * bz
+    qx = ax * bw + aw * bx - az * by + ay * bz
+    qy = ay * bw + az * bx + aw * by - ax * bz
+    qz = az * bw - ay * bx + ax * by + aw * bz
+    if qw < 0:
+        qw, qx, qy, qz = -qw, -qx, -qy, -qz
+    n = max(math.sqrt(qx * qx + qy * qy + qz * qz), 1e-300)
+    f = 2.0 * math.atan2(n, qw) / n
+    return f * qx, f * qy, f * qz
+
+
+@jit(inline=True)
+def _wrow(W, k, i, r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11):
+    """``(W_k r)_i``, summed from +0 in column order."""
+    s = 0.0
+    s += W[k, i, 0] * r0
+    s += W[k, i, 1] * r1
+    s += W[k, i, 2] * r2
+    s += W[k, i, 3] * r3
+    s += W[k, i, 4] * r4
+    s += W[k, i, 5] * r5
+    s += W[k, i, 6] * r6
+    s += W[k, i, 7] * r7
+    s += W[k, i, 8] * r8
+    s += W[k, i, 9] * r9
+    s += W[k, i, 10] * r10
+    s += W[k, i, 11] * r11
+    return s
+
+
+@jit(inline=True)
+def _hrow(W, k, i, L00, L01, L02, L10, L11, L12, L20, L21, L22, Hxx):
+    """Row ``i`` (not 6:9) of ``Hxx_k = 2 M``: ``2 W_k`` but for ``2 W_k[i, 6:9] Jl``."""
+    w6, w7, w8 = W[k, i, 6], W[k, i, 7], W[k, i, 8]
+    for j in range(6):
+        Hxx[k, i, j] = 2.0 * W[k, i, j]
+    Hxx[k, i, 6] = 2.0 * (w6 * L00 + w7 * L10 + w8 * L20)
+    Hxx[k, i, 7] = 2.0 * (w6 * L01 + w7 * L11 + w8 * L21)
+    Hxx[k, i, 8] = 2.0 * (w6 * L02 + w7 * L12 + w8 * L22)
+    for j in range(9, 12):
+        Hxx[k, i, j] = 2.0 * W[k, i, j]
+
+
 @jit
 def so3_gauss_newton(x_ref, xs, W, gx, Hxx):
     """Gauss-Newton model of ``Σ r_kᵀ W_k r_k``, ``r_k = x_k ⊖ x_ref,k``: ``gx = 2 Jᵀ W r``,
-    ``Hxx = 2 Jᵀ W J`` with ``J = ∂r/∂x_k`` (identity but for its rotation block)."""
-    Jl = np.empty((3, 3))
-    r = np.empty(12)
-    Wr = np.empty(12)
-    M = np.empty((12, 12))
+    ``Hxx = 2 Jᵀ W J`` with ``J = ∂r/∂x_k`` (identity but for its rotation block).
+
+    Per knot, in scalars: ``M = W J`` differs from ``W`` in its columns 6:9 only, so
+    ``Hxx = 2 M`` is written straight from ``W`` but there and in rows 6:9 (``2 Jlᵀ M[6:9]``);
+    nothing is allocated."""
     for k in range(xs.shape[0]):
-        a, b = x_ref[k], xs[k]
+        r0 = xs[k, 0] - x_ref[k, 0]
+        r1 = xs[k, 1] - x_ref[k, 1]
+        r2 = xs[k, 2] - x_ref[k, 2]
+        r3 = xs[k, 3] - x_ref[k, 3]
+        r4 = xs[k, 4] - x_ref[k, 4]
+        r5 = xs[k, 5] - x_ref[k, 5]
+        p0, p1, p2 = _log_rows(x_ref, k, xs, k)
+        r9 = xs[k, 10] - x_ref[k, 10]
+        r10 = xs[k, 11] - x_ref[k, 11]
+        r11 = xs[k, 12] - x_ref[k, 12]
+        # Jl = Jr⁻¹(φ) (_jlog_into)
+        t2 = p0 * p0 + p1 * p1 + p2 * p2
+        t = math.sqrt(t2)
+        if t < 1e-4:
+            c = 1.0 / 12.0 + t2 / 720.0
+        else:
+            c = 1.0 / t ** 2 - (1.0 + math.cos(t)) / (2.0 * t * math.sin(t))
+        L00 = 1.0 + c * (p0 * p0 - t2)
+        L11 = 1.0 + c * (p1 * p1 - t2)
+        L22 = 1.0 + c * (p2 * p2 - t2)
+        L01 = -0.5 * p2 + c * (p0 * p1)
+        L10 = 0.5 * p2 + c * (p0 * p1)
+        L02 = 0.5 * p1 + c * (p0 * p2)
+        L20 = -0.5 * p1 + c * (p0 * p2)
+        L12 = -0.5 * p0 + c * (p1 * p2)
+        L21 = 0.5 * p0 + c * (p1 * p2)
+        # gx = 2 W r, rows 6:9 through Jlᵀ
         for i in range(6):
-            r[i] = b[i] - a[i]
-        r[6], r[7], r[8] = _log_rel(a, b)
-        for i in range(3):
-            r[9 + i] = b[10 + i] - a[10 + i]
-        _jlog_into(r[6], r[7], r[8], Jl)
-        Wk = W[k]
-        for i in range(12):
-            s = 0.0
-            for j in range(12):
-                s += Wk[i, j] * r[j]
-            Wr[i] = s
-        for i in range(12):
-            gx[k, i] = 2.0 * Wr[i]
-        for i in range(3):
-            gx[k, 6 + i] = 2.0 * (Jl[0, i] * Wr[6] + Jl[1, i] * Wr[7] + Jl[2, i] * Wr[8])
-        # M = W J (columns 6:9 through Jl), then Hxx = 2 Jᵀ M (rows 6:9 through Jlᵀ)
-        for i in range(12):
-            for j in range(12):
-                M[i, j] = Wk[i, j]
-            for j in range(3):
-                M[i, 6 + j] = Wk[i, 6] * Jl[0, j] + Wk[i, 7] * Jl[1, j] + Wk[i, 8] * Jl[2, j]
-        H = Hxx[k]
-        for i in range(12):
-            for j in range(12):
-                H[i, j] = 2.0 * M[i, j]
-        for i in range(3):
-            for j in range(12):
-                H[6 + i, j] = 2.0 * (Jl[0, i] * M[6, j] + Jl[1, i] * M[7, j]
-                                     + Jl[2, i] * M[8, j])
+            gx[k, i] = 2.0 * _wrow(W, k, i, r0, r1, r2, r3, r4, r5, p0, p1, p2, r9, r10, r11)
+        for i in range(9, 12):
+            gx[k, i] = 2.0 * _wrow(W, k, i, r0, r1, r2, r3, r4, r5, p0, p1, p2, r9, r10, r11)
+        s6 = _wrow(W, k, 6, r0, r1, r2, r3, r4, r5, p0, p1, p2, r9, r10, r11)
+        s7 = _wrow(W, k, 7, r0, r1, r2, r3, r4, r5, p0, p1, p2, r9, r10, r11)
+        s8 = _wrow(W, k, 8, r0, r1, r2, r3, r4, r5, p0, p1, p2, r9, r10, r11)
+        gx[k, 6] = 2.0 * (L00 * s6 + L10 * s7 + L20 * s8)
+        gx[k, 7] = 2.0 * (L01 * s6 + L11 * s7 + L21 * s8)
+        gx[k, 8] = 2.0 * (L02 * s6 + L12 * s7 + L22 * s8)
+        # M[6:9, 6:9] = W[6:9, 6:9] Jl
+        w6, w7, w8 = W[k, 6, 6], W[k, 6, 7], W[k, 6, 8]
+        m00 = w6 * L00 + w7 * L10 + w8 * L20
+        m01 = w6 * L01 + w7 * L11 + w8 * L21
+        m02 = w6 * L02 + w7 * L12 + w8 * L22
+        w6, w7, w8 = W[k, 7, 6], W[k, 7, 7], W[k, 7, 8]
+        m10 = w6 * L00 + w7 * L10 + w8 * L20
+        m11 = w6 * L01 + w7 * L11 + w8 * L21
+        m12 = w6 * L02 + w7 * L12 + w8 * L22
+        w6, w7, w8 = W[k, 8, 6], W[k, 8, 7], W[k, 8, 8]
+        m20 = w6 * L00 + w7 * L10 + w8 * L20
+        m21 = w6 * L01 + w7 * L11 + w8 * L21
+        m22 = w6 * L02 + w7 * L12 + w8 * L22
+        # rows of Hxx but 6:9: 2 W, columns 6:9 2 W[:, 6:9] Jl
+        for i in range(6):
+            _hrow(W, k, i, L00, L01, L02, L10, L11, L12, L20, L21, L22, Hxx)
+        for i in range(9, 12):
+            _hrow(W, k, i, L00, L01, L02, L10, L11, L12, L20, L21, L22, Hxx)
+        # rows 6:9: 2 Jlᵀ M[6:9]
+        for j in range(6):
+            a6, a7, a8 = W[k, 6, j], W[k, 7, j], W[k, 8, j]
+            Hxx[k, 6, j] = 2.0 * (L00 * a6 + L10 * a7 + L20 * a8)
+            Hxx[k, 7, j] = 2.0 * (L01 * a6 + L11 * a7 + L21 * a8)
+            Hxx[k, 8, j] = 2.0 * (L02 * a6 + L12 * a7 + L22 * a8)
+        Hxx[k, 6, 6] = 2.0 * (L00 * m00 + L10 * m10 + L20 * m20)
+        Hxx[k, 7, 6] = 2.0 * (L01 * m00 + L11 * m10 + L21 * m20)
+        Hxx[k, 8, 6] = 2.0 * (L02 * m00 + L12 * m10 + L22 * m20)
+        Hxx[k, 6, 7] = 2.0 * (L00 * m01 + L10 * m11 + L20 * m21)
+        Hxx[k, 7, 7] = 2.0 * (L01 * m01 + L11 * m11 + L21 * m21)
+        Hxx[k, 8, 7] = 2.0 * (L02 * m01 + L12 * m11 + L22 * m21)
+        Hxx[k, 6, 8] = 2.0 * (L00 * m02 + L10 * m12 + L20 * m22)
+        Hxx[k, 7, 8] = 2.0 * (L01 * m02 + L11 * m12 + L21 * m22)
+        Hxx[k, 8, 8] = 2.0 * (L02 * m02 + L12 * m12 + L22 * m22)
+        for j in range(9, 12):
+            a6, a7, a8 = W[k, 6, j], W[k, 7, j], W[k, 8, j]
+            Hxx[k, 6, j] = 2.0 * (L00 * a6 + L10 * a7 + L20 * a8)
+            Hxx[k, 7, j] = 2.0 * (L01 * a6 + L11 * a7 + L21 * a8)
+            Hxx[k, 8, j] = 2.0 * (L02 * a6 + L12 * a7 + L22 * a8)
