@@ -62,7 +62,9 @@ class CostData:
         self.euclidean = model.nx == model.ndx
         self.x_ref = np.tile(model.state.zero(), (N + 1, 1))
         self.u_ref = np.zeros((N, model.nu))
-        self.W = np.concatenate([np.broadcast_to(self.Q, (N,) + self.Q.shape), self.QT[None]])
+        # C order: the compiled Gauss-Newton model reads it without a copy per evaluation
+        self.W = np.ascontiguousarray(
+            np.concatenate([np.broadcast_to(self.Q, (N,) + self.Q.shape), self.QT[None]]))
         # constant: one C-ordered read-only tile (the kernels read it without a copy)
         self.Huu = np.ascontiguousarray(np.broadcast_to(2.0 * self.R, (N,) + self.R.shape))
         self.Huu.flags.writeable = False
