@@ -49,6 +49,21 @@ class ProblemLinearization:
     merit_base: tuple | None = None  # (J, Σ|gap|) once a merit asked (Solver.merit)
 
 
+class _Fresh:
+    """New stacked buffers for a model whose ``calc_diff_batch`` writes every entry of
+    ``xnext``, ``Fx``, ``Fu`` and ``Fp`` (it marks the method ``writes_all``): the
+    linearisation takes them as they are, without copies."""
+
+    __slots__ = ("n", "xnext", "Fx", "Fu", "Fp")
+
+    def __init__(self, model, n):
+        self.n = n
+        self.xnext = np.empty((n, model.nx))
+        self.Fx = np.empty((n, model.ndx, model.ndx))
+        self.Fu = np.empty((n, model.ndx, model.nu))
+        self.Fp = np.empty((n, model.ndx, model.npar))
+
+
 class ShootingProblem:
     """``N`` knots of ``model`` with a :class:`~superr.costs.QuadraticCost` and constraints.
 
@@ -83,6 +98,8 @@ class ShootingProblem:
         self._b1 = model.create_batch_data(1)  # the shift's step past the horizon
         self._bN = model.create_batch_data(self.N)  # defects of a whole trajectory
         self._us_ext = np.zeros((self.N + 1, model.nu))
+        # a batch derivative that writes every entry (marked so) fills new arrays, not copies
+        self._fresh = bool(getattr(type(model).calc_diff_batch, "writes_all", False))
         self._shift_index: dict = {}  # fraction -> the shift's knot indices and weights
         self._knot_slices = None  # see _knot_index
         self.t0 = 0.0
@@ -215,17 +232,23 @@ class ShootingProblem:
 
     def linearize(self, xs, us, p) -> ProblemLinearization:
         """Dynamics, cost and constraints linearised at ``(xs, us, p)``; arrays the caller owns."""
-        m, b, N = self.model, self.bdata, self.N
+        m, N = self.model, self.N
         ue = self._us_ext
         ue[:N] = us
         ue[N] = us[-1]
-        m.calc_diff_batch(b, xs, ue, p)  # one call, vectorised models pay ~nothing for row N
+        if self._fresh:  # the model writes every entry: into new arrays, the linearisation's
+            b = _Fresh(m, N + 1)
+            m.calc_diff_batch(b, xs, ue, p)  # one call, vectorised models pay ~nothing for row N
+            Fx, Fu, Fp = b.Fx, b.Fu, b.Fp
+        else:
+            b = self.bdata
+            m.calc_diff_batch(b, xs, ue, p)
+            Fx, Fu, Fp = b.Fx.copy(), b.Fu.copy(), b.Fp  # (Fp's rows are copied below)
         gaps = m.state.difference_batch(xs[1:], b.xnext[:N])
         gx, gu, Hxx, Huu = self.cost.quadratic(self.cost_data, xs, us)
-        Fx, Fu = b.Fx.copy(), b.Fu.copy()  # rows 0..N-1 for the QP, row N for the tail
         return ProblemLinearization(xs=xs.copy(), us=us.copy(), p=p.copy(), Fx=Fx[:N],
-                                    Fu=Fu[:N], Fp=b.Fp[:N].copy(), gaps=gaps, gx=gx,
-                                    gu=gu, Hxx=Hxx, Huu=Huu,
+                                    Fu=Fu[:N], Fp=Fp[:N] if self._fresh else Fp[:N].copy(),
+                                    gaps=gaps, gx=gx, gu=gu, Hxx=Hxx, Huu=Huu,
                                     cons=self.evaluate_constraints(xs, us),
                                     tail=(b.xnext[N].copy(), Fx[N], Fu[N]))
 

@@ -356,3 +356,7 @@ class QuadrotorModel(IntegratedActionModelRK4):
             return self._compiled(nb, bdata, xs, us, p, True)
         bdata.xnext[:], F = self._rk4(xs, us, p, jac=True)
         bdata.Fx[:], bdata.Fu[:], bdata.Fp[:] = F[:, :, :12], F[:, :, 12:16], F[:, :, 16:]
+
+    #: every entry of xnext, Fx, Fu, Fp is written (and nothing else of bdata is read): a
+    #: problem may hand it new arrays (superr.ShootingProblem.linearize, no copies)
+    calc_diff_batch.writes_all = True
