@@ -503,7 +503,9 @@ class Solver:
         T = timings if timings is not None else dict.fromkeys(PHASES, 0.0)
         uncertain = self._uncertain(bound, delta)
         S = self.problem.model.state
-        out = Iteration(xs, us, "max_iter", 0, warm, None, Uncertainty(), K)
+        # (every iteration sets the uncertainty before it can stop: none to make for it)
+        out = Iteration(xs, us, "max_iter", 0, warm, None,
+                        Uncertainty() if max_iter < 1 else None, K)
         res, prev_beta, last = warm, None, None
         for it in range(1, max_iter + 1):
             out.iterations = it

@@ -40,6 +40,9 @@ def arrays(draw, shapes=None):
         elems = st.integers(-10**6, 10**6)
     elif dtype is np.complex128:
         elems = st.complex_numbers(max_magnitude=1e3, allow_nan=False)
+    elif dtype is np.float32:  # values float32 holds exactly (Hypothesis refuses others)
+        elems = (st.floats(allow_nan=True, allow_infinity=True, width=32) if draw(st.booleans())
+                 else st.floats(-2.0, 2.0, allow_nan=False, width=32))
     else:
         elems = floats if draw(st.booleans()) else reasonable
     return draw(hnp.arrays(dtype, shape, elements=elems))
