@@ -202,14 +202,15 @@ def riccati(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
 
 
 # riccati's scratch (16-wide rows): V, [A B], V [A B], Q = [A B]ᵀ V [A B], the gain's right-hand
-# side / gain, Quu's LU, the unsymmetrised next V, a zero row
-_QV, _QAB, _QVAB, _QQ, _QX, _QLU, _QVN, _QZ, _QEND = 0, 256, 512, 768, 1024, 1280, 1536, 1792, 1808
+# side / gain, Quu's LU, a zero row
+_QV, _QAB, _QVAB, _QQ, _QX, _QLU, _QZ, _QEND = 0, 256, 512, 768, 1024, 1280, 1536, 1552
 
 
 @jit
 def _riccati16(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
     """:func:`riccati` for ``ndx + nu ≤ 16``: ``Q``'s blocks as two padded-row products,
-    the unconstrained gain by :func:`_lu16`, ``V`` symmetrised from its two triangles."""
+    the unconstrained gain by :func:`_lu16`, the next ``V`` written over
+    the old one (its products are done), only its upper triangle kept and mirrored."""
     N, n, nu = Fu.shape[0], Fu.shape[1], Fu.shape[2]
     w = np.zeros(_QEND)
     for i in range(n):
@@ -244,7 +245,7 @@ def _riccati16(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
                     w[_QX + 16 * r + j] = -w[o + j] if j < n else 0.0
             _lu16(w, _QLU, _QX, nu)  # K = Quu⁻¹ (−Qux)
             # V = Qxx + Quxᵀ K (Quu K + Qux = 0 at the unconstrained optimum)
-            _rows16(w, _QVN, _QQ, 16, w, _QQ + 16 * n, 1, 16, nu, _QX, n)
+            _rows16(w, _QV, _QQ, 16, w, _QQ + 16 * n, 1, 16, nu, _QX, n)
             for r in range(nu):
                 for j in range(n):
                     K[k, r, j] = w[_QX + 16 * r + j]
@@ -264,13 +265,11 @@ def _riccati16(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
                 for j in range(n):
                     K[k, r, j] = Kk[r, j]
             for i in range(n):
-                for j in range(n):
-                    w[_QVN + 16 * i + j] = V[i, j]
-        for i in range(n):
-            for j in range(i, n):
-                s = 0.5 * (w[_QVN + 16 * i + j] + w[_QVN + 16 * j + i])
-                w[_QV + 16 * i + j] = s
-                w[_QV + 16 * j + i] = s
+                for j in range(i, n):
+                    w[_QV + 16 * i + j] = V[i, j]
+        for i in range(n):  # V's upper triangle mirrored
+            for j in range(i + 1, n):
+                w[_QV + 16 * j + i] = w[_QV + 16 * i + j]
 
 
 @jit
