@@ -122,6 +122,7 @@ def active_input_rows(problem, lin, duals, tol: float = 1e-6) -> ActiveRows:
     Within a knot, rows keep the order of the constraints, then of their rows."""
     N = problem.N
     kk, cxs, cus = [], [], []
+    nb = fast()
     for c, ks, cv, z in zip(problem.constraints, problem.knots, lin.cons, duals, strict=False):
         if not c.uses_input or z is None:
             continue
@@ -129,8 +130,12 @@ def active_input_rows(problem, lin, duals, tol: float = 1e-6) -> ActiveRows:
             z = np.asarray(z)
         if z.size == 0:
             continue
-        thr = tol * max(1.0, float(_max(np.abs(z), axis=None)))
-        if _max(z, axis=None) <= thr:  # none above the threshold: no active row (NaN: look)
+        if nb is not None and z.dtype == np.float64 and z.flags.c_contiguous:
+            top_abs, top = nb.dual_peaks(z)  # the two reductions below in one pass
+        else:
+            top_abs, top = float(_max(np.abs(z), axis=None)), _max(z, axis=None)
+        thr = tol * max(1.0, top_abs)
+        if top <= thr:  # none above the threshold: no active row (NaN: look)
             continue
         jj, rr = (z > thr).nonzero()  # (the method: np.nonzero's frame costs as much)
         if jj.size:

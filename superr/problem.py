@@ -297,7 +297,7 @@ class ShootingProblem:
             out = (None if fused is None else
                    fused(xs, lin.tail, lin.xs[-1], us[-1] - lin.us[-1], j, j1, a))
             if out is not None:
-                return out, us[ju]
+                return out, (us.copy() if ju is None else us[ju])
             f, Fx, Fu = lin.tail  # one-row stacks: the batch kernels' hot path
             dx = Fx @ S.difference_batch(lin.xs[-1:], xs[-1:])[0] + Fu @ (us[-1] - lin.us[-1])
             last = S.integrate_batch(f[None], dx[None])
@@ -305,7 +305,7 @@ class ShootingProblem:
             m.calc_batch(self._b1, xs[-1:], us[-1:], p)
             last = self._b1.xnext
         ext = np.concatenate((xs, last))
-        return S.interpolate_batch(ext, j, j1, a), us[ju]  # new arrays
+        return S.interpolate_batch(ext, j, j1, a), (us.copy() if ju is None else us[ju])
 
     def _shift_indices(self, fraction: float):
         """``(j, j + 1, weights (N+1, 1), input indices)`` of a shift by ``fraction``, made
@@ -318,6 +318,8 @@ class ShootingProblem:
             ju = np.minimum(np.floor(np.arange(N) + fraction + 1e-12).astype(int), N - 1)
             if len(self._shift_index) > 16:
                 self._shift_index.clear()
+            if np.array_equal(ju, np.arange(N)):  # inputs held in place: a plain copy
+                ju = None
             out = self._shift_index[fraction] = (j, j + 1, (i - j)[:, None], ju)
         return out
 

@@ -525,9 +525,7 @@ class Solver:
             if not res.ok:  # a QP that stopped early is no solution either
                 out.status = "infeasible" if res.status == "infeasible" else "failed"
                 break
-            dxs, dus = st.split(res.x)
-            out.slack = (float(_max(st.slack(res.x), axis=None, initial=0.0))
-                         if st.slack_cols.size else 0.0)  # the hard QP has no slacks
+            dxs, dus, out.slack = st.step_parts(res.x)  # (the hard QP has no slacks: 0)
             if line_search:
                 mu = 10.0 * (1.0 + max(float(_max(np.abs(res.y), axis=None, initial=0.0)),
                                        float(_max(np.abs(res.z), axis=None, initial=0.0))))

@@ -23,6 +23,8 @@ import scipy.sparse as sp
 
 from ..kernels import as_c, fast
 
+_max = np.maximum.reduce
+
 
 class _Pattern:
     """COO blocks collected in order, converted once to CSC with a value permutation."""
@@ -348,6 +350,19 @@ class QPStructure:
     def slack(self, z):
         """Slack values (zero-length without ``soft``): how far state rows were relaxed."""
         return z[self.slack_cols]
+
+    def step_parts(self, z):
+        """``(dxs, dus, largest slack or 0)`` of a QP solution: :meth:`split` and
+        :meth:`slack` in one gather (the SQP step reads all three)."""
+        parts = getattr(self, "_parts", None)
+        if parts is None:
+            parts = self._parts = (np.concatenate([self._xcols.ravel(), self._ucols.ravel(),
+                                                   self.slack_cols]).astype(np.int64),
+                                   self._xcols.size, self._xcols.size + self._ucols.size)
+        idx, a, b = parts
+        v = z[idx]
+        dxs, dus = v[:a].reshape(self._xcols.shape), v[a:b].reshape(self._ucols.shape)
+        return dxs, dus, (float(_max(v[b:], axis=None, initial=0.0)) if b < v.size else 0.0)
 
     def constraint_duals(self, zdual):
         """Per-constraint dual arrays (K_c, m_c) from the inequality multipliers."""
