@@ -158,3 +158,48 @@ def test_solver_and_problem_reject_bad_input():
         InputBounds(1.0, -1.0)
     for exc in (superr.ShapeError, superr.CovarianceError, superr.UnknownNameError):
         assert issubclass(exc, ValueError) and issubclass(exc, superr.SuperrError)
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_paper_sources_in_one_call_equal_their_own_contribute(closed):
+    """The paper's three sources computed in one compiled call give each source's own
+    ``contribute`` to the bit (open loop and with gains), in order, beside another source
+    (a second process noise, computed by its own ``contribute``); a subclass is never fused."""
+    import superr.solver as S
+    from superr.experiments import racetrack as rt
+    from superr.experiments.closed_loop import build_mpc
+
+    mpc = build_mpc("SuperR-MPC", rt.walls(), N=8, dt=0.025, control_dt=0.01, delta=0.02,
+                    Sp=5e-4 * np.eye(4))
+
+    class MyNoise(ProcessNoise):
+        pass
+
+    solver, pb = mpc.solver, mpc.problem
+    extra = solver.bind([ProcessNoise(1e-5 * np.eye(12)), MyNoise(2e-5 * np.eye(12))])
+    bound = mpc.bound[:2] + extra[:1] + mpc.bound[2:] + extra[1:]
+    xs = pb.rollout(mpc.problem.model.state.zero() + np.r_[np.zeros(2), 1.0, np.zeros(10)],
+                    np.tile(pb.model.hover_input(), (8, 1)))
+    lin = solver.linearize(xs, np.tile(pb.model.hover_input(), (8, 1)), pb.model.p_nominal)
+    K = solver.gains(lin, None, solver.structure) if closed else None
+    fused = S._paper_contributions(lin, bound, K)
+    assert [c is None for c in fused] == [False, False, False, True, True]  # 2nd noise
+    ctx = superr.uncertainty.PropagationContext(pb, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu,
+                                                lin.Fp, K)
+    for c, b in zip(fused, bound, strict=True):
+        if c is None:
+            continue
+        ref = b.source.contribute(ctx, b.data)
+        for part in ("Sx", "Su"):
+            a, r = getattr(c, part), getattr(ref, part)
+            assert (a is None and r is None) or np.array_equal(a, r), (b.name, part)
+    u = solver.uncertainty(lin, bound, 0.02, K)
+    S.__dict__["_paper_contributions"], keep = (lambda *a: None), S._paper_contributions
+    try:
+        ref = solver.uncertainty(lin, bound, 0.02, K)  # every source's own contribute
+    finally:
+        S._paper_contributions = keep
+    assert list(u.contributions) == list(ref.contributions) and len(u.contributions) == 5
+    assert np.array_equal(u.Sx, ref.Sx) and np.array_equal(u.Su, ref.Su)
+    for a, r in zip(u.backoffs, ref.backoffs, strict=True):
+        assert np.array_equal(a, r)

@@ -14,6 +14,7 @@ from .linalg import (
     hinge_sum,
     input_gradient,
     lyapunov,
+    paper_sources,
     pi_theta_covariance,
     riccati,
     row_variance_add,
@@ -37,7 +38,7 @@ from .quadrotor import (
 
 __all__ = ["back_off", "box_rows", "command", "cost_value", "diagonal_range", "dual_peaks",
            "euclid_quadratic", "fill_stages", "first_failing", "gamma", "halfspace", "hinge_sum",
-           "input_gradient", "lyapunov", "pi_theta_covariance", "quad_rk4", "radial", "riccati",
-           "row_variance_add", "sandwich", "scatter1", "scatter2", "scatter_flat", "scatter_rhs",
-           "so3_difference", "so3_gauss_newton", "so3_integrate", "so3_interpolate",
-           "so3_jdifference", "so3_shift", "step_size", "toy_euler"]
+           "input_gradient", "lyapunov", "paper_sources", "pi_theta_covariance", "quad_rk4",
+           "radial", "riccati", "row_variance_add", "sandwich", "scatter1", "scatter2",
+           "scatter_flat", "scatter_rhs", "so3_difference", "so3_gauss_newton", "so3_integrate",
+           "so3_interpolate", "so3_jdifference", "so3_shift", "step_size", "toy_euler"]

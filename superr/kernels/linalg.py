@@ -591,6 +591,22 @@ def pi_theta_covariance(Fx, Fu, Fp, K, closed, Sp, Pi, Theta, Sx, Su):
     sandwich(Theta, Sp, Su)
 
 
+@jit
+def paper_sources(which, Fx, Fu, Fp, K, closed, est, Sp, Pi, Theta, Sxp, Sup, SQ, noise):
+    """The paper's three sources (Sec. IV) in one call, each as its own kernel does it:
+    ``which & 1`` the state estimate's ``Ψ_k Σ_0 Ψ_kᵀ`` into ``est`` (:func:`lyapunov`
+    from ``est[0]``), ``which & 2`` the parameters' Π, Θ and sandwiches
+    (:func:`pi_theta_covariance`), ``which & 4`` the process noise's accumulated ``Σ^Q``
+    into ``noise`` (:func:`lyapunov` with ``SQ`` added, from ``noise[0]``)
+    (superr.Solver.uncertainty)."""
+    if which & 1:
+        lyapunov(Fx, SQ, False, est)
+    if which & 2:
+        pi_theta_covariance(Fx, Fu, Fp, K, closed, Sp, Pi, Theta, Sxp, Sup)
+    if which & 4:
+        lyapunov(Fx, SQ, True, noise)
+
+
 # -- solver.py -----------------------------------------------------------------------------------
 @jit
 def diagonal_range(S):
