@@ -286,6 +286,7 @@ class _Layout:
         return True
 
 
+_F8 = np.dtype(np.float64)  # (the native float64 dtype is one object: an identity test)
 _DUMMY3 = np.zeros((0, 0, 0))
 _DUMMY2 = np.zeros((0, 0))
 _DUMMY1 = np.zeros(0)
@@ -361,7 +362,7 @@ class _StageMaps:
         checks)."""
         out = (lin.Hxx, lin.Huu, lin.Fx, lin.Fu, lin.gx, lin.gu, dx0, lin.gaps)
         for a, shape in zip(out, self.shapes, strict=True):
-            if not (type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64
+            if not (type(a) is np.ndarray and a.shape == shape and a.dtype is _F8
                     and a.flags.c_contiguous):
                 return None
         cons = lin.cons
@@ -370,14 +371,14 @@ class _StageMaps:
         for cv, beta, rows in zip(cons, backoffs, self.con_shapes, strict=True):
             g = cv.g
             if not (type(g) is np.ndarray and g.shape == rows and type(beta) is np.ndarray
-                    and beta.shape == rows and g.dtype == np.float64
-                    and beta.dtype == np.float64 and g.flags.c_contiguous
+                    and beta.shape == rows and g.dtype is _F8
+                    and beta.dtype is _F8 and g.flags.c_contiguous
                     and beta.flags.c_contiguous):
                 return None
         for cv, (_, sx, su) in zip(cons, self.cons, strict=True):
             for a, shape in ((cv.Gx, sx), (cv.Gu, su)):
                 if shape is not None and not (type(a) is np.ndarray and a.shape == shape
-                                              and a.dtype == np.float64
+                                              and a.dtype is _F8
                                               and a.flags.c_contiguous):
                     return None
         return out
