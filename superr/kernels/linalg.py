@@ -202,25 +202,122 @@ def riccati(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
 
 
 # riccati's scratch (16-wide rows): V, [A B], V [A B], Q = [A B]ᵀ V [A B], the gain's right-hand
-# side / gain, Quu's LU, a zero row
+# side / gain (with the multipliers below it on an active knot), Quu's LU, a zero row; an active
+# knot's KKT matrix and its LU over V [A B] (used by then), Qux + Quu K over Quu's LU (unused
+# there; finite, as _rows16 needs of the rows below nu)
 _QV, _QAB, _QVAB, _QQ, _QX, _QLU, _QZ, _QEND = 0, 256, 512, 768, 1024, 1280, 1536, 1552
+_QK, _QG = _QVAB, _QLU
+
+
+@jit(inline=True)
+def _lu16_floor(w, lu, x, n, floor) -> bool:
+    """:func:`_lu16` that gives up (False, ``X`` unfinished) on a pivot not above ``floor``
+    (``floor ≥ 0``), as :func:`_lu_solve` with its ``rtol`` (``floor`` = rtol × the largest
+    entry of ``A``)."""
+    for c in range(n):
+        p, best = c, abs(w[lu + 16 * c + c])
+        for i in range(c + 1, n):
+            if abs(w[lu + 16 * i + c]) > best:
+                p, best = i, abs(w[lu + 16 * i + c])
+        if floor >= 0.0 and not best > floor:
+            return False
+        if p != c:
+            for j in range(n):
+                t = w[lu + 16 * c + j]
+                w[lu + 16 * c + j] = w[lu + 16 * p + j]
+                w[lu + 16 * p + j] = t
+            for j in range(16):
+                t = w[x + 16 * c + j]
+                w[x + 16 * c + j] = w[x + 16 * p + j]
+                w[x + 16 * p + j] = t
+        d = w[lu + 16 * c + c]
+        for i in range(c + 1, n):
+            w[lu + 16 * i + c] /= d
+            f = w[lu + 16 * i + c]
+            if f != 0.0:
+                for j in range(c + 1, n):
+                    w[lu + 16 * i + j] -= f * w[lu + 16 * c + j]
+                for j in range(16):
+                    w[x + 16 * i + j] -= f * w[x + 16 * c + j]
+    for c in range(n - 1, -1, -1):
+        d = w[lu + 16 * c + c]
+        for q in range(c + 1, n):
+            f = w[lu + 16 * c + q]
+            for j in range(16):
+                w[x + 16 * c + j] -= f * w[x + 16 * q + j]
+        for j in range(16):
+            w[x + 16 * c + j] /= d
+    return True
+
+
+@jit
+def _active16(w, n, nu, lo, a, Cx, Cu):
+    """An active knot of :func:`_riccati16` (``nu + a ≤ 16``), in its scratch: ``Q`` at
+    ``_QQ`` with ``Quu`` (``Huu`` and ``reg`` added) in its lower-right block. The KKT system
+    ``[[Quu, Cuᵀ], [Cu, 0]] [K; M] = −[Qux; Cx]`` by :func:`_lu16_floor` (rtol 1e-9, the
+    pivoting of :func:`_lu_solve`), else the least-squares answer (a rank-deficient set);
+    ``K`` to ``_QX`` (rows below ``nu`` zeroed after), ``V = Qxx + Quxᵀ K + Kᵀ (Qux + Quu K)``
+    to ``_QV``."""
+    m = nu + a
+    qu = _QQ + 16 * n  # Qux's rows, Quu at column n
+    floor = 0.0  # the largest |entry|, in _lu_solve's order (its zeros left out: the same max)
+    for r in range(m):
+        o = _QK + 16 * r
+        x = _QX + 16 * r
+        if r < nu:
+            for c in range(nu):
+                v = w[qu + 16 * r + n + c]
+                w[o + c] = v
+                floor = max(floor, abs(v))
+            for c in range(a):
+                v = Cu[lo + c, r]
+                w[o + nu + c] = v
+                floor = max(floor, abs(v))
+            for j in range(16):
+                w[x + j] = -w[qu + 16 * r + j] if j < n else 0.0
+        else:
+            for c in range(nu):
+                v = Cu[lo + r - nu, c]
+                w[o + c] = v
+                floor = max(floor, abs(v))
+            for c in range(a):
+                w[o + nu + c] = 0.0
+            for j in range(16):
+                w[x + j] = -Cx[lo + r - nu, j] if j < n else 0.0
+    if not _lu16_floor(w, _QK, _QX, m, floor * 1e-9):
+        KKT = np.zeros((m, m))  # rare: the reference's least squares (it allocates)
+        rhs = np.empty((m, n))
+        for r in range(m):
+            for c in range(m):
+                KKT[r, c] = (w[qu + 16 * r + n + c] if c < nu else Cu[lo + c - nu, r]) \
+                    if r < nu else (Cu[lo + r - nu, c] if c < nu else 0.0)
+            for j in range(n):
+                rhs[r, j] = -w[qu + 16 * r + j] if r < nu else -Cx[lo + r - nu, j]
+        sol = np.linalg.lstsq(KKT, rhs, 2.220446049250313e-16 * m)[0]
+        for r in range(nu):
+            for j in range(n):
+                w[_QX + 16 * r + j] = sol[r, j]
+            for j in range(n, 16):
+                w[_QX + 16 * r + j] = 0.0
+    for r in range(nu, m):  # the multipliers: _rows16 reads K's rows below nu (times 0)
+        for j in range(16):
+            w[_QX + 16 * r + j] = 0.0
+    _rows16(w, _QG, qu, 16, w, qu + n, 16, 1, nu, _QX, nu)  # Qux + Quu K
+    _rows16(w, _QV, _QQ, 16, w, qu, 1, 16, nu, _QX, n)  # V = Qxx + Quxᵀ K
+    _rows16(w, _QV, _QV, 16, w, _QX, 1, 16, nu, _QG, n)  # V += Kᵀ (Qux + Quu K)
 
 
 @jit
 def _riccati16(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
     """:func:`riccati` for ``ndx + nu ≤ 16``: ``Q``'s blocks as two padded-row products,
-    the unconstrained gain by :func:`_lu16`, the next ``V`` written over
-    the old one (its products are done), only its upper triangle kept and mirrored."""
+    the unconstrained gain by :func:`_lu16`, an active knot's by :func:`_active16` (more
+    than ``16 − nu`` rows: :func:`_active_gain`), the next ``V`` written over the old one
+    (its products are done), only its upper triangle kept and mirrored."""
     N, n, nu = Fu.shape[0], Fu.shape[1], Fu.shape[2]
     w = np.zeros(_QEND)
     for i in range(n):
         for j in range(n):
             w[_QV + 16 * i + j] = Hxx[N, i, j]
-    Qxx = np.empty((n, n))  # the active-set branch's blocks
-    Quu = np.empty((nu, nu))
-    Qux = np.empty((nu, n))
-    Kk = np.empty((nu, n))
-    V = np.empty((n, n))
     for k in range(N - 1, -1, -1):
         for i in range(n):
             o = _QAB + 16 * i
@@ -249,7 +346,19 @@ def _riccati16(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
             for r in range(nu):
                 for j in range(n):
                     K[k, r, j] = w[_QX + 16 * r + j]
-        else:
+        elif nu + a <= _RW:
+            for r in range(nu):
+                o = _QQ + 16 * (n + r) + n
+                for c in range(nu):
+                    w[o + c] = Huu[k, r, c] + w[o + c]  # Quu, in Q
+                w[o + r] += reg
+            _active16(w, n, nu, ptr[k], a, Cx, Cu)
+            for r in range(nu):
+                for j in range(n):
+                    K[k, r, j] = w[_QX + 16 * r + j]
+        else:  # more than 16 − nu rows (rare: _active_gain allocates anyway)
+            Qxx, V = np.empty((n, n)), np.empty((n, n))
+            Quu, Qux, Kk = np.empty((nu, nu)), np.empty((nu, n)), np.empty((nu, n))
             for i in range(n):
                 for j in range(n):
                     Qxx[i, j] = w[_QQ + 16 * i + j]
