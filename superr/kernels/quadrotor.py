@@ -156,40 +156,6 @@ def _exp_wk(p0, p1, p2, t2, ch, ah, wk, jac):
                 wk[_OET + 3 * i + j] = wk[_OE + 3 * j + i] - (1.0 if i == j else 0.0)
 
 
-@jit(inline=True)
-def _rotation_rows(wk, g, c, c_, Jr00, Jr01, Jr02, Jr10, Jr11, Jr12, Jr20, Jr21, Jr22):
-    """Column ``c_`` of the chain's rotation rows ``Jr (c G_θ) + [I | Eᵀ − I]`` and of its
-    rate rows ``c G_ω + [0 | I]``, for the Jacobian stack ``G`` at ``wk[g:]`` (16-wide rows)
-    and the step's ``Jr``, ``Eᵀ − I`` (``wk[_OET:]``): ``(a0, a1, a2, e0, e1, e2)``."""
-    t0 = c * wk[g + 96 + c_]
-    t1 = c * wk[g + 112 + c_]
-    t2 = c * wk[g + 128 + c_]
-    a0 = Jr00 * t0 + Jr01 * t1 + Jr02 * t2
-    a1 = Jr10 * t0 + Jr11 * t1 + Jr12 * t2
-    a2 = Jr20 * t0 + Jr21 * t1 + Jr22 * t2
-    e0 = c * wk[g + 144 + c_]
-    e1 = c * wk[g + 160 + c_]
-    e2 = c * wk[g + 176 + c_]
-    if c_ < 8:
-        if c_ == 0:
-            a0 += 1.0
-        if c_ == 1:
-            a1 += 1.0
-        if c_ == 2:
-            a2 += 1.0
-        if c_ < 3:
-            a0 += wk[_OET + c_]
-            a1 += wk[_OET + 3 + c_]
-            a2 += wk[_OET + 6 + c_]
-        if c_ == 3:
-            e0 += 1.0
-        if c_ == 4:
-            e1 += 1.0
-        if c_ == 5:
-            e2 += 1.0
-    return a0, a1, a2, e0, e1, e2
-
-
 @jit
 def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
     """RK4 of the quadrotor at every knot: ``xnext`` (n, 13) and, if ``jac``, ``Fx``
@@ -401,8 +367,32 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
             M13, M14, M15 = wk[_OW + 19], wk[_OW + 20], wk[_OW + 21]
             M23, M24, M25 = wk[_OW + 35], wk[_OW + 36], wk[_OW + 37]
             for c_ in range(16):
-                a0, a1, a2, e0, e1, e2 = _rotation_rows(wk, _OG, c, c_, Jr00, Jr01, Jr02, Jr10,
-                                                        Jr11, Jr12, Jr20, Jr21, Jr22)
+                t0 = c * wk[_OG + 96 + c_]
+                t1 = c * wk[_OG + 112 + c_]
+                t2 = c * wk[_OG + 128 + c_]
+                a0 = Jr00 * t0 + Jr01 * t1 + Jr02 * t2
+                a1 = Jr10 * t0 + Jr11 * t1 + Jr12 * t2
+                a2 = Jr20 * t0 + Jr21 * t1 + Jr22 * t2
+                e0 = c * wk[_OG + 144 + c_]
+                e1 = c * wk[_OG + 160 + c_]
+                e2 = c * wk[_OG + 176 + c_]
+                if c_ < 8:
+                    if c_ == 0:
+                        a0 += 1.0
+                    if c_ == 1:
+                        a1 += 1.0
+                    if c_ == 2:
+                        a2 += 1.0
+                    if c_ < 3:
+                        a0 += wk[_OET + c_]
+                        a1 += wk[_OET + 3 + c_]
+                        a2 += wk[_OET + 6 + c_]
+                    if c_ == 3:
+                        e0 += 1.0
+                    if c_ == 4:
+                        e1 += 1.0
+                    if c_ == 5:
+                        e2 += 1.0
                 cv0 = c * wk[_OG + 48 + c_]
                 cv1 = c * wk[_OG + 64 + c_]
                 cv2 = c * wk[_OG + 80 + c_]
@@ -505,8 +495,32 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
         Jr10, Jr11, Jr12 = wk[_OJR + 3], wk[_OJR + 4], wk[_OJR + 5]
         Jr20, Jr21, Jr22 = wk[_OJR + 6], wk[_OJR + 7], wk[_OJR + 8]
         for c_ in range(16):
-            a0, a1, a2, e0, e1, e2 = _rotation_rows(wk, _OGS, h6, c_, Jr00, Jr01, Jr02, Jr10,
-                                                    Jr11, Jr12, Jr20, Jr21, Jr22)
+            t0 = h6 * wk[_OGS + 96 + c_]
+            t1 = h6 * wk[_OGS + 112 + c_]
+            t2 = h6 * wk[_OGS + 128 + c_]
+            a0 = Jr00 * t0 + Jr01 * t1 + Jr02 * t2
+            a1 = Jr10 * t0 + Jr11 * t1 + Jr12 * t2
+            a2 = Jr20 * t0 + Jr21 * t1 + Jr22 * t2
+            e0 = h6 * wk[_OGS + 144 + c_]
+            e1 = h6 * wk[_OGS + 160 + c_]
+            e2 = h6 * wk[_OGS + 176 + c_]
+            if c_ < 8:
+                if c_ == 0:
+                    a0 += 1.0
+                if c_ == 1:
+                    a1 += 1.0
+                if c_ == 2:
+                    a2 += 1.0
+                if c_ < 3:
+                    a0 += wk[_OET + c_]
+                    a1 += wk[_OET + 3 + c_]
+                    a2 += wk[_OET + 6 + c_]
+                if c_ == 3:
+                    e0 += 1.0
+                if c_ == 4:
+                    e1 += 1.0
+                if c_ == 5:
+                    e2 += 1.0
             for i in range(6):
                 wk[_OG + 16 * i + c_] = h6 * wk[_OGS + 16 * i + c_]
             wk[_OG + 96 + c_] = a0
