@@ -25,6 +25,7 @@ import numpy as np
 
 from ._jit import _OPTS
 from ._jit import jit as _exact_jit  # no fast-math: the staged fill copies, to the bit
+from .linalg import scatter1, scatter_flat, scatter_rhs
 
 # a solver, not a reference twin: reassociation and fused multiply-adds let LLVM vectorise the
 # small dot products (NaN/inf semantics kept: no "nnan"/"ninf")
@@ -798,12 +799,6 @@ STAGED_FIXED = ("pc", "ac", "qc", "gc", "hc")
 
 
 @_exact_jit
-def _map(S, sm, i):
-    o, a, b = sm[i, 0], sm[i, 1], sm[i, 2]
-    return S[o:o + a * b].reshape((a, b))
-
-
-@_exact_jit
 def fill_staged(F, fm, S, sm, V, vm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, q, h):
     """What :meth:`superr.qp.QPStructure.fill` writes into the CSC matrices and :func:`load`
     then reads into the stage blocks, in one pass, every value unchanged (the same bits),
@@ -811,8 +806,9 @@ def fill_staged(F, fm, S, sm, V, vm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, q, h):
     ``[δx_k, δu_k, slacks]``, so the Hessian's upper triangles (mirrored, as the load does),
     ``[F_x F_u]`` (``−(−F)``: the fill's sign, then the load's), the gradients, ``δx_0``
     and the gaps are copied block by block; the constant entries go through the composed
-    maps ``S``/``sm`` (rows of :data:`STAGED_FIXED`), their values in ``V``/``vm``;
-    ``q``/``h``: the structure's vectors (their constant entries)."""
+    maps ``S``/``sm`` (rows of :data:`STAGED_FIXED`) by the CSC fill's own scatters, their
+    values in ``V``/``vm`` (A's negated, as the load negates them); ``q``/``h``: the
+    structure's vectors (their constant entries)."""
     H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
     Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
     Hf, gf, ABf, Dvf, df = H.reshape(-1), g.reshape(-1), AB.reshape(-1), Dv.reshape(-1), \
@@ -837,51 +833,33 @@ def fill_staged(F, fm, S, sm, V, vm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, q, h):
                     AB[k, i, j] = -(-1.0 * Fx[k, i, j])
                 for j in range(nu):
                     AB[k, i, n + j] = -(-1.0 * Fu[k, i, j])
-    m = _map(S, sm, 0)
+    m = _v2(S, sm, 0)
     pv = V[vm[0, 0]:vm[0, 0] + vm[0, 1]]
-    for t in range(m.shape[1]):
-        Hf[m[0, t]] = pv[t]
-        Hf[m[1, t]] = pv[t]
-    m = _map(S, sm, 1)
-    av = V[vm[1, 0]:vm[1, 0] + vm[1, 1]]
-    for t in range(m.shape[1]):
-        ABf[m[0, t]] = -av[t]
-    _gather(gf, _map(S, sm, 2), q)
+    scatter1(Hf, m[0], pv)
+    scatter1(Hf, m[1], pv)
+    scatter1(ABf, _v2(S, sm, 1)[0], V[vm[1, 0]:vm[1, 0] + vm[1, 1]])  # (the values negated)
+    scatter_flat(gf, _v2(S, sm, 2), q, 1.0)
     for i in range(n):
         x0[i] = dx0[i]
     for k in range(N1 - 1):
         for i in range(n):
             c[k, i] = gaps[k, i]
-    m = _map(S, sm, 3)
-    gv = V[vm[2, 0]:vm[2, 0] + vm[2, 1]]
-    for t in range(m.shape[1]):
-        Dvf[m[0, t]] = gv[t]
-    _gather(df, _map(S, sm, 4), h)
+    scatter1(Dvf, _v2(S, sm, 3)[0], V[vm[2, 0]:vm[2, 0] + vm[2, 1]])
+    scatter_flat(df, _v2(S, sm, 4), h, 1.0)
 
 
 @_exact_jit
 def stage_constraint(F, fm, S, sm, row, Gx, Gu, g, beta):
-    """One constraint's part of :func:`fill_staged`: its ``Gx``, ``Gu`` blocks (maps
-    ``row``, ``row + 1``; a block without a map is not read), its tightened right-hand sides
-    ``−g − β`` (``row + 2``) and slack caps ``β`` (``row + 3``)."""
+    """One constraint's part of :func:`fill_staged`, by the CSC fill's own scatters: its
+    ``Gx``, ``Gu`` blocks (maps ``row``, ``row + 1``; a block without a map is not read),
+    its tightened right-hand sides ``−g − β`` (``row + 2``: the rows' stage entries, shaped
+    as ``g``) and slack caps ``β`` (``row + 3``)."""
     Dvf, df = _v3(F, fm, 5).reshape(-1), _v2(F, fm, 6).reshape(-1)
-    m = _map(S, sm, row)
+    m = _v2(S, sm, row)
     if m.shape[1]:
-        _gather(Dvf, m, Gx.reshape(-1))
-    m = _map(S, sm, row + 1)
+        scatter_flat(Dvf, m, Gx.reshape(-1), 1.0)
+    m = _v2(S, sm, row + 1)
     if m.shape[1]:
-        _gather(Dvf, m, Gu.reshape(-1))
-    gr, br = g.reshape(-1), beta.reshape(-1)
-    m = _map(S, sm, row + 2)
-    for t in range(m.shape[1]):
-        df[m[0, t]] = -gr[t] - br[t]
-    m = _map(S, sm, row + 3)
-    for t in range(m.shape[1]):
-        df[m[0, t]] = br[t]
-
-
-@_exact_jit
-def _gather(dst, m, src):
-    """``dst[m[0, t]] = src[m[1, t]]``."""
-    for t in range(m.shape[1]):
-        dst[m[0, t]] = src[m[1, t]]
+        scatter_flat(Dvf, m, Gu.reshape(-1), 1.0)
+    scatter_rhs(df, _v2(S, sm, row + 2), g, beta)
+    scatter1(df, _v2(S, sm, row + 3)[0], beta.reshape(-1))

@@ -288,7 +288,6 @@ class _Layout:
 
 _F8 = np.dtype(np.float64)  # (the native float64 dtype is one object: an identity test)
 _DUMMY3 = np.zeros((0, 0, 0))
-_DUMMY2 = np.zeros((0, 0))
 _DUMMY1 = np.zeros(0)
 
 
@@ -344,11 +343,12 @@ class _StageMaps:
                               None if mu is None else (K, r, st.nu)))
             order += [empty if m is None else np.stack([lay.g_dst[m[0]], m[1]])
                       for m in (mx, mu)]
-            order.append(d_dst[st.con_rows[ci].ravel()][None])
+            order.append(d_dst[st.con_rows[ci]])  # shaped as the constraint's g
             order.append(d_dst[caps[ci]][None] if ci in caps else empty)
-        self.S, self.sm = _concat(order, np.int64)
-        vals = [pv[None], av[a_const][None], gv[None]]
-        self.V, vm = _concat(vals, np.float64)
+        self.S, self.sm = _Layout._buffer([(i, 2) for i in range(len(order))], order, np.int64)[:2]
+        # A's constants negated here, as the load negates them (the same bits)
+        vals = [pv[None], -av[a_const][None], gv[None]]
+        self.V, vm = _Layout._buffer([(i, 2) for i in range(3)], vals, np.float64)[:2]
         self.vm = np.ascontiguousarray(vm[:, [0, 2]])  # (offset, length) of each constant set
         self.ncons = len(st.con_rows)
         self.con_shapes = [r.shape for r in st.con_rows]
@@ -417,20 +417,6 @@ class _StageMaps:
         return bool(ok and maps["xx"].shape[1] == (N + 1) * n * (n + 1) // 2
                     and maps["uu"].shape[1] == N * nu * (nu + 1) // 2
                     and maps["Fx"].shape[1] == N * n * n and maps["Fu"].shape[1] == N * n * nu)
-
-
-def _concat(arrays, dtype):
-    """``(buffer, table)``: 2-D arrays one after another; table row ``i`` is
-    ``[offset, rows, columns]`` of ``arrays[i]``."""
-    table = np.zeros((len(arrays), 3), dtype=np.int64)
-    size = 0
-    for i, a in enumerate(arrays):
-        table[i] = size, a.shape[0], a.shape[1]
-        size += a.size
-    buf = np.zeros(max(size, 1), dtype=dtype)
-    for i, a in enumerate(arrays):
-        buf[table[i, 0]:table[i, 0] + a.size] = np.asarray(a, dtype=dtype).ravel()
-    return buf, table
 
 
 class RiccatiBackend(QPBackend):
@@ -604,25 +590,23 @@ class AutoBackend(QPBackend):
         matrices, filled then."""
         if self.fast is None or staged.backend is not self.fast:
             return self.solve(*staged.matrices(), warm=warm)
-        res = self.fast.solve_staged(staged, warm)
-        if res.ok or res.status == "infeasible":
-            return res
-        self.fallbacks += 1
-        out = self.fallback.solve(*staged.matrices(), warm=warm)
-        out.info = f"{out.info or 'piqp: ' + out.status} (after {res.info})"
-        out.solve_time += res.solve_time
-        return out
+        return self._or_fallback(self.fast.solve_staged(staged, warm), staged.matrices, warm)
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
         """``riccati`` first; PIQP (its verdict, its words) when that neither solved nor
         certified infeasibility."""
         if self.fast is None:
             return self.fallback.solve(P, q, A, b, G, h, warm)
-        res = self.fast.solve(P, q, A, b, G, h, warm)
-        if res.ok or res.status == "infeasible":  # solved, or a Farkas certificate
+        return self._or_fallback(self.fast.solve(P, q, A, b, G, h, warm),
+                                 lambda: (P, q, A, b, G, h), warm)
+
+    def _or_fallback(self, res, matrices, warm) -> QPResult:
+        """``riccati``'s answer when it solved or certified infeasibility (a Farkas
+        certificate), else PIQP's on ``matrices()`` with both verdicts in its words."""
+        if res.ok or res.status == "infeasible":
             return res
         self.fallbacks += 1
-        out = self.fallback.solve(P, q, A, b, G, h, warm)
+        out = self.fallback.solve(*matrices(), warm=warm)
         out.info = f"{out.info or 'piqp: ' + out.status} (after {res.info})"
         out.solve_time += res.solve_time
         return out
