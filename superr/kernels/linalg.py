@@ -152,38 +152,8 @@ def _rows16(w, c, d, rd, A, a, ra, sa, nq, b, nr):
 def _lu16(w, lu, x, n):
     """``X = A⁻¹ X`` in place for ``A`` (n, n) at ``w[lu]`` and ``X`` (n, 16) at ``w[x]``
     (rows 16 apart, ``A`` overwritten by its LU): :func:`_lu_solve`'s pivoting and operations
-    in its order, the right-hand sides 16 wide."""
-    for c in range(n):
-        p, best = c, abs(w[lu + 16 * c + c])
-        for i in range(c + 1, n):
-            if abs(w[lu + 16 * i + c]) > best:
-                p, best = i, abs(w[lu + 16 * i + c])
-        if p != c:
-            for j in range(n):
-                t = w[lu + 16 * c + j]
-                w[lu + 16 * c + j] = w[lu + 16 * p + j]
-                w[lu + 16 * p + j] = t
-            for j in range(16):
-                t = w[x + 16 * c + j]
-                w[x + 16 * c + j] = w[x + 16 * p + j]
-                w[x + 16 * p + j] = t
-        d = w[lu + 16 * c + c]
-        for i in range(c + 1, n):
-            w[lu + 16 * i + c] /= d
-            f = w[lu + 16 * i + c]
-            if f != 0.0:
-                for j in range(c + 1, n):
-                    w[lu + 16 * i + j] -= f * w[lu + 16 * c + j]
-                for j in range(16):
-                    w[x + 16 * i + j] -= f * w[x + 16 * c + j]
-    for c in range(n - 1, -1, -1):
-        d = w[lu + 16 * c + c]
-        for q in range(c + 1, n):
-            f = w[lu + 16 * c + q]
-            for j in range(16):
-                w[x + 16 * c + j] -= f * w[x + 16 * q + j]
-        for j in range(16):
-            w[x + 16 * c + j] /= d
+    in its order, the right-hand sides 16 wide (:func:`_lu16_floor` that never gives up)."""
+    _lu16_floor(w, lu, x, n, -1.0)
 
 
 # -- gains.py ------------------------------------------------------------------------------------
@@ -211,9 +181,10 @@ _QK, _QG = _QVAB, _QLU
 
 @jit(inline=True)
 def _lu16_floor(w, lu, x, n, floor) -> bool:
-    """:func:`_lu16` that gives up (False, ``X`` unfinished) on a pivot not above ``floor``
-    (``floor ≥ 0``), as :func:`_lu_solve` with its ``rtol`` (``floor`` = rtol × the largest
-    entry of ``A``)."""
+    """``X = A⁻¹ X`` in place as :func:`_lu16` (the pivoting and operations of
+    :func:`_lu_solve`); with ``floor ≥ 0`` it gives up (False, ``X`` unfinished) on a pivot
+    not above ``floor``, as :func:`_lu_solve` with its ``rtol`` (``floor`` = rtol × the
+    largest entry of ``A``)."""
     for c in range(n):
         p, best = c, abs(w[lu + 16 * c + c])
         for i in range(c + 1, n):
