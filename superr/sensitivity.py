@@ -202,15 +202,32 @@ def compute_pi_theta(Fx, Fu, Fp, K=None):
 
 
 def _pi_theta_fits(Fx, Fu, Fp, K, Sp) -> bool:
-    """Arrays whose shapes the compiled Π/Θ kernel can index safely (else NumPy runs)."""
+    """Arrays whose shapes the compiled Π/Θ kernel can index safely (else NumPy runs);
+    ``Sp`` None: not checked (no parameters to propagate)."""
     if not (type(Fx) is np.ndarray and type(Fu) is np.ndarray and type(Fp) is np.ndarray
-            and type(Sp) is np.ndarray and Fx.ndim == 3 and Fu.ndim == 3 and Fp.ndim == 3):
+            and Fx.ndim == 3 and Fu.ndim == 3 and Fp.ndim == 3):
         return False
     N, n, n2 = Fx.shape
     nu, m = Fu.shape[2], Fp.shape[2]
     return (n2 == n and Fu.shape[0] == N and Fu.shape[1] == n and Fp.shape[0] == N
-            and Fp.shape[1] == n and Sp.shape == (m, m)
+            and Fp.shape[1] == n and (Sp is None or (type(Sp) is np.ndarray
+                                                      and Sp.shape == (m, m)))
             and (K is None or (type(K) is np.ndarray and K.shape == (N, nu, n))))
+
+
+def _pi_theta_out(N, n, nu, npar):
+    """The compiled Π/Θ kernel's outputs: Π (``Π_0 = 0``), Θ (zeros: the open-loop plan's),
+    ``Σ^x``, ``Σ^u``."""
+    Pi = np.empty((N + 1, n, npar))
+    Pi[0] = 0.0
+    return Pi, np.zeros((N, nu, npar)), np.empty((N + 1, n, n)), np.empty((N, nu, nu))
+
+
+def _from(S0, N, n):
+    """A covariance stack (N+1, n, n) starting at ``S0`` (None: zero)."""
+    out = np.empty((N + 1, n, n))
+    out[0] = 0.0 if S0 is None else S0
+    return out
 
 
 def pi_theta_covariance(Fx, Fu, Fp, K, Sp):
@@ -218,11 +235,8 @@ def pi_theta_covariance(Fx, Fu, Fp, K, Sp):
     :func:`sandwich` es of eq. 21-22 (the Parameters source); one compiled call over the
     horizon when the kernels are active, the same products in the same order."""
     nb = fast()
-    if nb is not None and _pi_theta_fits(Fx, Fu, Fp, K, Sp):
-        N, n, nu, npar = Fx.shape[0], Fx.shape[1], Fu.shape[2], Fp.shape[2]
-        Pi, Theta = np.empty((N + 1, n, npar)), np.zeros((N, nu, npar))
-        Sx, Su = np.empty((N + 1, n, n)), np.empty((N, nu, nu))
-        Pi[0] = 0.0
+    if nb is not None and type(Sp) is np.ndarray and _pi_theta_fits(Fx, Fu, Fp, K, Sp):
+        Pi, Theta, Sx, Su = _pi_theta_out(Fx.shape[0], Fx.shape[1], Fu.shape[2], Fp.shape[2])
         closed = K is not None
         nb.pi_theta_covariance(_c(Fx), _c(Fu), _c(Fp), _c(K) if closed else _NONE3, closed,
                                _c(Sp), Pi, Theta, Sx, Su)
@@ -239,8 +253,7 @@ def propagate_covariance(Fx: np.ndarray, S0: np.ndarray | None = None,
     rounding, one product pair per knot. Returns (N+1, ndx, ndx).
     """
     N, n, _ = Fx.shape
-    out = np.empty((N + 1, n, n))
-    out[0] = 0.0 if S0 is None else S0
+    out = _from(S0, N, n)
     add = SQ is not None
     nb = fast()
     if nb is not None and Fx.shape[2] == n and (not add or getattr(SQ, "shape", None) == (n, n)):
@@ -260,6 +273,31 @@ def propagate_noise(Fx: np.ndarray, SQ: np.ndarray) -> np.ndarray:
     Returns (N+1, ndx, ndx) with Σ^Q_0 = 0 (:func:`propagate_covariance` from zero).
     """
     return propagate_covariance(Fx, None, SQ)
+
+
+def paper_covariances(Fx, Fu, Fp, K, S0=None, Sp=None, SQ=None):
+    """The paper's three covariance terms in one compiled call, each as its own function
+    computes it (the same bits): ``Ψ_k S0 Ψ_kᵀ`` (:func:`propagate_covariance`), the
+    parameters' ``(Π Σ^p Πᵀ, Θ Σ^p Θᵀ)`` (:func:`pi_theta_covariance`) and the accumulated
+    noise (:func:`propagate_noise`), for those of ``S0``, ``Sp``, ``SQ`` given (None for the
+    others). None when the kernels are off or a shape does not fit (then call those)."""
+    nb = fast()
+    if nb is None or not _pi_theta_fits(Fx, Fu, Fp, K, Sp):
+        return None
+    N, n, nu, npar = Fx.shape[0], Fx.shape[1], Fu.shape[2], Fp.shape[2]
+    for S in (S0, SQ):
+        if S is not None and getattr(S, "shape", None) != (n, n):
+            return None
+    which = (S0 is not None) | (Sp is not None) << 1 | (SQ is not None) << 2
+    est = _from(S0, N, n) if which & 1 else _NONE3
+    Pi, Theta, Sxp, Sup = _pi_theta_out(N, n, nu, npar) if which & 2 else (_NONE3,) * 4
+    noise = _from(None, N, n) if which & 4 else _NONE3
+    closed = K is not None
+    nb.paper_sources(which, _c(Fx), _c(Fu), _c(Fp), _c(K) if closed else _NONE3, closed, est,
+                     _NONE2 if Sp is None else _c(Sp), Pi, Theta, Sxp, Sup,
+                     _NONE2 if SQ is None else _c(SQ), noise)
+    return (est if which & 1 else None, (Sxp, Sup) if which & 2 else None,
+            noise if which & 4 else None)
 
 
 def accumulate_noise(N: int, SQ: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ from .gains import active_input_rows, compute_gains
 from .kernels import fast
 from .problem import ProblemLinearization, ShootingProblem
 from .qp import DEFAULT_QP, QPResult, QPStructure, StagedQP, make_backend
+from .sensitivity import paper_covariances
 from .tightening import constraint_back_offs
 from .uncertainty.base import Contribution, PropagationContext, SourceData, UncertaintySource
 from .uncertainty.sources import Parameters, ProcessNoise, StateEstimate
@@ -285,75 +286,37 @@ def check_contribution(name: str, c, problem) -> Contribution:
     return c
 
 
-
-_NONE2, _NONE3 = np.zeros((0, 0)), np.zeros((0, 0, 0))
 _PAPER_KINDS = {StateEstimate: 1, Parameters: 2, ProcessNoise: 4}
 
 
 def _paper_contributions(lin, bound, K):
     """The contributions of the paper's three sources (exactly those classes, as given:
     the open-loop state estimate, the parameters, the open-loop propagated process noise;
-    at most one of each) in one compiled call (:func:`superr.kernels.linalg.paper_sources`:
+    at most one of each) in one compiled call (:func:`superr.sensitivity.paper_covariances`:
     the kernels their ``contribute`` runs, the same bits), in ``bound`` order with None for
     every other source; None when there is none of them or the kernels are off."""
-    nb = fast()
-    if nb is None or not bound:
+    if not bound or fast() is None:
         return None
-    which, slots = 0, []
+    which, slots, sigma = 0, [], {}
     for b in bound:
         s = b.source
         kind = _PAPER_KINDS.get(type(s), 0)
         if (kind & which or (kind == 1 and s.closed_loop)
                 or (kind == 4 and (s.closed_loop or not s.propagate))):
             kind = 0  # a second one, or a variant: its own contribute
-        which |= kind
+        if kind:
+            which |= kind
+            sigma[kind] = b.data.Sigma
         slots.append(kind)
     if not which:
         return None
-    Fx, Fu, Fp = lin.Fx, lin.Fu, lin.Fp
-    if not (type(Fx) is np.ndarray and type(Fu) is np.ndarray and type(Fp) is np.ndarray
-            and Fx.ndim == 3 and Fu.ndim == 3 and Fp.ndim == 3 and Fx.dtype is _F8
-            and Fu.dtype is _F8 and Fp.dtype is _F8 and Fx.flags.c_contiguous
-            and Fu.flags.c_contiguous and Fp.flags.c_contiguous):
+    out = paper_covariances(lin.Fx, lin.Fu, lin.Fp, K, sigma.get(1), sigma.get(2), sigma.get(4))
+    if out is None:
         return None
-    N, n, nu, npar = Fx.shape[0], Fx.shape[1], Fu.shape[2], Fp.shape[2]
-    if Fx.shape[2] != n or Fu.shape[:2] != (N, n) or Fp.shape[:2] != (N, n):
-        return None
-    closed = K is not None
-    if closed and not (type(K) is np.ndarray and K.shape == (N, nu, n) and K.dtype is _F8
-                       and K.flags.c_contiguous):
-        return None
-    est = noise = Pi = Theta = Sxp = Sup = None
-    S0 = Sp = SQ = _NONE2
-    for b, kind in zip(bound, slots, strict=True):
-        if kind:
-            S = b.data.Sigma
-            want = (npar, npar) if kind == 2 else (n, n)
-            if not (type(S) is np.ndarray and S.shape == want and S.dtype is _F8
-                    and S.flags.c_contiguous):
-                return None
-            if kind == 1:
-                S0 = S
-            elif kind == 2:
-                Sp = S
-            else:
-                SQ = S
-    if which & 1:
-        est = np.empty((N + 1, n, n))
-        est[0] = S0
-    if which & 2:
-        Pi, Theta = np.empty((N + 1, n, npar)), np.zeros((N, nu, npar))
-        Sxp, Sup = np.empty((N + 1, n, n)), np.empty((N, nu, nu))
-        Pi[0] = 0.0
-    if which & 4:
-        noise = np.empty((N + 1, n, n))
-        noise[0] = 0.0
-    nb.paper_sources(which, Fx, Fu, Fp, K if closed else _NONE3, closed,
-                     _NONE3 if est is None else est, Sp, _NONE3 if Pi is None else Pi,
-                     _NONE3 if Theta is None else Theta, _NONE3 if Sxp is None else Sxp,
-                     _NONE3 if Sup is None else Sup, SQ, _NONE3 if noise is None else noise)
-    made = {1: Contribution(Sx=est), 2: Contribution(Sx=Sxp, Su=Sup), 4: Contribution(Sx=noise)}
-    return [made[k] if k else None for k in slots]
+    est, (Sxp, Sup), noise = out[0], out[1] or (None, None), out[2]
+    return [None if not k else Contribution(Sx=est) if k == 1 else
+            Contribution(Sx=Sxp, Su=Sup) if k == 2 else Contribution(Sx=noise) for k in slots]
+
 
 class Solver:
     """SQP over the tangent space; QP subproblems through any backend name.
@@ -475,7 +438,7 @@ class Solver:
         shapes = self._shapes
         arrays = []  # every stack, in _stacks order, for one value check
         Sx = Su = None
-        own_x = False  # Sx is the step's own sum (not a source's array)
+        own_x = False  # Sx is a sum this step made (not a source's array): add on in place
         for i, b in enumerate(bound):
             c = fused[i] if fused is not None and fused[i] is not None else \
                 b.source.contribute(ctx, b.data)
@@ -489,10 +452,14 @@ class Solver:
             if key in cs:  # two sources of one class: keep both
                 key = f"{key}#{sum(k.split('#')[0] == key for k in cs) + 1}"
             cs[key] = c
-            if cx is not None:  # a sum of two is a new array: add the third on in place
-                Sx = cx if Sx is None else (Sx.__iadd__(cx) if own_x and cx.dtype is _F8
-                                            else Sx + cx)
-                own_x = len(arrays) > 0 and Sx is not cx and Sx.dtype is _F8
+            if cx is not None:
+                if Sx is None:
+                    Sx = cx
+                elif own_x and cx.dtype is _F8:
+                    Sx += cx
+                else:
+                    Sx = Sx + cx
+                    own_x = Sx.dtype is _F8
                 arrays.append(cx)
             if cu is not None:
                 Su = cu if Su is None else Su + cu
