@@ -23,6 +23,8 @@ With the compiled kernels active (:mod:`superr.kernels`) the recursion is one nu
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .kernels import as_c, fast
@@ -63,15 +65,10 @@ def _packed(active, N, ndx, nu):
     return ptr, np.ascontiguousarray(np.vstack(cx)), np.ascontiguousarray(np.vstack(cu))
 
 
-_EMPTY: dict = {}
-
-
+@functools.lru_cache(maxsize=64)
 def _no_rows(ndx, nu):
     """``(Cx (0, ndx), Cu (0, nu))``, made once per size."""
-    out = _EMPTY.get((ndx, nu))
-    if out is None:
-        out = _EMPTY[(ndx, nu)] = (np.zeros((0, ndx)), np.zeros((0, nu)))
-    return out
+    return np.zeros((0, ndx)), np.zeros((0, nu))
 
 
 def compute_gains(Fx, Fu, Hxx, Huu, active=None, reg: float = 1e-9) -> np.ndarray:

@@ -236,19 +236,17 @@ class ShootingProblem:
         ue = self._us_ext
         ue[:N] = us
         ue[N] = us[-1]
-        if self._fresh:  # the model writes every entry: into new arrays, the linearisation's
-            b = _Fresh(m, N + 1)
-            m.calc_diff_batch(b, xs, ue, p)  # one call, vectorised models pay ~nothing for row N
-            Fx, Fu, Fp = b.Fx, b.Fu, b.Fp
-        else:
-            b = self.bdata
-            m.calc_diff_batch(b, xs, ue, p)
-            Fx, Fu, Fp = b.Fx.copy(), b.Fu.copy(), b.Fp  # (Fp's rows are copied below)
+        # a model that writes every entry fills new arrays, the linearisation's; any other
+        # fills the problem's buffers, copied (rows 0..N-1 for the QP, row N for the tail)
+        b = _Fresh(m, N + 1) if self._fresh else self.bdata
+        m.calc_diff_batch(b, xs, ue, p)  # one call, vectorised models pay ~nothing for row N
+        Fx, Fu, Fp = (b.Fx, b.Fu, b.Fp) if self._fresh else (b.Fx.copy(), b.Fu.copy(),
+                                                              b.Fp.copy())
         gaps = m.state.difference_batch(xs[1:], b.xnext[:N])
         gx, gu, Hxx, Huu = self.cost.quadratic(self.cost_data, xs, us)
         return ProblemLinearization(xs=xs.copy(), us=us.copy(), p=p.copy(), Fx=Fx[:N],
-                                    Fu=Fu[:N], Fp=Fp[:N] if self._fresh else Fp[:N].copy(),
-                                    gaps=gaps, gx=gx, gu=gu, Hxx=Hxx, Huu=Huu,
+                                    Fu=Fu[:N], Fp=Fp[:N], gaps=gaps, gx=gx, gu=gu, Hxx=Hxx,
+                                    Huu=Huu,
                                     cons=self.evaluate_constraints(xs, us),
                                     tail=(b.xnext[N].copy(), Fx[N], Fu[N]))
 

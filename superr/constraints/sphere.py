@@ -96,8 +96,7 @@ class _Radial(ConstraintAbstract):
         if nb is not None:
             K = len(ks)
             g, Gx, Ge = np.empty((K, 1)), np.zeros((K, 1, data.ndx)), np.empty((K, 1, self.dim))
-            nb.radial(as_c(xs), data.indices, as_c(c), self.sign,
-                      self.radius + self.sign * self.robot_radius, g, Gx, Ge)  # clearance
+            nb.radial(as_c(xs), data.indices, as_c(c), self.sign, self.clearance, g, Gx, Ge)
             return ConstraintValues(g=g, Gx=Gx, Ge=Ge)
         sl = data.position_index
         d = xs[:, sl] - c
