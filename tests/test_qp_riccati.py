@@ -332,3 +332,32 @@ def test_auto_falls_back_on_a_staged_qp_with_its_matrices(racetrack_fills):
 
     fortran = replace(lin, Hxx=np.asfortranarray(lin.Hxx))
     assert auto.stage(st, fortran, dx0, betas) is None
+
+
+
+def test_long_horizons_take_no_more_interior_point_iterations(monkeypatch):
+    """The complementarity is measured per inequality row, so the stopping point does not
+    tighten with the horizon: the racetrack's MPC QPs at N 80 (four times the rows) take the
+    interior point's iterations of N 20 (median over 150 of the loop's QPs,
+    hard and slack; it was 7 against 6)."""
+    from superr.bench import _nominal_loop
+    from superr.qp import riccati
+
+    its = []
+    answer = riccati.RiccatiBackend._answer
+
+    def spy(lay, status, it, *rest):
+        its.append(it)
+        return answer(lay, status, it, *rest)
+
+    monkeypatch.setattr(riccati.RiccatiBackend, "_answer", staticmethod(spy))
+    med = {}
+    for N in (20, 80):
+        mpc = build_mpc("SuperR-MPC", rt.walls(), N=N, dt=0.025, control_dt=0.01, delta=0.02,
+                        Sp=5e-4 * np.eye(4), qp="riccati")
+        loop = _nominal_loop(mpc, hover_state([0, 0, 1]), rt.make_reference(N, 0.025), 0.01)
+        its.clear()
+        loop.run(170)
+        assert len(its) >= 170
+        med[N] = float(np.median(its[20:170]))  # after the take-off
+    assert med[80] <= med[20], med
