@@ -674,10 +674,12 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
         if not (np.isfinite(nrw) and np.isfinite(nrd) and np.isfinite(nri) and np.isfinite(gap)):
             status = NOT_FINITE
             break
-        # complementarity per inequality row (HPIPM's mean μ), so the stopping point does not
-        # tighten with the horizon: Σ λ t ≤ 0.01 tol_d asked N 80's 960 rows for 4× N 20's
-        # accuracy each, one iteration more (7 against 6); at 100 rows the two tests agree
-        if nrd <= tol_p and nri <= tol_p and nrw <= tol_d and gap <= 1e-4 * tol_d * max(nrows, 1):
+        # the complementarity Σ λ t within 0.01 tol_d, or within 1e-4 tol_d per inequality row
+        # (HPIPM's mean μ) where that is looser: the stop does not tighten with the horizon
+        # (the total alone asked N 80's 960 rows for 4× N 20's accuracy each: one iteration
+        # more, 7 against 6), and a QP of up to 100 rows stops where it did
+        if nrd <= tol_p and nri <= tol_p and nrw <= tol_d \
+                and gap <= tol_d * max(0.01, 1e-4 * nrows):
             status = SOLVED
             break
         if it >= max_iter:

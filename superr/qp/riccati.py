@@ -24,8 +24,9 @@ import numpy as np
 from ..exceptions import InputError
 from .base import QPBackend, QPResult, StagedQP
 
-#: tolerances as PIQP's defaults (absolute 1e-8, relative 1e-9; the mean complementarity
-#: λ t per inequality row within 1e-4 of the dual tolerance), at most 60 iterations, slacks
+#: tolerances as PIQP's defaults (absolute 1e-8, relative 1e-9; the complementarity Σ λ t
+#: within 1e-2 of the dual tolerance, or 1e-4 of it per inequality row where looser: the
+#: stop does not tighten with the horizon), at most 60 iterations, slacks
 #: eliminated, warm starts kept 0.1 from the boundary (measured over recorded racetrack
 #: N 20/80 and 10-obstacle sequences: 0.1-0.3 alike, 1 worse)
 DEFAULTS = {"eps_abs": 1e-8, "eps_rel": 1e-9, "max_iter": 60, "eliminate": True,
