@@ -53,6 +53,8 @@ class InputBounds(ConstraintAbstract):
         data.support = np.zeros(0, dtype=int)
         data.Gu = np.vstack([np.eye(n), -np.eye(n)])
         data.Gx = np.zeros((2 * n, model.ndx))
+        # per knot, made once: a zero broadcast and a contiguous tile (the kernels' reads)
+        data.Gx_knots, data.Gu_knots = data.broadcast("Gx", data.Gx), data.constant("Gu", data.Gu)
         return data
 
     def evaluate(self, data: ConstraintData, xs, us):
@@ -64,5 +66,4 @@ class InputBounds(ConstraintAbstract):
             nb.box_rows(as_c(us), data.lower, data.upper, g)
         else:
             g = np.concatenate((us - data.upper, data.lower - us), axis=1)  # hstack, inlined
-        return ConstraintValues(g=g, Gx=data.broadcast("Gx", data.Gx),
-                                Gu=data.constant("Gu", data.Gu))
+        return ConstraintValues(g, data.Gx_knots, data.Gu_knots)  # positional, cheaper

@@ -50,6 +50,7 @@ class HalfSpace(ConstraintAbstract):
         data.idx64 = np.ascontiguousarray(idx, dtype=np.int64)
         data.Gx = np.zeros((self.nrows, model.ndx))
         data.Gx[:, idx] = self.A
+        data.Gx_knots = data.constant("Gx", data.Gx)  # per knot, made once
         return data
 
     def evaluate(self, data, xs, us):
@@ -60,4 +61,4 @@ class HalfSpace(ConstraintAbstract):
             nb.halfspace(as_c(xs), data.idx64, as_c(self.A), as_c(self.b), g)
         else:
             g = xs[:, data.indices] @ self.A.T - self.b
-        return ConstraintValues(g=g, Gx=data.constant("Gx", data.Gx))
+        return ConstraintValues(g, data.Gx_knots)

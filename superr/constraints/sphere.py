@@ -95,9 +95,9 @@ class _Radial(ConstraintAbstract):
         nb = fast()
         if nb is not None:
             K = len(ks)
-            g, Gx, Ge = np.empty((K, 1)), np.zeros((K, 1, data.ndx)), np.empty((K, 1, self.dim))
+            g, Gx, Ge = np.empty((K, 1)), np.empty((K, 1, data.ndx)), np.empty((K, 1, self.dim))
             nb.radial(as_c(xs), data.indices, as_c(c), self.sign, self.clearance, g, Gx, Ge)
-            return ConstraintValues(g=g, Gx=Gx, Ge=Ge)
+            return ConstraintValues(g, Gx, None, Ge)  # (g, Gx, Gu, Ge): positional, cheaper
         sl = data.position_index
         d = xs[:, sl] - c
         dist = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm(d, axis=1), inlined

@@ -16,10 +16,13 @@ from ._jit import jit
 
 @jit
 def radial(xs, idx, c, sign, clearance, g, Gx, Ge):
-    """Keep-out / keep-in distance ``g (K, 1)`` with ``Gx (K, 1, ndx)`` (zero-filled by the
-    caller) and ``Ge (K, 1, dim)`` of positions ``xs[:, idx]`` against centres ``c (K, dim)``."""
+    """Keep-out / keep-in distance ``g (K, 1)`` with ``Gx (K, 1, ndx)`` (every entry
+    written: zero but on ``idx``) and ``Ge (K, 1, dim)`` of positions ``xs[:, idx]`` against
+    centres ``c (K, dim)``."""
     K, dim = c.shape
     for k in range(K):
+        for j in range(Gx.shape[2]):
+            Gx[k, 0, j] = 0.0
         s = 0.0
         for i in range(dim):
             d = xs[k, idx[i]] - c[k, i]
