@@ -60,6 +60,9 @@ class CostData:
         self.R = _weight("R", cost.R, model.nu)
         self.QT = _weight("QT", cost.QT, model.ndx)
         self.euclidean = model.nx == model.ndx
+        #: the state's compiled Gauss-Newton model (StateQuadrotor.gauss_newton_batch) or None
+        self.gauss_newton = (None if self.euclidean
+                             else getattr(model.state, "gauss_newton_batch", None))
         self.x_ref = np.tile(model.state.zero(), (N + 1, 1))
         self.u_ref = np.zeros((N, model.nu))
         # C order: the compiled Gauss-Newton model reads it without a copy per evaluation
@@ -133,7 +136,7 @@ class QuadraticCost:
         A state manifold with a compiled ``gauss_newton_batch`` (the quadrotor's, when the
         kernels of :mod:`superr.kernels` are active) computes ``gx`` and ``Hxx`` in one call.
         """
-        gn = None if data.euclidean else getattr(data.model.state, "gauss_newton_batch", None)
+        gn = data.gauss_newton
         if gn is not None:
             K, ndx = len(xs), data.model.ndx
             gx, Hxx = np.empty((K, ndx)), np.empty((K, ndx, ndx))

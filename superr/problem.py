@@ -52,16 +52,22 @@ class ProblemLinearization:
 class _Fresh:
     """New stacked buffers for a model whose ``calc_diff_batch`` writes every entry of
     ``xnext``, ``Fx``, ``Fu`` and ``Fp`` (it marks the method ``writes_all``): the
-    linearisation takes them as they are, without copies."""
+    linearisation takes them as they are, without copies. ``shapes`` are
+    :meth:`shapes_of` a model (made once per problem)."""
 
     __slots__ = ("n", "xnext", "Fx", "Fu", "Fp")
 
-    def __init__(self, model, n):
-        self.n = n
-        self.xnext = np.empty((n, model.nx))
-        self.Fx = np.empty((n, model.ndx, model.ndx))
-        self.Fu = np.empty((n, model.ndx, model.nu))
-        self.Fp = np.empty((n, model.ndx, model.npar))
+    def __init__(self, shapes):
+        xnext, Fx, Fu, Fp = shapes
+        self.n = xnext[0]
+        self.xnext, self.Fx, self.Fu, self.Fp = (np.empty(xnext), np.empty(Fx), np.empty(Fu),
+                                                 np.empty(Fp))
+
+    @staticmethod
+    def shapes_of(model, n) -> tuple:
+        """The shapes of ``n`` rows of ``xnext``, ``Fx``, ``Fu`` and ``Fp`` of ``model``."""
+        return ((n, model.nx), (n, model.ndx, model.ndx), (n, model.ndx, model.nu),
+                (n, model.ndx, model.npar))
 
 
 class ShootingProblem:
@@ -97,11 +103,13 @@ class ShootingProblem:
         self.bdata = model.create_batch_data(self.N + 1)
         self._b1 = model.create_batch_data(1)  # the shift's step past the horizon
         self._bN = model.create_batch_data(self.N)  # defects of a whole trajectory
-        self._us_ext = np.zeros((self.N + 1, model.nu))
-        # a batch derivative that writes every entry (marked so) fills new arrays, not copies
-        self._fresh = bool(getattr(type(model).calc_diff_batch, "writes_all", False))
+        self._ext_rows = np.r_[:self.N, self.N - 1]  # inputs' rows of the N + 1 knots
+        # a batch derivative that writes every entry (marked so) fills new arrays, not copies:
+        # their shapes, else None
+        self._fresh = (_Fresh.shapes_of(model, self.N + 1)
+                       if getattr(type(model).calc_diff_batch, "writes_all", False) else None)
         self._shift_index: dict = {}  # fraction -> the shift's knot indices and weights
-        self._knot_slices = None  # see _knot_index
+        self._evaluation_plan = None  # see _evaluations
         self.t0 = 0.0
 
     @property
@@ -213,42 +221,40 @@ class ShootingProblem:
 
     def evaluate_constraints(self, xs, us) -> list[ConstraintValues]:
         """Every constraint's :class:`~superr.constraints.ConstraintValues` at its knots."""
-        out = []
-        for c, d, ks in zip(self.constraints, self.constraint_data, self._knot_index(),
-                            strict=True):
-            out.append(c.evaluate(d, xs[ks], us[ks] if c.uses_input else None))
-        return out
+        return [evaluate(d, xs[ks], None if ku is None else us[ku])
+                for evaluate, d, ks, ku in self._evaluations()]
 
-    def _knot_index(self) -> list:
-        """Each constraint's knots as a slice when they are consecutive (a view of the
-        trajectory instead of a gather: the same values), else the index array; made once
-        (a constraint's knots are fixed when the problem is built)."""
-        out = self._knot_slices
+    def _evaluations(self) -> list:
+        """Per constraint ``(evaluate, data, state knots, input knots or None)``: the knots
+        as a slice when they are consecutive (a view of the trajectory instead of a gather:
+        the same values), else the index array; made once (a constraint's knots are fixed
+        when the problem is built)."""
+        out = self._evaluation_plan
         if out is None:
-            out = self._knot_slices = [
-                slice(int(k[0]), int(k[-1]) + 1) if k.size and np.array_equal(
-                    k, np.arange(k[0], k[-1] + 1)) else k for k in self.knots]
+            out = self._evaluation_plan = []
+            for c, d in zip(self.constraints, self.constraint_data, strict=True):
+                k = d.knots
+                ks = (slice(int(k[0]), int(k[-1]) + 1) if k.size and np.array_equal(
+                    k, np.arange(k[0], k[-1] + 1)) else k)
+                out.append((c.evaluate, d, ks, ks if c.uses_input else None))
         return out
 
     def linearize(self, xs, us, p) -> ProblemLinearization:
         """Dynamics, cost and constraints linearised at ``(xs, us, p)``; arrays the caller owns."""
-        m, N = self.model, self.N
-        ue = self._us_ext
-        ue[:N] = us
-        ue[N] = us[-1]
+        m, N, fresh = self.model, self.N, self._fresh
+        ue = us.take(self._ext_rows, axis=0)  # the last input repeated; rows :N are lin.us
         # a model that writes every entry fills new arrays, the linearisation's; any other
         # fills the problem's buffers, copied (rows 0..N-1 for the QP, row N for the tail)
-        b = _Fresh(m, N + 1) if self._fresh else self.bdata
+        b = self.bdata if fresh is None else _Fresh(fresh)
         m.calc_diff_batch(b, xs, ue, p)  # one call, vectorised models pay ~nothing for row N
-        Fx, Fu, Fp = (b.Fx, b.Fu, b.Fp) if self._fresh else (b.Fx.copy(), b.Fu.copy(),
-                                                              b.Fp.copy())
-        gaps = m.state.difference_batch(xs[1:], b.xnext[:N])
+        xn, Fx, Fu, Fp = ((b.xnext.copy(), b.Fx.copy(), b.Fu.copy(), b.Fp.copy())
+                          if fresh is None else (b.xnext, b.Fx, b.Fu, b.Fp))
+        gaps = m.state.difference_batch(xs[1:], xn[:N])
         gx, gu, Hxx, Huu = self.cost.quadratic(self.cost_data, xs, us)
-        return ProblemLinearization(xs=xs.copy(), us=us.copy(), p=p.copy(), Fx=Fx[:N],
-                                    Fu=Fu[:N], Fp=Fp[:N], gaps=gaps, gx=gx, gu=gu, Hxx=Hxx,
-                                    Huu=Huu,
-                                    cons=self.evaluate_constraints(xs, us),
-                                    tail=(b.xnext[N].copy(), Fx[N], Fu[N]))
+        # the fields in order (positional: a third of the keywords' cost)
+        return ProblemLinearization(xs.copy(), ue[:N], p.copy(), Fx[:N], Fu[:N], Fp[:N], gaps,
+                                    gx, gu, Hxx, Huu, self.evaluate_constraints(xs, us),
+                                    (xn[N], Fx[N], Fu[N]))
 
     def cost_value(self, xs, us) -> float:
         """The cost ``J`` of a trajectory (eq. 29) with this problem's references."""

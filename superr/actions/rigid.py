@@ -18,6 +18,7 @@ from .state import StateAbstract
 __all__ = ["StateQuadrotor", "quat_exp", "quat_log", "quat_mul", "quat_to_rot", "skew"]
 
 _I3 = np.eye(3)
+_F8 = np.dtype(np.float64)  # the native float64 (as superr.kernels.as_c's)
 _ROT = slice(6, 9)  # rows/cols of δθ in the tangent
 
 # -- small vectorised SO(3) / quaternion helpers (leading axes are batch axes) ------------------
@@ -102,11 +103,11 @@ def _rows(a):
 
 def _plain(a, b, na, nb_) -> bool:
     """Both C-contiguous float64 stacks (K, na) and (K, nb_): the kernels take them as they
-    are (the hot path: no conversion, no reshape)."""
-    return (type(a) is np.ndarray and type(b) is np.ndarray and a.ndim == 2 and b.ndim == 2
-            and a.dtype == np.float64 and b.dtype == np.float64 and a.shape[1] == na
-            and b.shape[1] == nb_ and a.shape[0] == b.shape[0] and a.flags.c_contiguous
-            and b.flags.c_contiguous)
+    are (the hot path: no conversion, no reshape). (A float64 that is not the native
+    singleton takes the converting path: the same values.)"""
+    return (type(a) is np.ndarray and type(b) is np.ndarray and a.dtype is _F8
+            and b.dtype is _F8 and a.ndim == 2 and b.shape == (len(a), nb_)
+            and a.shape[1] == na and a.flags.c_contiguous and b.flags.c_contiguous)
 
 
 def _single(a, b, na, nb_) -> bool:
