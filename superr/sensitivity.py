@@ -215,12 +215,12 @@ def _pi_theta_fits(Fx, Fu, Fp, K, Sp) -> bool:
             and (K is None or (type(K) is np.ndarray and K.shape == (N, nu, n))))
 
 
-def _pi_theta_out(N, n, nu, npar):
-    """The compiled Π/Θ kernel's outputs: Π (``Π_0 = 0``), Θ (zeros: the open-loop plan's),
-    ``Σ^x``, ``Σ^u``."""
-    Pi = np.empty((N + 1, n, npar))
-    Pi[0] = 0.0
-    return Pi, np.zeros((N, nu, npar)), np.empty((N + 1, n, n)), np.empty((N, nu, nu))
+def _pi_theta_out(Fx, Fu, Fp):
+    """The compiled Π/Θ kernel's outputs Π, Θ, ``Σ^x``, ``Σ^u`` (uninitialised: it writes
+    every entry)."""
+    N, n, nu, npar = Fx.shape[0], Fx.shape[1], Fu.shape[2], Fp.shape[2]
+    return (np.empty((N + 1, n, npar)), np.empty((N, nu, npar)), np.empty((N + 1, n, n)),
+            np.empty((N, nu, nu)))
 
 
 def _from(S0, N, n):
@@ -236,7 +236,7 @@ def pi_theta_covariance(Fx, Fu, Fp, K, Sp):
     horizon when the kernels are active, the same products in the same order."""
     nb = fast()
     if nb is not None and type(Sp) is np.ndarray and _pi_theta_fits(Fx, Fu, Fp, K, Sp):
-        Pi, Theta, Sx, Su = _pi_theta_out(Fx.shape[0], Fx.shape[1], Fu.shape[2], Fp.shape[2])
+        Pi, Theta, Sx, Su = _pi_theta_out(Fx, Fu, Fp)
         closed = K is not None
         nb.pi_theta_covariance(_c(Fx), _c(Fu), _c(Fp), _c(K) if closed else _NONE3, closed,
                                _c(Sp), Pi, Theta, Sx, Su)
@@ -275,29 +275,46 @@ def propagate_noise(Fx: np.ndarray, SQ: np.ndarray) -> np.ndarray:
     return propagate_covariance(Fx, None, SQ)
 
 
-def paper_covariances(Fx, Fu, Fp, K, S0=None, Sp=None, SQ=None):
+def paper_covariances(Fx, Fu, Fp, K, S0=None, Sp=None, SQ=None, last=0):
     """The paper's three covariance terms in one compiled call, each as its own function
     computes it (the same bits): ``Ψ_k S0 Ψ_kᵀ`` (:func:`propagate_covariance`), the
     parameters' ``(Π Σ^p Πᵀ, Θ Σ^p Θᵀ)`` (:func:`pi_theta_covariance`) and the accumulated
-    noise (:func:`propagate_noise`), for those of ``S0``, ``Sp``, ``SQ`` given (None for the
-    others). None when the kernels are off or a shape does not fit (then call those)."""
+    noise (:func:`propagate_noise`), for those of ``S0``, ``Sp``, ``SQ`` given.
+
+    Returns ``(estimate, (Sx, Su) of the parameters, noise, total, ok)`` with None for the
+    terms not asked for: ``total`` is the state terms' sum, the one of ``last`` (1 the
+    estimate, 2 the parameters, 4 the noise) added last, the others first (the term itself
+    when it is the only one; None for several without ``last``), ``ok`` whether every term
+    is finite with a non-negative diagonal (:func:`superr.kernels.linalg.first_failing`'s
+    test). None when the kernels are off or a shape does not fit (then call those
+    functions)."""
     nb = fast()
     if nb is None or not _pi_theta_fits(Fx, Fu, Fp, K, Sp):
         return None
-    N, n, nu, npar = Fx.shape[0], Fx.shape[1], Fu.shape[2], Fp.shape[2]
-    for S in (S0, SQ):
-        if S is not None and getattr(S, "shape", None) != (n, n):
-            return None
+    N, n = Fx.shape[0], Fx.shape[1]
+    if ((S0 is not None and getattr(S0, "shape", None) != (n, n))
+            or (SQ is not None and getattr(SQ, "shape", None) != (n, n))):
+        return None
+    E = np.empty
+    est = _NONE3 if S0 is None else E((N + 1, n, n))
+    if Sp is None:
+        Sxp = Sup = _NONE3
+    else:
+        nu = Fu.shape[2]
+        Sxp, Sup = E((N + 1, n, n)), E((N, nu, nu))
+    noise = _NONE3 if SQ is None else E((N + 1, n, n))
     which = (S0 is not None) | (Sp is not None) << 1 | (SQ is not None) << 2
-    est = _from(S0, N, n) if which & 1 else _NONE3
-    Pi, Theta, Sxp, Sup = _pi_theta_out(N, n, nu, npar) if which & 2 else (_NONE3,) * 4
-    noise = _from(None, N, n) if which & 4 else _NONE3
-    closed = K is not None
-    nb.paper_sources(which, _c(Fx), _c(Fu), _c(Fp), _c(K) if closed else _NONE3, closed, est,
-                     _NONE2 if Sp is None else _c(Sp), Pi, Theta, Sxp, Sup,
-                     _NONE2 if SQ is None else _c(SQ), noise)
-    return (est if which & 1 else None, (Sxp, Sup) if which & 2 else None,
-            noise if which & 4 else None)
+    many = which & (which - 1)  # two or three terms: their sum is a new array
+    total = E((N + 1, n, n)) if many and last & which else None
+    ok = nb.paper_sources(which, _c(Fx), _c(Fu), _c(Fp), _NONE3 if K is None else _c(K),
+                          K is not None, _NONE2 if S0 is None else _c(S0), est,
+                          _NONE2 if Sp is None else _c(Sp), Sxp, Sup,
+                          _NONE2 if SQ is None else _c(SQ), noise,
+                          0 if total is None else last, _NONE3 if total is None else total)
+    est, noise = (None if S0 is None else est), (None if SQ is None else noise)
+    if not many:  # one term is its own total
+        total = est if which == 1 else Sxp if which == 2 else noise
+    return est, None if Sp is None else (Sxp, Sup), noise, total, ok
 
 
 def accumulate_noise(N: int, SQ: np.ndarray) -> np.ndarray:

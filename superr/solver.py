@@ -293,29 +293,42 @@ def _paper_contributions(lin, bound, K):
     """The contributions of the paper's three sources (exactly those classes, as given:
     the open-loop state estimate, the parameters, the open-loop propagated process noise;
     at most one of each) in one compiled call (:func:`superr.sensitivity.paper_covariances`:
-    the kernels their ``contribute`` runs, the same bits), in ``bound`` order with None for
-    every other source; None when there is none of them or the kernels are off."""
+    the kernels their ``contribute`` runs, the same bits): ``(contributions, totals)``,
+    the contributions in ``bound`` order with None for every other source; when there is
+    no other source, ``totals`` is ``(Σ^x, Σ^u, ok)`` as the solver's sum and value check
+    would find them (the state terms added in ``bound`` order), else None. None when there
+    is none of them or the kernels are off."""
     if not bound or fast() is None:
         return None
-    which, slots, sigma = 0, [], {}
+    which, last, slots, sigma = 0, 0, [], [None] * 5
     for b in bound:
         s = b.source
         kind = _PAPER_KINDS.get(type(s), 0)
-        if (kind & which or (kind == 1 and s.closed_loop)
-                or (kind == 4 and (s.closed_loop or not s.propagate))):
+        if kind and (kind & which or (kind != 2 and s.closed_loop)
+                     or (kind == 4 and not s.propagate)):
             kind = 0  # a second one, or a variant: its own contribute
         if kind:
             which |= kind
+            last = kind  # (each of them has a state term)
             sigma[kind] = b.data.Sigma
         slots.append(kind)
     if not which:
         return None
-    out = paper_covariances(lin.Fx, lin.Fu, lin.Fp, K, sigma.get(1), sigma.get(2), sigma.get(4))
+    complete = 0 not in slots
+    out = paper_covariances(lin.Fx, lin.Fu, lin.Fp, K, sigma[1], sigma[2], sigma[4],
+                            last if complete else 0)
     if out is None:
         return None
-    est, (Sxp, Sup), noise = out[0], out[1] or (None, None), out[2]
-    return [None if not k else Contribution(Sx=est) if k == 1 else
-            Contribution(Sx=Sxp, Su=Sup) if k == 2 else Contribution(Sx=noise) for k in slots]
+    est, (Sxp, Sup), noise, Sx, ok = out[0], out[1] or (None, None), out[2], out[3], out[4]
+    cs = [None if not k else Contribution(Sx=est) if k == 1 else
+          Contribution(Sx=Sxp, Su=Sup) if k == 2 else Contribution(Sx=noise) for k in slots]
+    return cs, ((Sx, Sup, ok) if complete else None)
+
+
+def _label(cs: dict, name: str) -> str:
+    """A source's key in the contributions ``cs``: its name, or ``name#2``, ``name#3`` ...
+    for a second, third source of that name (every source is kept)."""
+    return name if name not in cs else f"{name}#{sum(k.split('#')[0] == name for k in cs) + 1}"
 
 
 class Solver:
@@ -431,6 +444,28 @@ class Solver:
         """Step 3: every bound source's contribution at ``lin``, summed, and the back-offs."""
         pb = self.problem
         fused = _paper_contributions(lin, bound, K)
+        totals = None if fused is None else fused[1]
+        shapes = self._shapes
+        if totals is not None and totals[0].shape == shapes[0] and (
+                totals[1] is None or totals[1].shape == shapes[1]):  # summed and checked
+            Sx, Su, ok = totals
+            u = Uncertainty(Sx=Sx, Su=Su)
+            cs = u.contributions
+            for b, c in zip(bound, fused[0], strict=True):
+                cs[_label(cs, b.name)] = c
+            if not ok:
+                _check_values(cs, u)  # raises, naming the first failing source
+        else:
+            u = self._summed(lin, bound, None if fused is None else fused[0], K)
+        u.backoffs = constraint_back_offs(lin.cons, pb.knots, pb.constraints, u.Sx, u.Su, u.Se,
+                                          delta)
+        return u
+
+    def _summed(self, lin, bound, fused, K) -> Uncertainty:
+        """:meth:`uncertainty`'s contributions, sums and value check (no back-offs), the
+        sources ``fused`` computed (None, or one entry per source, None for the others)
+        taken as they are, every other source's ``contribute`` asked."""
+        pb = self.problem
         ctx = None if fused is not None and None not in fused else PropagationContext(
             pb, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu, lin.Fp, K, t0=pb.t0)
         u = Uncertainty()
@@ -449,9 +484,7 @@ class Solver:
                     and (cu is None or (type(cu) is np.ndarray and cu.shape == shapes[1]))):
                 _check_shapes(key, c, pb)  # the general case (and the errors)
                 cx, cu = c.Sx, c.Su
-            if key in cs:  # two sources of one class: keep both
-                key = f"{key}#{sum(k.split('#')[0] == key for k in cs) + 1}"
-            cs[key] = c
+            cs[_label(cs, key)] = c
             if cx is not None:
                 if Sx is None:
                     Sx = cx
@@ -469,8 +502,6 @@ class Solver:
                 arrays.append(S if type(S) is np.ndarray else np.asarray(S))
         u.Sx, u.Su = Sx, Su
         _check_values(cs, u, tuple(arrays))
-        u.backoffs = constraint_back_offs(lin.cons, pb.knots, pb.constraints, Sx, Su, u.Se,
-                                          delta)
         return u
 
     def build_qp(self, structure: QPStructure, lin: ProblemLinearization, x0, backoffs,

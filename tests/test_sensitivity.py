@@ -252,3 +252,49 @@ def test_propagate_bad_input_names_the_argument(rng, call, argument):
     with pytest.raises(superr.InputError) as err:
         call(F, B, U, K)
     assert err.value.argument == argument, str(err.value)
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_paper_covariances_totals_and_check(rng, closed):
+    """:func:`superr.sensitivity.paper_covariances`: each term as its own function gives it,
+    the total the IEEE sums in the order asked for (``last`` added last), one term its own
+    total, several without ``last`` none; ``ok`` false for a negative diagonal; None with the
+    NumPy kernels."""
+    from superr import kernels
+    from superr.sensitivity import paper_covariances, pi_theta_covariance, propagate_covariance
+
+    N, n, nu, npar = 6, 5, 2, 3
+    Fx = np.eye(n) + 0.1 * rng.standard_normal((N, n, n))
+    Fu, Fp = rng.standard_normal((N, n, nu)), rng.standard_normal((N, n, npar))
+    K = 0.1 * rng.standard_normal((N, nu, n)) if closed else None
+    S0, SQ = np.diag(rng.uniform(0.1, 1, n)), np.diag(rng.uniform(0.1, 1, n))
+    Sp = np.diag(rng.uniform(0.1, 1, npar))
+    with kernels.use_kernels("numba"):
+        terms = {1: propagate_covariance(Fx, S0), 2: pi_theta_covariance(Fx, Fu, Fp, K, Sp)[2:],
+                 4: propagate_noise(Fx, SQ)}
+        for which in range(1, 8):
+            args = [S if which & k else None for k, S in ((1, S0), (2, Sp), (4, SQ))]
+            kinds = [k for k in (1, 2, 4) if which & k]
+            for last in [0, *kinds]:
+                est, par, noise, total, ok = paper_covariances(Fx, Fu, Fp, K, *args, last=last)
+                assert ok
+                for k, got in ((1, est), (2, par), (4, noise)):
+                    want = terms[k] if which & k else None
+                    assert (got is None) == (want is None)
+                    if k == 2 and got is not None:
+                        assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
+                    elif got is not None:
+                        assert np.array_equal(got, want)
+                xs = {1: est, 2: par[0] if par else None, 4: noise}
+                if len(kinds) == 1:
+                    assert total is xs[kinds[0]]
+                elif not last:
+                    assert total is None
+                else:
+                    first = [xs[k] for k in kinds if k != last]
+                    want = first[0] + first[1] if len(first) == 2 else first[0]
+                    assert np.array_equal(total, want + xs[last])
+        bad = np.diag([1.0, -1.0, 1.0])
+        assert not paper_covariances(Fx, Fu, Fp, K, S0, bad, SQ, last=4)[4]
+    with kernels.use_kernels("numpy"):
+        assert paper_covariances(Fx, Fu, Fp, K, S0, Sp, SQ, last=4) is None

@@ -182,8 +182,9 @@ def test_paper_sources_in_one_call_equal_their_own_contribute(closed):
                     np.tile(pb.model.hover_input(), (8, 1)))
     lin = solver.linearize(xs, np.tile(pb.model.hover_input(), (8, 1)), pb.model.p_nominal)
     K = solver.gains(lin, None, solver.structure) if closed else None
-    fused = S._paper_contributions(lin, bound, K)
+    fused, totals = S._paper_contributions(lin, bound, K)
     assert [c is None for c in fused] == [False, False, False, True, True]  # 2nd noise
+    assert totals is None  # other sources: the solver sums
     ctx = superr.uncertainty.PropagationContext(pb, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu,
                                                 lin.Fp, K)
     for c, b in zip(fused, bound, strict=True):
@@ -203,3 +204,83 @@ def test_paper_sources_in_one_call_equal_their_own_contribute(closed):
     assert np.array_equal(u.Sx, ref.Sx) and np.array_equal(u.Su, ref.Su)
     for a, r in zip(u.backoffs, ref.backoffs, strict=True):
         assert np.array_equal(a, r)
+
+
+def _quadrotor_plan(closed):
+    """The quadrotor MPC (N 8) linearised at hover, with gains if ``closed``."""
+    from superr.experiments import racetrack as rt
+    from superr.experiments.closed_loop import build_mpc
+
+    mpc = build_mpc("SuperR-MPC", rt.walls(), N=8, dt=0.025, control_dt=0.01, delta=0.02,
+                    Sp=5e-4 * np.eye(4))
+    solver, pb = mpc.solver, mpc.problem
+    us = np.tile(pb.model.hover_input(), (8, 1))
+    xs = pb.rollout(pb.model.state.zero() + np.r_[np.zeros(2), 1.0, np.zeros(10)], us)
+    lin = solver.linearize(xs, us, pb.model.p_nominal)
+    K = solver.gains(lin, None, solver.structure) if closed else None
+    return mpc, lin, K
+
+
+def _general_uncertainty(solver, lin, bound, K):
+    """:meth:`Solver.uncertainty` with every source's own ``contribute`` (nothing fused)."""
+    import superr.solver as S
+
+    S.__dict__["_paper_contributions"], keep = (lambda *a: None), S._paper_contributions
+    try:
+        return solver.uncertainty(lin, bound, 0.02, K)
+    finally:
+        S._paper_contributions = keep
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_fused_sums_and_checks_equal_the_general_path(closed):
+    """With only the paper's sources bound (any of them, in any order), the kernel's summed
+    Σ^x (added in bound order), Σ^u and value check give what the solver's own loop gives,
+    to the bit: the contributions, their labels, the sums (the source's own array when it
+    is alone) and the back-offs."""
+    import itertools
+
+    import superr.solver as S
+
+    mpc, lin, K = _quadrotor_plan(closed)
+    solver = mpc.solver
+    for r in (1, 2, 3):
+        for bound in itertools.permutations(mpc.bound, r):
+            bound = list(bound)
+            assert S._paper_contributions(lin, bound, K)[1] is not None  # all fused
+            u, ref = solver.uncertainty(lin, bound, 0.02, K), _general_uncertainty(
+                solver, lin, bound, K)
+            assert list(u.contributions) == list(ref.contributions)
+            for c, rc in zip(u.contributions.values(), ref.contributions.values(),
+                             strict=True):
+                for part in ("Sx", "Su"):
+                    a, b = getattr(c, part), getattr(rc, part)
+                    assert (a is None and b is None) or np.array_equal(a, b)
+            for part in ("Sx", "Su"):
+                a, b = getattr(u, part), getattr(ref, part)
+                assert (a is None and b is None) or np.array_equal(a, b), (r, part)
+                alone = [getattr(c, part) for c in u.contributions.values()
+                         if getattr(c, part) is not None]
+                assert (len(alone) == 1) == (a is not None and a is alone[0])
+            assert u.Se == {} and ref.Se == {}
+            for a, b in zip(u.backoffs, ref.backoffs, strict=True):
+                assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("bad", [np.nan, -1.0])
+def test_fused_check_names_the_failing_source_as_the_general_path(bad):
+    """A covariance the kernel's check rejects (non-finite, a negative diagonal) raises the
+    general path's error, naming the same source; the description stays untouched."""
+    mpc, lin, K = _quadrotor_plan(True)
+    solver = mpc.solver
+    bound = solver.bind([b.source for b in mpc.bound])
+    Sp = bound[1].data.Sigma.copy()
+    Sp[1, 1] = bad
+    bound[1].data.Sigma = Sp
+    errors = []
+    for run in (solver.uncertainty, lambda *a: _general_uncertainty(solver, *a[:2], a[3])):
+        with pytest.raises(superr.CovarianceError) as e:
+            run(lin, bound, 0.02, K)
+        errors.append(str(e.value))
+    assert errors[0] == errors[1] and "parameters" in errors[0]
+    assert np.isfinite(mpc.bound[1].source.Sigma).all()

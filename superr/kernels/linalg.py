@@ -663,28 +663,59 @@ def _sandwich16(M, S, out):
 
 @jit
 def pi_theta_covariance(Fx, Fu, Fp, K, closed, Sp, Pi, Theta, Sx, Su):
-    """Π, Θ (the Γ recursion with ``forcing=Fp``; ``Pi[0]`` set) and their sandwiches
-    ``Sx_k = Π_k Σ^p Π_kᵀ``, ``Su_k = Θ_k Σ^p Θ_kᵀ`` in one call (the Parameters source:
-    superr.sensitivity.pi_theta_covariance); ``Theta`` stays as given without ``closed``."""
+    """Π, Θ (the Γ recursion with ``forcing=Fp`` from ``Π_0 = 0``; Θ zero without
+    ``closed``) and their sandwiches ``Sx_k = Π_k Σ^p Π_kᵀ``, ``Su_k = Θ_k Σ^p Θ_kᵀ`` in one
+    call, every output written (the Parameters source:
+    superr.sensitivity.pi_theta_covariance)."""
+    Pi[0, :, :] = 0.0
+    if not closed:
+        Theta[:, :, :] = 0.0
     gamma(Fx, Fp, False, Fu, K, closed, Pi, Theta)
     sandwich(Pi, Sp, Sx)
     sandwich(Theta, Sp, Su)
 
 
 @jit
-def paper_sources(which, Fx, Fu, Fp, K, closed, est, Sp, Pi, Theta, Sxp, Sup, SQ, noise):
+def paper_sources(which, Fx, Fu, Fp, K, closed, S0, est, Sp, Sxp, Sup, SQ, noise, last, Sx):
     """The paper's three sources (Sec. IV) in one call, each as its own kernel does it:
     ``which & 1`` the state estimate's ``Ψ_k Σ_0 Ψ_kᵀ`` into ``est`` (:func:`lyapunov`
-    from ``est[0]``), ``which & 2`` the parameters' Π, Θ and sandwiches
-    (:func:`pi_theta_covariance`), ``which & 4`` the process noise's accumulated ``Σ^Q``
-    into ``noise`` (:func:`lyapunov` with ``SQ`` added, from ``noise[0]``)
-    (superr.Solver.uncertainty)."""
+    from ``est[0] = S0``), ``which & 2`` the parameters' sandwiches ``Π Σ^p Πᵀ``,
+    ``Θ Σ^p Θᵀ`` into ``Sxp``, ``Sup`` (:func:`pi_theta_covariance`; Π, Θ are scratch
+    here), ``which & 4`` the process noise's accumulated ``Σ^Q`` into ``noise``
+    (:func:`lyapunov` with ``SQ`` added, from ``noise[0] = 0``). With ``last`` (the kind,
+    1, 2 or 4, of the term to add last) ``Sx`` is the sum of the state terms:
+    ``(a + b) + last`` for three, ``a + b`` for two (IEEE additions in the order the
+    solver's loop makes them: ``a + b`` is ``b + a``). Returns whether every term is finite
+    with a non-negative diagonal (:func:`first_failing`'s test) (superr.Solver.uncertainty)."""
+    ok = True
     if which & 1:
+        est[0, :, :] = S0
         lyapunov(Fx, SQ, False, est)
+        ok = _passes(est)
     if which & 2:
+        N, n, npar = Fx.shape[0], Fx.shape[1], Fp.shape[2]
+        Pi, Theta = np.empty((N + 1, n, npar)), np.empty((N, Fu.shape[2], npar))
         pi_theta_covariance(Fx, Fu, Fp, K, closed, Sp, Pi, Theta, Sxp, Sup)
+        ok = ok and _passes(Sxp) and _passes(Sup)
     if which & 4:
+        noise[0, :, :] = 0.0
         lyapunov(Fx, SQ, True, noise)
+        ok = ok and _passes(noise)
+    if last & which and which & (which - 1):  # ``last`` one of two or three terms
+        # the others in kind order, then ``last`` (absent terms are empty arrays)
+        a, b, c = (Sxp, noise, est) if last == 1 else (est, noise, Sxp) if last == 2 else \
+            (est, Sxp, noise)
+        x, y, z = a.reshape(-1), b.reshape(-1), c.reshape(-1)
+        s = Sx.reshape(-1)
+        if which == 7:
+            for i in range(s.shape[0]):
+                s[i] = (x[i] + y[i]) + z[i]
+        else:
+            if not x.shape[0]:
+                x = y
+            for i in range(s.shape[0]):
+                s[i] = x[i] + z[i]
+    return ok
 
 
 # -- solver.py -----------------------------------------------------------------------------------
@@ -713,10 +744,17 @@ def first_failing(stacks):
     """Index of the first stack of a tuple that is not finite or has a diagonal below
     ``-1e-12 max(1, largest diagonal, |smallest|)``, or -1 (superr.solver._check_values)."""
     for t in range(len(stacks)):
-        lo, hi, ok = diagonal_range(stacks[t])
-        if not ok or (lo < 0.0 and lo < -1e-12 * max(1.0, hi, -lo)):
+        if not _passes(stacks[t]):
             return t
     return -1
+
+
+@jit
+def _passes(S):
+    """A C-ordered stack (K, n, n) is finite with no diagonal entry below
+    ``-1e-12 max(1, largest diagonal, |smallest|)`` (:func:`first_failing`'s test)."""
+    lo, hi, ok = diagonal_range(S)
+    return ok and not (lo < 0.0 and lo < -1e-12 * max(1.0, hi, -lo))
 
 
 @jit
