@@ -208,10 +208,10 @@ def _pi_theta_fits(Fx, Fu, Fp, K, Sp) -> bool:
             and Fx.ndim == 3 and Fu.ndim == 3 and Fp.ndim == 3):
         return False
     N, n, n2 = Fx.shape
-    nu, m = Fu.shape[2], Fp.shape[2]
-    return (n2 == n and Fu.shape[0] == N and Fu.shape[1] == n and Fp.shape[0] == N
-            and Fp.shape[1] == n and (Sp is None or (type(Sp) is np.ndarray
-                                                      and Sp.shape == (m, m)))
+    N1, n1, nu = Fu.shape
+    N2, n3, m = Fp.shape
+    return (n2 == n == n1 == n3 and N1 == N == N2
+            and (Sp is None or (type(Sp) is np.ndarray and Sp.shape == (m, m)))
             and (K is None or (type(K) is np.ndarray and K.shape == (N, nu, n))))
 
 

@@ -90,6 +90,7 @@ def constraint_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta: flo
 
 
 _NONE3 = np.zeros((0, 0, 0))
+_I8 = np.dtype(np.int64)
 
 #: id -> (array, all zero): constant Jacobians a constraint broadcasts from read-only data
 _ZERO: dict = {}
@@ -174,12 +175,13 @@ def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
                 out.append(np.zeros((K, m)))
                 continue
             f = factor
-        if use_x and _zero_rows(Gx):
+        if use_x and Gx.strides[0] == 0 and _zero_rows(Gx):  # (a broadcast: maybe zeros)
             use_x = False
         beta = np.empty((K, m))
         nb.back_off(_c(Gx) if use_x else _NONE3, Sx_c if use_x else _NONE3,
                     _c(Gu) if use_u else _NONE3, Su_c if use_u else _NONE3,
                     _c(Ge) if use_e else _NONE3, _c(Se[c]) if use_e else _NONE3,
-                    np.asarray(ks, dtype=np.int64), f, beta)  # (no copy: knots are int64)
+                    ks if type(ks) is np.ndarray and ks.dtype is _I8 else
+                    np.asarray(ks, dtype=np.int64), f, beta)
         out.append(beta)
     return out
