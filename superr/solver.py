@@ -320,8 +320,8 @@ def _paper_contributions(lin, bound, K):
     if out is None:
         return None
     est, (Sxp, Sup), noise, Sx, ok = out[0], out[1] or (None, None), out[2], out[3], out[4]
-    cs = [None if not k else Contribution(Sx=est) if k == 1 else
-          Contribution(Sx=Sxp, Su=Sup) if k == 2 else Contribution(Sx=noise) for k in slots]
+    cs = [None if not k else Contribution(est) if k == 1 else  # (positional: cheaper)
+          Contribution(Sxp, Sup) if k == 2 else Contribution(noise) for k in slots]
     return cs, ((Sx, Sup, ok) if complete else None)
 
 
@@ -449,7 +449,7 @@ class Solver:
         if totals is not None and totals[0].shape == shapes[0] and (
                 totals[1] is None or totals[1].shape == shapes[1]):  # summed and checked
             Sx, Su, ok = totals
-            u = Uncertainty(Sx=Sx, Su=Su)
+            u = Uncertainty(Sx, Su)
             cs = u.contributions
             for b, c in zip(bound, fused[0], strict=True):
                 cs[_label(cs, b.name)] = c
