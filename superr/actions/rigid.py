@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import as_c, fast
+from ..kernels import _F8, as_c, fast
 from .state import StateAbstract
 
 __all__ = ["StateQuadrotor", "quat_exp", "quat_log", "quat_mul", "quat_to_rot", "skew"]
 
 _I3 = np.eye(3)
-_F8 = np.dtype(np.float64)  # the native float64 (as superr.kernels.as_c's)
 _ROT = slice(6, 9)  # rows/cols of δθ in the tangent
 
 # -- small vectorised SO(3) / quaternion helpers (leading axes are batch axes) ------------------
