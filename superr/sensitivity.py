@@ -215,28 +215,15 @@ def _pi_theta_fits(Fx, Fu, Fp, K, Sp) -> bool:
             and (K is None or (type(K) is np.ndarray and K.shape == (N, nu, n))))
 
 
-def _pi_theta_out(Fx, Fu, Fp):
-    """The compiled Π/Θ kernel's outputs Π, Θ, ``Σ^x``, ``Σ^u`` (uninitialised: it writes
-    every entry)."""
-    N, n, nu, npar = Fx.shape[0], Fx.shape[1], Fu.shape[2], Fp.shape[2]
-    return (np.empty((N + 1, n, npar)), np.empty((N, nu, npar)), np.empty((N + 1, n, n)),
-            np.empty((N, nu, nu)))
-
-
-def _from(S0, N, n):
-    """A covariance stack (N+1, n, n) starting at ``S0`` (None: zero)."""
-    out = np.empty((N + 1, n, n))
-    out[0] = 0.0 if S0 is None else S0
-    return out
-
-
 def pi_theta_covariance(Fx, Fu, Fp, K, Sp):
     """``(Π, Θ, Π_k Σ^p Π_kᵀ, Θ_k Σ^p Θ_kᵀ)``: :func:`compute_pi_theta` and the two
     :func:`sandwich` es of eq. 21-22 (the Parameters source); one compiled call over the
     horizon when the kernels are active, the same products in the same order."""
     nb = fast()
     if nb is not None and type(Sp) is np.ndarray and _pi_theta_fits(Fx, Fu, Fp, K, Sp):
-        Pi, Theta, Sx, Su = _pi_theta_out(Fx, Fu, Fp)
+        N, n, nu, npar = Fx.shape[0], Fx.shape[1], Fu.shape[2], Fp.shape[2]
+        Pi, Theta = np.empty((N + 1, n, npar)), np.empty((N, nu, npar))  # (the kernel writes
+        Sx, Su = np.empty((N + 1, n, n)), np.empty((N, nu, nu))  # every entry)
         closed = K is not None
         nb.pi_theta_covariance(_c(Fx), _c(Fu), _c(Fp), _c(K) if closed else _NONE3, closed,
                                _c(Sp), Pi, Theta, Sx, Su)
@@ -253,7 +240,8 @@ def propagate_covariance(Fx: np.ndarray, S0: np.ndarray | None = None,
     rounding, one product pair per knot. Returns (N+1, ndx, ndx).
     """
     N, n, _ = Fx.shape
-    out = _from(S0, N, n)
+    out = np.empty((N + 1, n, n))
+    out[0] = 0.0 if S0 is None else S0
     add = SQ is not None
     nb = fast()
     if nb is not None and Fx.shape[2] == n and (not add or getattr(SQ, "shape", None) == (n, n)):
