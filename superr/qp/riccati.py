@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from ..exceptions import InputError
+from ..kernels import _F8
 from .base import QPBackend, QPResult, StagedQP
 
 #: tolerances as PIQP's defaults (absolute 1e-8, relative 1e-9; the complementarity Σ λ t
@@ -288,7 +289,6 @@ class _Layout:
         return True
 
 
-_F8 = np.dtype(np.float64)  # (the native float64 dtype is one object: an identity test)
 _DUMMY3 = np.zeros((0, 0, 0))
 _DUMMY1 = np.zeros(0)
 
@@ -363,26 +363,17 @@ class _StageMaps:
         is a float64 C array of the pattern's shape (else None: the CSC path runs, and
         checks)."""
         out = (lin.Hxx, lin.Huu, lin.Fx, lin.Fu, lin.gx, lin.gu, dx0, lin.gaps)
-        for a, shape in zip(out, self.shapes, strict=True):
-            if not (type(a) is np.ndarray and a.shape == shape and a.dtype is _F8
-                    and a.flags.c_contiguous):
-                return None
         cons = lin.cons
         if len(cons) != self.ncons or len(backoffs) != self.ncons:
             return None
-        for cv, beta, rows in zip(cons, backoffs, self.con_shapes, strict=True):
-            g = cv.g
-            if not (type(g) is np.ndarray and g.shape == rows and type(beta) is np.ndarray
-                    and beta.shape == rows and g.dtype is _F8
-                    and beta.dtype is _F8 and g.flags.c_contiguous
-                    and beta.flags.c_contiguous):
+        read = list(zip(out, self.shapes, strict=True))  # (block, its shape; None: not read)
+        for cv, beta, rows, (_, sx, su) in zip(cons, backoffs, self.con_shapes, self.cons,
+                                               strict=True):
+            read += ((cv.g, rows), (beta, rows), (cv.Gx, sx), (cv.Gu, su))
+        for a, shape in read:
+            if shape is not None and not (type(a) is np.ndarray and a.shape == shape
+                                          and a.dtype is _F8 and a.flags.c_contiguous):
                 return None
-        for cv, (_, sx, su) in zip(cons, self.cons, strict=True):
-            for a, shape in ((cv.Gx, sx), (cv.Gu, su)):
-                if shape is not None and not (type(a) is np.ndarray and a.shape == shape
-                                              and a.dtype is _F8
-                                              and a.flags.c_contiguous):
-                    return None
         return out
 
     @staticmethod
