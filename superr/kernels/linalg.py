@@ -148,14 +148,6 @@ def _rows16(w, c, d, rd, A, a, ra, sa, nq, b, nr):
                 w[r + j] = w[e + j] + p0 + p1 + p2 + p3
 
 
-@jit(inline=True)
-def _lu16(w, lu, x, n):
-    """``X = A⁻¹ X`` in place for ``A`` (n, n) at ``w[lu]`` and ``X`` (n, 16) at ``w[x]``
-    (rows 16 apart, ``A`` overwritten by its LU): :func:`_lu_solve`'s pivoting and operations
-    in its order, the right-hand sides 16 wide (:func:`_lu16_floor` that never gives up)."""
-    _lu16_floor(w, lu, x, n, -1.0)
-
-
 # -- gains.py ------------------------------------------------------------------------------------
 @jit
 def riccati(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
@@ -180,11 +172,12 @@ _QK, _QG = _QVAB, _QLU
 
 
 @jit(inline=True)
-def _lu16_floor(w, lu, x, n, floor) -> bool:
-    """``X = A⁻¹ X`` in place as :func:`_lu16` (the pivoting and operations of
-    :func:`_lu_solve`); with ``floor ≥ 0`` it gives up (False, ``X`` unfinished) on a pivot
-    not above ``floor``, as :func:`_lu_solve` with its ``rtol`` (``floor`` = rtol × the
-    largest entry of ``A``)."""
+def _lu16(w, lu, x, n, floor) -> bool:
+    """``X = A⁻¹ X`` in place for ``A`` (n, n) at ``w[lu]`` and ``X`` (n, 16) at ``w[x]``
+    (rows 16 apart, ``A`` overwritten by its LU): :func:`_lu_solve`'s pivoting and operations
+    in its order, the right-hand sides 16 wide. With ``floor ≥ 0`` it gives up (False, ``X``
+    unfinished) on a pivot not above ``floor``, as :func:`_lu_solve` with its ``rtol``
+    (``floor`` = rtol × the largest entry of ``A``); with ``floor < 0`` it never does."""
     for c in range(n):
         p, best = c, abs(w[lu + 16 * c + c])
         for i in range(c + 1, n):
@@ -225,7 +218,7 @@ def _lu16_floor(w, lu, x, n, floor) -> bool:
 def _active16(w, n, nu, lo, a, Cx, Cu):
     """An active knot of :func:`_riccati16` (``nu + a ≤ 16``), in its scratch: ``Q`` at
     ``_QQ`` with ``Quu`` (``Huu`` and ``reg`` added) in its lower-right block. The KKT system
-    ``[[Quu, Cuᵀ], [Cu, 0]] [K; M] = −[Qux; Cx]`` by :func:`_lu16_floor` (rtol 1e-9, the
+    ``[[Quu, Cuᵀ], [Cu, 0]] [K; M] = −[Qux; Cx]`` by :func:`_lu16` (rtol 1e-9, the
     pivoting of :func:`_lu_solve`), else the least-squares answer (a rank-deficient set);
     ``K`` to ``_QX`` (rows below ``nu`` zeroed after), ``V = Qxx + Quxᵀ K + Kᵀ (Qux + Quu K)``
     to ``_QV``."""
@@ -255,7 +248,7 @@ def _active16(w, n, nu, lo, a, Cx, Cu):
                 w[o + nu + c] = 0.0
             for j in range(16):
                 w[x + j] = -Cx[lo + r - nu, j] if j < n else 0.0
-    if not _lu16_floor(w, _QK, _QX, m, floor * 1e-9):
+    if not _lu16(w, _QK, _QX, m, floor * 1e-9):
         KKT = np.zeros((m, m))  # rare: the reference's least squares (it allocates)
         rhs = np.empty((m, n))
         for r in range(m):
@@ -311,7 +304,7 @@ def _riccati16(Fx, Fu, Hxx, Huu, reg, ptr, Cx, Cu, K):
                 w[_QLU + 17 * r] += reg
                 for j in range(16):
                     w[_QX + 16 * r + j] = -w[o + j] if j < n else 0.0
-            _lu16(w, _QLU, _QX, nu)  # K = Quu⁻¹ (−Qux)
+            _lu16(w, _QLU, _QX, nu, -1.0)  # K = Quu⁻¹ (−Qux)
             # V = Qxx + Quxᵀ K (Quu K + Qux = 0 at the unconstrained optimum)
             _rows16(w, _QV, _QQ, 16, w, _QQ + 16 * n, 1, 16, nu, _QX, n)
             for r in range(nu):
