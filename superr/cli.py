@@ -180,13 +180,11 @@ def cmd_bench(a):
     """``superr bench TARGET``: medians and p90 by phase (never a test)."""
     from . import bench
 
-    targets = {"toy": bench.bench_toy, "quadrotor": bench.bench_quadrotor,
-               "obstacle": bench.bench_obstacle, "qp": bench.bench_qp}
-    fn = targets.get(a.target)
+    fn = bench.TARGETS.get(a.target)
     if fn is None:
         from .exceptions import UnknownNameError
 
-        raise UnknownNameError("bench target", a.target, list(targets))
+        raise UnknownNameError("bench target", a.target, list(bench.TARGETS))
     res = fn(repeats=a.repeats, qp=a.qp)
     print(bench.format_rows(res))
     _write_json(a.json_file, res)
@@ -297,7 +295,7 @@ def cmd_sources(a):
 def cmd_backends(a):
     """Installed backends: toy D-TO time and optimum, infeasibility certificate, the QP time
     of one SQP iteration over a short racetrack run, and whether each is fit for MPC."""
-    from .qp.survey import format_row, header, survey_all
+    from .bench.survey import format_row, header, survey_all
 
     print(header(a.steps, a.repeats), flush=True)
     rows = survey_all(repeats=a.repeats, steps=a.steps,
@@ -342,7 +340,9 @@ def build_parser():
                             "D-MPC,PS-MPC,SuperR-MPC,Adaptive-SuperR-MPC)")
         e.set_defaults(fn=cmd_mpc)
     b = sub.add_parser("bench", help="timing medians of solves, by phase")
-    b.add_argument("target", choices=("toy", "quadrotor", "obstacle", "qp"),
+    from . import bench
+
+    b.add_argument("target", choices=tuple(bench.TARGETS),
                    help="toy, quadrotor, obstacle, or qp (every backend on the same "
                         "recorded racetrack QPs, by horizon)")
     b.add_argument("--repeats", type=ca.positive_int, default=200)

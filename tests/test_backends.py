@@ -132,7 +132,7 @@ def test_toy_mpc_runs_without_fallback(qp):
 
 def test_survey_says_why_a_backend_is_unsuitable(reference):
     """`superr backends` reports an unsuitable backend with its reason instead of hiding it."""
-    from superr.qp import survey
+    from superr.bench import survey
 
     det, _, _ = reference
     ok = survey.survey("piqp", det.cost, repeats=1, steps=0)

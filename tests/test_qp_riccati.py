@@ -24,7 +24,7 @@ def _objective(P, q, x):
 @pytest.fixture(scope="module")
 def racetrack_qps():
     """QPs of 25 racetrack MPC steps at N 20 (hard, slack on states, slack on everything)."""
-    from superr.bench import _nominal_loop
+    from superr.bench.quadrotor import nominal_loop as _nominal_loop
 
     mpc = build_mpc("SuperR-MPC", rt.walls(), N=20, dt=0.025, control_dt=0.01, delta=0.02,
                     Sp=5e-4 * np.eye(4), qp="piqp")
@@ -253,7 +253,7 @@ def test_a_new_pattern_of_the_same_size_is_read_afresh(racetrack_qps):
 def racetrack_fills():
     """What 12 racetrack MPC steps at N 20 built their QPs from, ``(structure, lin, dx0,
     back-offs)``, with the slack twins' at the last plan (hard, slack on states, on all)."""
-    from superr.bench import _nominal_loop
+    from superr.bench.quadrotor import nominal_loop as _nominal_loop
     from superr.solver import Solver
 
     mpc = build_mpc("SuperR-MPC", rt.walls(), N=20, dt=0.025, control_dt=0.01, delta=0.02,
@@ -340,7 +340,7 @@ def test_long_horizons_take_no_more_interior_point_iterations(monkeypatch):
     tighten with the horizon: the racetrack's MPC QPs at N 80 (four times the rows) take the
     interior point's iterations of N 20 (median over 150 of the loop's QPs,
     hard and slack; it was 7 against 6)."""
-    from superr.bench import _nominal_loop
+    from superr.bench.quadrotor import nominal_loop as _nominal_loop
     from superr.qp import riccati
 
     its = []

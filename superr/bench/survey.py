@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import available_backends, make_backend
+from ..qp import available_backends, make_backend
 
 #: limits measured on full 500-step racetrack trials, beyond what a short run shows
 UNSUITABLE = {
@@ -170,9 +170,9 @@ def record_qps(N: int, steps: int, qp: str = "auto"):
     ``N`` (nominal plant, perfect estimate, 100 Hz) after the first (the MPC's warm start, 50
     SQP iterations), in the order the MPC solved them: the hard QP and, where it fell back,
     its slack twins."""
-    from ..bench import _nominal_loop
     from ..experiments import racetrack as rt
     from ..experiments.closed_loop import build_mpc, hover_state
+    from .quadrotor import nominal_loop
 
     mpc = build_mpc("SuperR-MPC", rt.walls(), N=N, dt=0.025, control_dt=CONTROL_DT,
                     delta=0.02, Sp=5e-4 * np.eye(4), qp=qp)
@@ -205,7 +205,7 @@ def record_qps(N: int, steps: int, qp: str = "auto"):
     spy(solver.structure, solver.backend)
     for kind in ("state", "all"):
         spy(*solver.soft(kind))
-    _nominal_loop(mpc, hover_state([0, 0, 1]), rt.make_reference(N, 0.025),
+    nominal_loop(mpc, hover_state([0, 0, 1]), rt.make_reference(N, 0.025),
                   CONTROL_DT).run(steps + 1)
     return rec
 
