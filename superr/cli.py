@@ -10,6 +10,7 @@ import argparse
 import json
 import os
 import sys
+import warnings
 from importlib.metadata import version as _dist_version
 
 from . import cli_args as ca
@@ -374,10 +375,23 @@ def build_parser():
     return p
 
 
+def _format_warning(message, category, filename, lineno, line=None):
+    """superr's own warnings as one line ``superr: warning: …`` (others as Python shows them)."""
+    from .warnings import SuperrWarning
+
+    if issubclass(category, SuperrWarning):
+        return f"superr: warning: {message}\n"
+    return _PY_FORMAT_WARNING(message, category, filename, lineno, line)
+
+
+_PY_FORMAT_WARNING = warnings.formatwarning
+
+
 def main(argv=None) -> int:
     """The ``superr`` command. Exit 0 on success, 1 if trials errored, 2 on a bad argument or
     a superr error, 130 when interrupted; errors are one line (``SUPERR_DEBUG=1`` re-raises)."""
     args = build_parser().parse_args(argv)
+    old, warnings.formatwarning = warnings.formatwarning, _format_warning
     try:
         ca.check_common(args)
         return int(args.fn(args) or 0)
@@ -395,6 +409,8 @@ def main(argv=None) -> int:
         print(f"superr: error: internal error {type(exc).__name__}: {exc} "
               "(SUPERR_DEBUG=1 shows the traceback)", file=sys.stderr)
         return 1
+    finally:
+        warnings.formatwarning = old
 
 
 if __name__ == "__main__":  # pragma: no cover

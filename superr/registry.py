@@ -1,9 +1,14 @@
 """A small named-plugin registry with lazily read entry points (xarray-backend style).
 
-Entry points of the group are read on the first lookup, never at ``import superr``. A plugin
-that fails to load warns (:class:`superr.warnings.PluginWarning`) and is skipped; two
-different objects under one name are a :class:`superr.exceptions.RegistryError`; an unknown
-name raises :class:`superr.exceptions.UnknownNameError` listing what is available.
+Entry points of the group are read on the first lookup, never at ``import superr``. Each
+bad entry point warns once (:class:`superr.warnings.PluginWarning`, naming the plugin, its
+distribution and why) and is skipped, and every other one still loads: a name that is no
+identifier, a name taken by another object (built in or an earlier plugin), a module that
+raises anything at import (``sys.exit`` included), or an object the registry's ``check``
+refuses (for the uncertainty sources: anything but a concrete
+:class:`~superr.uncertainty.UncertaintySource` subclass). Registering two different objects
+under one name *in code* is a :class:`superr.exceptions.RegistryError`; an unknown name
+raises :class:`superr.exceptions.UnknownNameError` listing what is available.
 """
 
 from __future__ import annotations
@@ -16,11 +21,20 @@ from .warnings import PluginWarning
 
 
 class Registry:
-    """Names to objects, filled by code and, lazily, by an entry-point group."""
+    """Names to objects, filled by code and, lazily, by an entry-point group.
 
-    def __init__(self, kind: str, group: str | None = None):
+    Parameters
+    ----------
+    kind : what the objects are, for messages (``"uncertainty source"``).
+    group : the entry-point group read on the first lookup (None: none).
+    check : ``check(obj) -> None or str``: why ``obj`` (an entry point's object) cannot be
+        registered, or None if it can (None: accept anything).
+    """
+
+    def __init__(self, kind: str, group: str | None = None, check=None):
         self.kind = kind
         self.group = group
+        self.check = check
         self._items: dict[str, object] = {}
         self._origin: dict[str, str] = {}
         self._entry_points_loaded = group is None
@@ -53,26 +67,35 @@ class Registry:
             return
         self._entry_points_loaded = True
         for ep in metadata.entry_points(group=self.group):
-            try:
-                obj = ep.load()
-            except Exception as exc:  # a broken plugin must not break superr
-                warnings.warn(
-                    f"skipping {self.kind} plugin {ep.name!r} ({ep.value}): {exc!r}",
-                    PluginWarning,
-                    stacklevel=3,
-                )
-                continue
             dist = getattr(ep, "dist", None)
             origin = f"entry point {ep.value}" + (f" of {dist.name}" if dist else "")
-            existing = self._items.get(ep.name)
-            if existing is obj:
+            why, obj = self._refuse(ep)
+            if why is not None:
+                warnings.warn(f"skipping {self.kind} plugin {ep.name!r} ({origin}): {why}",
+                              PluginWarning, stacklevel=3)
                 continue
-            if existing is not None:
-                raise RegistryError(
-                    f"{self.kind} {ep.name!r} from {origin} clashes with the one "
-                    f"registered by {self._origin[ep.name]}"
-                )
-            self.register(ep.name, obj, origin=origin)
+            if self._items.get(ep.name) is not obj:
+                self.register(ep.name, obj, origin=origin)
+
+    def _refuse(self, ep):
+        """``(why, None)`` if entry point ``ep`` cannot be registered, else ``(None, obj)``."""
+        name = ep.name
+        if not (isinstance(name, str) and name.isidentifier()):
+            return "its name is not an identifier", None
+        try:
+            obj = ep.load()
+        except (Exception, SystemExit) as exc:  # a broken plugin must not break superr
+            kind = "called sys.exit" if isinstance(exc, SystemExit) else "raised"
+            return f"loading it {kind}: {exc!r}", None
+        existing = self._items.get(name)
+        if existing is not None and existing is not obj:
+            return (f"the name is taken by {self._origin[name]} (rename the entry point or "
+                    "uninstall one of them)"), None
+        try:
+            why = self.check(obj) if self.check is not None else None
+        except Exception as exc:  # noqa: BLE001 - e.g. an object whose repr raises
+            why = f"checking it raised {exc!r}"
+        return (why, None) if why is not None else (None, obj)
 
     def get(self, name: str, argument: str = "name"):
         """The object registered under ``name``.

@@ -129,8 +129,8 @@ def extra_sources(names):
         cls = get_source(name)
         try:
             out.append(cls(float(arg)) if arg else cls())
-        except (TypeError, ValueError) as exc:
-            raise InputError("source", f"NAME or NAME:NUMBER that {name} accepts ({exc})",
+        except Exception as exc:  # noqa: BLE001 - a plugin's constructor is user code
+            raise InputError("source", f"NAME or NAME:NUMBER that {name} accepts ({exc!r})",
                              repr(item)) from None
     return out
 

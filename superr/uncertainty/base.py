@@ -14,7 +14,8 @@ predicted obstacle covariances, caches. Every hook takes that data:
 ``update(data, estimate)``, ``prepare(data, t)``, ``contribute(ctx, data)``.
 
 Register a source class by name with :func:`register_source`; the registry also reads the
-entry-point group ``superr.uncertainty`` on first lookup.
+entry-point group ``superr.uncertainty`` on first lookup, where an entry point that is not a
+concrete :class:`UncertaintySource` subclass (or fails to import) warns once and is skipped.
 """
 
 from __future__ import annotations
@@ -34,7 +35,24 @@ from ..sensitivity import (
     sandwich,
 )
 
-SOURCES = Registry("uncertainty source", group="superr.uncertainty")
+
+def _not_a_source(obj) -> str | None:
+    """Why an entry point's object cannot be a source (None if it can): the registry's check."""
+    import inspect
+
+    if not isinstance(obj, type):
+        what = getattr(obj, "__qualname__", None) or f"{obj!r:.60}"
+        return (f"it is {type(obj).__name__} {what}, not a class (point the entry point at an "
+                "UncertaintySource subclass)")
+    if not issubclass(obj, UncertaintySource):
+        return f"class {obj.__qualname__} is not an UncertaintySource subclass"
+    if inspect.isabstract(obj):
+        missing = ", ".join(sorted(obj.__abstractmethods__))
+        return f"class {obj.__qualname__} is abstract (it does not implement {missing})"
+    return None
+
+
+SOURCES = Registry("uncertainty source", group="superr.uncertainty", check=_not_a_source)
 
 
 def register_source(cls=None, *, name: str | None = None, replace: bool = False):
