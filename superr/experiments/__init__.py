@@ -4,7 +4,7 @@ Names are loaded lazily so ``import superr.experiments`` stays cheap.
 """
 
 _CAMPAIGN = ("run_campaign", "trial_seeds", "rng_for", "to_jsonable", "load_results",
-             "CampaignFileError", "CampaignMismatchError")
+             "CampaignFileError", "CampaignMismatchError", "TrialError")
 _REPORT = ("wilson_interval", "summarise", "format_table", "format_ci", "percentiles_ms")
 __all__ = list(_CAMPAIGN + _REPORT)
 

@@ -26,17 +26,22 @@ import numpy as np
 
 from ..exceptions import InputError, SuperrError
 from ..warnings import SuperrWarning
+from .files import (
+    CampaignFileError,
+    CampaignMismatchError,
+    _load,
+    check_folder,
+    check_results_path,
+    load_results,
+)
 
-__all__ = ["CampaignFileError", "CampaignMismatchError", "load_results", "rng_for",
-           "run_campaign", "to_jsonable", "trial_seeds"]
+__all__ = ["CampaignFileError", "CampaignMismatchError", "TrialError", "check_folder",
+           "check_results_path", "load_results", "rng_for", "run_campaign", "to_jsonable",
+           "trial_seeds"]
 
 
-class CampaignFileError(SuperrError, ValueError):
-    """A results file cannot be used (corrupt line other than the last one)."""
-
-
-class CampaignMismatchError(CampaignFileError):
-    """The results file records a key with a different spec: another campaign's file."""
+class TrialError(SuperrError):
+    """A campaign that needs every trial (the toy's rollout chunks) had one fail."""
 
 
 def trial_seeds(seed: int, n: int) -> list[int]:
@@ -106,56 +111,6 @@ def _worker_init() -> None:  # pragma: no cover - runs in pool workers
             ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
-def _parse(raw: bytes):
-    """One campaign record from a line, or None if the line is not one."""
-    try:
-        rec = json.loads(raw)
-    except ValueError:
-        return None
-    if not (isinstance(rec, dict) and isinstance(rec.get("key"), str)
-            and isinstance(rec.get("spec"), dict) and isinstance(rec.get("result"), dict)):
-        return None
-    return rec
-
-
-def _load(path: pathlib.Path, repair: bool = True) -> dict[str, dict]:
-    """Read a results file. Lines that are not campaign records (a run killed while writing
-    its last line, a damaged disk, a hand edit) are reported and skipped, so their trials
-    are rerun; with ``repair`` the file is rewritten without them."""
-    data = path.read_bytes() if path.exists() else b""
-    records, bad, good = {}, [], []
-    for i, raw in enumerate(data.split(b"\n")):
-        if not raw.strip():
-            continue
-        rec = _parse(raw)
-        if rec is None:
-            bad.append(i + 1)
-            continue
-        good.append(raw)
-        records.setdefault(rec["key"], rec)
-    if bad:
-        warnings.warn(f"{path}: line(s) {bad[:10]} are not campaign records (corrupt or "
-                      "truncated by a killed run); skipped, their trials will be rerun",
-                      SuperrWarning, stacklevel=3)
-    if repair and bad:
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_bytes(b"".join(g + b"\n" for g in good))
-        os.replace(tmp, path)
-    elif repair and data and not data.endswith(b"\n"):
-        with open(path, "ab") as f:  # complete record killed before its newline
-            f.write(b"\n")
-    return records
-
-
-def load_results(path) -> list[dict]:
-    """The records ``{"key", "spec", "result"}`` of a results file, in file order.
-
-    Read-only: damaged lines are skipped (with a warning), not repaired; a key appearing
-    twice keeps its first record.
-    """
-    return list(_load(pathlib.Path(path), repair=False).values())
-
-
 #: spec entries that say where a trial writes, not what it computes: not part of its identity
 LOCAL_KEYS = ("out",)
 
@@ -180,20 +135,38 @@ def _normalise(specs) -> dict[str, dict]:
     return by_key
 
 
-def _finished(path, by_key) -> dict[str, dict]:
-    """Records already in the results file for these specs (another campaign's: an error)."""
-    done = _load(path) if path is not None else {}
+def _finished(path, by_key, rerun_errors=False, check=None) -> dict[str, dict]:
+    """Records already in the results file for these specs (another campaign's: an error;
+    a result ``check`` refuses: an error naming its line; with ``rerun_errors``, errored
+    ones are dropped from the file so that they run again)."""
+    if path is None:
+        return {}
+    lines: dict = {}
+    done = _load(path, lines=lines)
     for key, rec in done.items():
         if key in by_key and _identity(rec["spec"]) != _identity(by_key[key]):
             raise CampaignMismatchError(
                 f"{path} belongs to a different campaign: key {key!r} was recorded with spec "
                 f"{_dumps(rec['spec'])[:200]} but is now {_dumps(by_key[key])[:200]}; "
                 "use another results_path or delete the file")
+    errored = {k for k, r in done.items() if k in by_key and "error" in r["result"]}
+    for key in sorted(set(done).intersection(by_key) - errored, key=lines.get):
+        why = check(by_key[key], done[key]["result"]) if check is not None else None
+        if why is not None:
+            raise CampaignFileError(
+                f"{path}, line {lines[key]}: trial {key!r} has a malformed result ({why}); "
+                "delete that line (or the file) and rerun to run the trial again")
+    if rerun_errors and errored:
+        warnings.warn(f"{path}: rerunning {len(errored)} trial(s) recorded with an error "
+                      f"(first {min(errored, key=lines.get)!r}: "
+                      f"{done[min(errored, key=lines.get)]['result']['error'][:120]})",
+                      SuperrWarning, stacklevel=3)
+        done = _load(path, drop=errored)
     return {k: done[k] for k in by_key if k in done}
 
 
 def run_campaign(trial_fn, specs, results_path=None, *, workers=None, scheduler=None,
-                 progress=True, desc="trials") -> list[dict]:
+                 progress=True, desc="trials", rerun_errors=False, check=None) -> list[dict]:
     """Run ``trial_fn`` on every spec, resumably; return the records ordered as ``specs``.
 
     Parameters
@@ -217,7 +190,14 @@ def run_campaign(trial_fn, specs, results_path=None, *, workers=None, scheduler=
     scheduler : str or distributed.Client, optional
         ``"tcp://host:port"`` (or a Client / cluster) of a Dask cluster to run on instead.
     progress, desc : bool, str
-        Show a tqdm bar labelled ``desc``; trials already in the file are its start count.
+        Show a tqdm bar labelled ``desc``; trials already in the file are its start count,
+        announced on stderr as ``resumed N finished trials from FILE``.
+    rerun_errors : bool
+        Run again the trials that the file records with an error (their lines are dropped,
+        with a warning), instead of keeping them.
+    check : callable, optional
+        ``check(spec, result) -> None or str``: why a result read back from the file is
+        malformed (a :class:`CampaignFileError` naming the file and line), or None.
 
     Returns
     -------
@@ -228,6 +208,9 @@ def run_campaign(trial_fn, specs, results_path=None, *, workers=None, scheduler=
     ------
     InputError
         Bad specs or ``workers``, or an unpicklable ``trial_fn`` for a pool.
+    CampaignFileError
+        ``results_path`` is a directory, cannot be read or written, or holds a result that
+        ``check`` refuses.
     CampaignMismatchError
         ``results_path`` holds a key with a different spec (another campaign's file).
     KeyboardInterrupt
@@ -239,8 +222,12 @@ def run_campaign(trial_fn, specs, results_path=None, *, workers=None, scheduler=
     by_key = _normalise(specs)
     norm = list(by_key.values())
     path = pathlib.Path(results_path) if results_path is not None else None
-    out = _finished(path, by_key)
+    if path is not None:
+        check_results_path(path)
+    out = _finished(path, by_key, rerun_errors, check)
     todo = [s for s in norm if s["key"] not in out]
+    if progress and out:
+        print(f"resumed {len(out)} finished trials from {path}", file=sys.stderr, flush=True)
 
     from ..optional import progress_bar
 

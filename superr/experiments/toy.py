@@ -18,6 +18,8 @@ Choices where the paper is silent (fixed for every method):
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from ..actions import LinearToyModel
@@ -27,7 +29,7 @@ from ..problem import ShootingProblem
 from ..qp import DEFAULT_QP
 from ..solver import Solver
 from ..uncertainty import Parameters, ProcessNoise, StateEstimate
-from .campaign import run_campaign, trial_seeds
+from .campaign import TrialError, check_folder, check_results_path, run_campaign, trial_seeds
 
 PAPER = {
     "D-TO": {"success_rate": None, "text": "nearly half fail"},
@@ -80,9 +82,27 @@ def rollout_chunk(spec: dict) -> dict:
             "paths": np.round(paths, 6).tolist() if spec.get("keep_paths") else None}
 
 
+def check_chunk(spec: dict, result: dict) -> str | None:
+    """Why ``result`` is no :func:`rollout_chunk` result of ``spec`` (None if it is one)."""
+    n, ok = int(spec["n"]), result.get("success")
+    if not (isinstance(ok, list) and len(ok) == n and all(isinstance(v, bool) for v in ok)):
+        return f"'success' must be a list of {n} booleans"
+    for k in ("wall", "obstacle"):
+        v = result.get(k)
+        if not (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= n):
+            return f"{k!r} must be an integer count from 0 to {n}, got {v!r:.40}"
+    if result.get("paths") is not None and not isinstance(result["paths"], list):
+        return "'paths' must be a list or null"
+    return None
+
+
 def evaluate(plan, trials: int, seed: int, *, workers=None, progress=True, label="",
              chunk: int = 100, keep_paths: int = 0, results_path=None, scheduler=None):
-    """Success statistics of ``trials`` perturbed rollouts of a plan (deterministic in seed)."""
+    """Success statistics of ``trials`` perturbed rollouts of a plan (deterministic in seed).
+
+    Chunks that ``results_path`` records with an error run again; a chunk that errors now
+    raises :class:`~superr.experiments.campaign.TrialError`, a malformed recorded result a
+    :class:`~superr.experiments.campaign.CampaignFileError` (each naming the file)."""
     nchunks = max(1, -(-trials // chunk))
     seeds = trial_seeds(seed, nchunks)
     specs = []
@@ -91,7 +111,13 @@ def evaluate(plan, trials: int, seed: int, *, workers=None, progress=True, label
         specs.append({"key": f"{label}/{i}", "seed": sd, "n": n, "us": plan.us.tolist(),
                       "keep_paths": i * chunk < keep_paths})
     recs = run_campaign(rollout_chunk, specs, results_path, workers=workers, progress=progress,
-                        desc=f"toy {label}", scheduler=scheduler)
+                        desc=f"toy {label}", scheduler=scheduler, rerun_errors=True,
+                        check=check_chunk)
+    bad = [r for r in recs if "error" in r["result"]]
+    if bad:
+        where = f" (recorded in {results_path}; rerun to retry it)" if results_path else ""
+        raise TrialError(f"{len(bad)} toy rollout chunk(s) of {label} failed; first "
+                         f"{bad[0]['key']!r}: {bad[0]['result']['error']}{where}")
     ok = np.concatenate([r["result"]["success"] for r in recs])
     paths = [np.asarray(r["result"]["paths"]) for r in recs if r["result"].get("paths")]
     return {"trials": int(ok.size), "successes": int(ok.sum()),
@@ -132,7 +158,15 @@ def _row(method, plan, stats, problem):
 
 def run(trials: int = 1000, seed: int = 0, workers=None, qp: str = DEFAULT_QP, progress=True,
         keep_paths: int = 300, results_dir=None, scheduler=None):
-    """The whole experiment; returns the JSON-ready result dict (plus ``_figure`` data)."""
+    """The whole experiment; returns the JSON-ready result dict (plus ``_figure`` data).
+
+    ``results_dir`` (the per-plan JSON-lines files, resumable) is checked writable before
+    anything is solved."""
+    if results_dir is not None:
+        check_folder(results_dir, "toy's campaign files")
+        for name in sorted(os.listdir(results_dir)):
+            if name.endswith(".jsonl"):
+                check_results_path(os.path.join(results_dir, name))
     problem, solver, sources, x0 = build(qp)
     det = solver.solve(x0)
     runs = [("D-TO", det)]

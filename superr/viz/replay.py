@@ -301,6 +301,7 @@ def record_to_html(record, html_path, *, speed=1.0, scene=None, model=None) -> s
     Without ``scene`` a local meshcat server is started for it and stopped after."""
     from .meshcat import MeshcatScene
 
+    _check_html_path(html_path)
     rec = as_record(record) if isinstance(record, dict) else load_record(record)
     model = record_model(rec, model)  # fail before starting a server
     own = scene is None
@@ -313,8 +314,22 @@ def record_to_html(record, html_path, *, speed=1.0, scene=None, model=None) -> s
             scene.close()
 
 
+def _check_html_path(path, argument: str = "html_path") -> None:
+    """``path`` names a file that can be written (not a directory), else an InputError."""
+    p = os.fspath(path)
+    if os.path.isdir(p) or p.endswith(os.sep):
+        raise InputError(argument, "the name of an HTML file to write",
+                         f"{p!r}, which is a directory (add a file name, e.g. "
+                         f"{os.path.join(p, 'replay.html')!r})")
+    folder = os.path.dirname(os.path.abspath(p))
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise InputError(argument, "a path whose folder is a directory", f"{p!r}")
+
+
 def cmd_viz(a) -> int:
     """Run ``superr viz``: replay the trial live (until Ctrl-C) or write ``--html``; returns 0."""
+    if a.html is not None:
+        _check_html_path(a.html, "--html")
     path = find_record(a.dir, a.trial, a.method, a.experiment)
     if a.html is None:
         from .meshcat import MeshcatScene
