@@ -79,7 +79,7 @@ class RigidBodyModel(ActionModelAbstract):
 
 
 def _simulate_nees(model, ukf_factory, meas, Q, P0, x0, inputs, runs, steps, seed):
-    """ANEES per step over ``runs`` Monte Carlo runs; returns (runs-averaged NEES, ukf)."""
+    """NEES of every run and step, (runs, steps), over ``runs`` Monte Carlo runs."""
     rng = np.random.default_rng(seed)
     S, n = model.state, model.ndx
     LQ = np.linalg.cholesky(Q)
@@ -95,12 +95,29 @@ def _simulate_nees(model, ukf_factory, meas, Q, P0, x0, inputs, runs, steps, see
             ukf.step(u, z=sample_measurement(meas, x, rng))
             e = S.difference(ukf.x, x)
             nees[r, k] = e @ np.linalg.solve(ukf.P, e)
-    return nees.mean(axis=0)
+    return nees
 
 
-def _assert_consistent(anees, n, runs):
+def _nees_interval(nees):
+    """Mean NEES over runs and steps and the half-width of its 99 % interval: runs are
+    independent, so the spread of the per-run time averages gives the standard error
+    (whatever the correlation of the NEES in time)."""
+    per_run = nees.mean(axis=1)
+    return per_run.mean(), 2.576 * per_run.std(ddof=1) / np.sqrt(len(per_run))
+
+
+def _assert_consistent(nees, n, power=False):
+    """Mean NEES within its 99 % interval of ``n`` and per-step ANEES mostly inside the χ²
+    band; with ``power``, the same check fails a filter whose NEES is 6 % high (``P``
+    shrunk by 1/1.06, the same runs)."""
+    runs = nees.shape[0]
+    mean, hw = _nees_interval(nees)
+    assert abs(mean - n) < hw, (mean, hw, n)
+    if power:
+        over, hw_over = _nees_interval(1.06 * nees)
+        assert abs(over - n) > hw_over, ("no power against 6 % overconfidence", over, hw_over)
     lo, hi = chi2.ppf([0.025, 0.975], runs * n) / runs
-    assert lo < anees.mean() < hi, (lo, anees.mean(), hi)
+    anees = nees.mean(axis=0)
     inside = np.mean((anees > lo) & (anees < hi))
     assert inside > 0.75, inside  # per-step ANEES are correlated in time
 
@@ -141,9 +158,9 @@ def test_linear_nees_consistent():
     model = LinearToyModel(dt=0.01)
     Q, R, P0, x0 = 1e-4 * np.eye(2), 5e-3 * np.eye(2), 1e-2 * np.eye(2), np.array([0.0, 0.1])
     meas = FullStateMeasurement(model.state, R)
-    anees = _simulate_nees(model, lambda: UnscentedKalmanFilter(model, Q, x0, P0, meas), meas,
-                           Q, P0, x0, lambda rng: rng.normal(0, 1.0, 2), 50, 100, seed=1)
-    _assert_consistent(anees, 2, 50)
+    nees = _simulate_nees(model, lambda: UnscentedKalmanFilter(model, Q, x0, P0, meas), meas,
+                           Q, P0, x0, lambda rng: rng.normal(0, 1.0, 2), 100, 200, seed=1)
+    _assert_consistent(nees, 2, power=True)
 
 
 # -- rotation manifold -------------------------------------------------------------------
@@ -173,17 +190,17 @@ def _rigid_setup():
 def test_rigid_body_full_state_nees_consistent():
     model, Q, P0, x0, inputs = _rigid_setup()
     meas = FullStateMeasurement(model.state, 5e-3 * np.eye(12))
-    anees = _simulate_nees(model, lambda: UnscentedKalmanFilter(model, Q, x0, P0, meas), meas,
+    nees = _simulate_nees(model, lambda: UnscentedKalmanFilter(model, Q, x0, P0, meas), meas,
                            Q, P0, x0, inputs, 50, 100, seed=3)
-    _assert_consistent(anees, 12, 50)
+    _assert_consistent(nees, 12)
 
 
 def test_rigid_body_pose_measurement_nees_consistent():
     model, Q, P0, x0, inputs = _rigid_setup()
     meas = PoseMeasurement(5e-3 * np.eye(6))
-    anees = _simulate_nees(model, lambda: UnscentedKalmanFilter(model, Q, x0, P0, meas), meas,
+    nees = _simulate_nees(model, lambda: UnscentedKalmanFilter(model, Q, x0, P0, meas), meas,
                            Q, P0, x0, inputs, 30, 100, seed=4)
-    _assert_consistent(anees, 12, 30)
+    _assert_consistent(nees, 12)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("superr.actions.quadrotor") is None,
@@ -198,9 +215,9 @@ def test_quadrotor_hover_nees_consistent():
     P0 = np.diag([1e-3] * 3 + [1e-3] * 3 + [1e-3] * 3 + [1e-3] * 3)
     meas = FullStateMeasurement(model.state, 5e-3 * np.eye(12))
     inputs = lambda rng: 4035.0 + rng.normal(0, 10.0, 4)  # noqa: E731
-    anees = _simulate_nees(model, lambda: UnscentedKalmanFilter(model, Q, x0, P0, meas), meas,
+    nees = _simulate_nees(model, lambda: UnscentedKalmanFilter(model, Q, x0, P0, meas), meas,
                            Q, P0, x0, inputs, 20, 100, seed=5)
-    _assert_consistent(anees, 12, 20)
+    _assert_consistent(nees, 12)  # 60 runs of 200 steps would fail 6 % high (+1.4 %, ±5.9 %)
 
 
 # -- robustness and API --------------------------------------------------------------------

@@ -125,19 +125,22 @@ class ObstacleScene:
     One instance per trial; :meth:`prepare` is the ``prepare(t, loop)`` callback of the
     trial's :class:`~superr.sim.ClosedLoop`: it measures the true centre at ``t``, updates
     the tracker and sets the tracked mean as the constraint's predicted centres (for every
-    method).
+    method). The truth is read only by the measurement (:meth:`_measure`) and by
+    :meth:`keepout`; the planner's constraint is built at the tracked mean
+    (``tests/test_truth_leak.py`` replays the measurements with another truth).
     """
 
     def __init__(self, s, rng: np.random.Generator, record: bool = False):
         self.s, self.rng, self.record = s, rng, record
-        self.constraint = CylinderWall(np.asarray(s["obstacle"][:2], float), s["radius"],
-                                       side="outside", robot_radius=s["robot_radius"],
-                                       name="obstacle")
         self._L = np.sqrt(s["obstacle_meas_cov"]) * np.eye(3)
         dtc, n_warm = s["control_dt"], int(round(s["warmup"] / s["control_dt"]))
         self.tracker = make_tracker(self._measure(-n_warm * dtc), -n_warm * dtc, s)
         for k in range(n_warm - 1, 0, -1):  # tracked before the quadrotor starts
             self.tracker.step(dtc, self._measure(-k * dtc))
+        # the planner's obstacle sits where the tracker believes it is, never at the truth
+        self.constraint = CylinderWall(np.array(self.tracker.position[:2], float),
+                                       s["radius"], side="outside",
+                                       robot_radius=s["robot_radius"], name="obstacle")
         self.source = ObstacleEstimate(self.constraint, self.tracker)
         self.last_t = -dtc if n_warm else 0.0
         self.min_clearance = np.inf  # [m] smallest free distance seen by keepout
