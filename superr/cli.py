@@ -292,6 +292,10 @@ def _print_reproduce(table, mode, counts, a):
           " tracking rmse: true position to the reference.")
     print("paper iteration times: C++ on an i7 (racetrack), Odroid XU4 (obstacle, crossing);"
           " ours: Python, one core per worker process.")
+    if any(r["method"].startswith("Adaptive") for r in table):
+        from .experiments.closed_loop import FILTER_NOTE
+
+        print(FILTER_NOTE)
 
 
 def cmd_reproduce(a):
@@ -336,13 +340,13 @@ def cmd_backends(a):
 
 def _method_list(text):
     """``--methods``: comma-separated names of the closed-loop methods, checked."""
-    from .experiments.closed_loop import ALL_METHODS
+    from .experiments.closed_loop import KNOWN_METHODS
 
     names = [m.strip() for m in str(text).split(",") if m.strip()]
-    bad = [m for m in names if m not in ALL_METHODS]
+    bad = [m for m in names if m not in KNOWN_METHODS]
     if bad or not names:
         raise argparse.ArgumentTypeError(
-            f"expected comma-separated names from {', '.join(ALL_METHODS)}, got {text!r}")
+            f"expected comma-separated names from {', '.join(KNOWN_METHODS)}, got {text!r}")
     return list(dict.fromkeys(names))
 
 

@@ -44,10 +44,17 @@ class TrialError(SuperrError):
     """A campaign that needs every trial (the toy's rollout chunks) had one fail."""
 
 
-def trial_seeds(seed: int, n: int) -> list[int]:
-    """``n`` independent, stable 63-bit seeds spawned from ``np.random.SeedSequence(seed)``."""
+def trial_seeds(seed, n: int) -> list[int]:
+    """``n`` independent, stable 63-bit seeds spawned from ``np.random.SeedSequence(seed)``
+    (``seed`` an int or a ``SeedSequence``, e.g. one child of a campaign's sequence; it is
+    not advanced: the same ``seed`` always gives the same seeds)."""
+    if isinstance(seed, np.random.SeedSequence):
+        seq = np.random.SeedSequence(seed.entropy, spawn_key=seed.spawn_key,
+                                     pool_size=seed.pool_size)
+    else:
+        seq = np.random.SeedSequence(seed)
     return [int(s.generate_state(1, np.uint64)[0] >> np.uint64(1))
-            for s in np.random.SeedSequence(seed).spawn(int(n))]
+            for s in seq.spawn(int(n))]
 
 
 def rng_for(spec: dict) -> np.random.Generator:

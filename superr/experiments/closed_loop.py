@@ -13,9 +13,9 @@ Choices fixed across D-MPC, PS-MPC and SuperR-MPC (the paper is silent):
 - The plant adds small process noise ``Q_PLANT`` (an intensity given per 0.01 s, scaled
   to the control period); SuperR-MPC's process-noise source uses it, scaled to the knot
   spacing. The UKF's process noise ``Q_UKF`` (per 0.01 s too) is tuned for consistency.
-- Outcomes: ``wall``/``obstacle`` (true state inside a keep-out set), ``saturation``
-  (loss of control: tilt over 60° or altitude off by 0.75 m, or rotors pinned at a limit
-  while falling), ``qp_failure`` (more than 10 consecutive fallback steps), else success.
+- Outcomes: ``wall``/``obstacle`` (true state inside a keep-out set), ``lost_control``
+  (tilt over 60° or altitude off the reference by more than 0.75 m), ``qp_failure`` (more
+  than 10 consecutive fallback steps), else success.
 - Exogenous objects (obstacles) are driven by the experiment through the ``prepare``
   callback of :func:`run_trial` (``prepare(t, loop)`` of :class:`~superr.sim.ClosedLoop`),
   called once per control instant before the MPC plans: it moves the true obstacle, feeds
@@ -34,7 +34,14 @@ Beyond the paper (:data:`ALL_METHODS`, the experiments' default):
   filter's state noise is the plant's ``Q_PLANT`` (:data:`Q_JOINT`): it models the CoM
   torque that ``Q_UKF`` is inflated to cover. A UKF warm-up (obstacle, crossing) runs the
   plain UKF; the joint filter starts from its state estimate and the prior ``(p̂, Σp)``
-  (the parameters are not learnt from the robot standing still).
+  (the parameters are not learnt from the robot standing still). So its filter differs
+  from the other methods' in two ways: it estimates ``p``, and its state noise is the
+  plant's, 25–250× smaller than ``Q_UKF`` (:data:`FILTER_NOTE`, printed beside the results).
+- **SuperR-MPC (joint-filter tuning)** (:data:`TUNED`, not in the default list: run it with
+  ``--methods``) separates the two: SuperR-MPC with the plain UKF tuned as the joint filter
+  (state noise :data:`Q_JOINT` after the same warm-up) and the parameters held at the prior
+  ``(p̂, Σp)``. Adaptive-SuperR-MPC against it is what the parameter estimate itself buys;
+  it against SuperR-MPC is what the smaller process noise buys.
 - ``closed_loop_sources=True`` (:func:`run_trial`, :func:`build_mpc`) propagates the
   state-estimate and process-noise sources through the closed loop ``F_x + F_u K`` and adds
   ``K Σx Kᵀ`` to ``Σu`` (default False: the paper's open-loop model).
@@ -70,6 +77,12 @@ from ..uncertainty import Parameters, ProcessNoise, StateEstimate
 METHODS = ("D-MPC", "PS-MPC", "SuperR-MPC")  # the paper's three
 ADAPTIVE = "Adaptive-SuperR-MPC"
 ALL_METHODS = METHODS + (ADAPTIVE,)  # what the experiments run by default
+TUNED = "SuperR-MPC (joint-filter tuning)"
+KNOWN_METHODS = ALL_METHODS + (TUNED,)  # what ``methods=`` / ``--methods`` accept
+#: printed beside results that hold Adaptive-SuperR-MPC (or TUNED)
+FILTER_NOTE = ("Adaptive-SuperR-MPC's joint filter uses the plant's process noise Q_PLANT; "
+               "the other methods' UKF uses Q_UKF, 25-250x larger. SuperR-MPC (joint-filter "
+               "tuning) = SuperR-MPC with Q_PLANT and fixed parameters (--methods).")
 P_NOMINAL = np.array([1.088, 0.0, 0.0, 0.0])
 Q_PLANT = np.diag([1e-8] * 3 + [4e-6] * 3 + [1e-7] * 3 + [4e-5] * 3)   # per 0.01 s
 NOISE_DT = 0.01  # [s] period Q_PLANT and Q_UKF are given for (scaled linearly to others)
@@ -85,8 +98,8 @@ PARAM_RW_EXPERIMENT = PARAM_RW
 
 
 def uses_superr_sources(method) -> bool:
-    """SuperR-MPC and Adaptive-SuperR-MPC: every source (extra ones included)."""
-    return method in ("SuperR-MPC", ADAPTIVE)
+    """SuperR-MPC, Adaptive-SuperR-MPC and TUNED: every source (extra ones included)."""
+    return method in ("SuperR-MPC", ADAPTIVE, TUNED)
 
 
 def table1_weights(hardware: bool = False):
@@ -119,7 +132,7 @@ def make_sources(method, Sp, SQ_knot, Sx0=1e-4, extra=(), closed_loop=False):
     if uses_superr_sources(method):
         return [StateEstimate(Sx0, closed_loop=closed_loop), Parameters(Sp),
                 ProcessNoise(SQ_knot, closed_loop=closed_loop), *extra]
-    raise InputError("method", f"one of {ALL_METHODS}", repr(method))
+    raise InputError("method", f"one of {KNOWN_METHODS}", repr(method))
 
 
 def build_mpc(method, constraints, *, N, dt, control_dt, delta, Sp, qp=DEFAULT_QP, hardware=False,
@@ -195,14 +208,16 @@ class TrajectoryRecorder:
 
 
 def make_estimator(measurement, meas_cov, model, x0, rng, Sp, *, warmup=0.0, joint=False,
-                   param_rw=PARAM_RW_EXPERIMENT):
+                   param_rw=PARAM_RW_EXPERIMENT, plant_noise=False):
     """The robot's UKF and sensor (:class:`~superr.sim.FilterEstimator`), started from a first
     measurement of ``x0`` and run ``warmup`` [s] on the robot hovering at ``x0``'s pose.
 
     ``joint=True``: then a :class:`~superr.estimation.JointUKF` (state noise
     :data:`Q_JOINT`, random-walk intensity ``param_rw``) takes over from the warmed-up
     state estimate with the prior ``(P_NOMINAL, Sp)``; it hands ``p̂, Σp`` to the planner.
-    The random numbers drawn are the same either way."""
+    ``plant_noise=True`` (method :data:`TUNED`): after the warm-up the plain UKF goes on
+    with the joint filter's state noise :data:`Q_JOINT`, the parameters fixed at
+    ``(P_NOMINAL, Sp)``. The random numbers drawn are the same either way."""
     scale = model.dt / NOISE_DT
     meas = robot_measurement(measurement, model.state, meas_cov)
     xhat0, P0 = initial_estimate(meas, sample_measurement(meas, x0, rng), model)
@@ -215,6 +230,8 @@ def make_estimator(measurement, meas_cov, model, x0, rng, Sp, *, warmup=0.0, joi
         jf = JointUKF(model, Q_JOINT * scale, ukf.x, ukf.P, P_NOMINAL, Sp, meas,
                       param_rw=param_rw)
         return FilterEstimator(jf, meas, rng)
+    if plant_noise:
+        ukf = UnscentedKalmanFilter(model, Q_JOINT * scale, ukf.x, ukf.P, meas)
     return FilterEstimator(ukf, meas, rng, p=P_NOMINAL, Sp=Sp)
 
 
@@ -291,8 +308,8 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     paper's methods) and, if ``record``, the trajectory record of ``superr.viz.replay``
     (``t``, ``x``, ``x_est``, ``plans``; plus ``p_true``, ``p_est``, ``Sp_diag`` per step).
     """
-    if method not in ALL_METHODS:
-        raise InputError("method", f"one of {ALL_METHODS}", repr(method))
+    if method not in KNOWN_METHODS:
+        raise InputError("method", f"one of {KNOWN_METHODS}", repr(method))
     mpc = build_mpc(method, constraints, N=N, dt=dt, control_dt=control_dt, delta=delta,
                     Sp=Sp, qp=qp, hardware=hardware, extra_sources=extra_sources,
                     closed_loop_sources=closed_loop_sources)
@@ -300,14 +317,15 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     plant = Plant(sim_model, x0, p_true, Q=Q_PLANT * (control_dt / NOISE_DT),
                   u_min=sim_model.u_min, u_max=sim_model.u_max, rng=rng)
     estimator = make_estimator(measurement, meas_cov, sim_model, x0, rng, Sp,
-                               warmup=ukf_warmup, joint=method == ADAPTIVE, param_rw=param_rw)
+                               warmup=ukf_warmup, joint=method == ADAPTIVE, param_rw=param_rw,
+                               plant_noise=method == TUNED)
     recorder = TrajectoryRecorder(N, plan_every) if record else None
     metrics = TrialMetrics(mpc.problem)
 
     def check(x, t):  # keep-out, then loss of control against the step's reference
         hit = keepout(x, t)
         if hit is None and lost_control(x, loop.x_ref[0][2]):
-            hit = "saturation"
+            hit = "lost_control"
         return hit
 
     loop = ClosedLoop(plant, estimator, mpc, reference=reference, prepare=prepare,

@@ -33,7 +33,7 @@ Choices (fixed for all methods; the paper is silent):
 - Adaptive-SuperR-MPC (beyond the paper) is SuperR-MPC with the joint state–parameter UKF
   (:mod:`superr.experiments.closed_loop`); it learns the hanging mass in flight.
 - Everything else is :mod:`superr.experiments.closed_loop` (plant noise, UKF tuning,
-  outcomes ``obstacle`` / ``saturation`` / ``qp_failure``).
+  outcomes ``obstacle`` / ``lost_control`` / ``qp_failure``).
 
 Known limits of this reading: start and end of the line are only 0.10 m outside the
 clearance, less than SuperR-MPC's back-off (≈ 0.08 m at knot 1 to ≈ 0.29 m at knot 8), so

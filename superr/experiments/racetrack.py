@@ -137,11 +137,16 @@ def extra_sources(names):
 
 def specs(trials=100, seed=0, methods=ALL_METHODS, qp=DEFAULT_QP, out=None, settings=None,
           sources=()):
-    """10 parameter sets × 10 noise seeds (``trials`` split as evenly as possible)."""
+    """10 parameter sets × 10 noise seeds (``trials`` split as evenly as possible).
+
+    Parameter seeds and noise seeds come from the two children of
+    ``np.random.SeedSequence(seed)``: no seed of one stream is ever one of the other's
+    (whatever the base seeds of two campaigns)."""
     n_par = max(1, min(10, int(round(np.sqrt(trials)))))
     n_noise = int(np.ceil(trials / n_par))
-    pseeds = trial_seeds(seed, n_par)
-    nseeds = trial_seeds(seed + 1, n_par * n_noise)
+    param_seq, noise_seq = np.random.SeedSequence(seed).spawn(2)  # disjoint streams
+    pseeds = trial_seeds(param_seq, n_par)
+    nseeds = trial_seeds(noise_seq, n_par * n_noise)
     out_specs = []
     for m in methods:
         for i in range(trials):

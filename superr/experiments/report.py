@@ -259,4 +259,8 @@ def format_mpc_rows(title: str, rows, paper: dict) -> str:
                      + f" ({paper.get('platform', 'C++')}); ours: Python, one core per worker")
     lines.append("backoff: mean first-knot back-off of the state constraints [m]; rmse: "
                  "position error to the reference [m]")
+    if any(r["method"].startswith("Adaptive") or "joint-filter" in r["method"] for r in rows):
+        from .closed_loop import FILTER_NOTE
+
+        lines.append(FILTER_NOTE)
     return "\n".join(lines)

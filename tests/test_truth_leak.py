@@ -1,0 +1,121 @@
+"""No controller or estimator of the closed-loop experiments reads the truth (issue 24, item 6).
+
+A trial is run once and every measurement it takes is recorded (the robot's sensor, through
+``sample_measurement``, and the obstacle's motion capture, ``ObstacleScene._measure``). It is
+then run again with a *different truth* (other true parameters, another obstacle centre)
+while the measurements are replayed from the recording: the commands sent must be the same,
+bit for bit, although the true trajectory differs. Any path from the truth to a command
+other than through a measurement would break the equality (D- and PS-MPC plan around the
+scene's prediction, SuperR-MPC around its obstacle source's: both paths are run). Moving
+the obstacle without replaying changes the commands from the first step on.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import superr.estimation
+import superr.experiments.closed_loop as ecl
+import superr.sim.closed_loop as scl
+from superr.experiments import crossing, obstacle, racetrack
+from superr.experiments.closed_loop import ADAPTIVE, TUNED
+
+
+class Tape:
+    """Records measurements on the first pass, hands them back in order on the replay."""
+
+    def __init__(self):
+        self.robot, self.obstacle, self.replay, self.i, self.j = [], [], False, 0, 0
+
+    def patch(self, monkeypatch):
+        real = superr.estimation.sample_measurement
+        real_obstacle = obstacle.ObstacleScene._measure
+
+        def robot(meas, x, rng):
+            z = real(meas, x, rng)  # draws the same random numbers on both passes
+            if self.replay:
+                self.i += 1
+                return self.robot[self.i - 1].copy()
+            self.robot.append(np.array(z, copy=True))
+            return z
+
+        def obst(scene, t):
+            z = real_obstacle(scene, t)
+            if self.replay:
+                self.j += 1
+                return self.obstacle[self.j - 1].copy()
+            self.obstacle.append(np.array(z, copy=True))
+            return z
+
+        monkeypatch.setattr(scl, "sample_measurement", robot)
+        monkeypatch.setattr(ecl, "sample_measurement", robot)
+        monkeypatch.setattr(obstacle.ObstacleScene, "_measure", obst)
+
+
+class Commands:
+    """Hook: the command and the true state of every step."""
+
+    def __init__(self):
+        self.u, self.x = [], []
+
+    def step(self, loop, info):
+        self.u.append(info.u.copy())
+        self.x.append(info.x_true.copy())
+
+
+def _twice(monkeypatch, first, second):
+    """Commands of ``first(hooks)`` and of ``second(hooks)`` on the replayed measurements."""
+    tape = Tape()
+    tape.patch(monkeypatch)
+    a, b = Commands(), Commands()
+    first((a,))
+    tape.replay = True
+    second((b,))
+    # the replay runs open loop on the new truth, which may end it early (lost control)
+    assert 0 < tape.i <= len(tape.robot) and tape.j <= len(tape.obstacle)
+    return a, b
+
+
+def _same_commands(a, b, min_steps):
+    n = min(len(a.u), len(b.u))
+    assert n >= min_steps, (len(a.u), len(b.u))
+    np.testing.assert_array_equal(np.array(a.u[:n]), np.array(b.u[:n]))
+    gap = np.max(np.abs(np.array(a.x[:n]) - np.array(b.x[:n])))
+    assert gap > 1e-3, gap  # the truth did differ
+
+
+@pytest.mark.parametrize("method", ["SuperR-MPC", ADAPTIVE, TUNED])
+def test_racetrack_commands_do_not_depend_on_the_truth(monkeypatch, method):
+    spec = racetrack.specs(trials=1, methods=[method], settings={"T": 0.6})[0]
+    other = {**spec, "param_seed": spec["param_seed"] + 1}  # other true mass and CoM
+
+    def run(s):
+        return lambda hooks: racetrack.trial(s, hooks=hooks)
+
+    a, b = _twice(monkeypatch, run(spec), run(other))
+    _same_commands(a, b, 10)
+
+
+SCENES = {  # experiment: (its settings for the test, the truth moved for the replay)
+    "obstacle": ({"T": 0.6}, [0.72, 0.10, 1.0]),
+    "crossing": ({"T": 0.6}, [0.75, 0.66, 1.0]),
+}
+
+
+@pytest.mark.parametrize("experiment,method", [
+    ("obstacle", "D-MPC"), ("obstacle", ADAPTIVE), ("crossing", "PS-MPC"),
+    ("crossing", "SuperR-MPC")])
+def test_obstacle_commands_do_not_depend_on_the_truth(monkeypatch, experiment, method):
+    mod = {"obstacle": obstacle, "crossing": crossing}[experiment]
+    settings, moved_centre = SCENES[experiment]
+    spec = obstacle.specs(trials=1, methods=[method], settings=settings)[0]
+    moved = {**spec, "settings": {**settings, "obstacle": moved_centre}}
+    heavier = obstacle.true_parameters(extra_mass=0.09)
+
+    def second(hooks):
+        monkeypatch.setattr(obstacle, "true_parameters", lambda: heavier)
+        return mod.trial(moved, hooks=hooks)
+
+    a, b = _twice(monkeypatch, lambda hooks: mod.trial(spec, hooks=hooks), second)
+    _same_commands(a, b, 10)
