@@ -174,3 +174,50 @@ def test_cli_methods_flag():
         build_parser().parse_args(["racetrack", "--methods", "SuperR-MPC,Nope"])
     assert exc.value.code == 2
     assert rt.specs(trials=1)[-1]["method"] == cl.ADAPTIVE  # run by default
+
+
+def _toy_joint_run(q_p, steps, rng, jump_at=None, jump=(0.0, 0.0)):
+    """JointUKF on the linear toy under random inputs; returns (trace Σp, p̂ − p) per step.
+    The true parameters jump by ``jump`` at step ``jump_at``."""
+    toy = LinearToyModel(0.01)
+    Q, R = 1e-8 * np.eye(2), 1e-6 * np.eye(2)
+    meas = FullStateMeasurement(toy.state, R)
+    p_true = np.array(toy.p_nominal, float)
+    f = JointUKF(toy, Q, [0.0, 0.1], 1e-4 * np.eye(2), toy.p_nominal, 1e-2 * np.eye(2), meas,
+                 param_rw=q_p)
+    x, d = np.array([0.0, 0.1]), toy.create_data()
+    tr, err = np.zeros(steps), np.zeros((steps, 2))
+    for k in range(steps):
+        if k == jump_at:
+            p_true = p_true + np.asarray(jump)
+        u = rng.normal(0.0, 5.0, 2)
+        toy.calc(d, x, u, p_true)
+        x = d.xnext + rng.multivariate_normal(np.zeros(2), Q)
+        f.step(u, z=sample_measurement(meas, x, rng))
+        tr[k], err[k] = np.trace(f.Sp), f.p - p_true
+    return tr, err
+
+
+def test_parameter_random_walk_keeps_a_floor_and_follows_a_change():
+    """What PARAM_RW is for: without it Σp shrinks like 1/t for ever and a changed parameter
+    is never followed; with an intensity q_p, Σp settles at a floor that grows with q_p and
+    the estimate follows a change (the linear toy, well excited, parameters seen at once)."""
+    steps = 600
+
+    def windows(tr):  # mean trace of Σp over steps 300-449 and 450-599
+        return tr[300:450].mean(), tr[450:].mean()
+
+    a0, b0 = windows(_toy_joint_run(0.0, steps, np.random.default_rng(1))[0])
+    assert b0 < 0.8 * a0, (a0, b0)  # q_p = 0: still shrinking at the end
+    floors = []
+    for q in (1e-4, 1e-2):
+        a, b = windows(_toy_joint_run(q, steps, np.random.default_rng(1))[0])
+        assert abs(b / a - 1.0) < 0.2, (q, a, b)  # settled at a floor
+        floors.append(b)
+    assert floors[0] > 10 * b0 and floors[1] > 3 * floors[0], (b0, floors)
+    jump = np.array([0.05, -0.05])
+    err = [np.linalg.norm(_toy_joint_run(q, steps, np.random.default_rng(2), jump_at=200,
+                                         jump=jump)[1][-50:], axis=1).mean()
+           for q in (0.0, 1e-4)]
+    assert err[0] > 0.25 * np.linalg.norm(jump), err  # q_p = 0: stuck near the old value
+    assert err[1] < 0.1 * np.linalg.norm(jump), err   # followed the change
