@@ -18,17 +18,24 @@ offset through the angular acceleration its gravity torque causes.
 (the parameter block) every step, so an MPC plans with the current parameter estimate and
 its :class:`~superr.uncertainty.Parameters` source takes the current ``Σp``.
 
-Why a random walk on constant parameters, and why so small: without it ``Σp`` only shrinks
-and the filter ends up certain of a value it learnt under one linearisation (and cannot
-follow a payload that changes). But it must add far less than the variance a flight leaves,
-or the filter is conservative: in the racetrack the CoM offset in x and y is known to
-~0.4 mm (variance ~2e-7 m²) after 5 s, and an intensity of 1e-6 m²/s (1 mm/√s) made the
-run-averaged parameter NEES of the hover test 2.3–3.3 instead of 4 (below the 95 % band).
-The default ``q_p = 1e-9`` per second (σ growth 0.03 mm/√s on the CoM offset, 0.03 g/√s
-on the mass) adds 5e-9 over a 5 s run, a few percent of the smallest posterior variance,
-and keeps a floor under ``Σp`` on long runs
-(steady state ``σ² ≈ sqrt(q_p · r)`` for an information rate ``1/r``). The parameter NEES
-is then inside the 95 % band (``tests/test_adaptive.py``).
+Why a random walk on constant parameters: without it ``Σp`` only shrinks (like 1/t under
+steady excitation), the filter ends up certain of a value it learnt under one linearisation,
+and a parameter that changes is never followed; with an intensity ``q_p`` the posterior
+settles at a floor that grows with ``q_p`` (for one parameter measured directly,
+``σ² ≈ sqrt(q_p · r)`` at an information rate ``1/r``) and the estimate follows a change.
+``tests/test_adaptive.py`` checks both on the linear toy, and that with ``q_p = 0`` neither
+happens.
+
+Why so small: the default ``q_p = 1e-9`` per second must not swamp what a flight teaches.
+Measured in the racetrack (Adaptive-SuperR-MPC, ``racetrack.run(trials=4,
+methods=["Adaptive-SuperR-MPC"])``, seed 0, 5 s runs), the posterior standard deviations
+at the end are ≈ 1.0 g on the mass, ≈ 0.054 mm on the CoM offset in x and y (variance
+≈ 2.9e-9 m²) and ≈ 2.7 mm in z, from a prior of 22 g and 22 mm. Over a 5 s run the walk
+adds ``q_p · T = 5e-9`` per parameter: negligible for the mass and z, of the order of the
+x-y posterior variance, which it holds up. It is a floor, not a tracker: σ grows by only
+0.03 mm/√s, far too slow to follow a payload that changes in flight (give ``param_rw``
+for that). The hover test's parameter NEES is inside the 95 % band with the default
+(``tests/test_adaptive.py``).
 """
 
 from __future__ import annotations
