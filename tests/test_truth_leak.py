@@ -119,3 +119,39 @@ def test_obstacle_commands_do_not_depend_on_the_truth(monkeypatch, experiment, m
 
     a, b = _twice(monkeypatch, lambda hooks: mod.trial(spec, hooks=hooks), second)
     _same_commands(a, b, 10)
+
+
+def test_racetrack_parameter_and_noise_seeds_are_disjoint_streams():
+    """Parameter seeds and noise seeds never coincide, within a campaign or across base
+    seeds (they once were ``trial_seeds(seed)`` and ``trial_seeds(seed + 1)``)."""
+    par, noise = set(), set()
+    for seed in range(4):
+        for s in racetrack.specs(trials=16, seed=seed, methods=["D-MPC"]):
+            par.add(s["param_seed"])
+            noise.add(s["noise_seed"])
+    assert len(par) == 4 * 4 and len(noise) == 4 * 16
+    assert not par & noise
+    again = racetrack.specs(trials=16, seed=2, methods=["PS-MPC"])
+    assert {s["noise_seed"] for s in again} <= noise  # same seed, same streams
+
+
+def test_planner_obstacle_starts_at_the_tracked_mean():
+    s = {**obstacle.SETTINGS, "obstacle": [0.75, 0.05, 1.0]}
+    scene = obstacle.ObstacleScene(s, np.random.default_rng(3))
+    np.testing.assert_array_equal(scene.constraint.center, scene.tracker.position[:2])
+    assert np.linalg.norm(scene.constraint.center - np.array([0.75, 0.05])) > 0  # not truth
+
+
+def test_joint_filter_tuning_is_a_method_and_the_note_stands_by_adaptive():
+    from superr.cli import _method_list
+    from superr.experiments.closed_loop import FILTER_NOTE
+    from superr.experiments.report import format_mpc_rows
+
+    assert _method_list(f"SuperR-MPC,{TUNED}") == ["SuperR-MPC", TUNED]
+    row = {"method": ADAPTIVE, "trials": 0, "successes": 0, "success_rate": None,
+           "ci95": None, "paper_success_rate": None, "iteration_ms": None,
+           "sensitivity_ms": None, "outcomes": {}}
+    assert FILTER_NOTE in format_mpc_rows("t", [row], {})
+    assert FILTER_NOTE not in format_mpc_rows("t", [{**row, "method": "SuperR-MPC"}], {})
+    ratio = np.diag(ecl.Q_UKF) / np.diag(ecl.Q_JOINT)
+    assert "25-250x" in FILTER_NOTE and (ratio.min(), ratio.max()) == (25.0, 250.0)
