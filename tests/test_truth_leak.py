@@ -154,4 +154,5 @@ def test_joint_filter_tuning_is_a_method_and_the_note_stands_by_adaptive():
     assert FILTER_NOTE in format_mpc_rows("t", [row], {})
     assert FILTER_NOTE not in format_mpc_rows("t", [{**row, "method": "SuperR-MPC"}], {})
     ratio = np.diag(ecl.Q_UKF) / np.diag(ecl.Q_JOINT)
-    assert "25-250x" in FILTER_NOTE and (ratio.min(), ratio.max()) == (25.0, 250.0)
+    assert "25-250x" in FILTER_NOTE
+    np.testing.assert_allclose([ratio.min(), ratio.max()], [25.0, 250.0])
