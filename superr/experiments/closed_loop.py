@@ -21,6 +21,11 @@ Choices fixed across D-MPC, PS-MPC and SuperR-MPC (the paper is silent):
   called once per control instant before the MPC plans: it moves the true obstacle, feeds
   its noisy measurement to a tracker and sets the predicted centres of every method's
   constraint (D- and PS-MPC plan around the tracked mean too).
+- No controller or estimator reads the truth: the plant's state, its parameters and the
+  true obstacle reach a command only through a sampled measurement (the robot's sensor, the
+  obstacle's motion capture); the keep-out checks and the metrics read the truth, nothing
+  else does. ``tests/test_truth_leak.py`` replays one run's measurements on another truth
+  and checks that every command is the same, bit for bit.
 - The loop itself is :class:`superr.sim.ClosedLoop`; :func:`run_trial` only builds it
   (plant, UKF, MPC) and classifies the outcome. Hooks (``--viz``) are passed down by the
   experiments' ``run(hooks=...)`` and force the trials into this process (:func:`in_process`).
