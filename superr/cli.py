@@ -101,45 +101,6 @@ EXPERIMENTS = {  # name -> (module, figure function, title)
 }
 
 
-def load_records(out_dir, experiment):
-    """Trial records written by an experiment's trials under ``out_dir``, by method.
-
-    A file that is no trial record raises
-    :class:`~superr.experiments.campaign.CampaignFileError` naming it."""
-    import glob
-
-    from .experiments.campaign import CampaignFileError
-
-    by = {}
-    for path in sorted(glob.glob(os.path.join(out_dir, experiment, "*", "*.json"))):
-        try:
-            with open(path) as f:
-                rec = json.load(f)
-            if not isinstance(rec, dict):
-                raise ValueError(f"a JSON {type(rec).__name__}, not an object")
-        except (OSError, ValueError) as exc:
-            raise CampaignFileError(
-                f"{path}: not a readable trial record ({exc}); delete it and the campaign's "
-                f"{experiment}_*.jsonl in {out_dir} to run its trials again, or pass "
-                "--no-record") from None
-        by.setdefault(rec.get("method", os.path.basename(os.path.dirname(path))), []).append(rec)
-    return by
-
-
-def _check_campaign_files(name, a, results_path):
-    """Before any trial: the results file, the record folders and the records already there."""
-    from .experiments.campaign import check_folder, check_results_path
-
-    check_results_path(results_path)
-    if getattr(a, "record", False):
-        folder = os.path.join(a.out, name)
-        check_folder(folder, "trial records")
-        for sub in sorted(os.listdir(folder)):
-            if os.path.isdir(os.path.join(folder, sub)):
-                check_folder(os.path.join(folder, sub), "trial records")
-        load_records(a.out, name)
-
-
 def run_mpc_experiment(name, a, *, quick=False, hooks=()):
     """Run one closed-loop experiment campaign; returns (rows, text, module). ``hooks``
     (:class:`superr.sim.ClosedLoop` hooks) run the trials in this process."""
@@ -149,9 +110,11 @@ def run_mpc_experiment(name, a, *, quick=False, hooks=()):
 
     modname, _, title = EXPERIMENTS[name]
     mod = importlib.import_module(f".experiments.{modname}", __package__)
+    from .experiments.files import check_experiment_files
+
     os.makedirs(a.out, exist_ok=True)
     results_path = os.path.join(a.out, f"{name}_{a.seed}_{a.trials}_{a.qp}.jsonl")
-    _check_campaign_files(name, a, results_path)
+    check_experiment_files(a.out, name, results_path, record=getattr(a, "record", False))
     kw = dict(trials=a.trials, seed=a.seed, workers=a.workers, qp=a.qp,
               progress=not a.quiet, out=a.out if a.record else None,
               results_path=results_path, scheduler=getattr(a, "scheduler", None))
@@ -186,6 +149,7 @@ def cmd_mpc(a):
     print(text)
     if a.record:
         try:
+            from .experiments.files import load_records
             from .viz import plots
 
             fig = getattr(plots, EXPERIMENTS[name][1])

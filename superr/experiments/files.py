@@ -17,8 +17,8 @@ import warnings
 from ..exceptions import SuperrError
 from ..warnings import SuperrWarning
 
-__all__ = ["CampaignFileError", "CampaignMismatchError", "check_folder", "check_results_path",
-           "load_results"]
+__all__ = ["CampaignFileError", "CampaignMismatchError", "check_experiment_files",
+           "check_folder", "check_results_path", "load_records", "load_results"]
 
 
 class CampaignFileError(SuperrError, ValueError):
@@ -131,3 +131,37 @@ def load_results(path) -> list[dict]:
     twice keeps its first record.
     """
     return list(_load(pathlib.Path(path), repair=False).values())
+
+
+def load_records(out_dir, experiment) -> dict[str, list[dict]]:
+    """Trial records (``--record``: ``OUT/EXPERIMENT/METHOD/*.json``) under ``out_dir``, by
+    method. A file that is no trial record raises :class:`CampaignFileError` naming it."""
+    import glob
+
+    by: dict[str, list[dict]] = {}
+    for path in sorted(glob.glob(os.path.join(out_dir, experiment, "*", "*.json"))):
+        try:
+            with open(path) as f:
+                rec = json.load(f)
+            if not isinstance(rec, dict):
+                raise ValueError(f"a JSON {type(rec).__name__}, not an object")
+        except (OSError, ValueError) as exc:
+            raise CampaignFileError(
+                f"{path}: not a readable trial record ({exc}); delete it and the campaign's "
+                f"{experiment}_*.jsonl in {out_dir} to run its trials again, or pass "
+                "--no-record") from None
+        by.setdefault(rec.get("method", os.path.basename(os.path.dirname(path))), []).append(rec)
+    return by
+
+
+def check_experiment_files(out_dir, experiment, results_path, record: bool) -> None:
+    """Before any trial of a closed-loop experiment: its results file, and with ``record``
+    the record folders (writable) and the records already there (readable)."""
+    check_results_path(results_path)
+    if record:
+        folder = os.path.join(out_dir, experiment)
+        check_folder(folder, "trial records")
+        for sub in sorted(os.listdir(folder)):
+            if os.path.isdir(os.path.join(folder, sub)):
+                check_folder(os.path.join(folder, sub), "trial records")
+        load_records(out_dir, experiment)
