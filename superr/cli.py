@@ -10,6 +10,7 @@ import argparse
 import json
 import os
 import sys
+import warnings
 from importlib.metadata import version as _dist_version
 
 from . import cli_args as ca
@@ -100,18 +101,6 @@ EXPERIMENTS = {  # name -> (module, figure function, title)
 }
 
 
-def load_records(out_dir, experiment):
-    """Trial records written by an experiment's trials under ``out_dir``, by method."""
-    import glob
-
-    by = {}
-    for path in sorted(glob.glob(os.path.join(out_dir, experiment, "*", "*.json"))):
-        with open(path) as f:
-            rec = json.load(f)
-        by.setdefault(rec.get("method", os.path.basename(os.path.dirname(path))), []).append(rec)
-    return by
-
-
 def run_mpc_experiment(name, a, *, quick=False, hooks=()):
     """Run one closed-loop experiment campaign; returns (rows, text, module). ``hooks``
     (:class:`superr.sim.ClosedLoop` hooks) run the trials in this process."""
@@ -121,11 +110,14 @@ def run_mpc_experiment(name, a, *, quick=False, hooks=()):
 
     modname, _, title = EXPERIMENTS[name]
     mod = importlib.import_module(f".experiments.{modname}", __package__)
+    from .experiments.files import check_experiment_files
+
     os.makedirs(a.out, exist_ok=True)
+    results_path = os.path.join(a.out, f"{name}_{a.seed}_{a.trials}_{a.qp}.jsonl")
+    check_experiment_files(a.out, name, results_path, record=getattr(a, "record", False))
     kw = dict(trials=a.trials, seed=a.seed, workers=a.workers, qp=a.qp,
               progress=not a.quiet, out=a.out if a.record else None,
-              results_path=os.path.join(a.out, f"{name}_{a.seed}_{a.trials}_{a.qp}.jsonl"),
-              scheduler=getattr(a, "scheduler", None))
+              results_path=results_path, scheduler=getattr(a, "scheduler", None))
     if getattr(a, "source", None):
         kw["sources"] = a.source
     if getattr(a, "methods", None):
@@ -157,6 +149,7 @@ def cmd_mpc(a):
     print(text)
     if a.record:
         try:
+            from .experiments.files import load_records
             from .viz import plots
 
             fig = getattr(plots, EXPERIMENTS[name][1])
@@ -261,6 +254,10 @@ def _print_reproduce(table, mode, counts, a):
           " tracking rmse: true position to the reference.")
     print("paper iteration times: C++ on an i7 (racetrack), Odroid XU4 (obstacle, crossing);"
           " ours: Python, one core per worker process.")
+    if any(r["method"].startswith("Adaptive") for r in table):
+        from .experiments.closed_loop import FILTER_NOTE
+
+        print(FILTER_NOTE)
 
 
 def cmd_reproduce(a):
@@ -305,13 +302,13 @@ def cmd_backends(a):
 
 def _method_list(text):
     """``--methods``: comma-separated names of the closed-loop methods, checked."""
-    from .experiments.closed_loop import ALL_METHODS
+    from .experiments.closed_loop import KNOWN_METHODS
 
     names = [m.strip() for m in str(text).split(",") if m.strip()]
-    bad = [m for m in names if m not in ALL_METHODS]
+    bad = [m for m in names if m not in KNOWN_METHODS]
     if bad or not names:
         raise argparse.ArgumentTypeError(
-            f"expected comma-separated names from {', '.join(ALL_METHODS)}, got {text!r}")
+            f"expected comma-separated names from {', '.join(KNOWN_METHODS)}, got {text!r}")
     return list(dict.fromkeys(names))
 
 
@@ -374,10 +371,23 @@ def build_parser():
     return p
 
 
+def _format_warning(message, category, filename, lineno, line=None):
+    """superr's own warnings as one line ``superr: warning: …`` (others as Python shows them)."""
+    from .warnings import SuperrWarning
+
+    if issubclass(category, SuperrWarning):
+        return f"superr: warning: {message}\n"
+    return _PY_FORMAT_WARNING(message, category, filename, lineno, line)
+
+
+_PY_FORMAT_WARNING = warnings.formatwarning
+
+
 def main(argv=None) -> int:
     """The ``superr`` command. Exit 0 on success, 1 if trials errored, 2 on a bad argument or
     a superr error, 130 when interrupted; errors are one line (``SUPERR_DEBUG=1`` re-raises)."""
     args = build_parser().parse_args(argv)
+    old, warnings.formatwarning = warnings.formatwarning, _format_warning
     try:
         ca.check_common(args)
         return int(args.fn(args) or 0)
@@ -385,7 +395,9 @@ def main(argv=None) -> int:
         if os.environ.get("SUPERR_DEBUG"):
             raise
         print(f"superr: error: {exc}", file=sys.stderr)
-        return 2
+        from .experiments.campaign import TrialError
+
+        return 1 if isinstance(exc, TrialError) else 2  # trials that errored: 1
     except KeyboardInterrupt:
         print("superr: interrupted (finished trials are kept; rerun to resume)", file=sys.stderr)
         return 130
@@ -395,6 +407,8 @@ def main(argv=None) -> int:
         print(f"superr: error: internal error {type(exc).__name__}: {exc} "
               "(SUPERR_DEBUG=1 shows the traceback)", file=sys.stderr)
         return 1
+    finally:
+        warnings.formatwarning = old
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -129,19 +129,24 @@ def extra_sources(names):
         cls = get_source(name)
         try:
             out.append(cls(float(arg)) if arg else cls())
-        except (TypeError, ValueError) as exc:
-            raise InputError("source", f"NAME or NAME:NUMBER that {name} accepts ({exc})",
+        except Exception as exc:  # noqa: BLE001 - a plugin's constructor is user code
+            raise InputError("source", f"NAME or NAME:NUMBER that {name} accepts ({exc!r})",
                              repr(item)) from None
     return out
 
 
 def specs(trials=100, seed=0, methods=ALL_METHODS, qp=DEFAULT_QP, out=None, settings=None,
           sources=()):
-    """10 parameter sets × 10 noise seeds (``trials`` split as evenly as possible)."""
+    """10 parameter sets × 10 noise seeds (``trials`` split as evenly as possible).
+
+    Parameter seeds and noise seeds come from the two children of
+    ``np.random.SeedSequence(seed)``: no seed of one stream is ever one of the other's
+    (whatever the base seeds of two campaigns)."""
     n_par = max(1, min(10, int(round(np.sqrt(trials)))))
     n_noise = int(np.ceil(trials / n_par))
-    pseeds = trial_seeds(seed, n_par)
-    nseeds = trial_seeds(seed + 1, n_par * n_noise)
+    param_seq, noise_seq = np.random.SeedSequence(seed).spawn(2)  # disjoint streams
+    pseeds = trial_seeds(param_seq, n_par)
+    nseeds = trial_seeds(noise_seq, n_par * n_noise)
     out_specs = []
     for m in methods:
         for i in range(trials):
