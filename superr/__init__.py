@@ -38,6 +38,7 @@ __all__ = [
     "Plan",
     "QPError",
     "RegistryError",
+    "RiskBudget",
     "ShapeError",
     "ShootingProblem",
     "Solver",
@@ -59,6 +60,10 @@ def __getattr__(name):
         from . import solver
 
         return getattr(solver, name)
+    if name == "RiskBudget":
+        from .risk import RiskBudget
+
+        return RiskBudget
     if name == "MPC":
         from .mpc import MPC
 

@@ -40,6 +40,7 @@ from .exceptions import InputError
 from .kernels import fast
 from .problem import ShootingProblem
 from .qp import DEFAULT_QP
+from .risk import BudgetTracker, RiskBudget
 from .solver import PHASES, Iteration, Solver
 from .validation import as_covariance, as_vector, check_delta
 
@@ -139,7 +140,8 @@ class MPC:
     ----------
     problem : the horizon (its model's ``dt`` is the knot spacing).
     sources : uncertainty sources (empty: D-MPC); bound to the problem once, here.
-    delta : default risk level of every constraint.
+    delta : default risk level of every constraint, or a :class:`~superr.RiskBudget`
+        (then :attr:`risk` keeps the allocation, one pass after every step).
     qp : backend name (see :func:`superr.qp.available_backends`).
     sqp_iter : SQP iterations per step (1 = real-time iteration).
     feedback : closed-loop gains for Π, Θ (COMPUTEGAINS); False uses K = 0.
@@ -163,7 +165,8 @@ class MPC:
                              soft_penalty=soft_penalty)  # line search: reset only (RTI steps)
         self.bound = self.solver.bind(sources)
         self.sources = [b.source for b in self.bound]
-        self.delta = check_delta("delta", delta)
+        self.risk = BudgetTracker(delta, problem) if isinstance(delta, RiskBudget) else None
+        self.delta = check_delta("delta", delta) if self.risk is None else None
         if isinstance(sqp_iter, bool) or not (isinstance(sqp_iter, int) and sqp_iter >= 1):
             raise InputError("sqp_iter", "a positive integer", repr(sqp_iter))
         self.sqp_iter, self.warm_iter = sqp_iter, int(warm_iter)
@@ -193,6 +196,8 @@ class MPC:
         self.t = _check_time(t, None)
         self.solver.prepare(self.bound, self.t)  # the warm start sees predicted obstacles
         plan = self.solver.solve_bound(x0, self.p, [], 0.5, us=us, max_iter=self.warm_iter)
+        if self.risk is not None:
+            self.risk.deltas = None  # a new run: a new allocation
         self.xs, self.us, self.res = plan.xs, plan.us, plan.qp
         return plan
 
@@ -211,11 +216,15 @@ class MPC:
             b.source.update(b.data, estimate)
         self.t = self.t + self.control_dt if t is None else t
         self.solver.prepare(self.bound, self.t)
+        if self.risk is not None:  # a budget: this step's allocation
+            self.delta = self.risk.allocation(self)
         it, status, qp_status, n = self._solve(x0, p, T)  # lines 8-10
         xs, us = (it.xs, it.us) if status != "shifted" else (self.xs, self.us)
         (u, projected), plan_status = self._command(us[0]), status  # line 11: SENDCOMMAND
         if projected:
             status = "projected"
+        if self.risk is not None:  # one allocation pass at this plan (before the shift)
+            self.risk.update(self, it, plan_status, xs, us)
         self._shift(xs, us, p, it, plan_status)  # line 12: SHIFTSOLUTION
         T["total"] = time.perf_counter() - t0
         unc = it.uncertainty

@@ -28,11 +28,12 @@ from .gains import active_input_rows, compute_gains
 from .kernels import fast
 from .problem import ProblemLinearization, ShootingProblem
 from .qp import DEFAULT_QP, QPResult, QPStructure, StagedQP, make_backend
+from .risk import RiskBudget, check_risk, solve_budget
 from .sensitivity import paper_covariances
 from .tightening import constraint_back_offs
 from .uncertainty.base import Contribution, PropagationContext, SourceData, UncertaintySource
 from .uncertainty.sources import Parameters, ProcessNoise, StateEstimate
-from .validation import as_vector, check_delta
+from .validation import as_vector
 
 PHASES = ("derivatives", "gains", "sensitivities", "qp_build", "qp_solve")
 USABLE = ("solved", "max_iter")
@@ -127,6 +128,7 @@ class Plan:
     reason: str = ""
     violation: float = 0.0
     feasibility_tol: float = 1e-6
+    risk: object = None  # a risk budget's RiskReport (superr.risk): allocation, Boole bound
 
     @property
     def feasible(self) -> bool:
@@ -560,7 +562,8 @@ class Solver:
 
     # -- the loop ---------------------------------------------------------------------------------
     def _uncertain(self, bound, delta) -> bool:
-        return bool(bound) and (delta < 0.5 or self._constraint_risk)
+        return bool(bound) and (type(delta) is not float or delta < 0.5
+                                or self._constraint_risk)  # (not a float: an allocation)
 
     def iterate(self, x0, p, bound: list[BoundSource], delta: float, xs, us, *, max_iter: int,
                 warm: QPResult | None = None, K=None, feedback: bool | None = None,
@@ -630,7 +633,8 @@ class Solver:
     # -- public -----------------------------------------------------------------------------------
     def solve(self, x0, p0=None, sources=(), delta: float = 0.5, *, xs=None, us=None,
               max_iter: int | None = None, raise_on_failure: bool = False) -> Plan:
-        """Solve D-TO (no sources or δ = 0.5) or SuperR-TO (sources, δ < 0.5).
+        """Solve D-TO (no sources or δ = 0.5) or SuperR-TO (sources, δ < 0.5); ``delta`` may
+        be a :class:`~superr.RiskBudget` (then ``plan.risk`` is its allocation and bound).
 
         ``xs``/``us`` warm-start the SQP (default: roll out zero inputs / ``u_ref``). The
         sources are bound for this solve only. With ``raise_on_failure``, a plan without a
@@ -654,7 +658,9 @@ class Solver:
         pb, m = self.problem, self.problem.model
         x0 = as_vector("x0", x0, m.nx)
         p = pb.check_p(p0)
-        delta = check_delta("delta", delta)
+        delta = check_risk("delta", delta)
+        if isinstance(delta, RiskBudget):  # passes of solves at allocations (superr.risk)
+            return solve_budget(self, x0, p, bound, delta, xs=xs, us=us, max_iter=max_iter)
         if us is None:
             us = pb.u_ref
         if xs is None:
@@ -672,7 +678,7 @@ class Solver:
             unc = self.uncertainty(final, bound, delta, it.K)
         if status == "failed":
             status = self.classify_failure(it, x0)
-        return Plan(xs=it.xs, us=it.us, p=p, delta=delta, status=status,
+        return Plan(xs=it.xs, us=it.us, p=p, delta=getattr(delta, "total", delta), status=status,
                     iterations=it.iterations, cost=pb.cost_value(it.xs, it.us), Sx=unc.Sx,
                     Su=unc.Su, Se=unc.Se, contributions=unc.contributions,
                     backoffs=unc.backoffs, K=it.K, qp=it.qp, timings=T,

@@ -9,6 +9,12 @@ i.e. the back-off is ``Φ⁻¹(1 − δ) · σ_g``. ``δ = 0.5`` gives back-off 
 With the compiled kernels active (:mod:`superr.kernels`), :func:`constraint_back_offs`
 accumulates each constraint's row variances in one numba call per covariance, reading the
 knots' covariances in place; :func:`row_variance` is the reference.
+
+δ is one float for every row (the paper's per-row risk), a constraint's own ``delta``, or
+a risk allocation (:mod:`superr.risk`): one entry per constraint, a float or an array of
+δ per knot and row. Since the back-off is closed-form in δ, an allocation changes only
+the factors: :func:`row_deviations` gives every row's σ, :func:`allocated_back_offs`
+multiplies it by ``Φ⁻¹(1 − δ)`` row by row.
 """
 
 from __future__ import annotations
@@ -49,6 +55,12 @@ def _known_factor(delta) -> float:
     return f
 
 
+def chance_factors(delta) -> np.ndarray:
+    """:func:`chance_factor` of an array of δ in [0, 0.5] (δ = 0 gives ``inf``), unchecked."""
+    d = np.asarray(delta, dtype=float)
+    return erfinv(1.0 - 2.0 * d) * np.sqrt(2.0)
+
+
 def row_variance(G: np.ndarray, S: np.ndarray) -> np.ndarray:
     """Variance of each row of ``G δ`` for stacked ``G`` (K, m, n) and ``S`` (K, n, n): (K, m)."""
     return np.sum(np.matmul(G, S) * G, axis=-1)
@@ -67,8 +79,11 @@ def constraint_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta: flo
     ``cons_values`` are the :class:`~superr.constraints.ConstraintValues` at each
     constraint's ``knots``; ``Sx`` (N+1, ndx, ndx), ``Su`` (N, nu, nu), ``Se`` maps a
     constraint to its exogenous covariance (N+1, ne, ne). A constraint's own ``delta``
-    overrides the default ``delta``.
+    overrides the default ``delta``. ``delta`` may also be a per-row allocation (a sequence
+    with one entry per constraint, see :func:`allocated_back_offs`).
     """
+    if type(delta) is not float and not np.isscalar(delta):  # an allocation (superr.risk)
+        return allocated_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta)
     nb = fast()
     if nb is not None:
         out = _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta)
@@ -86,6 +101,42 @@ def constraint_back_offs(cons_values, knots, constraints, Sx, Su, Se, delta: flo
         if cv.Ge is not None and c in Se:
             var = var + row_variance(cv.Ge, Se[c][ks])
         out.append(chance_factor(d) * np.sqrt(np.maximum(var, 0.0)))
+    return out
+
+
+def row_deviations(cons_values, knots, constraints, Sx, Su, Se) -> list:
+    """Standard deviation σ of every constraint row (K_c, m_c) under the summed covariances
+    (the back-off at factor 1, whatever the δ), one array per constraint."""
+    nb = fast()
+    if nb is not None:
+        out = _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, 0.5,
+                                  unit=True)
+        if out is not None:
+            return out
+    out = []
+    for cv, ks, c in zip(cons_values, knots, constraints, strict=False):
+        var = row_variance(cv.Gx, Sx[ks]) if Sx is not None else np.zeros_like(cv.g)
+        if cv.Gu is not None and Su is not None:
+            var = var + row_variance(cv.Gu, Su[ks])
+        if cv.Ge is not None and c in Se:
+            var = var + row_variance(cv.Ge, Se[c][ks])
+        out.append(np.sqrt(np.maximum(var, 0.0)))
+    return out
+
+
+def allocated_back_offs(cons_values, knots, constraints, Sx, Su, Se, deltas) -> list:
+    """Back-offs ``Φ⁻¹(1 − δ) σ`` with a δ per constraint (``deltas``: one float or
+    (K_c, m_c) array per constraint, values in [0, 0.5]; δ = 0 on a row without variance
+    gives back-off 0, on a row with variance an infinite back-off)."""
+    deltas = getattr(deltas, "deltas", deltas)
+    if len(deltas) != len(constraints):
+        raise ValueError(f"delta: one entry per constraint ({len(constraints)}), "
+                         f"got {len(deltas)}")
+    sigmas = row_deviations(cons_values, knots, constraints, Sx, Su, Se)
+    out = []
+    for s, d in zip(sigmas, deltas, strict=True):
+        f = chance_factors(d)
+        out.append(np.where(s > 0.0, f * s, 0.0) if np.any(f == np.inf) else f * s)
     return out
 
 
@@ -131,9 +182,10 @@ def _square_stack(S) -> int:
     return S.shape[1]
 
 
-def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
+def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta, unit=False):
     """:func:`constraint_back_offs` through :func:`superr.kernels.linalg.back_off`, or None
-    when a shape does not fit (then NumPy runs, and raises)."""
+    when a shape does not fit (then NumPy runs, and raises); ``unit``: factor 1 on every
+    constraint (the rows' σ, :func:`row_deviations`)."""
     out = []
     nx = nu = 0
     if Sx is not None:
@@ -163,7 +215,9 @@ def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta):
         if use_e and not _fits(Ge, Se[c], ks, g.shape):
             return None
         d = c.delta
-        if d is not None:
+        if unit:
+            f = 1.0
+        elif d is not None:
             if d >= 0.5:
                 out.append(np.zeros((K, m)))
                 continue

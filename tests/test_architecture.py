@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1] / "superr"
 LAYERS = [
     ("base", {"exceptions", "warnings", "validation", "optional", "registry", "kernels"}),
     ("models and maths", {"actions", "constraints", "costs", "estimate", "gains", "sensitivity",
-                          "tightening", "qp", "checks"}),
+                          "tightening", "risk", "qp", "checks"}),
     ("composition", {"uncertainty", "problem", "robots"}),
     ("solver", {"solver"}),
     ("loop", {"mpc", "estimation", "sim"}),
