@@ -63,10 +63,43 @@ def _trial_errors(records) -> int:
     return len(bad)
 
 
+def cmd_toy_budget(a):
+    """``superr toy --budget Δ``: a joint risk budget's calibration (uniform and iterative
+    allocation beside the per-row δ = Δ)."""
+    from .experiments import toy
+    from .experiments.campaign import to_jsonable
+
+    allocations = ("uniform", "iterative") if a.allocation in (None, "both") else (a.allocation,)
+    r = toy.run_budget(a.budget, allocations, trials=a.trials, seed=a.seed, workers=a.workers,
+                       qp=a.qp, progress=not a.quiet,
+                       results_dir=os.path.join(_toy_dir(a), "budget"))
+    print(f"\nsuperr toy --budget {a.budget:g} — {a.trials} perturbed rollouts per plan, "
+          f"seed {a.seed}, qp {a.qp}; P(violation) = a rollout leaves the constraints at any knot")
+    print(f"{'method':16s} {'allocation':>10s} {'status':>10s} {'cost':>9s} {'Boole':>7s} "
+          f"{'P(violation)':>13s} {'95% interval':>16s}")
+    for row in r["results"]:
+        bound = "" if row["boole_bound"] is None else f"{row['boole_bound']:.4f}"
+        rate = "" if row["violation_rate"] is None else f"{row['violation_rate']:.4f}"
+        ci = "" if row["ci"] is None else f"[{row['ci'][0]:.4f}, {row['ci'][1]:.4f}]"
+        print(f"{row['method']:16s} {row['allocation'] or '-':>10s} {row['status']:>10s} "
+              f"{row['cost']:9.5f} {bound:>7s} {rate:>13s} {ci:>16s}")
+        if row["lowest_feasible_budget"] is not None:
+            print(f"  no plan within Δ={a.budget:g} ({row['allocation']}): the smallest budget "
+                  f"with one is {row['lowest_feasible_budget']:.2f}")
+    _write_json(a.json_file, to_jsonable(r))
+    return 0
+
+
 def cmd_toy(a):
     """``superr toy``: D-TO vs SuperR-TO (§VII-A, Fig. 2), a resumable campaign."""
     from .experiments import toy
     from .experiments.campaign import to_jsonable
+
+    if a.budget is not None:
+        return cmd_toy_budget(a)
+    if a.allocation is not None:
+        raise ca.ArgumentError("--allocation", "--budget beside it",
+                               f"--allocation {a.allocation} alone")
 
     r = toy.run(trials=a.trials, seed=a.seed, workers=a.workers, qp=a.qp,
                 progress=not a.quiet, results_dir=_toy_dir(a))
@@ -322,6 +355,10 @@ def build_parser():
     sub = p.add_subparsers(dest="command", required=True)
     t = sub.add_parser("toy", help="the paper's 2-D toy example (§VII-A, Fig. 2)")
     _common(t, 1000)
+    t.add_argument("--budget", type=ca.probability, default=None,
+                   help="joint risk budget over the whole plan: calibrate it instead")
+    t.add_argument("--allocation", choices=("uniform", "iterative", "both"), default=None,
+                   help="risk allocation of --budget (default both)")
     t.set_defaults(fn=cmd_toy)
     for name, (_, _, title) in EXPERIMENTS.items():
         e = sub.add_parser(name, help=title.replace("superr ", "the paper's "))

@@ -43,6 +43,18 @@ def seed(text: str) -> int:
     return _integer(text, 0, "a non-negative integer")
 
 
+def probability(text: str) -> float:
+    """``type=`` for ``--budget``: a probability strictly between 0 and 1."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a probability in (0, 1), got {text!r}") \
+            from None
+    if not 0.0 < v < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a probability in (0, 1), got {text!r}")
+    return v
+
+
 def check_out_dir(path: str, flag: str = "--out") -> str:
     """``path`` is (or can be made) a writable directory; made now."""
     if os.path.exists(path) and not os.path.isdir(path):

@@ -25,9 +25,11 @@ from ..constraints import HalfSpace, InputBounds, SphereObstacle
 from ..costs import QuadraticCost
 from ..problem import ShootingProblem
 from ..qp import DEFAULT_QP
+from ..risk import RiskBudget
 from ..solver import Solver
 from ..uncertainty import Parameters, ProcessNoise, StateEstimate
 from .campaign import run_campaign, trial_seeds
+from .report import wilson_interval
 
 PAPER = {
     "D-TO": {"success_rate": None, "text": "nearly half fail"},
@@ -157,3 +159,57 @@ def run(trials: int = 1000, seed: int = 0, workers=None, qp: str = DEFAULT_QP, p
     return {"experiment": "toy", "trials": trials, "seed": seed, "qp": qp,
             "results": results, "lowest_feasible_delta": d_min, "paper": PAPER,
             "_figure": fig}
+
+
+def lowest_feasible_budget(solver, x0, sources, det, allocation, lo=0.01, hi=0.99, tol=0.01):
+    """Bisection for the smallest joint budget Δ with a plan (``allocation``), or None."""
+    def ok(d):
+        return solver.solve(x0, sources=sources, delta=RiskBudget(d, allocation), xs=det.xs,
+                            us=det.us).feasible
+
+    if not ok(hi):
+        return None
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+    return hi
+
+
+def run_budget(budget: float, allocations=("uniform", "iterative"), trials: int = 20000,
+               seed: int = 0, workers=None, qp: str = DEFAULT_QP, progress=True,
+               results_dir=None, scheduler=None):
+    """Calibration of a joint risk budget Δ over the whole plan (:class:`~superr.RiskBudget`):
+    per allocation, the plan's cost, Boole bound and the empirical probability that a
+    rollout violates any constraint at any knot (1 − success rate); beside them the per-row
+    δ = Δ of the paper, whose joint risk nothing bounds. A budget with no plan gives an
+    infeasible row and the smallest budget that has one (bisection to 0.01)."""
+    problem, solver, sources, x0 = build(qp)
+    det = solver.solve(x0)
+    per_row = min(budget, 0.5)
+    runs = [(f"per-row δ={per_row:g}", None, solver.solve(x0, sources=sources, delta=per_row,
+                                                        xs=det.xs, us=det.us))]
+    for a in allocations:
+        runs.append((f"budget Δ={budget:g}", a, solver.solve(
+            x0, sources=sources, delta=RiskBudget(budget, a), xs=det.xs, us=det.us)))
+    rows = []
+    for method, a, plan in runs:
+        row = {"method": method, "allocation": a, "budget": budget, "feasible": plan.feasible,
+               "status": plan.status, "cost": plan.cost, "trials": 0, "violation_rate": None,
+               "ci": None, "boole_bound": None, "estimate": None, "passes": None,
+               "lowest_feasible_budget": None}
+        if plan.risk is not None:
+            row.update(boole_bound=plan.risk.total, passes=plan.risk.passes,
+                       estimate=sum(plan.risk.estimate.values()) if plan.risk.estimate else None)
+        if plan.feasible:
+            label = f"{a or 'per-row'}@{budget:.4f}"
+            rp = None if results_dir is None else f"{results_dir}/toy_budget_{label}.jsonl"
+            s = evaluate(plan, trials, seed, workers=workers, progress=progress, label=label,
+                         keep_paths=0, results_path=rp, scheduler=scheduler)
+            fails = s["trials"] - s["successes"]
+            row.update(trials=s["trials"], violation_rate=fails / s["trials"],
+                       ci=wilson_interval(fails, s["trials"]))
+        elif a is not None:
+            row["lowest_feasible_budget"] = lowest_feasible_budget(solver, x0, sources, det, a)
+        rows.append(row)
+    return {"experiment": "toy-budget", "budget": budget, "trials": trials, "seed": seed,
+            "qp": qp, "results": rows}

@@ -266,8 +266,8 @@ def iterative_allocation(groups, deltas, gs, sigmas, alpha: float = 0.7,
         act = active_rows(g, s, d)
         free = ~act & (d > eta)
         new = d.copy()
-        new[free] = np.maximum(eta, alpha * d[free] + (1 - alpha) * margin_risk(g[free],
-                                                                                s[free]))
+        r = np.where(s[free] > 0.0, margin_risk(g[free], s[free]), 0.0)  # (σ = 0: no risk)
+        new[free] = np.maximum(eta, alpha * d[free] + (1 - alpha) * r)
         n_act = int(act.sum())
         if n_act:
             spare = grp.total - float(new.sum())
