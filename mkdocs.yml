@@ -80,6 +80,7 @@ nav:
       - Obstacle (§VII-B2): experiments/obstacle.md
       - Crossing (Fig. 1): experiments/crossing.md
   - How-to: howto.md
+  - "How-to: a joint risk budget": howto-risk.md
   - Architecture: architecture.md
   - API reference:
       - api/index.md
