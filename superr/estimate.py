@@ -19,6 +19,8 @@ class Estimate:
     Sp : (npar, npar) parameter covariance.
     t : time stamp [s].
     obstacles : optional per-obstacle estimates (used by obstacle sources).
+    Sxp : (ndx, npar) cross-covariance of the state and parameter errors (a joint filter's;
+        read by :class:`~superr.uncertainty.JointEstimate`), or None.
     """
 
     x: np.ndarray
@@ -27,3 +29,4 @@ class Estimate:
     Sp: np.ndarray | None = None
     t: float = 0.0
     obstacles: dict = field(default_factory=dict)
+    Sxp: np.ndarray | None = None

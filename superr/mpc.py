@@ -244,7 +244,8 @@ class MPC:
         Sp = None if estimate.Sp is None else self._covariance("estimate.Sp", estimate.Sp,
                                                                m.npar)
         checked = Estimate(x=x0, Sx=Sx, p=None if estimate.p is None else p, Sp=Sp,
-                           t=estimate.t, obstacles=estimate.obstacles)
+                           t=estimate.t, obstacles=estimate.obstacles,
+                           Sxp=estimate.Sxp)  # (checked by the source that reads it)
         checked.checked = True  # sources need not check these covariances again
         return checked, x0, p
 

@@ -32,7 +32,8 @@ from .kernels import as_c as _c
 from .kernels import fast
 
 __all__ = ["propagate", "compute_psi", "compute_pi_theta", "propagate_noise",
-           "propagate_covariance", "pi_theta_covariance", "accumulate_noise", "sandwich"]
+           "propagate_covariance", "pi_theta_covariance", "accumulate_noise", "sandwich",
+           "cross_covariance"]
 
 
 _NONE3 = np.zeros((0, 0, 0))  # "no array" for the compiled kernels' optional arguments
@@ -319,3 +320,15 @@ def sandwich(M: np.ndarray, S: np.ndarray) -> np.ndarray:
         nb.sandwich(_c(M), _c(S), out)
         return out
     return np.matmul(np.matmul(M, S), np.swapaxes(M, 1, 2))
+
+
+def cross_covariance(Psi: np.ndarray, Pi: np.ndarray, Sxp: np.ndarray) -> np.ndarray:
+    """The state covariance's cross term of correlated state and parameter errors,
+    ``Ψ_k Σ^{xp} Π_kᵀ + Π_k Σ^{px} Ψ_kᵀ`` (N+1, ndx, ndx), for ``Psi`` (N+1, ndx, ndx),
+    ``Pi`` (N+1, ndx, npar) and ``Sxp`` (ndx, npar) = Cov(δx_0, δp).
+
+    With it, δx_k = Ψ_k δx_0 + Π_k δp has the covariance
+    ``Ψ Σ^x_0 Ψᵀ + Π Σ^p Πᵀ + Ψ Σ^{xp} Πᵀ + Π Σ^{px} Ψᵀ`` (eq. 21 with ``Π_0 ≠ 0``-style
+    correlation: zero when the errors are independent). Not PSD on its own."""
+    C = np.matmul(np.matmul(Psi, Sxp), np.swapaxes(Pi, 1, 2))
+    return C + np.swapaxes(C, 1, 2)

@@ -271,6 +271,11 @@ class JointUKF(UnscentedKalmanFilter):
         """(npar, npar) parameter covariance Σp (a copy)."""
         return self._P[self._ndxb:, self._ndxb:].copy()
 
+    @property
+    def Sxp(self) -> np.ndarray:
+        """(ndx, npar) cross-covariance of the state and parameter errors (a copy)."""
+        return self._P[:self._ndxb, self._ndxb:].copy()
+
     def reset(self, x0, P0, t: float = 0.0, *, p0=None, Sp0=None) -> None:
         """Restart the state part from ``x0, P0``; the parameters from ``p0, Sp0`` if given
         (else they keep their mean and covariance; cross-covariances are dropped)."""
@@ -285,7 +290,8 @@ class JointUKF(UnscentedKalmanFilter):
         self.t = float(t)
 
     def estimate(self, p=None, Sp=None, t: float | None = None) -> Estimate:
-        """The planner's :class:`~superr.Estimate`: ``x̂, Σx`` and the estimated ``p̂, Σp``.
+        """The planner's :class:`~superr.Estimate`: ``x̂, Σx``, the estimated ``p̂, Σp`` and
+        their cross-covariance ``Σxp`` (for :class:`~superr.uncertainty.JointEstimate`).
 
         ``p``/``Sp`` (the plain UKF's overrides) must be None here: the parameters are the
         filter's."""
@@ -293,7 +299,7 @@ class JointUKF(UnscentedKalmanFilter):
             raise InputError("p", "None (a JointUKF estimates the parameters itself)",
                              "a value")
         return Estimate(x=self.x, Sx=self.P, p=self.p, Sp=self.Sp,
-                        t=self.t if t is None else float(t))
+                        t=self.t if t is None else float(t), Sxp=self.Sxp)
 
     def predict(self, u, p=None) -> None:
         """One step with input ``u`` (nu,); ``p`` is ignored (the filter's own parameters)."""

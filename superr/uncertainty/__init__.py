@@ -10,10 +10,11 @@ from .base import (
     register_source,
 )
 from .obstacle import ObstacleEstimate  # registers "obstacle_estimate"
-from .sources import Parameters, ProcessNoise, StateEstimate
+from .sources import JointEstimate, Parameters, ProcessNoise, StateEstimate
 
 __all__ = [
     "Contribution",
+    "JointEstimate",
     "ObstacleEstimate",
     "Parameters",
     "ProcessNoise",

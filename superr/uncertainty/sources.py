@@ -7,8 +7,8 @@ import weakref
 import numpy as np
 
 from ..exceptions import InputError
-from ..sensitivity import accumulate_noise, propagate, propagate_noise, sandwich
-from ..validation import as_covariance
+from ..sensitivity import accumulate_noise, cross_covariance, propagate, propagate_noise, sandwich
+from ..validation import as_covariance, as_matrix
 from .base import Contribution, PropagationContext, SourceData, UncertaintySource, register_source
 
 _all = np.logical_and.reduce
@@ -162,3 +162,78 @@ class ProcessNoise(_CovSource):
             return Contribution(Sx=Sx, Su=Su)
         Sx = propagate_noise(ctx.Fx, S) if self.propagate else accumulate_noise(ctx.N, S)
         return Contribution(Sx=Sx)
+
+
+@register_source(name="joint_estimate")
+class JointEstimate(UncertaintySource):
+    """Correlated state and parameter errors, as a joint state-parameter filter reports them.
+
+    The state error ``δx_0`` and parameter error ``δp`` have the joint covariance
+    ``[[Σ^x_0, Σ^{xp}], [Σ^{px}, Σ^p]]``; then ``δx_k = Ψ_k δx_0 + Π_k δp`` gives
+
+    .. math::  \\Sigma^x_k = \\Psi_k \\Sigma^x_0 \\Psi_k^T + \\Pi_k \\Sigma^p \\Pi_k^T
+               + \\Psi_k \\Sigma^{xp} \\Pi_k^T + \\Pi_k \\Sigma^{px} \\Psi_k^T,\\quad
+               \\Sigma^u_k = \\Theta_k \\Sigma^p \\Theta_k^T
+
+    (:func:`superr.sensitivity.cross_covariance`). It replaces :class:`StateEstimate` and
+    :class:`Parameters` (use it instead of both, not beside them); with ``Sxp`` None (zero)
+    it is exactly their sum. In the MPC each step's ``Estimate.Sx``, ``Sp`` and ``Sxp``
+    replace the priors when given (:class:`~superr.estimation.JointUKF` hands all three).
+
+    Parameters
+    ----------
+    Sx0 : (ndx, ndx) state covariance (tangent space; a diagonal or scalar too).
+    Sp : (npar, npar) parameter covariance (a diagonal or scalar too).
+    Sxp : (ndx, npar) cross-covariance Cov(δx_0, δp), or None (zero).
+    """
+
+    def __init__(self, Sx0, Sp, Sxp=None):
+        for name, S in (("Sx0", Sx0), ("Sp", Sp)):
+            if S is None:
+                raise InputError(name, "a covariance (matrix, diagonal or scalar)", "None")
+            if np.ndim(S) in (1, 2):  # (a scalar is checked once the dimension is known)
+                as_covariance(name, S, np.shape(S)[0])
+        self.Sx0, self.Sp = Sx0, Sp
+        self.Sxp = None if Sxp is None else np.array(Sxp, dtype=float)
+
+    @staticmethod
+    def _joint(Sx, Sp, Sxp, prefix=""):
+        """The three blocks, checked: one PSD joint covariance (else an error naming it)."""
+        n, m = Sx.shape[0], Sp.shape[0]
+        Sxp = np.zeros((n, m)) if Sxp is None else as_matrix(prefix + "Sxp", Sxp, (n, m))
+        J = np.block([[Sx, Sxp], [Sxp.T, Sp]])
+        as_covariance(f"[[{prefix}Sx, {prefix}Sxp], [{prefix}Sxpᵀ, {prefix}Sp]]", J, n + m)
+        return Sxp
+
+    def create_data(self, problem) -> SourceData:
+        """The three blocks sized for the problem's model (``data.Sx0``, ``Sp``, ``Sxp``)."""
+        data = super().create_data(problem)
+        m = problem.model
+        data.Sx0 = as_covariance("Sx0", self.Sx0, m.ndx)
+        data.Sp = as_covariance("Sp", self.Sp, m.npar)
+        data.Sxp = self._joint(data.Sx0, data.Sp, self.Sxp)
+        return data
+
+    def update(self, data, estimate):
+        """The estimate's ``Sx``, ``Sp`` and ``Sxp`` replace the priors (checked together
+        before any is stored)."""
+        Sx = getattr(estimate, "Sx", None)
+        Sp = getattr(estimate, "Sp", None)
+        Sxp = getattr(estimate, "Sxp", None)
+        if Sx is None and Sp is None and Sxp is None:
+            return
+        Sx = data.Sx0 if Sx is None else as_covariance("estimate.Sx", Sx, data.Sx0.shape[0])
+        Sp = data.Sp if Sp is None else as_covariance("estimate.Sp", Sp, data.Sp.shape[0])
+        Sxp = self._joint(Sx, Sp, data.Sxp if Sxp is None else Sxp, "estimate.")
+        data.Sx0, data.Sp, data.Sxp = Sx, Sp, Sxp
+
+    def contribute(self, ctx: PropagationContext, data) -> Contribution:
+        """Σ^x_k with the cross term, Σ^u_k = Θ_k Σ^p Θ_kᵀ."""
+        Sx, Su = ctx.pi_theta_covariance(data.Sp)
+        Sx = Sx + ctx.psi_covariance(data.Sx0)
+        if np.any(data.Sxp):
+            Sx = Sx + cross_covariance(ctx.psi(), ctx.pi_theta()[0], data.Sxp)
+        return Contribution(Sx=Sx, Su=Su)
+
+    def __repr__(self):
+        return f"JointEstimate(cross={'none' if self.Sxp is None else np.shape(self.Sxp)})"
