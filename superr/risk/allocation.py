@@ -282,8 +282,8 @@ def iterative_allocation(groups, deltas, gs, sigmas, alpha: float = 0.7,
 
 def allocation_change(groups, a, b) -> float:
     """Largest move of a row's δ between allocations ``a`` and ``b``, relative to its Δ."""
-    return max((float(np.max(np.abs(_flat(a, grp.index) - _flat(b, grp.index)), initial=0.0))
-                / grp.total for grp in groups), default=0.0)
+    return max((max((float(np.max(np.abs(a[i] - b[i]), initial=0.0)) for i in grp.index),
+                    default=0.0) / grp.total for grp in groups), default=0.0)
 
 
 def plan_rows(problem, cons, Sx, Su, Se, gs=None):
