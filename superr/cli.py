@@ -81,8 +81,9 @@ def cmd_toy_budget(a):
         bound = "" if row["boole_bound"] is None else f"{row['boole_bound']:.4f}"
         rate = "" if row["violation_rate"] is None else f"{row['violation_rate']:.4f}"
         ci = "" if row["ci"] is None else f"[{row['ci'][0]:.4f}, {row['ci'][1]:.4f}]"
+        cost = f"{row['cost']:9.5f}" if row["feasible"] else "-"
         print(f"{row['method']:16s} {row['allocation'] or '-':>10s} {row['status']:>10s} "
-              f"{row['cost']:9.5f} {bound:>7s} {rate:>13s} {ci:>16s}")
+              f"{cost:>9s} {bound:>7s} {rate:>13s} {ci:>16s}")
         if row["lowest_feasible_budget"] is not None:
             print(f"  no plan within Δ={a.budget:g} ({row['allocation']}): the smallest budget "
                   f"with one is {row['lowest_feasible_budget']:.2f}")
