@@ -173,8 +173,8 @@ class RiskReport:
     allocation : δ per row and knot the plan was solved with, one (K_c, m_c) array per
         constraint.
     bound : group label -> Σ δ of its rows, the Boole bound on P(any of them violated).
-    estimate : group label -> Σ Φ(g/σ) at the plan, the Boole bound of the margins the
-        plan keeps (at most ``bound``).
+    estimate : group label -> Σ Φ(g/σ) over its rows with variance at the plan, the Boole
+        bound of the margins the plan keeps (at most ``bound`` when the tightened rows hold).
     active : bool (K_c, m_c) per constraint: the tightened row binds at the plan.
     passes, converged : allocation passes made, and whether the last moved less than tol.
     costs : the plan's cost after each feasible pass.
@@ -242,9 +242,9 @@ def uniform_allocation(groups, fixed, gs, sigmas, far_share: float = 1e-3, near=
         is_near = (s > 0.0) & (-g < chance_factor(eta) * s)
         if near is not None:
             is_near |= near[j]
-        n_near = int(is_near.sum())
+        n_near = int(is_near.sum())  # (none: no row can be active, Δ split over them all)
         d = np.full(g.size, eta if n_near else min(0.5, grp.total / max(g.size, 1)))
-        if n_near:  # (no row can be active: Δ split over them all)
+        if n_near:
             d[is_near] = min(0.5, (grp.total - eta * (g.size - n_near)) / n_near)
         masks.append(is_near)
         _unflat(d, gs, grp.index, out)
@@ -295,8 +295,10 @@ def plan_rows(problem, cons, Sx, Su, Se, gs=None):
 
 def report(groups, deltas, gs, sigmas, **kw) -> RiskReport:
     """The :class:`RiskReport` of allocation ``deltas`` at rows ``(gs, sigmas)``."""
-    est = {grp.label: float(margin_risk(_flat(gs, grp.index), _flat(sigmas, grp.index)).sum())
-           for grp in groups}
+    est = {}
+    for grp in groups:  # (a row without variance is the QP's: plan.violation says if it holds)
+        s = _flat(sigmas, grp.index)
+        est[grp.label] = float(np.where(s > 0.0, margin_risk(_flat(gs, grp.index), s), 0.0).sum())
     act = [np.zeros(np.shape(g), bool) for g in gs]
     for grp in groups:
         for i in grp.index:
