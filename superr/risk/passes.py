@@ -117,11 +117,21 @@ class BudgetTracker:
         self.budget = budget
         self.groups, self.fixed = budget.layout(problem)
         self.deltas = None
-        self.report: RiskReport | None = None
+        self._last = None  # (allocation, g, σ, converged) of the last step; report on demand
+        self._report = None
+
+    @property
+    def report(self) -> RiskReport | None:
+        """The last step's :class:`~superr.risk.RiskReport` (made when asked), or None."""
+        if self._report is None and self._last is not None:
+            deltas, gs, sig, converged = self._last
+            self._report = report(self.groups, deltas, gs, sig, passes=1, converged=converged)
+        return self._report
 
     def allocation(self, mpc) -> Allocation:
         """The allocation of this step (made at the MPC's warm start on the first one)."""
-        if self.deltas is None:
+        if self.deltas is None:  # (a new run: forget the last one's report too)
+            self._last = self._report = None
             gs, sig = rows_at(mpc.solver, mpc.bound, mpc.xs, mpc.us, mpc.p)
             self.deltas = uniform_allocation(self.groups, self.fixed, gs, sig,
                                              self.budget.far_share)[0]
@@ -137,8 +147,7 @@ class BudgetTracker:
             u = it.uncertainty
             gs, sig = plan_rows(pb, it.lin.cons, u.Sx, u.Su, u.Se, gs)
             new, _ = _next(self.budget, self.groups, self.fixed, self.deltas, gs, sig, None)
-            self.report = report(self.groups, self.deltas, gs, sig, passes=1,
-                                 converged=allocation_change(self.groups, new, self.deltas)
-                                 <= self.budget.tol)
+            moved = allocation_change(self.groups, new, self.deltas)
+            self._last, self._report = (self.deltas, gs, sig, moved <= self.budget.tol), None
             self.deltas = new
         self.deltas = shift_allocation(self.groups, self.deltas, int(round(mpc.fraction)))
