@@ -7,9 +7,13 @@ speeds ``u = [ω_l, ω_r]`` [rad/s], parameter ``p = [r_wheel]`` [m] (nominal 0.
 
     v = r (ω_l + ω_r) / 2,   ω = r (ω_r - ω_l) / L,   ẋ = v cos θ,  ẏ = v sin θ,  θ̇ = ω
 
-written as a ``DifferentialActionModelAbstract`` with analytic Jacobians and integrated by
-RK4. The obstacle's centre is known from a noisy estimate (σ 3 cm), handed to the tightening
-by an ``ObstacleEstimate`` source (docs/howto.md shows how to write such a source).
+written as a ``DifferentialActionModelAbstract`` with analytic Jacobians, batch-first: one
+call gets the states (n, 3) and inputs (n, 2) of every knot and fills stacks with a leading
+knot axis, ``xdot`` (n, 3), ``fx`` (n, 3, 3), ``fu`` (n, 3, 2), ``fp`` (n, 3, 1); RK4
+integrates it and chains the Jacobians of all knots at once (``superr bench diffdrive``
+times an MPC step of this model against the same model written knot by knot). The
+obstacle's centre is known from a noisy estimate (σ 3 cm), handed to the tightening by an
+``ObstacleEstimate`` source (docs/howto.md shows how to write such a source).
 
 Success is judged by open-loop Monte Carlo rollouts with sampled wheel radius, initial state
 and obstacle position; a rollout fails if the robot's circle overlaps the obstacle at any
@@ -56,7 +60,8 @@ D_TO_COLOR = 0x2CA02C                           # D-TO's plan in the viewer (gre
 
 
 class DiffDriveDynamics(DifferentialActionModelAbstract):
-    """Unicycle kinematics driven by wheel speeds; ``ẋ = f_c(x, u, r)``."""
+    """Unicycle kinematics driven by wheel speeds, ``ẋ = f_c(x, u, r)``, batch-first: each
+    call gets every knot, ``xs`` (n, 3) and ``us`` (n, 2), and fills (n, ...) stacks."""
 
     parameter_names = ("r_wheel",)
 
@@ -64,19 +69,26 @@ class DiffDriveDynamics(DifferentialActionModelAbstract):
         super().__init__(3, nu=2, npar=1, p_nominal=[r_wheel])
         self.track = float(track)  # [m]
 
-    def calc(self, data, x, u, p):
-        r, c, s = p[0], np.cos(x[2]), np.sin(x[2])
-        v = 0.5 * r * (u[0] + u[1])
-        data.xdot[:] = (v * c, v * s, r * (u[1] - u[0]) / self.track)
+    def calc_batch(self, bdata, xs, us, p):
+        """``bdata.xdot`` (n, 3) = ``(v cos θ, v sin θ, ω)`` at every knot."""
+        r, th = p[0], xs[:, 2]
+        v = 0.5 * r * (us[:, 0] + us[:, 1])  # [m/s]
+        bdata.xdot[:, 0] = v * np.cos(th)
+        bdata.xdot[:, 1] = v * np.sin(th)
+        bdata.xdot[:, 2] = (r / self.track) * (us[:, 1] - us[:, 0])  # [rad/s]
 
-    def calc_diff(self, data, x, u, p):
-        self.calc(data, x, u, p)
-        r, c, s, L = p[0], np.cos(x[2]), np.sin(x[2]), self.track
-        v = 0.5 * r * (u[0] + u[1])
-        data.fx[:] = 0.0
-        data.fx[0, 2], data.fx[1, 2] = -v * s, v * c
-        data.fu[:] = ((0.5 * r * c, 0.5 * r * c), (0.5 * r * s, 0.5 * r * s), (-r / L, r / L))
-        data.fp[:, 0] = (0.5 * (u[0] + u[1]) * c, 0.5 * (u[0] + u[1]) * s, (u[1] - u[0]) / L)
+    def calc_diff_batch(self, bdata, xs, us, p):
+        """``bdata.xdot`` and ``fx`` (n, 3, 3), ``fu`` (n, 3, 2), ``fp`` (n, 3, 1)."""
+        r, L, th = p[0], self.track, xs[:, 2]
+        c, s = np.cos(th), np.sin(th)
+        w = 0.5 * (us[:, 0] + us[:, 1])  # v / r
+        wc, ws, dw = w * c, w * s, (us[:, 1] - us[:, 0]) / L
+        bdata.xdot[:, 0], bdata.xdot[:, 1], bdata.xdot[:, 2] = r * wc, r * ws, r * dw
+        bdata.fx[:, 0, 2], bdata.fx[:, 1, 2] = -r * ws, r * wc  # the rest of fx is 0
+        bdata.fu[:, 0, 0] = bdata.fu[:, 0, 1] = 0.5 * r * c
+        bdata.fu[:, 1, 0] = bdata.fu[:, 1, 1] = 0.5 * r * s
+        bdata.fu[:, 2] = (-r / L, r / L)
+        bdata.fp[:, :, 0] = np.stack((wc, ws, dw), axis=1)
 
     def pose(self, x):
         """``(x, y, 0)`` [m] and the heading θ about z as a quaternion (w, x, y, z)."""

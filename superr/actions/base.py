@@ -12,9 +12,10 @@ knots shares stacked buffers (:class:`ActionBatchData`): each knot's data holds 
 them, so a subclass may override ``calc_diff_batch`` with a vectorised version.
 
 Continuous dynamics are written as a :class:`DifferentialActionModelAbstract`
-(``xdot = f_c(x, u, p)`` as a tangent vector) and wrapped by
-:class:`IntegratedActionModelEuler` or :class:`IntegratedActionModelRK4`, which chain the
-Jacobians through the manifold's ``Jintegrate``.
+(``xdot = f_c(x, u, p)`` as a tangent vector, batch-first: one call for all knots; see
+:mod:`superr.actions.differential`) and wrapped by :class:`IntegratedActionModelEuler` or
+:class:`IntegratedActionModelRK4` (:mod:`superr.actions.integrated`), which chain the
+Jacobians through the manifold's ``Jintegrate``, for every knot at once over a horizon.
 """
 
 from __future__ import annotations
@@ -175,140 +176,19 @@ class ActionModelAbstract(ABC):
                 f"npar={self.npar}, dt={self.dt})")
 
 
-# ---------------------------------------------------------------------------------------------
-# continuous dynamics and integrators
-# ---------------------------------------------------------------------------------------------
-class DifferentialActionDataAbstract:
-    """Buffers of a differential model: ``xdot`` (ndx,) and its Jacobians ``fx, fu, fp``."""
+# continuous dynamics and the integrators (their own modules; importable from here too)
+from .differential import (  # noqa: E402
+    DifferentialActionBatchData,
+    DifferentialActionDataAbstract,
+    DifferentialActionModelAbstract,
+)
+from .integrated import (  # noqa: E402
+    IntegratedActionModelEuler,
+    IntegratedActionModelRK4,
+    IntegratedBatchData,
+)
 
-    def __init__(self, model: DifferentialActionModelAbstract):
-        self.xdot = np.zeros(model.ndx)
-        self.fx = np.zeros((model.ndx, model.ndx))
-        self.fu = np.zeros((model.ndx, model.nu))
-        self.fp = np.zeros((model.ndx, model.npar))
-
-
-class DifferentialActionModelAbstract(ABC):
-    """Continuous dynamics ``ẋ = f_c(x, u, p)``, ``ẋ`` a tangent vector at ``x``."""
-
-    parameter_names: tuple[str, ...] = ()
-
-    def __init__(self, state: StateAbstract | int, nu: int, npar: int, p_nominal=None):
-        self.state = StateVector(state) if isinstance(state, int) else state
-        self.nx, self.ndx = self.state.nx, self.state.ndx
-        self.nu, self.npar = int(nu), int(npar)
-        self.p_nominal = (np.zeros(self.npar) if p_nominal is None
-                          else as_vector("p_nominal", p_nominal, self.npar))
-
-    @abstractmethod
-    def calc(self, data, x, u, p):
-        """Fill ``data.xdot``."""
-
-    @abstractmethod
-    def calc_diff(self, data, x, u, p):
-        """Fill ``data.xdot``, ``data.fx``, ``data.fu``, ``data.fp``."""
-
-    def create_data(self):
-        """Fresh buffers ``xdot``, ``fx``, ``fu``, ``fp`` of this model."""
-        return DifferentialActionDataAbstract(self)
-
-    # the integrated model asks its differential model for these (same state, same pose)
-    pose = ActionModelAbstract.pose
-    poses = ActionModelAbstract.poses
-    visual = ActionModelAbstract.visual
-
-
-class _IntegratedData(ActionDataAbstract):
-    def __init__(self, model, n_stages, **buffers):
-        super().__init__(model, **buffers)
-        self.stages = [model.differential.create_data() for _ in range(n_stages)]
-
-
-class _IntegratedActionModel(ActionModelAbstract):
-    """A differential model integrated over ``dt`` with ``n_stages`` evaluations per step."""
-
-    n_stages = 1
-
-    def __init__(self, differential: DifferentialActionModelAbstract, dt: float):
-        self.differential = differential
-        self.parameter_names = differential.parameter_names
-        super().__init__(differential.state, differential.nu, differential.npar, dt,
-                         p_nominal=differential.p_nominal)
-
-    def create_data(self, **buffers):
-        return _IntegratedData(self, self.n_stages, **buffers)
-
-    def pose(self, x):
-        """The differential model's :meth:`~ActionModelAbstract.pose` (same state)."""
-        return self.differential.pose(x)
-
-    def poses(self, xs):
-        """The differential model's :meth:`~ActionModelAbstract.poses` (same state)."""
-        return self.differential.poses(xs)
-
-    def visual(self):
-        """The differential model's :meth:`~ActionModelAbstract.visual`."""
-        return self.differential.visual()
-
-
-class IntegratedActionModelEuler(_IntegratedActionModel):
-    """Explicit Euler on the manifold: ``x⁺ = x ⊕ dt f_c(x, u, p)``."""
-
-    def calc(self, data, x, u, p):
-        """Fill ``data.xnext`` with ``x ⊕ dt f_c(x, u, p)``."""
-        s = data.stages[0]
-        self.differential.calc(s, x, u, p)
-        data.xnext[:] = self.state.integrate(x, self.dt * s.xdot)
-
-    def calc_diff(self, data, x, u, p):
-        """Fill ``data.xnext`` and the Jacobians ``Fx``, ``Fu``, ``Fp`` of the Euler step."""
-        s = data.stages[0]
-        self.differential.calc_diff(s, x, u, p)
-        dx = self.dt * s.xdot
-        data.xnext[:] = self.state.integrate(x, dx)
-        Jx, Jd = self.state.Jintegrate(x, dx)
-        data.Fx[:] = Jx + self.dt * (Jd @ s.fx)
-        data.Fu[:] = self.dt * (Jd @ s.fu)
-        data.Fp[:] = self.dt * (Jd @ s.fp)
-
-
-class IntegratedActionModelRK4(_IntegratedActionModel):
-    """Classical 4th-order Runge-Kutta on the manifold (stage states by ⊕ from ``x``)."""
-
-    _c = (0.5, 0.5, 1.0)
-    n_stages = 4
-
-    def calc(self, data, x, u, p):
-        """Fill ``data.xnext`` with the RK4 step from ``x``."""
-        st, dt, S = data.stages, self.dt, self.state
-        self.differential.calc(st[0], x, u, p)
-        for i, c in enumerate(self._c):
-            xi = S.integrate(x, c * dt * st[i].xdot)
-            self.differential.calc(st[i + 1], xi, u, p)
-        k = [s.xdot for s in st]
-        data.xnext[:] = S.integrate(x, dt / 6.0 * (k[0] + 2 * k[1] + 2 * k[2] + k[3]))
-
-    def calc_diff(self, data, x, u, p):
-        """Fill ``data.xnext`` and ``Fx``, ``Fu``, ``Fp``, chained through the four stages."""
-        st, dt, S, D = data.stages, self.dt, self.state, self.differential
-        D.calc_diff(st[0], x, u, p)
-        dk_dx, dk_du, dk_dp = [st[0].fx], [st[0].fu], [st[0].fp]
-        for i, c in enumerate(self._c):
-            d = c * dt * st[i].xdot
-            xi = S.integrate(x, d)
-            Jx, Jd = S.Jintegrate(x, d)
-            dxi_dx = Jx + c * dt * (Jd @ dk_dx[i])
-            dxi_du = c * dt * (Jd @ dk_du[i])
-            dxi_dp = c * dt * (Jd @ dk_dp[i])
-            s = st[i + 1]
-            D.calc_diff(s, xi, u, p)
-            dk_dx.append(s.fx @ dxi_dx)
-            dk_du.append(s.fx @ dxi_du + s.fu)
-            dk_dp.append(s.fx @ dxi_dp + s.fp)
-        w = (dt / 6.0, dt / 3.0, dt / 3.0, dt / 6.0)
-        d = sum(wi * s.xdot for wi, s in zip(w, st, strict=True))
-        data.xnext[:] = S.integrate(x, d)
-        Jx, Jd = S.Jintegrate(x, d)
-        data.Fx[:] = Jx + Jd @ sum(wi * a for wi, a in zip(w, dk_dx, strict=True))
-        data.Fu[:] = Jd @ sum(wi * a for wi, a in zip(w, dk_du, strict=True))
-        data.Fp[:] = Jd @ sum(wi * a for wi, a in zip(w, dk_dp, strict=True))
+__all__ = ["ActionBatchData", "ActionDataAbstract", "ActionModelAbstract",
+           "DifferentialActionBatchData", "DifferentialActionDataAbstract",
+           "DifferentialActionModelAbstract", "IntegratedActionModelEuler",
+           "IntegratedActionModelRK4", "IntegratedBatchData"]

@@ -55,6 +55,12 @@ class StateAbstract(ABC):
         e = xs[j]
         return self.integrate_batch(e, a * self.difference_batch(e, xs[j1]))
 
+    def Jintegrate_batch(self, xs: np.ndarray, dxs: np.ndarray):
+        """``Jintegrate`` row by row, stacked (n, ndx, ndx) each (what the integrators'
+        batch derivatives chain through); subclasses may vectorise."""
+        J = [self.Jintegrate(x, d) for x, d in zip(xs, dxs, strict=False)]
+        return np.stack([j[0] for j in J]), np.stack([j[1] for j in J])
+
     def Jdifference_batch(self, x0s: np.ndarray, x1s: np.ndarray):
         """``Jdifference`` row by row, stacked (n, ndx, ndx) each; subclasses may vectorise."""
         J = [self.Jdifference(a, b) for a, b in zip(x0s, x1s, strict=False)]
@@ -92,6 +98,11 @@ class StateVector(StateAbstract):
     def integrate_batch(self, xs, dxs):
         """``xs + dxs`` (broadcasting), e.g. (n, nx) rows."""
         return xs + dxs
+
+    def Jintegrate_batch(self, xs, dxs):
+        """``(I, I)`` broadcast to (len(xs), n, n) each (read-only views)."""
+        shape = (len(xs),) + self._eye.shape
+        return np.broadcast_to(self._eye, shape), np.broadcast_to(self._eye, shape)
 
     def Jdifference_batch(self, x0s, x1s):
         """``(-I, I)`` broadcast to (len(x0s), n, n) each (read-only views)."""

@@ -1,11 +1,11 @@
 """``superr bench``: wall-time medians and p90 of solves, split by phase (never a test).
 
 Trajectory optimisation (``toy``) is timed with ``time.perf_counter`` around whole solves;
-MPC steps (``quadrotor``, ``obstacle``) run in a :class:`superr.sim.ClosedLoop` and are
-timed by the step's own ``timings["total"]``. The phase split comes from the solver's own
-accounting (derivatives, gains, sensitivities, QP build, QP solve) plus ``other``, the rest
-of each step or solve, so that the phases add up to the total (each phase's column is the
-median of its per-step values).
+MPC steps (``quadrotor``, ``obstacle``, ``diffdrive``) run in a
+:class:`superr.sim.ClosedLoop` and are timed by the step's own ``timings["total"]``. The
+phase split comes from the solver's own accounting (derivatives, gains, sensitivities, QP
+build, QP solve) plus ``other``, the rest of each step or solve, so that the phases add up
+to the total (each phase's column is the median of its per-step values).
 
 Trajectory-optimisation rows also have ``sqp_iteration_ms``: the median time of one SQP
 iteration (the solver's iterations alone, per iteration: the phases and their bookkeeping,
@@ -22,13 +22,14 @@ machine); the result's ``kernels`` says which kernels ran.
 from __future__ import annotations
 
 from .common import format_rows
+from .diffdrive import bench_diffdrive
 from .qp import bench_qp
 from .quadrotor import bench_obstacle, bench_quadrotor
 from .toy import bench_toy
 
 #: ``superr bench TARGET``: each target's function (keyword arguments ``repeats``, ``qp``)
 TARGETS = {"toy": bench_toy, "quadrotor": bench_quadrotor, "obstacle": bench_obstacle,
-           "qp": bench_qp}
+           "qp": bench_qp, "diffdrive": bench_diffdrive}
 
-__all__ = ["TARGETS", "bench_obstacle", "bench_qp", "bench_quadrotor", "bench_toy",
-           "format_rows"]
+__all__ = ["TARGETS", "bench_diffdrive", "bench_obstacle", "bench_qp", "bench_quadrotor",
+           "bench_toy", "format_rows"]
