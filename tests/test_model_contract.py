@@ -67,6 +67,13 @@ def _quadrotor():
     return QuadrotorModel(0.025)
 
 
+def _per_knot_diff_drive():
+    """The diff drive written knot by knot (superr bench diffdrive's comparison form)."""
+    from superr.bench.diffdrive import DiffDrivePerKnot
+
+    return DiffDrivePerKnot()
+
+
 def _quadrotor_euler():
     from superr.actions.quadrotor import QuadrotorDynamics
 
@@ -82,6 +89,11 @@ CASES = {
     "QuadrotorModel-rk4": (_quadrotor, _quadrotor_point),
     "QuadrotorDynamics-euler": (_quadrotor_euler, _quadrotor_point),
     "examples.diff_drive-rk4": (lambda: _example("diff_drive").make_model(), _diff_drive_point),
+    "examples.diff_drive-euler": (
+        lambda: IntegratedActionModelEuler(_example("diff_drive").DiffDriveDynamics(), 0.1),
+        _diff_drive_point),
+    "bench.DiffDrivePerKnot-rk4": (lambda: IntegratedActionModelRK4(_per_knot_diff_drive(), 0.1),
+                                   _diff_drive_point),
 }
 
 

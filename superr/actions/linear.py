@@ -19,7 +19,8 @@ from .visual import Visual, planar_poses
 
 
 class LinearToyDynamics(DifferentialActionModelAbstract):
-    """Continuous-time eq. 28."""
+    """Continuous-time eq. 28, in both forms: per knot and for all knots at once (what the
+    integrators call; :class:`LinearToyModel` has its own compiled Euler step)."""
 
     parameter_names = ("p1", "p2")
 
@@ -43,6 +44,17 @@ class LinearToyDynamics(DifferentialActionModelAbstract):
         data.fp[:] = ((0.0, 0.0), (0.0, 0.0))
         data.fp[0, 0] = u[1]
         data.fp[1, 1] = u[1]
+
+    def calc_batch(self, bdata, xs, us, p):
+        """Fill ``bdata.xdot`` (n, 2) with ``A x + B(p) u`` at the rows of ``xs``, ``us``."""
+        bdata.xdot[:] = xs @ self.A.T + us @ self.B(p).T
+
+    def calc_diff_batch(self, bdata, xs, us, p):
+        """Fill ``bdata.xdot`` and ``fx`` (n, 2, 2) ``= A``, ``fu`` ``= B(p)``, ``fp``."""
+        B = self.B(p)
+        bdata.xdot[:] = xs @ self.A.T + us @ B.T
+        bdata.fx[:], bdata.fu[:] = self.A, B
+        bdata.fp[:, 0, 0] = bdata.fp[:, 1, 1] = us[:, 1]  # the off-diagonal entries stay 0
 
 
 class LinearToyModel(IntegratedActionModelEuler):
