@@ -70,8 +70,9 @@ class DiffDriveDynamics(DifferentialActionModelAbstract):
         self.track = float(track)  # [m]
 
     def calc_batch(self, bdata, xs, us, p):
-        """``bdata.xdot`` (n, 3) = ``(v cos θ, v sin θ, ω)`` at every knot."""
-        r, th = p[0], xs[:, 2]
+        """``bdata.xdot`` (n, 3) = ``(v cos θ, v sin θ, ω)`` at every knot; ``p`` (1,), or
+        (n, 1): one wheel radius per row (the Monte Carlo rolls out all samples at once)."""
+        r, th = p[..., 0], xs[:, 2]
         v = 0.5 * r * (us[:, 0] + us[:, 1])  # [m/s]
         bdata.xdot[:, 0] = v * np.cos(th)
         bdata.xdot[:, 1] = v * np.sin(th)
@@ -126,16 +127,19 @@ def build(qp="piqp"):
 
 
 def monte_carlo(model, us, n, rng):
-    """Fraction of ``n`` open-loop rollouts of ``us`` that keep clear of the obstacle."""
-    ok = np.empty(n, dtype=bool)
-    clear = OBSTACLE_RADIUS + ROBOT_RADIUS
-    for i in range(n):
-        x0 = rng.multivariate_normal(X0, SX0)
-        r = rng.normal(R_WHEEL, SIGMA_R)
-        c = rng.multivariate_normal(OBSTACLE, S_OBSTACLE)
-        xs = model.rollout(x0, us, [r])
-        ok[i] = np.min(np.linalg.norm(xs[:, :2] - c, axis=1)) > clear
-    return float(ok.mean())
+    """Fraction of ``n`` open-loop rollouts of ``us`` that keep clear of the obstacle, each
+    with its own sampled start, wheel radius and obstacle centre: all ``n`` rolled out at
+    once, one row per rollout."""
+    draws = [(rng.multivariate_normal(X0, SX0), rng.normal(R_WHEEL, SIGMA_R),
+              rng.multivariate_normal(OBSTACLE, S_OBSTACLE)) for _ in range(n)]
+    x, r, c = (np.array(a) for a in zip(*draws, strict=True))  # (n, 3), (n,), (n, 2)
+    b, clear = model.create_batch_data(n), np.inf
+    for u in us:  # one step of every rollout
+        clear = np.minimum(clear, np.linalg.norm(x[:, :2] - c, axis=1))
+        model.calc_batch(b, x, np.tile(u, (n, 1)), r[:, None])
+        x = b.xnext.copy()
+    clear = np.minimum(clear, np.linalg.norm(x[:, :2] - c, axis=1))
+    return float(np.mean(clear > OBSTACLE_RADIUS + ROBOT_RADIUS))
 
 
 def clearance(xs):

@@ -47,8 +47,9 @@ class DiffDriveDynamics(DifferentialActionModelAbstract):
         self.track = float(track)  # [m]
 
     def calc_batch(self, bdata, xs, us, p):
-        """``bdata.xdot`` (n, 3) = ``(v cos θ, v sin θ, ω)`` at every knot."""
-        r, th = p[0], xs[:, 2]
+        """``bdata.xdot`` (n, 3) = ``(v cos θ, v sin θ, ω)`` at every knot; ``p`` (1,), or
+        (n, 1): one wheel radius per row (the Monte Carlo rolls out all samples at once)."""
+        r, th = p[..., 0], xs[:, 2]
         v = 0.5 * r * (us[:, 0] + us[:, 1])  # [m/s]
         bdata.xdot[:, 0] = v * np.cos(th)
         bdata.xdot[:, 1] = v * np.sin(th)
