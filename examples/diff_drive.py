@@ -16,7 +16,8 @@ obstacle's centre is known from a noisy estimate (σ 3 cm), handed to the tighte
 ``ObstacleEstimate`` source (docs/howto.md shows how to write such a source).
 
 Success is judged by open-loop Monte Carlo rollouts with sampled wheel radius, initial state
-and obstacle position; a rollout fails if the robot's circle overlaps the obstacle at any
+and obstacle position (all rolled out at once: the model's ``calc_batch`` also takes one
+wheel radius per row); a rollout fails if the robot's circle overlaps the obstacle at any
 knot. Both plans are open loop (K = 0); SuperR-TO uses δ = 0.05 per row and knot and is
 warm-started from D-TO. The cost pulls the wheels towards a 10 rad/s cruise (a well-posed
 SQP: with tiny input weights the full-step SQP can cycle).
