@@ -104,7 +104,11 @@ def _one_row(model, data) -> DifferentialActionBatchData:
     per-knot ``data``, made on first use)."""
     b = getattr(data, "_row", None)
     if b is None:
-        b = data._row = model.create_batch_data(1)
+        b = model.create_batch_data(1)
+        try:
+            data._row = b
+        except AttributeError:  # a data class with __slots__: a new row every call
+            pass
     return b
 
 
