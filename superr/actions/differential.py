@@ -5,8 +5,10 @@ gets the states ``xs`` (n, nx) and inputs ``us`` (n, nu) of ``n`` knots (one par
 vector ``p`` (npar,) for all) and fills ``bdata.xdot`` (n, ndx); ``calc_diff_batch`` also
 fills ``bdata.fx`` (n, ndx, ndx), ``bdata.fu`` (n, ndx, nu) and ``bdata.fp`` (n, ndx, npar)
 (:class:`DifferentialActionBatchData`). An integrator (:mod:`superr.actions.integrated`)
-calls it once per stage for every knot and chains the Jacobians with batched products, so
-a model written with NumPy array operations costs about as much for 20 knots as for one.
+calls them for every knot at once (RK4: ``calc_batch`` once per stage, then
+``calc_diff_batch`` once on the four stages' states stacked) and chains the Jacobians with
+batched products, so a model written with NumPy array operations costs little more for 20
+knots than for one.
 
 The per-knot form — ``calc(data, x, u, p)`` / ``calc_diff`` on one knot's
 :class:`DifferentialActionDataAbstract` — is still accepted. A class implements either form

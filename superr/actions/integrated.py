@@ -4,10 +4,12 @@
 :class:`~superr.actions.DifferentialActionModelAbstract`. Per knot (``calc``,
 ``calc_diff``) they call its per-knot methods; over a horizon (``calc_batch``,
 ``calc_diff_batch``, what a :class:`~superr.ShootingProblem` calls) they call its batch
-methods once per integrator stage for all knots and chain the Jacobians for every knot at
-once: the stage Jacobians ``[f_x f_u f_p]`` (n, ndx, ndx + nu + npar) are carried as one
-stack through batched products (``matmul`` over the knot axis), through the manifold's
-``Jintegrate_batch`` (skipped for Euclidean space, where it is the identity).
+methods for all knots at once — Euler one ``calc_diff_batch``; RK4 one ``calc_batch`` per
+stage (the stage states), then one ``calc_diff_batch`` on the four stages' states stacked
+(4n rows) — and chain the Jacobians for every knot at once: the stage Jacobians
+``[f_x f_u f_p]`` (n, ndx, ndx + nu + npar) are carried as one stack through batched
+products (``matmul`` over the knot axis), through the manifold's ``Jintegrate_batch``
+(skipped for Euclidean space, where it is the identity).
 
 The stages' buffers live in the integrated model's batch data (:class:`IntegratedBatchData`,
 which a problem keeps), so a linearisation allocates none; the batch derivative is not
