@@ -113,6 +113,9 @@ def check_common(a) -> None:
     if hasattr(a, "out"):
         check_out_dir(a.out)
     check_json_file(getattr(a, "json_file", None))
+    speed = getattr(a, "speed", None)
+    if speed is not None and not (speed > 0 and speed < float("inf")):  # NaN fails too
+        raise ArgumentError("--speed", "a finite positive factor", str(speed))
     check_scheduler(getattr(a, "scheduler", None))
     if getattr(a, "source", None):
         from .experiments.racetrack import extra_sources

@@ -13,13 +13,29 @@ start); the first :meth:`MPC.step` calls it with its estimate if nobody did. Eac
 
 The step's contract (tested):
 
-- a bad part of one estimate (wrong shape, NaN, a non-PSD covariance, a time that is not
-  finite or goes backwards) raises a :class:`~superr.SuperrError` naming it, for that step
-  only: nothing of it is kept, and the next good estimate is planned as if it never came;
+- a bad part of one estimate raises a :class:`~superr.SuperrError` naming it, for that step
+  only: nothing of it is kept, and the next good estimate is planned as if it never came.
+  Bad is a wrong shape, NaN or inf, a non-PSD covariance, a time that is not finite, goes
+  backwards or jumps more than :data:`~superr.step.IMPLAUSIBLE` (10⁶) horizons ahead, and
+  a value no sensor could mean: an entry of ``x̂0`` beyond 10⁶ ``× (1 + s)``, ``s`` the
+  largest entry of the last plan's states (of ``p̂0``: ``s`` the last parameters'), or a
+  standard deviation (square root of a covariance's largest diagonal entry) beyond that.
+  The factor 10⁶ is where the estimate stops being something the QP can resolve: the
+  cost is quadratic, so a deviation of 10⁶ outweighs the plan's own terms by 10¹², within
+  10⁴ of double precision's 10⁻¹⁶ and below every backend's relative tolerance;
+- the warm start never keeps what the next step cannot linearise: a plan with a NaN or
+  inf, the second ``"shifted"`` step in a row, or a time past the horizon, and the next
+  step starts from a fresh deterministic solve (:meth:`MPC.reset`, at its own estimate).
+  An exception from the maths of a step (a model, a source, the gains) at a warm start of
+  earlier steps makes the step retry once from a fresh deterministic solve; if that fails
+  too, the step raises a :class:`~superr.SuperrError` naming the cause (where it was
+  raised and the original error, chained), keeps nothing, and the next step starts afresh;
 - the command sent always lies inside the hard input bounds (the model's ``u_min``/``u_max``
   if it has them, and every :class:`~superr.constraints.InputBounds` of the problem),
   whatever the QP returned: it is projected, and ``status="projected"`` says so;
-- a failed QP never raises.
+- a failed QP never raises, nor does a backend that raises (it counts as a failed QP, its
+  words in ``qp_reason``); a user's own :class:`~superr.qp.QPBackend` works through every
+  fallback (their backends are its :meth:`~superr.qp.QPBackend.twin`).
 
 D-MPC, PS-MPC and SuperR-MPC are this class with no sources, ``[Parameters]`` and all
 sources. By default every step solves the exact-penalty QP (ℓ1
@@ -31,106 +47,25 @@ is used. :class:`StepResult` ``status`` says which happened.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from .estimate import Estimate
-from .exceptions import InputError
+from .exceptions import InputError, SuperrError
 from .kernels import fast
 from .problem import ShootingProblem
 from .qp import DEFAULT_QP
 from .solver import PHASES, Iteration, Solver
+from .step import IMPLAUSIBLE, STATUSES, StepResult, hard_input_bounds
+from .step import cause as _cause
+from .step import check_time as _check_time
+from .step import implausible as _implausible
 from .validation import as_covariance, as_vector, check_delta
 
+__all__ = ["IMPLAUSIBLE", "MPC", "STATUSES", "StepResult", "hard_input_bounds"]
+
 _all = np.logical_and.reduce  # ndarray.all without its Python frame
-
-
-def hard_input_bounds(problem):
-    """``(lower, upper)`` (nu,) the commands must respect: the model's ``u_min``/``u_max``
-    (if it has them) intersected with every input-bounds constraint acting at knot 0; or
-    ``(None, None)`` when nothing bounds the inputs."""
-    nu = problem.model.nu
-    lo, hi = np.full(nu, -np.inf), np.full(nu, np.inf)
-    m = problem.model
-    if getattr(m, "u_min", None) is not None and getattr(m, "u_max", None) is not None:
-        lo, hi = np.maximum(lo, m.u_min), np.minimum(hi, m.u_max)
-    for c, d in zip(problem.constraints, problem.constraint_data, strict=True):
-        if hasattr(c, "limits") and c.uses_input and 0 in d.knots:
-            a, b = c.limits(nu)
-            lo, hi = np.maximum(lo, a), np.minimum(hi, b)
-    if not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
-        return None, None
-    return lo, hi  # an unbounded side stays ±inf
-
-
-def _check_time(t, last):
-    """A finite time [s], not before ``last``."""
-    try:
-        t = float(t)
-    except (TypeError, ValueError):
-        raise InputError("t", "a finite time [s]", repr(t)) from None
-    if not np.isfinite(t):
-        raise InputError("t", "a finite time [s]", repr(t))
-    if last is not None and t < last - 1e-9:
-        raise InputError("t", f"a time not before the last step's t={last:.6g} s", repr(t))
-    return t
-
-
-#: step statuses: what the command came from
-STATUSES = ("converged", "rti", "soft", "soft_inputs", "shifted", "projected")
-
-
-@dataclass
-class StepResult:
-    """What one MPC step did. ``u`` is the command.
-
-    ``status`` is
-
-    - ``"rti"``: the step's ``sqp_iter`` real-time SQP iteration(s) ran, every QP solved, no
-      slack used (the normal case);
-    - ``"converged"``: the SQP converged within ``sqp_iter`` iterations;
-    - ``"soft"``: the exact-penalty QP had to relax state constraints (slack > 0);
-    - ``"soft_inputs"``: input back-offs were given up too (never the input limits);
-    - ``"shifted"``: no QP had a solution; the shifted previous plan was used;
-    - ``"projected"``: the command (from any of the above, see ``plan_status``) left the hard
-      input bounds and was projected onto them.
-
-    ``plan_status`` is the status before projection; ``qp_status`` the first QP's own status;
-    ``backoffs`` one array per constraint.
-    """
-
-    u: np.ndarray
-    status: str
-    qp_status: str
-    iterations: int
-    xs: np.ndarray
-    us: np.ndarray
-    Sx: np.ndarray | None
-    Su: np.ndarray | None
-    backoffs: list
-    timings: dict = field(default_factory=dict)
-    plan_status: str = ""
-
-    def __array__(self, dtype=None, copy=None):
-        """The command: ``u = mpc.step(estimate)`` can be sent as it is (``np.asarray``)."""
-        return np.array(self.u, dtype=dtype, copy=True)
-
-    @property
-    def fallback(self) -> bool:
-        """No QP of this step had a solution: the shifted previous plan was used."""
-        return (self.plan_status or self.status) == "shifted"
-
-    @property
-    def relaxed(self) -> bool:
-        """The step's QP needed slack (back-offs or state constraints given up somewhere)."""
-        return (self.plan_status or self.status) in ("soft", "soft_inputs")
-
-    @property
-    def projected(self) -> bool:
-        """The command was projected onto the hard input bounds."""
-        return self.status == "projected"
-
+_max = np.maximum.reduce
 
 class MPC:
     """Receding-horizon SuperR-MPC over a :class:`~superr.ShootingProblem`.
@@ -145,7 +80,8 @@ class MPC:
     feedback : closed-loop gains for Π, Θ (COMPUTEGAINS); False uses K = 0.
     control_dt : control period [s] (default: the model's ``dt``); the warm start is
         shifted by ``control_dt / dt`` knots each step.
-    warm_iter : SQP iterations of the deterministic warm start in :meth:`reset`.
+    warm_iter : SQP iterations of the deterministic warm start in :meth:`reset` (a positive
+        integer).
     soft : solve the exact-penalty QP (ℓ1 slack on state constraints) every step. It has
         the hard QP's solution whenever that is feasible, so one QP per step suffices and a
         too-tight tightening degrades gracefully (``status="soft"``). False solves the hard
@@ -164,13 +100,17 @@ class MPC:
         self.bound = self.solver.bind(sources)
         self.sources = [b.source for b in self.bound]
         self.delta = check_delta("delta", delta)
-        if isinstance(sqp_iter, bool) or not (isinstance(sqp_iter, int) and sqp_iter >= 1):
-            raise InputError("sqp_iter", "a positive integer", repr(sqp_iter))
-        self.sqp_iter, self.warm_iter = sqp_iter, int(warm_iter)
+        for name, n in (("sqp_iter", sqp_iter), ("warm_iter", warm_iter)):
+            if isinstance(n, bool) or not (isinstance(n, (int, np.integer)) and n >= 1):
+                raise InputError(name, "a positive integer", repr(n))
+        self.sqp_iter, self.warm_iter = int(sqp_iter), int(warm_iter)
         self.soft = bool(soft)
         # the QP variants tried in turn: (soft kind, status when it is the one that solved)
         self._chain = ([("state", None), ("all", "soft_inputs")] if self.soft else
                        [(False, None), ("state", "soft"), ("all", "soft_inputs")])
+        for kind, _ in self._chain:  # their backends now: a backend that cannot twin says so
+            if kind:
+                self.solver.soft(kind)
         dt = problem.model.dt
         self.control_dt = dt if control_dt is None else float(control_dt)
         if not (0 < self.control_dt <= dt + 1e-12):
@@ -181,37 +121,51 @@ class MPC:
             both = np.isfinite(self.u_lower) & np.isfinite(self.u_upper)
             mid = np.where(both, 0.5 * (self.u_lower + self.u_upper), 0.0)
             self._u_safe = np.clip(mid, self.u_lower, self.u_upper)
+        self.horizon = problem.N * dt  # [s]
         self.xs = self.us = self.res = None
-        self._checked_covs: dict = {}  # name -> (the last matrix given, its checked copy)
+        self._checked_covs: dict = {}  # name -> (last matrix given, checked copy, max variance)
         self.p = problem.model.p_nominal.copy()
         self.t = 0.0
+        self._clock = False  # a step or reset set the time
+        self._scale = None  # (largest |entry| of the warm start's states, of p): the gate
+        self._last_scale = None  # the states' of the last step's plan
+        self._shifted = 0  # "shifted" steps in a row
 
     # -- Algorithm 1 --------------------------------------------------------------------------
     def reset(self, x0, p0=None, *, t: float = 0.0, us=None):
         """Lines 1-5: the deterministic solution from ``x0`` is the warm start."""
+        self._last_scale = None
+        return self._fresh(x0, p0, t, us)
+
+    def _fresh(self, x0, p0, t, us=None):
+        """:meth:`reset`, keeping the scale of the last step's plan (the gate's)."""
         self.p = self.problem.check_p(p0)
         self.t = _check_time(t, None)
         self.solver.prepare(self.bound, self.t)  # the warm start sees predicted obstacles
         plan = self.solver.solve_bound(x0, self.p, [], 0.5, us=us, max_iter=self.warm_iter)
         self.xs, self.us, self.res = plan.xs, plan.us, plan.qp
+        self._clock, self._shifted = True, 0
+        self._keep_if_sound(False)
         return plan
 
     def step(self, estimate: Estimate, t: float | None = None) -> StepResult:
         """Lines 6-12: one MPC iteration from an :class:`~superr.Estimate`; returns the
-        command and what happened."""
+        command and what happened (see the step contract in the module docstring)."""
         estimate, x0, p = self._read_estimate(estimate)  # line 7, checked before it is used
         if t is not None:
-            t = _check_time(t, self.t if self.xs is not None else None)
-        if self.xs is None:
-            self.reset(x0, p, t=0.0 if t is None else t)
-            t = self.t
+            t = _check_time(t, self.t if self._clock else None, self.horizon)
+        elif self._clock:
+            t = self.t + self.control_dt
+        else:
+            t = 0.0
+        if self.xs is not None and (t - self.t > self.horizon or _max(
+                np.abs(x0 - self.xs[0]), axis=None) > 1.0 + self._scale[0]):
+            self.xs = self.us = self.res = None  # the warm start does not cover this: afresh
         T = dict.fromkeys(PHASES, 0.0)
         t0 = time.perf_counter()
         for b in self.bound:  # this step's covariances (each source checks before storing)
             b.source.update(b.data, estimate)
-        self.t = self.t + self.control_dt if t is None else t
-        self.solver.prepare(self.bound, self.t)
-        it, status, qp_status, n = self._solve(x0, p, T)  # lines 8-10
+        it, status, qp_status, n = self._plan(x0, p, t, T)  # lines 8-10
         xs, us = (it.xs, it.us) if status != "shifted" else (self.xs, self.us)
         (u, projected), plan_status = self._command(us[0]), status  # line 11: SENDCOMMAND
         if projected:
@@ -221,7 +175,37 @@ class MPC:
         unc = it.uncertainty
         return StepResult(u=u, status=status, qp_status=qp_status, iterations=n, xs=xs, us=us,
                           Sx=unc.Sx, Su=unc.Su, backoffs=unc.backoffs or [], timings=T,
-                          plan_status=plan_status)
+                          plan_status=plan_status,
+                          qp_reason=(it.qp.info or "") if it.qp is not None else "")
+
+    def _plan(self, x0, p, t, T):
+        """Lines 8-10 at time ``t``: :meth:`_solve` from the warm start, or from a fresh
+        deterministic solve (:meth:`reset`) when there is none or the maths failed at the
+        one of earlier steps. A failure at a fresh one keeps nothing and raises a
+        :class:`~superr.SuperrError` naming its cause."""
+        last = (self.t, self._clock, self.p)
+        fresh = self.xs is None
+        try:
+            if fresh:
+                self._fresh(x0, p, t)
+            self.t = t
+            self.solver.prepare(self.bound, t)
+            try:
+                return self._solve(x0, p, T)
+            except Exception:
+                if fresh:
+                    raise
+            self._fresh(x0, p, t)  # a warm start the maths could not take: afresh, once
+            self.solver.prepare(self.bound, t)
+            return self._solve(x0, p, T)
+        except Exception as exc:
+            self.xs = self.us = self.res = self._scale = self._last_scale = None  # none kept
+            self.t, self._clock, self.p = last
+            if isinstance(exc, SuperrError):
+                raise
+            raise InputError("estimate", "an estimate a plan can be made from (the step "
+                             "failed from a fresh deterministic solve too)",
+                             _cause(exc)) from exc
 
     # -- the pieces -----------------------------------------------------------------------------
     def _read_estimate(self, estimate):
@@ -231,25 +215,50 @@ class MPC:
             estimate = Estimate(x=estimate)
         x0 = as_vector("estimate.x", estimate.x, m.nx)
         p = self.p if estimate.p is None else as_vector("estimate.p", estimate.p, m.npar)
-        Sx = None if estimate.Sx is None else self._covariance("estimate.Sx", estimate.Sx, m.ndx)
-        Sp = None if estimate.Sp is None else self._covariance("estimate.Sp", estimate.Sp,
-                                                               m.npar)
+        Sx, vx = (None, 0.0) if estimate.Sx is None else \
+            self._covariance("estimate.Sx", estimate.Sx, m.ndx)
+        Sp, vp = (None, 0.0) if estimate.Sp is None else \
+            self._covariance("estimate.Sp", estimate.Sp, m.npar)
+        if self._scale is not None:
+            self._plausible(x0, p if estimate.p is not None else None, vx, vp)
         checked = Estimate(x=x0, Sx=Sx, p=None if estimate.p is None else p, Sp=Sp,
                            t=estimate.t, obstacles=estimate.obstacles)
         checked.checked = True  # sources need not check these covariances again
         return checked, x0, p
 
-    def _covariance(self, name: str, S, n: int) -> np.ndarray:
-        """:func:`~superr.validation.as_covariance`, not repeated for the matrix of the last
-        step (estimators often report the same one): equal entries, the same checked copy."""
+    def _plausible(self, x0, p, vx: float, vp: float) -> None:
+        """The gate of the step contract: ``x̂0``, ``p̂0`` and their standard deviations
+        within :data:`~superr.step.IMPLAUSIBLE` ``× (1 + s)`` of the last plan's scales ``s``."""
+        sx, sp = self._scale
+        lim = IMPLAUSIBLE * (1.0 + sx)
+        if _max(np.abs(x0), axis=None) > lim:
+            raise _implausible("estimate.x", x0, sx, "the last plan's largest state entry")
+        if vx > lim * lim:
+            raise InputError("estimate.Sx", f"standard deviations within {lim:.3g} (10^6 × "
+                             f"(1 + {sx:.3g}, the last plan's largest state entry))",
+                             f"a variance of {vx:.3g}")
+        lim = IMPLAUSIBLE * (1.0 + sp)
+        if p is not None and _max(np.abs(p), axis=None) > lim:
+            raise _implausible("estimate.p", p, sp, "the last parameters' largest entry")
+        if vp > lim * lim:
+            raise InputError("estimate.Sp", f"standard deviations within {lim:.3g} (10^6 × "
+                             f"(1 + {sp:.3g}, the last parameters' largest entry))",
+                             f"a variance of {vp:.3g}")
+
+    def _covariance(self, name: str, S, n: int):
+        """``(covariance, its largest variance)``: :func:`~superr.validation.as_covariance`,
+        not repeated for the matrix of the last step (estimators often report the same
+        one): equal entries, the same checked copy."""
         if type(S) is not np.ndarray or S.dtype != np.float64 or S.shape != (n, n):
-            return as_covariance(name, S, n)
+            out = as_covariance(name, S, n)
+            return out, float(_max(out.diagonal(), initial=0.0))
         last = self._checked_covs.get(name)
         if last is not None and _all(last[0] == S, axis=None):  # NaN never equals: checked
-            return last[1].copy()
+            return last[1].copy(), last[2]
         out = as_covariance(name, S, n)
-        self._checked_covs[name] = (S.copy(), out.copy())
-        return out
+        v = float(_max(out.diagonal(), initial=0.0))
+        self._checked_covs[name] = (S.copy(), out.copy(), v)
+        return out, v
 
     def _command(self, u):
         """``(command, projected)``: ``u`` projected onto the hard input bounds (a non-finite
@@ -286,7 +295,26 @@ class MPC:
         return it, "shifted", qp_status, n
 
     def _shift(self, xs, us, p, it: Iteration, status: str) -> None:
-        """The warm start of the next step; its QP multipliers warm the next QP."""
+        """The warm start of the next step; its QP multipliers warm the next QP. Not kept
+        (the next step starts afresh) when it is not finite or after a second "shifted"."""
         self.xs, self.us = self.problem.shift(xs, us, p, self.fraction,
                                               lin=it.lin if status != "shifted" else None)
         self.res = it.qp if status != "shifted" else None
+        self._shifted = self._shifted + 1 if status == "shifted" else 0
+        if self._shifted >= 2:
+            self.xs = self.us = self.res = self._scale = None
+        else:
+            self._keep_if_sound(True)
+
+    def _keep_if_sound(self, stepped: bool) -> None:
+        """Keep the warm start only if it is finite. The gate's state scale is the smaller
+        of its plan's and the last step's (one absurd plan does not widen the gate)."""
+        sx = float(_max(np.abs(self.xs), axis=None))
+        if not (sx < np.inf and _max(np.abs(self.us), axis=None) < np.inf):  # NaN fails too
+            self.xs = self.us = self.res = self._scale = None
+            return
+        last = self._last_scale
+        if stepped:
+            self._last_scale = sx
+        self._scale = (sx if last is None else min(sx, last),
+                       float(_max(np.abs(self.p), axis=None, initial=0.0)))

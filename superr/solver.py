@@ -27,7 +27,7 @@ from .exceptions import CovarianceError, InfeasibleError, InputError, QPError, S
 from .gains import active_input_rows, compute_gains
 from .kernels import fast
 from .problem import ProblemLinearization, ShootingProblem
-from .qp import DEFAULT_QP, QPResult, QPStructure, StagedQP, make_backend
+from .qp import DEFAULT_QP, QPBackend, QPResult, QPStructure, StagedQP, make_backend
 from .sensitivity import paper_covariances
 from .tightening import constraint_back_offs
 from .uncertainty.base import Contribution, PropagationContext, SourceData, UncertaintySource
@@ -371,7 +371,6 @@ class Solver:
         m = problem.model  # a contribution's Sx and Su shapes
         self._shapes = ((problem.N + 1, m.ndx, m.ndx), (problem.N, m.nu, m.nu))
         self.backend.configure(self.structure)
-        self._qp_spec = (qp, dict(qp_options or {}))
         self._soft = {}
         self.max_iter, self.tol, self.feedback = int(max_iter), float(tol), bool(feedback)
         self.line_search_enabled = bool(line_search)
@@ -385,9 +384,11 @@ class Solver:
         """The slack twin ``(structure, backend)`` of the QP (``kind`` "state" or "all",
         see :class:`~superr.qp.QPStructure`), built on first use."""
         if kind not in self._soft:
-            qp, opts = self._qp_spec
             st = QPStructure(self.problem, soft=kind, penalty=self.soft_penalty)
-            be = make_backend(qp if isinstance(qp, str) else qp.name, **opts)
+            be = self.backend.twin()  # the same backend and options (a user's own too)
+            if not isinstance(be, QPBackend) or be is self.backend:
+                raise InputError(f"qp ({type(self.backend).__name__}).twin()",
+                                 "a new QPBackend with the same options", repr(be))
             be.configure(st)
             self._soft[kind] = (st, be)
         return self._soft[kind]
@@ -511,7 +512,10 @@ class Solver:
         into its own blocks when it can (``riccati``: no CSC matrices in between)."""
         dx0 = self.problem.model.state.difference(lin.xs[0], x0)
         if backend is not None:
-            staged = backend.stage(structure, lin, dx0, backoffs)
+            try:
+                staged = backend.stage(structure, lin, dx0, backoffs)
+            except Exception:  # a backend that raises: its solve will answer "failed"
+                staged = None
             if staged is not None:
                 return staged
         return structure.fill(lin, dx0, backoffs)
@@ -522,9 +526,16 @@ class Solver:
         ``mats`` are the matrices or a :class:`~superr.qp.StagedQP` of :meth:`build_qp`."""
         ws = None if previous is None or previous.x is None else QPResult(
             "solved", x=np.zeros(previous.x.shape), y=previous.y, z=previous.z)
-        if type(mats) is StagedQP:
-            return backend.solve_staged(mats, warm=ws)
-        return backend.solve(*mats, warm=ws)
+        try:
+            res = (backend.solve_staged(mats, warm=ws) if type(mats) is StagedQP
+                   else backend.solve(*mats, warm=ws))
+        except Exception as exc:  # a backend that raises is a failed QP (the MPC goes on)
+            return QPResult("failed", info=f"{getattr(backend, 'name', '') or backend!r} "
+                                           f"raised {type(exc).__name__}: {exc}")
+        if not isinstance(res, QPResult):
+            return QPResult("failed", info=f"{getattr(backend, 'name', '') or backend!r} "
+                                           f"returned {type(res).__name__}, not a QPResult")
+        return res
 
     def merit(self, lin, betas, mu) -> float:
         """ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` at a linearisation, back-offs fixed."""
@@ -662,8 +673,8 @@ class Solver:
         xs, us = pb.check_trajectory(xs, us)
         T = dict.fromkeys(PHASES, 0.0)
         t = time.perf_counter()
-        it = self.iterate(x0, p, bound, delta, xs.copy(), us.copy(),
-                          max_iter=max_iter or self.max_iter, timings=T,
+        max_iter = self.max_iter if max_iter is None else _check_count("max_iter", max_iter)
+        it = self.iterate(x0, p, bound, delta, xs.copy(), us.copy(), max_iter=max_iter, timings=T,
                           line_search=self.line_search_enabled)
         T["sqp"] = time.perf_counter() - t  # the SQP iterations alone (the phases and the rest)
         unc, status, final = it.uncertainty, it.status, None
@@ -688,7 +699,7 @@ class Solver:
         if it.lin is None:
             return "failed"
         st, be = self.soft("all")
-        res = be.solve(*self.build_qp(st, it.lin, x0, it.uncertainty.backoffs))
+        res = self.solve_qp(be, self.build_qp(st, it.lin, x0, it.uncertainty.backoffs), None)
         if res.ok and float(np.max(st.slack(res.x), initial=0.0)) > 1e-6:
             return "infeasible"
         return "failed"

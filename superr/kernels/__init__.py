@@ -14,7 +14,11 @@ tested reference) and a numba kernel here. Which one runs is one process-wide ch
 ``"auto"`` (the default) is ``"numba"`` when numba imports, else ``"numpy"``; the
 environment variable ``SUPERR_KERNELS`` (``numpy``, ``numba`` or ``auto``) sets the
 default of a new process. Both paths give the same results to rounding (the tests compare
-them to 1e-9 on every model, source and constraint).
+them to 1e-9 on every model, source and constraint). Any other value of ``SUPERR_KERNELS``
+warns once (a :class:`~superr.warnings.SuperrWarning` naming the variable and its value)
+and means ``"auto"``: the variable is read lazily, by the first kernel call of a process,
+deep inside whatever computation comes first, where an error would stop a controller or a
+campaign over a choice that changes speed, never results.
 
 Kernels are compiled on first use with ``cache=True``: the machine code is written next to
 this package (or, for a read-only install, to numba's user-wide cache directory) and loaded
@@ -74,8 +78,17 @@ def set_kernels(name: str) -> str:
 def get_kernels() -> str:
     """The active kernels' name, ``"numpy"`` or ``"numba"``."""
     if _state["name"] is None:
-        env = os.environ.get("SUPERR_KERNELS", "auto").strip().lower() or "auto"
-        set_kernels(env if env in NAMES else "auto")
+        raw = os.environ.get("SUPERR_KERNELS", "auto")
+        env = raw.strip().lower() or "auto"
+        if env not in NAMES:  # a warning, not an error: see the module docstring
+            import warnings
+
+            from ..warnings import SuperrWarning
+
+            warnings.warn(f"SUPERR_KERNELS={raw!r} is not one of {list(NAMES)}: using "
+                          "'auto'", SuperrWarning, stacklevel=2)
+            env = "auto"
+        set_kernels(env)
     return _state["name"]
 
 

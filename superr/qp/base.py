@@ -94,6 +94,23 @@ class QPBackend(ABC):
         """Solve a :class:`StagedQP` (default: its matrices through :meth:`solve`)."""
         return self.solve(*staged.matrices(), warm=warm)
 
+    def twin(self) -> QPBackend:
+        """A new backend of this kind with the same options and configuration, sharing no
+        state with this one: the solver gives it to the soft-constraint QPs it falls back
+        on (a user's own backend, configured as given, works through every fallback).
+
+        Default: ``type(self)(**self.options)``, the constructor of every superr backend; a
+        backend whose constructor takes other arguments overrides this.
+        """
+        try:
+            return type(self)(**self.options)
+        except TypeError as exc:
+            from ..exceptions import InputError
+
+            raise InputError(f"qp ({type(self).__name__})", "a backend made as type(backend)("
+                             "**backend.options), or one with its own twin()",
+                             f"TypeError: {exc}") from None
+
     def __repr__(self):
         return f"{type(self).__name__}({self.name!r})"
 

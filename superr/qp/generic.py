@@ -46,6 +46,10 @@ class QpsolversBackend(QPBackend):
         """Keep the structure: it tells inputs and slacks apart for the variable scaling."""
         self._structure = structure
 
+    def twin(self) -> QpsolversBackend:
+        """The same solver with the same options."""
+        return QpsolversBackend(self.name, **self.options)
+
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
         """One ``qpsolvers.solve_problem`` call on the scaled QP."""
         qps = self._qps

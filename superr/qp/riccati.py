@@ -412,6 +412,21 @@ class _StageMaps:
                     and maps["Fx"].shape[1] == N * n * n and maps["Fu"].shape[1] == N * n * nu)
 
 
+def _check_options(o: dict) -> None:
+    """Each riccati option a value the kernel can use, or an error naming it."""
+    for key, lo, strict in (("eps_abs", 0.0, True), ("eps_rel", 0.0, False),
+                            ("warm_start", 0.0, False)):
+        v = o[key]
+        ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+        if not (ok and np.isfinite(v) and (v > lo if strict else v >= lo)):
+            raise InputError(f"qp option {key!r}", f"a finite number {'>' if strict else '>='} "
+                             f"{lo:g} for the riccati backend", repr(v))
+    n = o["max_iter"]
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise InputError("qp option 'max_iter'", "a positive integer for the riccati backend",
+                         repr(n))
+
+
 class RiccatiBackend(QPBackend):
     """The Riccati-structured interior point of :mod:`superr.kernels.ipm` (see the module
     docstring). Options (:data:`DEFAULTS`): ``eps_abs``, ``eps_rel`` (PIQP's meaning),
@@ -429,6 +444,7 @@ class RiccatiBackend(QPBackend):
                              "an unknown name")
         super().__init__(**{**DEFAULTS, **options})
         o = self.options
+        _check_options(o)
         # (warm start, eps_abs, eps_rel, max_iter) as the kernel takes them, converted once
         self._opts = (float(o["warm_start"]), float(o["eps_abs"]), float(o["eps_rel"]),
                       int(o["max_iter"]))

@@ -1,0 +1,128 @@
+"""What one MPC step returns (:class:`StepResult`) and the checks of its inputs.
+
+The checks of :mod:`superr.mpc`'s step contract that need no MPC: the hard input bounds a
+command must respect, the step's time, the error for an implausible estimate entry
+(beyond :data:`IMPLAUSIBLE` ``× (1 + s)`` of the last plan's scale ``s``), and where an
+exception from a step's maths came from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .exceptions import InputError
+
+#: an estimate's entry, standard deviation or time jump beyond this factor of the last plan's
+#: scale is implausible (see the step contract in :mod:`superr.mpc`)
+IMPLAUSIBLE = 1e6
+
+
+def hard_input_bounds(problem):
+    """``(lower, upper)`` (nu,) the commands must respect: the model's ``u_min``/``u_max``
+    (if it has them) intersected with every input-bounds constraint acting at knot 0; or
+    ``(None, None)`` when nothing bounds the inputs."""
+    nu = problem.model.nu
+    lo, hi = np.full(nu, -np.inf), np.full(nu, np.inf)
+    m = problem.model
+    if getattr(m, "u_min", None) is not None and getattr(m, "u_max", None) is not None:
+        lo, hi = np.maximum(lo, m.u_min), np.minimum(hi, m.u_max)
+    for c, d in zip(problem.constraints, problem.constraint_data, strict=True):
+        if hasattr(c, "limits") and c.uses_input and 0 in d.knots:
+            a, b = c.limits(nu)
+            lo, hi = np.maximum(lo, a), np.minimum(hi, b)
+    if not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
+        return None, None
+    return lo, hi  # an unbounded side stays ±inf
+
+
+def check_time(t, last, horizon: float = np.inf):
+    """A finite time [s], not before ``last`` nor more than :data:`IMPLAUSIBLE` ``horizon``
+    [s] after it."""
+    try:
+        t = float(t)
+    except (TypeError, ValueError):
+        raise InputError("t", "a finite time [s]", repr(t)) from None
+    if not np.isfinite(t):
+        raise InputError("t", "a finite time [s]", repr(t))
+    if last is not None and t < last - 1e-9:
+        raise InputError("t", f"a time not before the last step's t={last:.6g} s", repr(t))
+    if last is not None and t - last > IMPLAUSIBLE * horizon:
+        raise InputError("t", f"a time within {IMPLAUSIBLE:.0e} horizons ({horizon:g} s) of "
+                         f"the last step's t={last:.6g} s", repr(t))
+    return t
+
+
+def implausible(name: str, value: np.ndarray, scale: float, what: str) -> InputError:
+    """The error for an estimate entry beyond :data:`IMPLAUSIBLE` ``× (1 + scale)``."""
+    i = int(np.argmax(np.abs(value)))
+    return InputError(name, f"a plausible value: entries within {IMPLAUSIBLE:.0e} × (1 + "
+                      f"{scale:.3g}, {what})", f"{float(value.flat[i]):.3g} at entry {i}")
+
+
+def cause(exc: BaseException) -> str:
+    """Where in superr (or the user's code) ``exc`` was raised, and what it says."""
+    tb, where = exc.__traceback__, "?"
+    while tb is not None:
+        code = tb.tb_frame.f_code
+        where = f"{tb.tb_frame.f_globals.get('__name__', '?')}.{code.co_name}"
+        tb = tb.tb_next
+    return f"{type(exc).__name__} in {where}: {exc}"
+
+
+#: step statuses: what the command came from
+STATUSES = ("converged", "rti", "soft", "soft_inputs", "shifted", "projected")
+
+
+@dataclass
+class StepResult:
+    """What one MPC step did. ``u`` is the command.
+
+    ``status`` is
+
+    - ``"rti"``: the step's ``sqp_iter`` real-time SQP iteration(s) ran, every QP solved, no
+      slack used (the normal case);
+    - ``"converged"``: the SQP converged within ``sqp_iter`` iterations;
+    - ``"soft"``: the exact-penalty QP had to relax state constraints (slack > 0);
+    - ``"soft_inputs"``: input back-offs were given up too (never the input limits);
+    - ``"shifted"``: no QP had a solution; the shifted previous plan was used;
+    - ``"projected"``: the command (from any of the above, see ``plan_status``) left the hard
+      input bounds and was projected onto them.
+
+    ``plan_status`` is the status before projection; ``qp_status`` the first QP's own status
+    and ``qp_reason`` its backend's words (a backend that raised: the exception);
+    ``backoffs`` one array per constraint.
+    """
+
+    u: np.ndarray
+    status: str
+    qp_status: str
+    iterations: int
+    xs: np.ndarray
+    us: np.ndarray
+    Sx: np.ndarray | None
+    Su: np.ndarray | None
+    backoffs: list
+    timings: dict = field(default_factory=dict)
+    plan_status: str = ""
+    qp_reason: str = ""
+
+    def __array__(self, dtype=None, copy=None):
+        """The command: ``u = mpc.step(estimate)`` can be sent as it is (``np.asarray``)."""
+        return np.array(self.u, dtype=dtype, copy=True)
+
+    @property
+    def fallback(self) -> bool:
+        """No QP of this step had a solution: the shifted previous plan was used."""
+        return (self.plan_status or self.status) == "shifted"
+
+    @property
+    def relaxed(self) -> bool:
+        """The step's QP needed slack (back-offs or state constraints given up somewhere)."""
+        return (self.plan_status or self.status) in ("soft", "soft_inputs")
+
+    @property
+    def projected(self) -> bool:
+        """The command was projected onto the hard input bounds."""
+        return self.status == "projected"
