@@ -17,19 +17,25 @@ The step's contract (tested):
   only: nothing of it is kept, and the next good estimate is planned as if it never came.
   Bad is a wrong shape, NaN or inf, a non-PSD covariance, a time that is not finite, goes
   backwards or jumps more than :data:`~superr.step.IMPLAUSIBLE` (10⁶) horizons ahead, and
-  a value no sensor could mean: an entry of ``x̂0`` beyond 10⁶ ``× (1 + s)``, ``s`` the
-  largest entry of the last plan's states (of ``p̂0``: ``s`` the last parameters'), or a
-  standard deviation (square root of a covariance's largest diagonal entry) beyond that.
-  The factor 10⁶ is where the estimate stops being something the QP can resolve: the
-  cost is quadratic, so a deviation of 10⁶ outweighs the plan's own terms by 10¹², within
-  10⁴ of double precision's 10⁻¹⁶ and below every backend's relative tolerance;
-- the warm start never keeps what the next step cannot linearise: a plan with a NaN or
-  inf, the second ``"shifted"`` step in a row, or a time past the horizon, and the next
-  step starts from a fresh deterministic solve (:meth:`MPC.reset`, at its own estimate).
-  An exception from the maths of a step (a model, a source, the gains) at a warm start of
-  earlier steps makes the step retry once from a fresh deterministic solve; if that fails
-  too, the step raises a :class:`~superr.SuperrError` naming the cause (where it was
-  raised and the original error, chained), keeps nothing, and the next step starts afresh;
+  a value no sensor could mean: ``‖x̂0‖`` beyond 10⁶ ``(1 + s)``, ``s`` the scale of the
+  last plan (the root mean square of its knots' state norms), ``‖p̂0‖`` beyond 10⁶ ``(1 +
+  ‖p‖)`` of the last parameters, or a standard deviation (the square root of a
+  covariance's largest diagonal entry) beyond the same bound. 10⁶ is where an estimate
+  stops being something the QP can resolve: the cost is quadratic, so a deviation of
+  10⁶ outweighs the plan's own terms by 10¹², within 10⁴ of double precision's 10⁻¹⁶
+  and below every backend's relative tolerance (norms are Euclidean, in the state's
+  coordinates: one dot product, nothing measurable in a step);
+- no warm start survives that the next step cannot linearise: after a plan with a NaN or
+  inf, or a second ``"shifted"`` step in a row, and for a time past the horizon or an
+  ``x̂0`` farther from the warm start's first knot than ``1 + s`` (a linearisation that
+  far away says nothing about this state: so an absurd estimate the gate lets through,
+  and the good one after it, each plan from scratch), the step starts from a fresh
+  deterministic solve (:meth:`MPC.reset` at its own estimate); ``s`` stays the smaller of
+  the last two steps' plans' scales (one absurd plan does not widen it). An exception
+  from the maths of a step (a model, a source, the gains) at a warm start of earlier
+  steps makes the step retry once from a fresh deterministic solve; if that fails too,
+  the step raises a :class:`~superr.SuperrError` naming the cause (where it was raised
+  and the original error, chained), keeps nothing, and the next step starts afresh;
 - the command sent always lies inside the hard input bounds (the model's ``u_min``/``u_max``
   if it has them, and every :class:`~superr.constraints.InputBounds` of the problem),
   whatever the QP returned: it is projected, and ``status="projected"`` says so;
@@ -46,6 +52,7 @@ is used. :class:`StepResult` ``status`` says which happened.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -59,13 +66,14 @@ from .solver import PHASES, Iteration, Solver
 from .step import IMPLAUSIBLE, STATUSES, StepResult, hard_input_bounds
 from .step import cause as _cause
 from .step import check_time as _check_time
-from .step import implausible as _implausible
+from .step import gate as _gate
 from .validation import as_covariance, as_vector, check_delta
 
 __all__ = ["IMPLAUSIBLE", "MPC", "STATUSES", "StepResult", "hard_input_bounds"]
 
 _all = np.logical_and.reduce  # ndarray.all without its Python frame
 _max = np.maximum.reduce
+
 
 class MPC:
     """Receding-horizon SuperR-MPC over a :class:`~superr.ShootingProblem`.
@@ -127,9 +135,10 @@ class MPC:
         self.p = problem.model.p_nominal.copy()
         self.t = 0.0
         self._clock = False  # a step or reset set the time
-        self._scale = None  # (largest |entry| of the warm start's states, of p): the gate
+        self._scale = None  # (RMS knot norm of the warm start's states, ‖p‖): the gate
         self._last_scale = None  # the states' of the last step's plan
         self._shifted = 0  # "shifted" steps in a row
+        self._p_scale = 0.0  # the norm of p at the last reset
 
     # -- Algorithm 1 --------------------------------------------------------------------------
     def reset(self, x0, p0=None, *, t: float = 0.0, us=None):
@@ -145,21 +154,21 @@ class MPC:
         plan = self.solver.solve_bound(x0, self.p, [], 0.5, us=us, max_iter=self.warm_iter)
         self.xs, self.us, self.res = plan.xs, plan.us, plan.qp
         self._clock, self._shifted = True, 0
+        self._p_scale = math.sqrt(self.p @ self.p)
         self._keep_if_sound(False)
         return plan
 
     def step(self, estimate: Estimate, t: float | None = None) -> StepResult:
         """Lines 6-12: one MPC iteration from an :class:`~superr.Estimate`; returns the
         command and what happened (see the step contract in the module docstring)."""
-        estimate, x0, p = self._read_estimate(estimate)  # line 7, checked before it is used
+        estimate, x0, p, far = self._read_estimate(estimate)  # line 7, checked before use
         if t is not None:
             t = _check_time(t, self.t if self._clock else None, self.horizon)
         elif self._clock:
             t = self.t + self.control_dt
         else:
             t = 0.0
-        if self.xs is not None and (t - self.t > self.horizon or _max(
-                np.abs(x0 - self.xs[0]), axis=None) > 1.0 + self._scale[0]):
+        if self.xs is not None and (far or t - self.t > self.horizon):
             self.xs = self.us = self.res = None  # the warm start does not cover this: afresh
         T = dict.fromkeys(PHASES, 0.0)
         t0 = time.perf_counter()
@@ -188,6 +197,7 @@ class MPC:
         try:
             if fresh:
                 self._fresh(x0, p, t)
+                self._must_have_warm_start()
             self.t = t
             self.solver.prepare(self.bound, t)
             try:
@@ -196,6 +206,7 @@ class MPC:
                 if fresh:
                     raise
             self._fresh(x0, p, t)  # a warm start the maths could not take: afresh, once
+            self._must_have_warm_start()
             self.solver.prepare(self.bound, t)
             return self._solve(x0, p, T)
         except Exception as exc:
@@ -207,9 +218,16 @@ class MPC:
                              "failed from a fresh deterministic solve too)",
                              _cause(exc)) from exc
 
+    def _must_have_warm_start(self) -> None:
+        if self.xs is None:  # (its plan was not finite: _keep_if_sound dropped it)
+            raise InputError("estimate", "an estimate a plan can be made from", "one whose "
+                             "deterministic solve (the warm start) is not finite")
+
     # -- the pieces -----------------------------------------------------------------------------
     def _read_estimate(self, estimate):
-        """A checked copy of the estimate, ``x̂0`` and ``p̂0``; raises before anything is kept."""
+        """A checked copy of the estimate, ``x̂0``, ``p̂0`` and whether the warm start is too
+        far from it to be linearised for it (:func:`superr.step.gate`); raises before
+        anything is kept."""
         m = self.problem.model
         if not isinstance(estimate, Estimate):
             estimate = Estimate(x=estimate)
@@ -219,31 +237,12 @@ class MPC:
             self._covariance("estimate.Sx", estimate.Sx, m.ndx)
         Sp, vp = (None, 0.0) if estimate.Sp is None else \
             self._covariance("estimate.Sp", estimate.Sp, m.npar)
-        if self._scale is not None:
-            self._plausible(x0, p if estimate.p is not None else None, vx, vp)
+        far = self.xs is None or self._scale is None or _gate(
+            x0, self._x_pred, None if estimate.p is None else p, vx, vp, self._scale)
         checked = Estimate(x=x0, Sx=Sx, p=None if estimate.p is None else p, Sp=Sp,
                            t=estimate.t, obstacles=estimate.obstacles)
         checked.checked = True  # sources need not check these covariances again
-        return checked, x0, p
-
-    def _plausible(self, x0, p, vx: float, vp: float) -> None:
-        """The gate of the step contract: ``x̂0``, ``p̂0`` and their standard deviations
-        within :data:`~superr.step.IMPLAUSIBLE` ``× (1 + s)`` of the last plan's scales ``s``."""
-        sx, sp = self._scale
-        lim = IMPLAUSIBLE * (1.0 + sx)
-        if _max(np.abs(x0), axis=None) > lim:
-            raise _implausible("estimate.x", x0, sx, "the last plan's largest state entry")
-        if vx > lim * lim:
-            raise InputError("estimate.Sx", f"standard deviations within {lim:.3g} (10^6 × "
-                             f"(1 + {sx:.3g}, the last plan's largest state entry))",
-                             f"a variance of {vx:.3g}")
-        lim = IMPLAUSIBLE * (1.0 + sp)
-        if p is not None and _max(np.abs(p), axis=None) > lim:
-            raise _implausible("estimate.p", p, sp, "the last parameters' largest entry")
-        if vp > lim * lim:
-            raise InputError("estimate.Sp", f"standard deviations within {lim:.3g} (10^6 × "
-                             f"(1 + {sp:.3g}, the last parameters' largest entry))",
-                             f"a variance of {vp:.3g}")
+        return checked, x0, p, far
 
     def _covariance(self, name: str, S, n: int):
         """``(covariance, its largest variance)``: :func:`~superr.validation.as_covariance`,
@@ -307,14 +306,15 @@ class MPC:
             self._keep_if_sound(True)
 
     def _keep_if_sound(self, stepped: bool) -> None:
-        """Keep the warm start only if it is finite. The gate's state scale is the smaller
-        of its plan's and the last step's (one absurd plan does not widen the gate)."""
-        sx = float(_max(np.abs(self.xs), axis=None))
-        if not (sx < np.inf and _max(np.abs(self.us), axis=None) < np.inf):  # NaN fails too
+        """Keep the warm start only if it is finite. The gate's state scale ``s`` (the RMS of
+        its knots' norms) is the smaller of its plan's and the last step's (one absurd plan
+        does not widen the gate)."""
+        ss = np.vdot(self.xs, self.xs)  # NaN or inf: not below inf (us: finite already)
+        if not ss < np.inf:
             self.xs = self.us = self.res = self._scale = None
             return
-        last = self._last_scale
+        s, last = math.sqrt(ss / len(self.xs)), self._last_scale
+        self._x_pred = self.xs[0].tolist()  # (the gate's reference, as math.dist takes it)
         if stepped:
-            self._last_scale = sx
-        self._scale = (sx if last is None else min(sx, last),
-                       float(_max(np.abs(self.p), axis=None, initial=0.0)))
+            self._last_scale = s
+        self._scale = (s if last is None else min(s, last), self._p_scale)

@@ -1,13 +1,14 @@
 """What one MPC step returns (:class:`StepResult`) and the checks of its inputs.
 
 The checks of :mod:`superr.mpc`'s step contract that need no MPC: the hard input bounds a
-command must respect, the step's time, the error for an implausible estimate entry
-(beyond :data:`IMPLAUSIBLE` ``× (1 + s)`` of the last plan's scale ``s``), and where an
-exception from a step's maths came from.
+command must respect, the step's time, the plausibility gate on an estimate (norms beyond
+:data:`IMPLAUSIBLE` ``× (1 + s)`` of the last plan's scale ``s``), and where an exception
+from a step's maths came from.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,11 +55,40 @@ def check_time(t, last, horizon: float = np.inf):
     return t
 
 
-def implausible(name: str, value: np.ndarray, scale: float, what: str) -> InputError:
-    """The error for an estimate entry beyond :data:`IMPLAUSIBLE` ``× (1 + scale)``."""
+def gate(x0, x_pred: list, p, vx: float, vp: float, scale) -> bool:
+    """The step contract's plausibility gate: whether ``x0`` is far from the warm start's
+    first knot ``x_pred`` (a list: ``‖x0 − x_pred‖ > 1 + s``); raises for an implausible
+    estimate (``‖x0‖`` or the largest standard deviation ``√vx`` beyond
+    :data:`IMPLAUSIBLE` ``(1 + s)``, and ``p``'s the same against the last parameters'
+    norm). ``scale`` is ``(s, s_p)``; the norms are Euclidean (``math.dist`` on lists: the
+    gate costs a step nothing measurable).
+    """
+    s, sp = scale
+    lim = 1.0 + s
+    x = x0.tolist()
+    far = math.dist(x, x_pred) > lim
+    if far and math.hypot(*x) > IMPLAUSIBLE * lim:  # ‖x0‖ ≤ ‖x0 − x_pred‖ + ‖x_pred‖
+        raise _implausible("estimate.x", x0, s, "the last plan's RMS state norm")
+    if vx > (IMPLAUSIBLE * lim) ** 2:
+        raise _too_wide("estimate.Sx", vx, s, "the last plan's RMS state norm")
+    lim = IMPLAUSIBLE * (1.0 + sp)
+    if p is not None and math.hypot(*p.tolist()) > lim:
+        raise _implausible("estimate.p", p, sp, "the last parameters' norm")
+    if vp > lim * lim:
+        raise _too_wide("estimate.Sp", vp, sp, "the last parameters' norm")
+    return far
+
+
+def _implausible(name: str, value: np.ndarray, scale: float, what: str) -> InputError:
     i = int(np.argmax(np.abs(value)))
-    return InputError(name, f"a plausible value: entries within {IMPLAUSIBLE:.0e} × (1 + "
-                      f"{scale:.3g}, {what})", f"{float(value.flat[i]):.3g} at entry {i}")
+    return InputError(name, f"a plausible value: a norm within {IMPLAUSIBLE:.0e} × (1 + "
+                      f"{scale:.3g}, {what})", f"norm {float(np.linalg.norm(value)):.3g} "
+                      f"({float(value.flat[i]):.3g} at entry {i})")
+
+
+def _too_wide(name: str, v: float, scale: float, what: str) -> InputError:
+    return InputError(name, f"standard deviations within {IMPLAUSIBLE:.0e} × (1 + {scale:.3g}, "
+                      f"{what})", f"a variance of {v:.3g}")
 
 
 def cause(exc: BaseException) -> str:

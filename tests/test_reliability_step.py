@@ -307,6 +307,7 @@ def fuzz_time(kind, mag, last):
             "jump_t": last + 1.0 + mag % 10}.get(kind, last + 0.05)
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # NumPy's overflow on absurd states
 @pytest.mark.parametrize("kernels", ["auto", "numpy"])
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(steps=st.lists(st.tuples(st.sampled_from(KINDS),
