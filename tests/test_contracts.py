@@ -71,7 +71,9 @@ def test_command_stays_within_hard_bounds_after_a_wild_estimate(qp):
         pytest.skip(f"{qp} not installed")
     mpc, x0 = toy_mpc(qp)
     mpc.step(superr.Estimate(x=x0), t=0.0)
-    wild = mpc.step(superr.Estimate(x=[1e12, 1e12]), t=0.01)
+    with pytest.raises(superr.InputError, match="estimate.x: expected a plausible"):
+        mpc.step(superr.Estimate(x=[1e12, 1e12]), t=0.01)  # beyond the gate: rejected
+    wild = mpc.step(superr.Estimate(x=[1e5, 1e5]), t=0.01)  # within it: planned, bounded
     assert np.all(np.abs(wild.u) <= 6.0)
     if wild.status == "projected":
         assert wild.projected and wild.plan_status in ("rti", "soft", "soft_inputs", "shifted")
