@@ -17,25 +17,28 @@ The step's contract (tested):
   only: nothing of it is kept, and the next good estimate is planned as if it never came.
   Bad is a wrong shape, NaN or inf, a non-PSD covariance, a time that is not finite, goes
   backwards or jumps more than :data:`~superr.step.IMPLAUSIBLE` (10⁶) horizons ahead, and
-  a value no sensor could mean: ``‖x̂0‖`` beyond 10⁶ ``(1 + s)``, ``s`` the scale of the
-  last plan (the root mean square of its knots' state norms), ``‖p̂0‖`` beyond 10⁶ ``(1 +
-  ‖p‖)`` of the last parameters, or a standard deviation (the square root of a
-  covariance's largest diagonal entry) beyond the same bound. 10⁶ is where an estimate
-  stops being something the QP can resolve: the cost is quadratic, so a deviation of
-  10⁶ outweighs the plan's own terms by 10¹², within 10⁴ of double precision's 10⁻¹⁶
-  and below every backend's relative tolerance (norms are Euclidean, in the state's
-  coordinates: one dot product, nothing measurable in a step);
-- no warm start survives that the next step cannot linearise: after a plan with a NaN or
-  inf, or a second ``"shifted"`` step in a row, and for a time past the horizon or an
-  ``x̂0`` farther from the warm start's first knot than ``1 + s`` (a linearisation that
-  far away says nothing about this state: so an absurd estimate the gate lets through,
-  and the good one after it, each plan from scratch), the step starts from a fresh
-  deterministic solve (:meth:`MPC.reset` at its own estimate); ``s`` stays the smaller of
-  the last two steps' plans' scales (one absurd plan does not widen it). An exception
-  from the maths of a step (a model, a source, the gains) at a warm start of earlier
-  steps makes the step retry once from a fresh deterministic solve; if that fails too,
-  the step raises a :class:`~superr.SuperrError` naming the cause (where it was raised
-  and the original error, chained), keeps nothing, and the next step starts afresh;
+  a value no sensor could mean, judged against the last plan: ``‖x̂0‖`` beyond
+  10⁶ ``(1 + s)``, ``s`` the norm of the state that plan predicted for now, ``‖p̂0‖``
+  beyond 10⁶ ``(1 + ‖p‖)`` of the last parameters, or a standard deviation (the square
+  root of a covariance's largest diagonal entry) beyond the same bound. 10⁶ is where an
+  estimate stops being something the QP can resolve: the cost is quadratic, so a
+  deviation of 10⁶ outweighs the plan's own terms by 10¹², within 10⁴ of double
+  precision's 10⁻¹⁶ and below every backend's relative tolerance. (Norms are Euclidean,
+  in the state's coordinates; before the first plan there is no gate, and an estimate no
+  plan can be made from fails the fresh solve below.)
+- no warm start survives that the next step cannot linearise. For an ``x̂0`` farther
+  than ``1 + s`` from the state the warm start predicted (a linearisation that far away
+  says nothing about this state: so an absurd estimate the gate lets through, and the
+  good one after it, each plan from scratch), a time past the horizon, a second
+  ``"shifted"`` step in a row, or a warm start whose predicted state is not finite, the
+  step starts from a fresh deterministic solve (:meth:`MPC.reset` at its own estimate);
+  ``s`` stays the smaller of the last two steps' (one absurd plan does not widen it).
+  An exception from the maths of a step (a model, a source, the gains) at a warm start of
+  earlier steps makes the step retry once from a fresh deterministic solve; if that fails
+  too, the step raises a :class:`~superr.SuperrError` naming the cause (where it was
+  raised and the original error, chained), keeps nothing, and the next step starts
+  afresh. So after one absurd estimate the next good one is planned normally: at once if
+  the gate rejected it, from a fresh deterministic solve if it was planned;
 - the command sent always lies inside the hard input bounds (the model's ``u_min``/``u_max``
   if it has them, and every :class:`~superr.constraints.InputBounds` of the problem),
   whatever the QP returned: it is projected, and ``status="projected"`` says so;
@@ -135,7 +138,7 @@ class MPC:
         self.p = problem.model.p_nominal.copy()
         self.t = 0.0
         self._clock = False  # a step or reset set the time
-        self._scale = None  # (RMS knot norm of the warm start's states, ‖p‖): the gate
+        self._scale = None  # (‖the warm start's state for now‖, ‖p‖): the gate
         self._last_scale = None  # the states' of the last step's plan
         self._shifted = 0  # "shifted" steps in a row
         self._p_scale = 0.0  # the norm of p at the last reset
@@ -174,7 +177,7 @@ class MPC:
         t0 = time.perf_counter()
         for b in self.bound:  # this step's covariances (each source checks before storing)
             b.source.update(b.data, estimate)
-        it, status, qp_status, n = self._plan(x0, p, t, T)  # lines 8-10
+        it, status, first, n = self._plan(x0, p, t, T)  # lines 8-10
         xs, us = (it.xs, it.us) if status != "shifted" else (self.xs, self.us)
         (u, projected), plan_status = self._command(us[0]), status  # line 11: SENDCOMMAND
         if projected:
@@ -182,10 +185,10 @@ class MPC:
         self._shift(xs, us, p, it, plan_status)  # line 12: SHIFTSOLUTION
         T["total"] = time.perf_counter() - t0
         unc = it.uncertainty
-        return StepResult(u=u, status=status, qp_status=qp_status, iterations=n, xs=xs, us=us,
+        return StepResult(u=u, status=status, qp_status="none" if first is None else first.status,
+                          iterations=n, xs=xs, us=us,
                           Sx=unc.Sx, Su=unc.Su, backoffs=unc.backoffs or [], timings=T,
-                          plan_status=plan_status,
-                          qp_reason=(it.qp.info or "") if it.qp is not None else "")
+                          plan_status=plan_status, _qp=first)
 
     def _plan(self, x0, p, t, T):
         """Lines 8-10 at time ``t``: :meth:`_solve` from the warm start, or from a fresh
@@ -212,6 +215,10 @@ class MPC:
         except Exception as exc:
             self.xs = self.us = self.res = self._scale = self._last_scale = None  # none kept
             self.t, self._clock, self.p = last
+            if isinstance(exc, InputError) and exc.argument == "xs/us":  # the fresh rollout
+                raise InputError("estimate", "an estimate a plan can be made from", "one "
+                                 "whose rollout (the fresh solve's start) is not finite") \
+                    from exc
             if isinstance(exc, SuperrError):
                 raise
             raise InputError("estimate", "an estimate a plan can be made from (the step "
@@ -277,25 +284,26 @@ class MPC:
         return c, not bool(_all(c == u, axis=None))  # np.array_equal, same shapes
 
     def _solve(self, x0, p, T) -> tuple[Iteration, str, str, int]:
-        """The QP variants in turn until one is solved: ``(iteration, status, qp_status, n)``."""
-        n, qp_status = 0, "none"
+        """The QP variants in turn until one is solved: ``(iteration, status, the first QP's
+        result, n)``."""
+        n, first = 0, None
         for i, (kind, label) in enumerate(self._chain):
             it = self.solver.iterate(x0, p, self.bound, self.delta, self.xs, self.us,
                                      max_iter=self.sqp_iter, warm=self.res if i == 0 else None,
                                      timings=T, soft=kind)
             n += it.iterations
             if i == 0:
-                qp_status = it.qp.status if it.qp is not None else "none"
+                first = it.qp
             if it.usable:
                 if label is None:
                     label = ("soft" if kind and it.slack > 1e-6 else
                              "converged" if it.status == "solved" else "rti")
-                return it, label, qp_status, n
-        return it, "shifted", qp_status, n
+                return it, label, first, n
+        return it, "shifted", first, n
 
     def _shift(self, xs, us, p, it: Iteration, status: str) -> None:
         """The warm start of the next step; its QP multipliers warm the next QP. Not kept
-        (the next step starts afresh) when it is not finite or after a second "shifted"."""
+        (the next step starts afresh) after a second "shifted" or when not finite."""
         self.xs, self.us = self.problem.shift(xs, us, p, self.fraction,
                                               lin=it.lin if status != "shifted" else None)
         self.res = it.qp if status != "shifted" else None
@@ -306,15 +314,15 @@ class MPC:
             self._keep_if_sound(True)
 
     def _keep_if_sound(self, stepped: bool) -> None:
-        """Keep the warm start only if it is finite. The gate's state scale ``s`` (the RMS of
-        its knots' norms) is the smaller of its plan's and the last step's (one absurd plan
-        does not widen the gate)."""
-        ss = np.vdot(self.xs, self.xs)  # NaN or inf: not below inf (us: finite already)
-        if not ss < np.inf:
+        """Keep the warm start only if its first knot (the state predicted for the next
+        step) is finite. The gate's state scale ``s`` (that knot's norm) is the smaller of
+        this plan's and the last step's (one absurd plan does not widen the gate)."""
+        x = self.xs[0].tolist()
+        s = math.hypot(*x)
+        if not s < math.inf:  # NaN fails too
             self.xs = self.us = self.res = self._scale = None
             return
-        s, last = math.sqrt(ss / len(self.xs)), self._last_scale
-        self._x_pred = self.xs[0].tolist()  # (the gate's reference, as math.dist takes it)
+        last, self._x_pred = self._last_scale, x  # (as math.dist takes it)
         if stepped:
             self._last_scale = s
-        self._scale = (s if last is None else min(s, last), self._p_scale)
+        self._scale = (s if last is None or s < last else last, self._p_scale)

@@ -66,11 +66,11 @@ def gate(x0, x_pred: list, p, vx: float, vp: float, scale) -> bool:
     s, sp = scale
     lim = 1.0 + s
     x = x0.tolist()
-    far = math.dist(x, x_pred) > lim
+    far = not math.dist(x, x_pred) <= lim  # (NaN: far)
     if far and math.hypot(*x) > IMPLAUSIBLE * lim:  # ‖x0‖ ≤ ‖x0 − x_pred‖ + ‖x_pred‖
-        raise _implausible("estimate.x", x0, s, "the last plan's RMS state norm")
+        raise _implausible("estimate.x", x0, s, "the norm of the last plan's state for now")
     if vx > (IMPLAUSIBLE * lim) ** 2:
-        raise _too_wide("estimate.Sx", vx, s, "the last plan's RMS state norm")
+        raise _too_wide("estimate.Sx", vx, s, "the norm of the last plan's state for now")
     lim = IMPLAUSIBLE * (1.0 + sp)
     if p is not None and math.hypot(*p.tolist()) > lim:
         raise _implausible("estimate.p", p, sp, "the last parameters' norm")
@@ -136,11 +136,17 @@ class StepResult:
     backoffs: list
     timings: dict = field(default_factory=dict)
     plan_status: str = ""
-    qp_reason: str = ""
+    _qp: object = field(default=None, repr=False)  # the first QP's result (its words, lazily)
 
     def __array__(self, dtype=None, copy=None):
         """The command: ``u = mpc.step(estimate)`` can be sent as it is (``np.asarray``)."""
         return np.array(self.u, dtype=dtype, copy=True)
+
+    @property
+    def qp_reason(self) -> str:
+        """The first QP's backend's words (a backend that raised: the exception), made when
+        asked (formatting them every step would cost a step's time)."""
+        return "" if self._qp is None else (getattr(self._qp, "info", "") or "")
 
     @property
     def fallback(self) -> bool:
