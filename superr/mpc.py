@@ -31,14 +31,18 @@ The step's contract (tested):
   says nothing about this state: so an absurd estimate the gate lets through, and the
   good one after it, each plan from scratch), a time past the horizon, a second
   ``"shifted"`` step in a row, or a warm start whose predicted state is not finite, the
-  step starts from a fresh deterministic solve (:meth:`MPC.reset` at its own estimate);
+  step starts from a fresh deterministic solve (:meth:`MPC.reset` at its own estimate; the
+  step's QPs then start cold, so no backend's last answer survives either);
   ``s`` stays the smaller of the last two steps' (one absurd plan does not widen it).
   An exception from the maths of a step (a model, a source, the gains) at a warm start of
   earlier steps makes the step retry once from a fresh deterministic solve; if that fails
   too, the step raises a :class:`~superr.SuperrError` naming the cause (where it was
-  raised and the original error, chained), keeps nothing, and the next step starts
-  afresh. So after one absurd estimate the next good one is planned normally: at once if
-  the gate rejected it, from a fresh deterministic solve if it was planned;
+  raised and the original error, chained; ``estimate.x`` when the fresh plan's rollout,
+  linearisation or gains are not finite or its sensitivities overflow, see
+  :func:`superr.step.blame`), keeps nothing, and the next step starts afresh. So after
+  one absurd estimate the next good one is planned normally: at once if the gate rejected
+  it, from a fresh deterministic solve if it was planned (an absurd first estimate, with
+  no plan to judge it by, can cost up to two more steps of the shifted plan);
 - the command sent always lies inside the hard input bounds (the model's ``u_min``/``u_max``
   if it has them, and every :class:`~superr.constraints.InputBounds` of the problem),
   whatever the QP returned: it is projected, and ``status="projected"`` says so;
@@ -67,6 +71,7 @@ from .problem import ShootingProblem
 from .qp import DEFAULT_QP
 from .solver import PHASES, Iteration, Solver
 from .step import IMPLAUSIBLE, STATUSES, StepResult, hard_input_bounds
+from .step import blame as _blame
 from .step import cause as _cause
 from .step import check_time as _check_time
 from .step import gate as _gate
@@ -201,6 +206,7 @@ class MPC:
             if fresh:
                 self._fresh(x0, p, t)
                 self._must_have_warm_start()
+                self.res = None  # the QPs start cold, not from a backend's last answer
             self.t = t
             self.solver.prepare(self.bound, t)
             try:
@@ -210,14 +216,15 @@ class MPC:
                     raise
             self._fresh(x0, p, t)  # a warm start the maths could not take: afresh, once
             self._must_have_warm_start()
+            self.res = None
             self.solver.prepare(self.bound, t)
             return self._solve(x0, p, T)
         except Exception as exc:
+            blame = _blame(exc, self.solver, self.xs, self.us, p)
             self.xs = self.us = self.res = self._scale = self._last_scale = None  # none kept
             self.t, self._clock, self.p = last
-            if isinstance(exc, InputError) and exc.argument == "xs/us":  # the fresh rollout
-                raise InputError("estimate", "an estimate a plan can be made from", "one "
-                                 "whose rollout (the fresh solve's start) is not finite") \
+            if blame:
+                raise InputError("estimate.x", "a state a plan can be made from", blame) \
                     from exc
             if isinstance(exc, SuperrError):
                 raise

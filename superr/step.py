@@ -69,7 +69,7 @@ def gate(x0, x_pred: list, p, vx: float, vp: float, scale) -> bool:
     far = not math.dist(x, x_pred) <= lim  # (NaN: far)
     if far and math.hypot(*x) > IMPLAUSIBLE * lim:  # ‖x0‖ ≤ ‖x0 − x_pred‖ + ‖x_pred‖
         raise _implausible("estimate.x", x0, s, "the norm of the last plan's state for now")
-    if vx > (IMPLAUSIBLE * lim) ** 2:
+    if vx > IMPLAUSIBLE * lim * IMPLAUSIBLE * lim:  # (a product: inf, never OverflowError)
         raise _too_wide("estimate.Sx", vx, s, "the norm of the last plan's state for now")
     lim = IMPLAUSIBLE * (1.0 + sp)
     if p is not None and math.hypot(*p.tolist()) > lim:
@@ -99,6 +99,33 @@ def cause(exc: BaseException) -> str:
         where = f"{tb.tb_frame.f_globals.get('__name__', '?')}.{code.co_name}"
         tb = tb.tb_next
     return f"{type(exc).__name__} in {where}: {exc}"
+
+
+def blame(exc, solver, xs, us, p) -> str:
+    """Why the estimate is to blame for ``exc``, raised by a step at the fresh warm start
+    ``(xs, us)`` (None: there is none), or "" (then the error, e.g. a source's own, names
+    its cause): its rollout is not finite, or the linearisation of the fresh plan or its
+    feedback gains are not, or its sensitivities overflow (``Ψ_k`` of eq. 14 grows as
+    ``max|F|^k``: beyond 10¹⁵⁰ at the horizon, the covariances, its squares, leave double
+    precision). Made only when a step failed."""
+    if isinstance(exc, InputError) and exc.argument == "xs/us":  # the fresh rollout
+        return "one whose rollout (the fresh solve's start) is not finite"
+    if xs is None:
+        return ""
+    what, N = "", solver.problem.N
+    try:
+        lin = solver.linearize(xs, us, p)
+        big = max(float(np.abs(F).max(initial=0.0)) for F in (lin.Fx, lin.Fu, lin.Fp))
+        if not big < math.inf:
+            what = "linearisation is not finite"
+        elif N * math.log10(max(big, 1.0)) > 150.0:
+            what = f"sensitivities overflow (|F| up to {big:.3g}, {N} knots)"
+        elif solver.feedback and not np.isfinite(solver.gains(lin, None,
+                                                              solver.structure)).all():
+            what = "feedback gains are not finite"
+    except Exception:
+        what = "linearisation raises"
+    return f"one at which the fresh plan's {what} ({cause(exc)})" if what else ""
 
 
 #: step statuses: what the command came from

@@ -120,6 +120,23 @@ def test_quadrotor_absurd_parameters_covariance_and_time_are_rejected(qp, kernel
             assert r.status in ("rti", "converged") and inside(mpc, r.u)
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # NumPy's overflow on absurd states
+@pytest.mark.parametrize("qp,kernels", CONFIGS)
+def test_quadrotor_absurd_first_estimate_names_the_estimate(qp, kernels):
+    """Before any plan there is no gate: the fresh solve from 1e12 rad/s fails in its maths,
+    and the error names the estimate and the real cause (not "parameters: Sx"), chained;
+    the next good estimate is planned."""
+    with superr.kernels.use_kernels(kernels):
+        mpc = quad_mpc(qp)
+        bad = hover_state([0.0, 0.0, 1.0])
+        bad[10] = 1e12
+        with pytest.raises(superr.InputError, match="estimate.x: .*fresh plan's") as e:
+            mpc.step(quad_estimate(mpc, bad), t=0.0)
+        assert e.value.__cause__ is not None
+        r = mpc.step(quad_estimate(mpc, hover_state([0.0, 0.0, 1.0])), t=0.0)
+        assert r.plan_status in ("rti", "converged") and inside(mpc, r.u)
+
+
 @pytest.mark.parametrize("kernels", ["auto", "numpy"])
 def test_toy_absurd_estimates_cost_one_step(kernels):
     with superr.kernels.use_kernels(kernels):
