@@ -343,7 +343,8 @@ class Solver:
     tol : convergence tolerance on the step (relative to the variables' size) and on the
         change of the back-offs [constraint units].
     feedback : compute Riccati gains (closed-loop Π, Θ); False is the open-loop plan (K = 0).
-    qp_options : passed to the backend unchanged.
+    qp_options : passed to the backend unchanged (a :class:`~superr.qp.QPBackend` instance
+        keeps its own; the soft QPs' backends are its :meth:`~superr.qp.QPBackend.twin`).
     soft_penalty : ℓ1 price of a unit of slack in the soft QPs the MPC falls back on (per
         constraint unit, e.g. per metre of wall violation).
     line_search : backtrack on the ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` (μ above
@@ -643,8 +644,10 @@ class Solver:
               max_iter: int | None = None, raise_on_failure: bool = False) -> Plan:
         """Solve D-TO (no sources or δ = 0.5) or SuperR-TO (sources, δ < 0.5).
 
-        ``xs``/``us`` warm-start the SQP (default: roll out zero inputs / ``u_ref``). The
-        sources are bound for this solve only. With ``raise_on_failure``, a plan without a
+        ``xs``/``us`` warm-start the SQP (default: roll out zero inputs / ``u_ref``);
+        ``max_iter`` (a positive integer) caps its iterations (default: the solver's). The
+        sources are bound for this solve only. A backend that raises counts as a failed QP
+        (its exception in ``plan.reason``). With ``raise_on_failure``, a plan without a
         solution raises :class:`~superr.InfeasibleError` (no QP solution at this δ) or
         :class:`~superr.QPError` (the backend failed), carrying the plan.
         """
