@@ -343,8 +343,9 @@ class Solver:
     tol : convergence tolerance on the step (relative to the variables' size) and on the
         change of the back-offs [constraint units].
     feedback : compute Riccati gains (closed-loop Π, Θ); False is the open-loop plan (K = 0).
-    qp_options : passed to the backend unchanged (a :class:`~superr.qp.QPBackend` instance
-        keeps its own; the soft QPs' backends are its :meth:`~superr.qp.QPBackend.twin`).
+    qp_options : passed to the backend unchanged (none with a :class:`~superr.qp.QPBackend`
+        instance: it has its own; the soft QPs' backends are its
+        :meth:`~superr.qp.QPBackend.twin`).
     soft_penalty : ℓ1 price of a unit of slack in the soft QPs the MPC falls back on (per
         constraint unit, e.g. per metre of wall violation).
     line_search : backtrack on the ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` (μ above
@@ -365,6 +366,9 @@ class Solver:
         soft_penalty = _positive("soft_penalty", soft_penalty)
         if qp_options is not None and not isinstance(qp_options, dict):
             raise InputError("qp_options", "a dict of backend options", type(qp_options).__name__)
+        if qp_options and isinstance(qp, QPBackend):  # they would be silently ignored
+            raise InputError("qp_options", f"none with a QPBackend instance (give them to "
+                             f"{type(qp).__name__}(...))", repr(qp_options))
         self.problem = problem
         self.backend = make_backend(qp, **(qp_options or {}))
         self.qp_name = qp if isinstance(qp, str) else self.backend.name

@@ -283,6 +283,11 @@ def test_a_users_own_twin_is_used_by_the_fallbacks():
         assert r.status == "rti" and np.all(np.abs(r.u) <= 6)
 
 
+def test_options_beside_a_backend_instance_are_an_error():
+    with pytest.raises(superr.InputError, match="qp_options: expected none with a QPBackend"):
+        toy_mpc(qp=UserPiqp(), qp_options={"eps_abs": 1e-9})
+
+
 def test_a_backend_that_cannot_twin_says_so_when_the_mpc_is_made():
     with pytest.raises(superr.InputError, match="UserTagged.*twin"):
         toy_mpc(qp=UserTagged("mine"))
