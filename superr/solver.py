@@ -27,7 +27,7 @@ from .exceptions import CovarianceError, InfeasibleError, InputError, QPError, S
 from .gains import active_input_rows, compute_gains
 from .kernels import fast
 from .problem import ProblemLinearization, ShootingProblem
-from .qp import DEFAULT_QP, QPResult, QPStructure, StagedQP, make_backend
+from .qp import DEFAULT_QP, QPBackend, QPResult, QPStructure, StagedQP, make_backend
 from .risk import RiskBudget, check_risk, solve_budget
 from .sensitivity import paper_covariances
 from .tightening import constraint_back_offs
@@ -345,7 +345,9 @@ class Solver:
     tol : convergence tolerance on the step (relative to the variables' size) and on the
         change of the back-offs [constraint units].
     feedback : compute Riccati gains (closed-loop Π, Θ); False is the open-loop plan (K = 0).
-    qp_options : passed to the backend unchanged.
+    qp_options : passed to the backend unchanged (none with a :class:`~superr.qp.QPBackend`
+        instance: it has its own; the soft QPs' backends are its
+        :meth:`~superr.qp.QPBackend.twin`).
     soft_penalty : ℓ1 price of a unit of slack in the soft QPs the MPC falls back on (per
         constraint unit, e.g. per metre of wall violation).
     line_search : backtrack on the ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` (μ above
@@ -366,6 +368,9 @@ class Solver:
         soft_penalty = _positive("soft_penalty", soft_penalty)
         if qp_options is not None and not isinstance(qp_options, dict):
             raise InputError("qp_options", "a dict of backend options", type(qp_options).__name__)
+        if qp_options and isinstance(qp, QPBackend):  # they would be silently ignored
+            raise InputError("qp_options", f"none with a QPBackend instance (give them to "
+                             f"{type(qp).__name__}(...))", repr(qp_options))
         self.problem = problem
         self.backend = make_backend(qp, **(qp_options or {}))
         self.qp_name = qp if isinstance(qp, str) else self.backend.name
@@ -373,7 +378,6 @@ class Solver:
         m = problem.model  # a contribution's Sx and Su shapes
         self._shapes = ((problem.N + 1, m.ndx, m.ndx), (problem.N, m.nu, m.nu))
         self.backend.configure(self.structure)
-        self._qp_spec = (qp, dict(qp_options or {}))
         self._soft = {}
         self.max_iter, self.tol, self.feedback = int(max_iter), float(tol), bool(feedback)
         self.line_search_enabled = bool(line_search)
@@ -387,9 +391,11 @@ class Solver:
         """The slack twin ``(structure, backend)`` of the QP (``kind`` "state" or "all",
         see :class:`~superr.qp.QPStructure`), built on first use."""
         if kind not in self._soft:
-            qp, opts = self._qp_spec
             st = QPStructure(self.problem, soft=kind, penalty=self.soft_penalty)
-            be = make_backend(qp if isinstance(qp, str) else qp.name, **opts)
+            be = self.backend.twin()  # the same backend and options (a user's own too)
+            if not isinstance(be, QPBackend) or be is self.backend:
+                raise InputError(f"qp ({type(self.backend).__name__}).twin()",
+                                 "a new QPBackend with the same options", repr(be))
             be.configure(st)
             self._soft[kind] = (st, be)
         return self._soft[kind]
@@ -513,7 +519,10 @@ class Solver:
         into its own blocks when it can (``riccati``: no CSC matrices in between)."""
         dx0 = self.problem.model.state.difference(lin.xs[0], x0)
         if backend is not None:
-            staged = backend.stage(structure, lin, dx0, backoffs)
+            try:
+                staged = backend.stage(structure, lin, dx0, backoffs)
+            except Exception:  # a backend that raises: its solve will answer "failed"
+                staged = None
             if staged is not None:
                 return staged
         return structure.fill(lin, dx0, backoffs)
@@ -524,9 +533,16 @@ class Solver:
         ``mats`` are the matrices or a :class:`~superr.qp.StagedQP` of :meth:`build_qp`."""
         ws = None if previous is None or previous.x is None else QPResult(
             "solved", x=np.zeros(previous.x.shape), y=previous.y, z=previous.z)
-        if type(mats) is StagedQP:
-            return backend.solve_staged(mats, warm=ws)
-        return backend.solve(*mats, warm=ws)
+        try:
+            res = (backend.solve_staged(mats, warm=ws) if type(mats) is StagedQP
+                   else backend.solve(*mats, warm=ws))
+        except Exception as exc:  # a backend that raises is a failed QP (the MPC goes on)
+            return QPResult("failed", info=f"{getattr(backend, 'name', '') or backend!r} "
+                                           f"raised {type(exc).__name__}: {exc}")
+        if not isinstance(res, QPResult):
+            return QPResult("failed", info=f"{getattr(backend, 'name', '') or backend!r} "
+                                           f"returned {type(res).__name__}, not a QPResult")
+        return res
 
     def merit(self, lin, betas, mu) -> float:
         """ℓ1 merit ``J + μ (Σ|gap| + Σ max(0, g + β))`` at a linearisation, back-offs fixed."""
@@ -636,8 +652,10 @@ class Solver:
         """Solve D-TO (no sources or δ = 0.5) or SuperR-TO (sources, δ < 0.5); ``delta`` may
         be a :class:`~superr.RiskBudget` (then ``plan.risk`` is its allocation and bound).
 
-        ``xs``/``us`` warm-start the SQP (default: roll out zero inputs / ``u_ref``). The
-        sources are bound for this solve only. With ``raise_on_failure``, a plan without a
+        ``xs``/``us`` warm-start the SQP (default: roll out zero inputs / ``u_ref``);
+        ``max_iter`` (a positive integer) caps its iterations (default: the solver's). The
+        sources are bound for this solve only. A backend that raises counts as a failed QP
+        (its exception in ``plan.reason``). With ``raise_on_failure``, a plan without a
         solution raises :class:`~superr.InfeasibleError` (no QP solution at this δ) or
         :class:`~superr.QPError` (the backend failed), carrying the plan.
         """
@@ -668,8 +686,8 @@ class Solver:
         xs, us = pb.check_trajectory(xs, us)
         T = dict.fromkeys(PHASES, 0.0)
         t = time.perf_counter()
-        it = self.iterate(x0, p, bound, delta, xs.copy(), us.copy(),
-                          max_iter=max_iter or self.max_iter, timings=T,
+        max_iter = self.max_iter if max_iter is None else _check_count("max_iter", max_iter)
+        it = self.iterate(x0, p, bound, delta, xs.copy(), us.copy(), max_iter=max_iter, timings=T,
                           line_search=self.line_search_enabled)
         T["sqp"] = time.perf_counter() - t  # the SQP iterations alone (the phases and the rest)
         unc, status, final = it.uncertainty, it.status, None
@@ -694,7 +712,7 @@ class Solver:
         if it.lin is None:
             return "failed"
         st, be = self.soft("all")
-        res = be.solve(*self.build_qp(st, it.lin, x0, it.uncertainty.backoffs))
+        res = self.solve_qp(be, self.build_qp(st, it.lin, x0, it.uncertainty.backoffs), None)
         if res.ok and float(np.max(st.slack(res.x), initial=0.0)) > 1e-6:
             return "infeasible"
         return "failed"

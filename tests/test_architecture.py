@@ -22,7 +22,7 @@ LAYERS = [
                           "tightening", "risk", "qp", "checks"}),
     ("composition", {"uncertainty", "problem", "robots"}),
     ("solver", {"solver"}),
-    ("loop", {"mpc", "estimation", "sim"}),
+    ("loop", {"mpc", "step", "estimation", "sim"}),
     ("applications", {"experiments", "viz"}),
     ("entry points", {"bench", "cli_args", "cli", "__init__"}),
 ]
