@@ -25,17 +25,25 @@ __all__ = [
     "IntegratedActionModelRK4",
     "LinearToyDynamics",
     "LinearToyModel",
+    "MultibodyDynamics",
+    "MultibodyModel",
     "PoseNotImplementedError",
     "QuadrotorModel",
     "StateAbstract",
+    "StateMultibody",
     "StateVector",
+    "Thrusters",
     "Visual",
 ]
 
 
-def __getattr__(name):  # the quadrotor pulls in Pinocchio: import it on first use only
+def __getattr__(name):  # the quadrotor and multibody models pull in Pinocchio: on first use
     if name in ("QuadrotorModel", "QuadrotorDynamics", "StateQuadrotor"):
         from . import quadrotor
 
         return getattr(quadrotor, name)
+    if name in ("MultibodyDynamics", "MultibodyModel", "StateMultibody", "Thrusters"):
+        from . import multibody
+
+        return getattr(multibody, name)
     raise AttributeError(f"module 'superr.actions' has no attribute {name!r}")
