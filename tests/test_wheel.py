@@ -102,12 +102,15 @@ def test_core_install_solves_and_names_the_missing_extras(venv):
     assert not venv.with_extras, "run this module in file order: core before the extras"
     res = venv.python("import superr, importlib.util as u; print(superr.__file__); "
                       "print(superr.__version__); "
-                      "print([m for m in ('matplotlib', 'meshcat', 'tqdm', 'example_robot_data')"
+                      "print([m for m in ('matplotlib', 'meshcat', 'tqdm')"
                       " if u.find_spec(m)])")
     path, version, extras = res.stdout.split("\n")[:3]
     assert Path(path).is_relative_to(venv.root / "venv"), path  # the wheel, not the tree
     assert version == _metadata_version(venv)
     assert extras == "[]", f"the core install pulled in {extras}"
+    # a URDF robot from the core install (example-robot-data is a core dependency)
+    panda = venv.python("import superr.robots as r; print(r.load('panda', dt=0.02).model.nu)")
+    assert panda.stdout.strip() == "7"
 
     toy = venv.superr("toy", "--trials", "20", "--quiet", "--out", venv.cwd / "toy")
     assert "SuperR-TO" in toy.stdout and "lowest feasible delta" in toy.stdout

@@ -22,6 +22,7 @@ thrusts of an aerial robot (least squares over the actuation at ``x0``).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -111,6 +112,15 @@ class Robot:
         return d.oMf[m.getFrameId(f)].translation.copy()
 
 
+@functools.lru_cache(maxsize=None)
+def _example_robot(name):
+    """example-robot-data's robot (URDF, SRDF, meshes: ~1 s), parsed once per process; its
+    models are copied by :func:`_reduce`, never changed."""
+    import example_robot_data as erd  # a core dependency
+
+    return erd.load(name)
+
+
 def _finite(a):
     a = np.array(a, dtype=float)
     a[np.abs(a) > 1e100] = np.inf
@@ -126,7 +136,7 @@ def _reduce(robot, locked):
                              repr(name))
         ids.append(m.getJointId(name))
     if not ids:
-        return m, robot.q0.copy(), robot.visual_model
+        return m.copy(), robot.q0.copy(), robot.visual_model.copy()
     keep = [i for i in range(m.nq) if not any(
         m.idx_qs[j] <= i < m.idx_qs[j] + m.nqs[j] for j in ids)]
     red, geoms = pin.buildReducedModel(m, [robot.visual_model], ids, robot.q0)
@@ -175,9 +185,7 @@ def load(name, *, dt, locked_joints=None, payload=None, parameters=(),
         raise UnknownNameError("name", repr(name) if not isinstance(name, str) else name,
                                ROBOTS)
     spec = ROBOTS[name]
-    import example_robot_data as erd  # a core dependency; ~0.1 s to import
-
-    robot = erd.load(spec.erd_name)
+    robot = _example_robot(spec.erd_name)
     locked = spec.locked if locked_joints is None else tuple(locked_joints)
     pm, q0, geoms = _reduce(robot, locked)
     descs = ([] if payload is None else [payload]) + list(
