@@ -156,10 +156,10 @@ def test_payload_derivative_against_augmented_model():
 
 def test_log_cholesky_round_trip_and_consistency():
     rng = np.random.default_rng(0)
-    I = pin.Inertia(2.0, np.array([0.1, -0.05, 0.2]), np.diag([0.3, 0.2, 0.1]))
-    th = _log_cholesky(I)
+    body = pin.Inertia(2.0, np.array([0.1, -0.05, 0.2]), np.diag([0.3, 0.2, 0.1]))
+    th = _log_cholesky(body)
     back = pin.LogCholeskyParameters(th).toDynamicParameters()
-    np.testing.assert_allclose(back, I.toDynamicParameters(), atol=1e-12)
+    np.testing.assert_allclose(back, body.toDynamicParameters(), atol=1e-12)
     r = load("ur5", dt=0.01, parameters=BodyParameters("wrist_1_joint", "log_cholesky"))
     for _ in range(5):  # any sampled θ is a body: the step stays finite
         p = r.model.p_nominal + rng.standard_normal(10)

@@ -203,11 +203,24 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
 
 
 class _MultibodyData(ActionDataAbstract):
+    """One knot's buffers; its Pinocchio workspace is made on first use (a batch's knots
+    share the batch's)."""
+
     def __init__(self, model, **buffers):
         super().__init__(model, **buffers)
-        self.work = _Work(model.dynamics, 1)
-        if model._inner is not None:
-            self.inner = model._inner.create_data()
+        self._model, self._work, self._inner = model, None, None
+
+    @property
+    def work(self):
+        if self._work is None:
+            self._work = _Work(self._model.dynamics, 1)
+        return self._work
+
+    @property
+    def inner(self):
+        if self._inner is None:
+            self._inner = self._model._inner.create_data()
+        return self._inner
 
 
 class MultibodyModel(ActionModelAbstract):

@@ -112,7 +112,7 @@ class Robot:
         return d.oMf[m.getFrameId(f)].translation.copy()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _example_robot(name):
     """example-robot-data's robot (URDF, SRDF, meshes: ~1 s), parsed once per process; its
     models are copied by :func:`_reduce`, never changed."""
