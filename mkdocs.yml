@@ -80,6 +80,7 @@ nav:
       - Obstacle (§VII-B2): experiments/obstacle.md
       - Crossing (Fig. 1): experiments/crossing.md
   - How-to: howto.md
+  - "How-to: robots from a URDF": howto-robots.md
   - API reference:
       - api/index.md
       - Problem and costs: api/problem.md
@@ -88,6 +89,7 @@ nav:
       - Compiled kernels: api/kernels.md
       - Action models: api/actions.md
       - Constraints: api/constraints.md
+      - Robots: api/robots.md
       - Uncertainty sources: api/uncertainty.md
       - QP backends: api/qp.md
       - Estimation: api/estimation.md

@@ -86,3 +86,12 @@ def test_a_failing_block_is_reported_by_number(tmp_path):
     assert error is not None and "python block 2 (line 12)" in error and "x is not 2" in error
     doc.write_text("```python\nx = 1\n```\n\n```python\nassert x == 1\n```\n", encoding="utf-8")
     assert run_blocks(doc) is None
+
+
+def test_howto_robots_blocks_run():
+    """docs/howto-robots.md: load a robot, D-TO, SuperR-TO and an MPC, each block run."""
+    page = HOWTO.with_name("howto-robots.md")
+    assert len(python_blocks(page.read_text(encoding="utf-8"))) >= 6
+    error = run_blocks(page)
+    if error:
+        pytest.fail(error)
