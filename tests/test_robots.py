@@ -173,3 +173,27 @@ def test_obstacle_estimate_on_frame_spheres():
     assert np.all(b > 0) and b.shape == (20, 1)
     g = obs.evaluate(prob.data_of(obs), plan.xs[1:], None).g
     assert plan.violation < 1e-6 and np.all(g + b <= 1e-5)  # the tightened rows hold
+
+
+def test_shared_frame_kinematics_match_a_fresh_computation():
+    """The batch derivative fills the frames the cost and table asked for; what they read
+    from it equals forward kinematics, and states changed in place are recomputed."""
+    r, prob = reach_problem(6)
+    m, rng = r.model, np.random.default_rng(8)
+    xs = np.stack([m.integrate(r.x0, 0.3 * rng.standard_normal(m.ndx)) for _ in range(7)])
+    us = np.tile(r.u0, (6, 1))
+    lin = prob.linearize(xs, us, m.p_nominal)  # fills m.kinematics at xs
+    kin = m.kinematics
+    P, J = kin.compute(xs, kin.fids)
+    idx = np.arange(len(kin.fids))
+    for rows in (slice(None), slice(1, 6)):
+        Pc, Jc = kin.get(xs[rows], idx)
+        np.testing.assert_allclose(Pc, P[rows], atol=1e-14)
+        np.testing.assert_allclose(Jc, J[rows], atol=1e-14)
+    table = prob.constraints[2]
+    g = lin.cons[2].g[:, 0]
+    np.testing.assert_allclose(g, Z_TABLE - P[1:6, 0, 2], atol=1e-14)
+    xs[3, :7] += 0.1  # in place: the cached values no longer apply
+    g2 = table.evaluate(prob.data_of(table), xs[1:6], None).g[:, 0]
+    assert abs(g2[2] - g[2]) > 1e-4
+    np.testing.assert_allclose(g2[2], Z_TABLE - r.frame_position(xs[3])[2], atol=1e-14)

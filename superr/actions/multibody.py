@@ -30,6 +30,7 @@ from .base import (
     IntegratedActionModelRK4,
 )
 from .multibody_actuation import Thrusters, default_torque_matrix
+from .multibody_frames import FrameKinematics
 from .multibody_params import InertialParameters, check_consistent
 from .multibody_state import StateMultibody
 
@@ -80,6 +81,7 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
             if B.ndim != 2 or B.shape[0] != nv or not np.all(np.isfinite(B)):
                 raise InputError("actuation", f"a finite ({nv}, nu) matrix", str(B.shape))
         self.B = B
+        self._full = thrusters is None and B.shape == (nv, nv) and np.array_equal(B, np.eye(nv))
         if thrusters is not None and not isinstance(thrusters, Thrusters):
             raise InputError("thrusters", "a Thrusters or None", type(thrusters).__name__)
         self.thrusters = thrusters
@@ -139,7 +141,7 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
     # -- one knot ----------------------------------------------------------------------------
     def _forces(self, work, u):
         """Joint torques ``τ`` and, with thrusters, the external forces (or None)."""
-        tau = self.B @ u[self.nt:]
+        tau = u if self._full else self.B @ u[self.nt:]
         if not self.nt:
             return tau, None
         T = self.thrusters.thrust(u[:self.nt])[0]
@@ -176,7 +178,9 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
 
     def finish(self, work, n) -> None:
         """``∂q̈/∂u_j = M⁻¹ B`` and ``∂q̈/∂p = −M⁻¹ Y ∂π/∂p`` for the first ``n`` rows."""
-        if self.B.shape[1]:
+        if self._full:
+            work.Au[:n] = work.Minv[:n]
+        elif self.B.shape[1]:
             work.Au[:n, :, self.nt:] = work.Minv[:n] @ self.B
         if self.bound:
             work.Ap[:n] = -(work.Minv[:n] @ (work.Y[:n] @ work.dpi))
@@ -254,6 +258,8 @@ class MultibodyModel(ActionModelAbstract):
                        else None)
         self.pin_model = dynamics.pin_model
         self.nq, self.nv = dynamics.nq, dynamics.nv
+        #: frames that costs and constraints asked for, filled by the batch derivative
+        self.kinematics = FrameKinematics(self.pin_model)
 
     def create_data(self, **buffers):
         """One knot's buffers and Pinocchio workspace."""
@@ -296,13 +302,19 @@ class MultibodyModel(ActionModelAbstract):
             return super().calc_diff_batch(bdata, xs, us, p)
         n = len(xs)
         self._step_batch(bdata.work, xs, us, p, bdata.xnext[:n], bdata.Fx[:n], bdata.Fu[:n],
-                         bdata.Fp[:n])
+                         bdata.Fp[:n], self.kinematics if self.kinematics.fids else None)
 
-    def _step_batch(self, w, xs, us, p, xnext, Fx, Fu, Fp):
+    def _step_batch(self, w, xs, us, p, xnext, Fx, Fu, Fp, kin=None):
         D, nq, nv, dt, n = self.dynamics, self.nq, self.nv, self.dt, len(xs)
         D.set_parameters(w, p)
+        if kin is not None:
+            kin.begin(n)
         for k in range(n):
             D.derivatives(w, k, xs[k, :nq], xs[k, nq:], us[k], p)
+            if kin is not None:  # the knot's kinematics are there: the frames' for free
+                kin.fill(w.pin_model, w.pin_data, k)
+        if kin is not None:
+            kin.store(xs)
         D.finish(w, n)
         v = xs[:, nq:]
         vn = xnext[:, nq:]

@@ -1,8 +1,9 @@
 """``superr bench``: wall-time medians and p90 of solves, split by phase (never a test).
 
 Trajectory optimisation (``toy``) is timed with ``time.perf_counter`` around whole solves;
-MPC steps (``quadrotor``, ``obstacle``) run in a :class:`superr.sim.ClosedLoop` and are
-timed by the step's own ``timings["total"]``. The phase split comes from the solver's own
+MPC steps (``quadrotor``, ``obstacle``) run in a :class:`superr.sim.ClosedLoop`, those of
+``arm`` (the Panda reach of issue 26) in its own loop; all are timed by the step's own
+``timings["total"]``. The phase split comes from the solver's own
 accounting (derivatives, gains, sensitivities, QP build, QP solve) plus ``other``, the rest
 of each step or solve, so that the phases add up to the total (each phase's column is the
 median of its per-step values).
@@ -21,6 +22,7 @@ machine); the result's ``kernels`` says which kernels ran.
 
 from __future__ import annotations
 
+from .arm import bench_arm
 from .common import format_rows
 from .qp import bench_qp
 from .quadrotor import bench_obstacle, bench_quadrotor
@@ -28,7 +30,7 @@ from .toy import bench_toy
 
 #: ``superr bench TARGET``: each target's function (keyword arguments ``repeats``, ``qp``)
 TARGETS = {"toy": bench_toy, "quadrotor": bench_quadrotor, "obstacle": bench_obstacle,
-           "qp": bench_qp}
+           "qp": bench_qp, "arm": bench_arm}
 
-__all__ = ["TARGETS", "bench_obstacle", "bench_qp", "bench_quadrotor", "bench_toy",
+__all__ = ["TARGETS", "bench_arm", "bench_obstacle", "bench_qp", "bench_quadrotor", "bench_toy",
            "format_rows"]

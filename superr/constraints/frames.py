@@ -17,12 +17,13 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..actions.multibody_frames import FrameKinematics
 from ..exceptions import InputError
 from ..validation import as_vector
 from .base import ConstraintAbstract, ConstraintValues
 from .sphere import SphereObstacle
 
-__all__ = ["FrameHalfSpace", "FrameSphereObstacle", "JointLimits", "frame_positions"]
+__all__ = ["FrameHalfSpace", "FrameSphereObstacle", "JointLimits", "frame_kinematics"]
 
 
 def _pin(model, frames, arg):
@@ -36,17 +37,14 @@ def _pin(model, frames, arg):
     return pm, [pm.getFrameId(f) for f in frames]
 
 
-def frame_positions(pm, pd, fids, xs):
-    """World positions (K, F, 3) [m] of frames ``fids`` and their Jacobians (K, F, 3, nv)."""
-    K, nq = len(xs), pm.nq
-    P, J = np.empty((K, len(fids), 3)), np.empty((K, len(fids), 3, pm.nv))
-    L = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-    for k in range(K):
-        pin.computeJointJacobians(pm, pd, xs[k, :nq])
-        for i, f in enumerate(fids):
-            P[k, i] = pin.updateFramePlacement(pm, pd, f).translation
-            J[k, i] = pin.getFrameJacobian(pm, pd, f, L)[:3]
-    return P, J
+def frame_kinematics(model, fids):
+    """``(kinematics, indices)``: the model's shared
+    :class:`~superr.actions.multibody_frames.FrameKinematics` (its batch derivative fills
+    the registered frames) or a private one, and the frames' indices in it."""
+    kin = getattr(model, "kinematics", None)
+    if not isinstance(kin, FrameKinematics):
+        kin = FrameKinematics(model.pin_model)
+    return kin, kin.register(fids)
 
 
 class FrameHalfSpace(ConstraintAbstract):
@@ -63,14 +61,14 @@ class FrameHalfSpace(ConstraintAbstract):
     def create_data(self, model, N):
         """The frame's id and Pinocchio buffers for ``model``."""
         data = super().create_data(model, N)
-        data.pin_model, (data.fid,) = _pin(model, [self.frame], "frame")
-        data.pin_data = data.pin_model.createData()
-        data.support = np.arange(data.pin_model.nv)
+        pm, fids = _pin(model, [self.frame], "frame")
+        data.kin, data.idx = frame_kinematics(model, fids)
+        data.support = np.arange(pm.nv)
         return data
 
     def evaluate(self, data, xs, us):
         """``g = aᵀ p_f − b`` and ``Gx = [aᵀ J_f, 0]``."""
-        P, J = frame_positions(data.pin_model, data.pin_data, [data.fid], xs)
+        P, J = data.kin.get(xs, data.idx)
         Gx = np.zeros((len(xs), 1, data.ndx))
         Gx[:, 0, :J.shape[-1]] = self.a @ J[:, 0]
         return ConstraintValues(P[:, 0] @ self.a[:, None] - self.b, Gx)
@@ -103,15 +101,15 @@ class FrameSphereObstacle(SphereObstacle):
     def create_data(self, model, N):
         """The frames' ids and Pinocchio buffers for ``model``."""
         data = ConstraintAbstract.create_data(self, model, N)
-        data.pin_model, data.fids = _pin(model, self.frames, "frames")
-        data.pin_data = data.pin_model.createData()
-        data.support = np.arange(data.pin_model.nv)
+        pm, fids = _pin(model, self.frames, "frames")
+        data.kin, data.idx = frame_kinematics(model, fids)
+        data.support = np.arange(pm.nv)
         return data
 
     def evaluate(self, data, xs, us):
         """``g_i = r + r_i − âᵢᵀ(p_i − c)`` with ``Gx = −âᵢᵀ J_i`` and ``Ge = âᵢᵀ``."""
         c = self.centers(data, data.knots)
-        P, J = frame_positions(data.pin_model, data.pin_data, data.fids, xs)
+        P, J = data.kin.get(xs, data.idx)
         d = P - c[:, None, :]
         dist = np.linalg.norm(d, axis=2)
         a = d / np.maximum(dist, 1e-12)[..., None]

@@ -51,26 +51,27 @@ class FramePositionCost(QuadraticCost):
                              type(model).__name__)
         if not pm.existFrame(self.frame):
             raise InputError("frame", "a frame of the model", repr(self.frame))
+        from ..constraints.frames import frame_kinematics
+
         data.frame_id, data.pin_model, data.pin_data = pm.getFrameId(self.frame), pm, \
             pm.createData()
+        data.kin, data.idx = frame_kinematics(model, [data.frame_id])
         data.w = np.full(N + 1, self.weight)
         data.w[N] = self.terminal_weight
         return data
 
     def residuals(self, data, xs, jac=True):
-        """``p_f(x_k) − target`` (K, 3) and, if ``jac``, ``∂p_f/∂δq`` (K, 3, nv)."""
+        """``p_f(x_k) − target`` (K, 3) and, if ``jac``, ``∂p_f/∂δq`` (K, 3, nv) (from the
+        model's shared frame kinematics when the batch derivative saw these states)."""
+        if jac:
+            P, J = data.kin.get(xs, data.idx)
+            return P[:, 0] - self.target, J[:, 0]
         m, d, f, nq = data.pin_model, data.pin_data, data.frame_id, data.pin_model.nq
-        r, J = np.empty((len(xs), 3)), (np.empty((len(xs), 3, m.nv)) if jac else None)
+        r = np.empty((len(xs), 3))
         for k, x in enumerate(xs):
-            q = x[:nq]
-            if jac:
-                pin.computeJointJacobians(m, d, q)
-                J[k] = pin.getFrameJacobian(m, d, f, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
-            else:
-                pin.forwardKinematics(m, d, q)
+            pin.forwardKinematics(m, d, x[:nq])
             r[k] = pin.updateFramePlacement(m, d, f).translation
-        r -= self.target
-        return r, J
+        return r - self.target, None
 
     def value(self, data, xs, us) -> float:
         """The quadratic part plus the frame terms."""
