@@ -197,3 +197,17 @@ def test_shared_frame_kinematics_match_a_fresh_computation():
     g2 = table.evaluate(prob.data_of(table), xs[1:6], None).g[:, 0]
     assert abs(g2[2] - g[2]) > 1e-4
     np.testing.assert_allclose(g2[2], Z_TABLE - r.frame_position(xs[3])[2], atol=1e-14)
+
+
+def test_pose_for_the_viewer():
+    iris = load("iris", dt=0.02)
+    m = iris.model
+    x = m.integrate(iris.x0, np.r_[0.1, 0.2, 0.3, 0.4, -0.2, 0.1, np.zeros(6)])
+    pos, quat = m.pose(x)
+    np.testing.assert_allclose(pos, x[:3], atol=1e-12)  # the base frame is the root joint's
+    np.testing.assert_allclose(quat, np.r_[x[6], x[3:6]] * np.sign(quat[0] * x[6]), atol=1e-12)
+    assert m.visual().kind == "mesh" and m.visual().mesh_path.endswith("iris.stl")
+    panda = load("panda", dt=0.02)
+    np.testing.assert_allclose(panda.model.pose(panda.x0)[0], panda.frame_position(panda.x0))
+    with pytest.raises(InputError, match="^x:"):
+        panda.model.pose(np.zeros(3))

@@ -33,6 +33,7 @@ from .multibody_actuation import Thrusters, default_torque_matrix
 from .multibody_frames import FrameKinematics
 from .multibody_params import InertialParameters, check_consistent
 from .multibody_state import StateMultibody
+from .visual import Visual
 
 __all__ = ["MultibodyDynamics", "MultibodyModel", "StateMultibody", "Thrusters"]
 
@@ -260,6 +261,35 @@ class MultibodyModel(ActionModelAbstract):
         self.nq, self.nv = dynamics.nq, dynamics.nv
         #: frames that costs and constraints asked for, filled by the batch derivative
         self.kinematics = FrameKinematics(self.pin_model)
+
+    #: the frame a viewer draws (None: the root body of a floating base), and its look
+    pose_frame: str | None = None
+    pose_visual: Visual | None = None
+
+    def pose(self, x):
+        """World position (3,) [m] and attitude (w, x, y, z) of :attr:`pose_frame` (default
+        the floating base's root body) at state ``x``."""
+        pm = self.pin_model
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.nx,):
+            raise InputError("x", f"shape ({self.nx},)", str(x.shape))
+        name = self.pose_frame
+        if name is None:
+            if self.state.euclidean:  # a fixed base: no body to follow without a frame
+                return super().pose(x)
+            fid = next(i for i, f in enumerate(pm.frames) if f.parentJoint == 1
+                       and f.type == pin.FrameType.BODY)
+        else:
+            fid = pm.getFrameId(name)
+        d = self.kinematics.pin_data
+        pin.framesForwardKinematics(pm, d, x[:self.nq])
+        M = d.oMf[fid]
+        c = pin.Quaternion(M.rotation).coeffs()  # (x, y, z, w)
+        return M.translation.copy(), np.array([c[3], c[0], c[1], c[2]])
+
+    def visual(self):
+        """:attr:`pose_visual` (the loader's mesh) or the default sphere."""
+        return self.pose_visual if self.pose_visual is not None else Visual()
 
     def create_data(self, **buffers):
         """One knot's buffers and Pinocchio workspace."""

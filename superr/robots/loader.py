@@ -143,6 +143,27 @@ def _reduce(robot, locked):
     return red, robot.q0[keep], geoms[0]
 
 
+def _mesh_of(pm, geoms, frame):
+    """The viewer's :class:`~superr.actions.visual.Visual` of the body a pose follows: the
+    first mesh of its joint, placed in that frame (None if there is none)."""
+    from ..actions.visual import Visual
+
+    if geoms is None:
+        return None
+    fid = (pm.getFrameId(frame) if frame is not None else
+           next(i for i, f in enumerate(pm.frames) if f.parentJoint == 1
+                and f.type == pin.FrameType.BODY))
+    f = pm.frames[fid]
+    for g in geoms.geometryObjects:
+        path = getattr(g, "meshPath", "")
+        if g.parentJoint == f.parentJoint and path and path.endswith((".dae", ".stl", ".obj")):
+            M = f.placement.inverse() * g.placement  # the mesh in the followed frame
+            c = pin.Quaternion(M.rotation).coeffs()
+            return Visual("mesh", mesh_path=path, position=tuple(M.translation),
+                          quaternion=(c[3], c[0], c[1], c[2]))
+    return None
+
+
 def _hold_input(dyn: MultibodyDynamics, q0):
     """``u0`` with ``B_total(q0) u0 = g(q0)`` (least squares), and the weight ``m g`` [N]."""
     m = dyn.pin_model.copy()
@@ -204,6 +225,8 @@ def load(name, *, dt, locked_joints=None, payload=None, parameters=(),
     u_min = np.concatenate([np.zeros(dyn.nt), -u_max[dyn.nt:]])
     model.u_min, model.u_max = u_min, u_max
     x0 = np.concatenate([q0, np.zeros(pm.nv)])
+    model.pose_frame = spec.ee_frame if model.state.euclidean else None
+    model.pose_visual = _mesh_of(pm, geoms, model.pose_frame)
     return Robot(name, model, pm, x0, u0, u_min, u_max, _finite(pm.lowerPositionLimit),
                  _finite(pm.upperPositionLimit), _finite(pm.velocityLimit), spec.ee_frame,
                  geoms)
