@@ -73,6 +73,29 @@ def _quadrotor_euler():
     return IntegratedActionModelEuler(QuadrotorDynamics(), 0.01)
 
 
+def _panda():
+    from superr.robots import Payload, load
+
+    return load("panda", dt=0.02, payload=Payload("panda_hand", 0.4, (0.0, 0.01, 0.05))).model
+
+
+def _borinot_rk4():
+    from superr.robots import load
+
+    return IntegratedActionModelRK4(load("borinot", dt=0.01).model.dynamics, 0.01)
+
+
+def _multibody_point(model, rng):
+    """A configuration near the reference posture, moving; inputs near the rest ones."""
+    pm = getattr(model, "pin_model", None) or model.differential.pin_model
+    import pinocchio as pin
+
+    q = pin.integrate(pm, pin.neutral(pm), 0.5 * rng.normal(size=pm.nv))
+    x = np.concatenate([q, 0.5 * rng.normal(size=pm.nv)])  # [rad, m], [rad/s, m/s]
+    u = 3.0 + rng.normal(size=model.nu)  # [N m] or [N]
+    return x, u, model.p_nominal * (1.0 + 0.05 * rng.normal(size=model.npar))
+
+
 CASES = {
     "LinearToyModel-euler": (lambda: LinearToyModel(dt=0.01), _toy_point),
     "LinearToyDynamics-rk4": (lambda: IntegratedActionModelRK4(LinearToyDynamics(), 0.01),
@@ -82,6 +105,8 @@ CASES = {
     "QuadrotorModel-rk4": (_quadrotor, _quadrotor_point),
     "QuadrotorDynamics-euler": (_quadrotor_euler, _quadrotor_point),
     "examples.diff_drive-rk4": (lambda: _example("diff_drive").make_model(), _diff_drive_point),
+    "MultibodyModel-panda-payload": (_panda, _multibody_point),
+    "MultibodyDynamics-borinot-rk4": (_borinot_rk4, _multibody_point),
 }
 
 
