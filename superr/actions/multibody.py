@@ -259,6 +259,7 @@ class MultibodyModel(ActionModelAbstract):
                        else None)
         self.pin_model = dynamics.pin_model
         self.nq, self.nv = dynamics.nq, dynamics.nv
+        self._eye = np.eye(self.nv)
         #: frames that costs and constraints asked for, filled by the batch derivative
         self.kinematics = FrameKinematics(self.pin_model)
 
@@ -335,30 +336,45 @@ class MultibodyModel(ActionModelAbstract):
                          bdata.Fp[:n], self.kinematics if self.kinematics.fids else None)
 
     def _step_batch(self, w, xs, us, p, xnext, Fx, Fu, Fp, kin=None):
-        D, nq, nv, dt, n = self.dynamics, self.nq, self.nv, self.dt, len(xs)
+        D, nq, n = self.dynamics, self.nq, len(xs)
         D.set_parameters(w, p)
         if kin is not None:
             kin.begin(n)
-        for k in range(n):
-            D.derivatives(w, k, xs[k, :nq], xs[k, nq:], us[k], p)
-            if kin is not None:  # the knot's kinematics are there: the frames' for free
-                kin.fill(w.pin_model, w.pin_data, k)
+        if D._full and not D.bound:  # τ = u: the knot loop is ABA derivatives alone
+            pm, pd, aba = w.pin_model, w.pin_data, pin.computeABADerivatives
+            Aq, Av, Mi, a = w.Aq, w.Av, w.Minv, w.a
+            q, v = xs[:, :nq], xs[:, nq:]
+            for k in range(n):
+                Aq[k], Av[k], Mi[k] = aba(pm, pd, q[k], v[k], us[k])
+                a[k] = pd.ddq
+                if kin is not None:  # the knot's kinematics are there: the frames' for free
+                    kin.fill(pm, pd, k)
+        else:
+            for k in range(n):
+                D.derivatives(w, k, xs[k, :nq], xs[k, nq:], us[k], p)
+                if kin is not None:
+                    kin.fill(w.pin_model, w.pin_data, k)
         if kin is not None:
             kin.store(xs)
         D.finish(w, n)
-        v = xs[:, nq:]
-        vn = xnext[:, nq:]
+        self._integrate_batch(w, xs, xnext, Fx, Fu, Fp)
+
+    def _integrate_batch(self, w, xs, xnext, Fx, Fu, Fp):
+        """The integrator's step and Jacobians from the stacked ``q̈`` and its derivatives."""
+        nq, nv, dt, n = self.nq, self.nv, self.dt, len(xs)
+        v, vn = xs[:, nq:], xnext[:, nq:]
         np.multiply(w.a[:n], dt, out=vn)
         vn += v
-        Fx[:, nv:, :nv] = dt * w.Aq[:n]
-        Fx[:, nv:, nv:] = dt * w.Av[:n]
-        Fx[:, nv:, nv:] += np.eye(nv)
-        Fu[:, nv:] = dt * w.Au[:n]
-        Fp[:, nv:] = dt * w.Ap[:n]
+        np.multiply(w.Aq[:n], dt, out=Fx[:, nv:, :nv])
+        np.multiply(w.Av[:n], dt, out=Fx[:, nv:, nv:])
+        Fx[:, nv:, nv:] += self._eye
+        np.multiply(w.Au[:n], dt, out=Fu[:, nv:])
+        np.multiply(w.Ap[:n], dt, out=Fp[:, nv:])
         symplectic = self.integrator == "symplectic"
         step = vn if symplectic else v
         if self.state.euclidean:
-            xnext[:, :nq] = xs[:, :nq] + dt * step
+            np.multiply(step, dt, out=xnext[:, :nq])
+            xnext[:, :nq] += xs[:, :nq]
             Jq = Jv = None
         else:
             Jq, Jv = np.empty((n, nv, nv)), np.empty((n, nv, nv))
@@ -375,7 +391,8 @@ def _position_rows(Fx, Fu, Fp, Jq, Jv, dt, nv, symplectic):
     if symplectic:
         rows = (Fx[:, nv:], Fu[:, nv:], Fp[:, nv:])
         if Jv is None:
-            Fx[:, :nv], Fu[:, :nv], Fp[:, :nv] = (dt * r for r in rows)
+            for F, r in zip((Fx, Fu, Fp), rows, strict=True):
+                np.multiply(r, dt, out=F[:, :nv])
         else:
             Fx[:, :nv], Fu[:, :nv], Fp[:, :nv] = (dt * (Jv @ r) for r in rows)
         if Jq is None:
