@@ -23,6 +23,8 @@ thrusts of an aerial robot (least squares over the actuation at ``x0``).
 from __future__ import annotations
 
 import functools
+import os
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,9 +33,9 @@ import pinocchio as pin
 from ..actions.multibody import MultibodyDynamics, MultibodyModel
 from ..actions.multibody_actuation import C_F, C_T, Thrusters, default_torque_matrix
 from ..actions.multibody_params import InertialParameters
-from ..exceptions import InputError, UnknownNameError
+from ..exceptions import InputError, MissingExtraError, UnknownNameError
 
-__all__ = ["ROBOTS", "Robot", "load"]
+__all__ = ["ROBOTS", "Robot", "load", "robots_dir"]
 
 _HECTOR_D = 0.1525  # [m] Crocoddyl's hector quadrotor example, centre to rotor axis
 _BORINOT_D = 0.2  # [m] assumed, centre to rotor axis on the diagonals
@@ -41,7 +43,10 @@ _BORINOT_D = 0.2  # [m] assumed, centre to rotor axis on the diagonals
 
 @dataclass(frozen=True)
 class _Spec:
-    erd_name: str
+    urdf: str  # under example-robot-data's robots/ folder
+    srdf: str | None = None
+    posture: str | None = None  # the SRDF's reference configuration (None: neutral)
+    free_flyer: bool = False
     locked: tuple[str, ...] = ()
     thrusters: tuple | None = None  # (frames, spin, offsets or None, kappa)
     ee_frame: str | None = None
@@ -57,15 +62,22 @@ def _cross(d):
 
 
 ROBOTS = {
-    "panda": _Spec("panda", locked=("panda_finger_joint1", "panda_finger_joint2"),
+    "panda": _Spec("panda_description/urdf/panda.urdf", "panda_description/srdf/panda.srdf",
+                   "default", locked=("panda_finger_joint1", "panda_finger_joint2"),
                    ee_frame="panda_hand"),
-    "ur5": _Spec("ur5", ee_frame="tool0"),
-    "iris": _Spec("iris", thrusters=([f"iris__rotor_{i}" for i in range(4)], (-1, -1, 1, 1),
-                                     None, C_T / C_F)),
-    "hector": _Spec("hector", thrusters=(["base_link"] * 4, (1, -1, 1, -1), _plus(_HECTOR_D),
-                                         1e-6 / 6.6e-5)),
-    "borinot": _Spec("borinot", thrusters=(["borinot__base_link"] * 4, (-1, -1, 1, 1),
-                                           _cross(_BORINOT_D), C_T / C_F),
+    "ur5": _Spec("ur_description/urdf/ur5_robot.urdf", "ur_description/srdf/ur5.srdf",
+                 ee_frame="tool0"),
+    "iris": _Spec("iris_description/robots/iris_simple.urdf", free_flyer=True,
+                  thrusters=([f"iris__rotor_{i}" for i in range(4)], (-1, -1, 1, 1), None,
+                             C_T / C_F)),
+    "hector": _Spec("hector_description/robots/quadrotor_base.urdf", free_flyer=True,
+                    thrusters=(["base_link"] * 4, (1, -1, 1, -1), _plus(_HECTOR_D),
+                               1e-6 / 6.6e-5)),
+    "borinot": _Spec("borinot_description/urdf/borinot_flying_arm_2.urdf",
+                     "borinot_description/srdf/borinot_flying_arm_2.srdf", "home",
+                     free_flyer=True,
+                     thrusters=(["borinot__base_link"] * 4, (-1, -1, 1, 1), _cross(_BORINOT_D),
+                                C_T / C_F),
                      ee_frame="flying_arm_2__ee"),
 }
 
@@ -112,13 +124,37 @@ class Robot:
         return d.oMf[m.getFrameId(f)].translation.copy()
 
 
+def robots_dir() -> str:
+    """example-robot-data's ``robots`` folder (the data package, a core dependency)."""
+    for p in sys.path:
+        for sub in ("cmeel.prefix/share/example-robot-data/robots",
+                    "../../../share/example-robot-data/robots"):
+            d = os.path.normpath(os.path.join(p, sub))
+            if os.path.isdir(d):
+                return d
+    raise MissingExtraError("superr.robots.load", "example-robot-data", "all")
+
+
 @functools.cache
 def _example_robot(name):
-    """example-robot-data's robot (URDF, SRDF, meshes: ~1 s), parsed once per process; its
-    models are copied by :func:`_reduce`, never changed."""
-    import example_robot_data as erd  # a core dependency
-
-    return erd.load(name)
+    """``(model, q0, visual model or None)`` of a robot of :data:`ROBOTS` from its URDF and
+    SRDF (as example-robot-data's loaders build it), parsed once per process; the models are
+    copied by :func:`_reduce`, never changed."""
+    spec, root = ROBOTS[name], robots_dir()
+    urdf = os.path.join(root, spec.urdf)
+    model = (pin.buildModelFromUrdf(urdf, pin.JointModelFreeFlyer()) if spec.free_flyer
+             else pin.buildModelFromUrdf(urdf))
+    q0 = pin.neutral(model)
+    if spec.srdf is not None:
+        pin.loadReferenceConfigurations(model, os.path.join(root, spec.srdf), False)
+        if spec.posture is not None:
+            q0 = pin.normalize(model, model.referenceConfigurations[spec.posture].copy())
+    try:  # the meshes, for a viewer; a robot without them still plans
+        visual = pin.buildGeomFromUrdf(model, urdf, pin.GeometryType.VISUAL,
+                                       package_dirs=[os.path.join(root, "..", "..")])
+    except Exception:  # noqa: BLE001 - a mesh the build cannot read: draw without it
+        visual = None
+    return model, q0, visual
 
 
 def _finite(a):
@@ -128,7 +164,7 @@ def _finite(a):
 
 
 def _reduce(robot, locked):
-    m = robot.model
+    m, q0, visual = robot
     ids = []
     for name in locked:
         if not isinstance(name, str) or not m.existJointName(name):
@@ -136,11 +172,13 @@ def _reduce(robot, locked):
                              repr(name))
         ids.append(m.getJointId(name))
     if not ids:
-        return m.copy(), robot.q0.copy(), robot.visual_model.copy()
+        return m.copy(), q0.copy(), None if visual is None else visual.copy()
     keep = [i for i in range(m.nq) if not any(
         m.idx_qs[j] <= i < m.idx_qs[j] + m.nqs[j] for j in ids)]
-    red, geoms = pin.buildReducedModel(m, [robot.visual_model], ids, robot.q0)
-    return red, robot.q0[keep], geoms[0]
+    if visual is None:
+        return pin.buildReducedModel(m, ids, q0), q0[keep], None
+    red, geoms = pin.buildReducedModel(m, [visual], ids, q0)
+    return red, q0[keep], geoms[0]
 
 
 def _mesh_of(pm, geoms, frame):
@@ -206,7 +244,7 @@ def load(name, *, dt, locked_joints=None, payload=None, parameters=(),
         raise UnknownNameError("name", repr(name) if not isinstance(name, str) else name,
                                ROBOTS)
     spec = ROBOTS[name]
-    robot = _example_robot(spec.erd_name)
+    robot = _example_robot(name)
     locked = spec.locked if locked_joints is None else tuple(locked_joints)
     pm, q0, geoms = _reduce(robot, locked)
     descs = ([] if payload is None else [payload]) + list(
