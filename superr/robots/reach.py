@@ -18,6 +18,7 @@ import numpy as np
 
 from ..constraints import InputBounds
 from ..constraints.frames import FrameHalfSpace, JointLimits
+from ..problem import ShootingProblem
 from .costs import FramePositionCost
 from .loader import Robot, load
 
@@ -34,8 +35,6 @@ def reach_problem(N: int, *, robot: Robot | None = None, dt: float = 0.02, targe
     ``robot`` defaults to ``load("panda", dt=dt)``; pass one loaded with a ``payload`` for
     SuperR-TO with parameter uncertainty (the problem is the same).
     """
-    import superr
-
     r = load("panda", dt=dt) if robot is None else robot
     dt = r.model.dt
     cost = FramePositionCost(r.ee_frame, target, 0.5 * W_GOAL * dt, 0.5 * W_GOAL_T,
@@ -45,4 +44,4 @@ def reach_problem(N: int, *, robot: Robot | None = None, dt: float = 0.02, targe
     cons = [InputBounds(r.u_min, r.u_max, name="torque"),
             JointLimits(velocity=False, knots=inner, name="joint limits"),
             FrameHalfSpace(r.ee_frame, (0.0, 0.0, -1.0), -Z_TABLE, knots=inner, name="table")]
-    return r, superr.ShootingProblem(r.model, N, cost, cons)
+    return r, ShootingProblem(r.model, N, cost, cons)
