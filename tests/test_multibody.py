@@ -202,3 +202,28 @@ def test_description_errors_name_the_argument():
         MultibodyModel(pm, 0.02, integrator="midpoint")
     with pytest.raises(InputError, match="^actuation:"):
         MultibodyDynamics(pm, actuation=np.eye(3))
+
+
+def test_thrust_coefficients_as_parameters():
+    from superr.robots import ThrustCoefficients
+
+    r = load("iris", dt=0.01, parameters=[BodyParameters("root_joint", ("mass",)),
+                                          ThrustCoefficients(rotors=[0, 2])])
+    m = r.model
+    assert m.parameter_names == ("root_joint.mass", "thrust_scale_0", "thrust_scale_2")
+    rng = np.random.default_rng(2)
+    x = random_state(m, rng)
+    p = np.array([1.6, 0.9, 1.1])
+    rep = superr.check_derivatives(m, x, r.u0 + rng.standard_normal(4), p, rtol=1e-4,
+                                   atol=1e-6)
+    assert rep.ok, str(rep)
+    # a scale of 0.5 on every rotor is the same as half the thrust
+    half = load("iris", dt=0.01, parameters=ThrustCoefficients())
+    np.testing.assert_allclose(half.model.step(x, r.u0, np.full(4, 0.5)),
+                               half.model.step(x, 0.5 * r.u0, np.ones(4)), atol=1e-12)
+    with pytest.raises(InputError, match="^p: .*thrust scales"):
+        half.model.step(x, r.u0, [1, 1, -1, 1])
+    with pytest.raises(InputError, match="^parameters:"):
+        load("panda", dt=0.01, parameters=ThrustCoefficients())
+    with pytest.raises(InputError, match="^rotors:"):
+        load("iris", dt=0.01, parameters=ThrustCoefficients(rotors=[4]))

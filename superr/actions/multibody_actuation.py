@@ -18,7 +18,7 @@ import pinocchio as pin
 from ..exceptions import InputError
 from ..validation import as_vector
 
-__all__ = ["Thrusters"]
+__all__ = ["ThrustCoefficients", "Thrusters"]
 
 #: DESIGN.md's MikroKopter rotor: thrust c_f w² [N/Hz²] and drag torque c_t w² [N m/Hz²]
 C_F, C_T = 5.9e-4, 1e-5
@@ -76,6 +76,29 @@ class Thrusters:
 
     def __repr__(self):
         return f"Thrusters({list(self.frames)}, input={self.input!r})"
+
+
+class ThrustCoefficients:
+    """Uncertain thrust coefficients: ``p`` gets a scale ``s_i`` (nominal 1) per rotor,
+    ``T_i = s_i · T_i(u_i)`` (a worn propeller, a battery's sag), ``∂q̈/∂s_i`` exact.
+
+    Parameters
+    ----------
+    rotors : indices of the scaled rotors (default all), in the thrusters' order.
+    """
+
+    def __init__(self, rotors=None):
+        self.rotors = None if rotors is None else tuple(int(i) for i in np.atleast_1d(rotors))
+
+    def rotors_of(self, n: int) -> np.ndarray:
+        """The scaled rotors' indices, sorted, checked against ``n`` thrusters."""
+        r = np.arange(n) if self.rotors is None else np.unique(self.rotors)
+        if r.size == 0 or r.min() < 0 or r.max() >= n or len(r) != len(self.rotors or r):
+            raise InputError("rotors", f"distinct rotor indices in [0, {n})", repr(self.rotors))
+        return r
+
+    def __repr__(self):
+        return f"ThrustCoefficients(rotors={self.rotors})"
 
 
 def default_torque_matrix(model: pin.Model) -> np.ndarray:

@@ -16,7 +16,7 @@ import pinocchio as pin
 
 from ..exceptions import InputError
 from .base import DifferentialActionDataAbstract, DifferentialActionModelAbstract
-from .multibody_actuation import Thrusters, default_torque_matrix
+from .multibody_actuation import ThrustCoefficients, Thrusters, default_torque_matrix
 from .multibody_params import InertialParameters, check_consistent
 from .multibody_state import StateMultibody
 
@@ -38,6 +38,8 @@ class _Work:
         self.Minv, self.Au = np.zeros((n, nv, nv)), np.zeros((n, nv, nu))
         self.Y = np.zeros((n, nv, 10 * len(dyn.bound)))
         self.Ap = np.zeros((n, nv, npar))
+        self.scale = np.ones(dyn.nt)  # thrust scales of p (ThrustCoefficients), nominal 1
+        self.Apt = np.zeros((n, nv, len(dyn.thrust_rotors)))
 
 
 class MultibodyDynamics(DifferentialActionModelAbstract):
@@ -52,7 +54,9 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
     thrusters : a :class:`~superr.actions.multibody_actuation.Thrusters` or None; its inputs
         come first in ``u``.
     parameters : inertial-parameter descriptions (:class:`~superr.robots.Payload`,
-        :class:`~superr.robots.BodyParameters`); ``p`` is their slices in order.
+        :class:`~superr.robots.BodyParameters`) and at most one
+        :class:`~superr.actions.multibody_actuation.ThrustCoefficients`; ``p`` is the
+        inertial slices in order, then the thrust scales.
     """
 
     def __init__(self, pin_model: pin.Model, *, actuation=None, thrusters=None, parameters=()):
@@ -73,14 +77,20 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
         self.thrusters = thrusters
         self.rotor_groups = thrusters.bind(self.pin_model) if thrusters else []
         self.nt = thrusters.n if thrusters else 0
-        if isinstance(parameters, InertialParameters):
+        if isinstance(parameters, (InertialParameters, ThrustCoefficients)):
             parameters = (parameters,)
-        self.bound = []
+        self.bound, thrust = [], [d for d in parameters if isinstance(d, ThrustCoefficients)]
         for i, d in enumerate(parameters):
+            if isinstance(d, ThrustCoefficients):
+                continue
             if not isinstance(d, InertialParameters):
-                raise InputError(f"parameters[{i}]", "a Payload or BodyParameters",
-                                 type(d).__name__)
+                raise InputError(f"parameters[{i}]", "a Payload, BodyParameters or "
+                                 "ThrustCoefficients", type(d).__name__)
             self.bound.append(d.bind(self.pin_model))
+        if len(thrust) > 1 or (thrust and not self.nt):
+            raise InputError("parameters", "at most one ThrustCoefficients, with thrusters",
+                             f"{len(thrust)} with {self.nt} thrusters")
+        self.thrust_rotors = thrust[0].rotors_of(self.nt) if thrust else np.zeros(0, int)
         joints = [b.joint for b in self.bound]
         if len(set(joints)) != len(joints):
             raise InputError("parameters", "descriptions of distinct bodies", f"joints {joints}")
@@ -88,8 +98,15 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
         for b in self.bound:
             self.slices.append(slice(k, k + b.npar))
             k += b.npar
-        p0 = np.concatenate([b.p_nominal for b in self.bound]) if self.bound else None
-        self.parameter_names = tuple(n for b in self.bound for n in b.names)
+        nt = len(self.thrust_rotors)
+        self.thrust_slice, k = slice(k, k + nt), k + nt
+        p0 = np.concatenate([b.p_nominal for b in self.bound] + [np.ones(nt)])
+        self.parameter_names = tuple(n for b in self.bound for n in b.names) + tuple(
+            f"thrust_scale_{i}" for i in self.thrust_rotors)
+        # per rotor group: its rotors that are scaled (positions in the group, columns)
+        self._scaled = [(np.flatnonzero(np.isin(idx, self.thrust_rotors)),
+                         np.searchsorted(self.thrust_rotors, idx[np.isin(idx, self.thrust_rotors)]))
+                        for _, idx, _ in self.rotor_groups]
         self.nq, self.nv = pin_model.nq, nv
         super().__init__(StateMultibody(self.pin_model), nu=self.nt + B.shape[1], npar=k,
                          p_nominal=p0)
@@ -122,6 +139,11 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
             for i, (Di, sl) in enumerate(zip(dpi, self.slices, strict=True)):
                 D[10 * i:10 * i + 10, sl] = Di
             work.dpi = D
+        if len(self.thrust_rotors):
+            s = p[self.thrust_slice]
+            if not np.all(s >= 0):
+                raise InputError("p", "thrust scales >= 0", repr(s))
+            work.scale[self.thrust_rotors] = s
         work.p = np.array(p, dtype=float)
 
     # -- one knot ----------------------------------------------------------------------------
@@ -130,7 +152,7 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
         tau = u if self._full else self.B @ u[self.nt:]
         if not self.nt:
             return tau, None
-        T = self.thrusters.thrust(u[:self.nt])[0]
+        T = self.thrusters.thrust(u[:self.nt])[0] * work.scale
         for j, idx, W in self.rotor_groups:
             work.fext[j] = pin.Force(W @ T[idx])
         return tau, work.fext
@@ -154,10 +176,13 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
             dq, dv, Minv = pin.computeABADerivatives(m, d, q, v, tau, fext)
         work.Aq[k], work.Av[k], work.Minv[k], work.a[k] = dq, dv, Minv, d.ddq
         if self.nt:
-            dT = self.thrusters.thrust(u[:self.nt])[1]
-            for j, idx, W in self.rotor_groups:
-                J = pin.getJointJacobian(m, d, j, pin.ReferenceFrame.LOCAL)
-                work.Au[k][:, idx] = Minv @ (J.T @ W) * dT[idx]
+            g, dg = self.thrusters.thrust(u[:self.nt])
+            dT = dg * work.scale
+            for (j, idx, W), (sel, cols) in zip(self.rotor_groups, self._scaled, strict=True):
+                G = Minv @ (pin.getJointJacobian(m, d, j, pin.ReferenceFrame.LOCAL).T @ W)
+                work.Au[k][:, idx] = G * dT[idx]
+                if sel.size:  # ∂q̈/∂s_i = M⁻¹ J_jᵀ W_i g(u_i)
+                    work.Apt[k][:, cols] = G[:, sel] * g[idx[sel]]
         if self.bound:
             Y = pin.computeJointTorqueRegressor(m, d, q, v, work.a[k])
             work.Y[k] = Y[:, self._ycols]
@@ -170,6 +195,8 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
             work.Au[:n, :, self.nt:] = work.Minv[:n] @ self.B
         if self.bound:
             work.Ap[:n] = -(work.Minv[:n] @ (work.Y[:n] @ work.dpi))
+        if len(self.thrust_rotors):
+            work.Ap[:n, :, self.thrust_slice] = work.Apt[:n]
 
     # -- the differential model's interface (RK4 / explicit Euler of base.py) -----------------
     def calc(self, data, x, u, p):

@@ -31,7 +31,13 @@ import numpy as np
 import pinocchio as pin
 
 from ..actions.multibody import MultibodyDynamics, MultibodyModel
-from ..actions.multibody_actuation import C_F, C_T, Thrusters, default_torque_matrix
+from ..actions.multibody_actuation import (
+    C_F,
+    C_T,
+    ThrustCoefficients,
+    Thrusters,
+    default_torque_matrix,
+)
 from ..actions.multibody_params import InertialParameters
 from ..exceptions import InputError, MissingExtraError, UnknownNameError
 
@@ -232,8 +238,8 @@ def load(name, *, dt, locked_joints=None, payload=None, parameters=(),
     locked_joints : joint names to lock at the SRDF posture (``pin.buildReducedModel``);
         default the robot's (Panda: its two fingers).
     payload : a :class:`~superr.robots.Payload` (its parameters come first in ``p``) or None.
-    parameters : further inertial-parameter descriptions
-        (:class:`~superr.robots.BodyParameters`).
+    parameters : further parameter descriptions (:class:`~superr.robots.BodyParameters`,
+        :class:`~superr.robots.ThrustCoefficients` of an aerial robot's rotors).
     integrator : ``"symplectic"`` (default), ``"euler"`` or ``"rk4"``.
 
     Returns
@@ -248,7 +254,8 @@ def load(name, *, dt, locked_joints=None, payload=None, parameters=(),
     locked = spec.locked if locked_joints is None else tuple(locked_joints)
     pm, q0, geoms = _reduce(robot, locked)
     descs = ([] if payload is None else [payload]) + list(
-        (parameters,) if isinstance(parameters, InertialParameters) else parameters)
+        (parameters,) if isinstance(parameters, (InertialParameters, ThrustCoefficients))
+        else parameters)
     thr = None
     if spec.thrusters is not None:
         frames, spin, offsets, kappa = spec.thrusters
