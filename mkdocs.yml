@@ -82,6 +82,7 @@ nav:
   - How-to: howto.md
   - "How-to: a joint risk budget": howto-risk.md
   - Architecture: architecture.md
+  - "How-to: robots from a URDF": howto-robots.md
   - API reference:
       - api/index.md
       - Problem and costs: api/problem.md
@@ -90,6 +91,7 @@ nav:
       - Compiled kernels: api/kernels.md
       - Action models: api/actions.md
       - Constraints: api/constraints.md
+      - Robots: api/robots.md
       - Uncertainty sources: api/uncertainty.md
       - QP backends: api/qp.md
       - Estimation: api/estimation.md
