@@ -72,6 +72,8 @@ SOLVED, MAX_ITER, FACTOR_FAILED, INFEASIBLE, NOT_FINITE = 0, 1, 2, 3, 4
 NORMAL, COUPLING, BOUND = 0, 1, 2
 # a warm start's products λ t are raised to at least CENTRE times their mean (ratios kept)
 CENTRE = 0.2
+# the robust path's floor of λ t, as a fraction of the stop's per-row gap (ipm_solve)
+LIFT = 0.1
 
 
 @jit
@@ -606,8 +608,25 @@ def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta) -> bool:
 
 
 @jit
-def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nrows) -> None:
-    """One Mehrotra predictor-corrector step (the factorisation is shared)."""
+def _lift(nr, lam, t, mu_min) -> None:
+    """Every row whose product ``λ t`` is below ``mu_min`` has its smaller factor raised
+    until it is ``mu_min`` (an active row its ``t``, an inactive one its ``λ``): the barrier
+    weights ``λ / t`` are then at most ``λ² / mu_min``."""
+    for k in range(lam.shape[0]):
+        for r in range(nr[k]):
+            prod = lam[k, r] * t[k, r]
+            if prod < mu_min:
+                if t[k, r] < lam[k, r]:
+                    t[k, r] = mu_min / lam[k, r]
+                else:
+                    lam[k, r] = mu_min / t[k, r]
+
+
+@jit
+def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nrows,
+          mu_min) -> None:
+    """One Mehrotra predictor-corrector step (the factorisation is shared), its centring
+    target ``σ μ`` at least ``mu_min`` (0 but on the robust path)."""
     nr = qp[8]
     w, pi, lam, t = st
     dw, dpi = vw[2], vw[3]
@@ -628,7 +647,7 @@ def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nr
     # corrector: r_c = λ t + Δt_aff Δλ_aff − σ μ
     for k in range(N1):
         for r in range(nr[k]):
-            rc[k, r] = lam[k, r] * t[k, r] + dt[k, r] * dlam[k, r] - sigma * mu
+            rc[k, r] = lam[k, r] * t[k, r] + dt[k, r] * dlam[k, r] - max(sigma * mu, mu_min)
     _newton_rhs(qp, rw, lam, t, ri, rc, g_hat)
     _newton(qp, el, dims, sig, fw, vw, g_hat, rd)
     alpha = min(1.0, 0.995 * _recover(qp, el, dims, sig, rw, lam, t, ri, rc, dw, dlam, dt))
@@ -667,7 +686,7 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
     tol_p, tol_d = eps_abs + eps_rel * scale_p, eps_abs + eps_rel * scale_d
     if not _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta):
         return FACTOR_FAILED, 0, 0.0, 0.0, 0.0
-    status, it = MAX_ITER, 0
+    status, it, mu_min = MAX_ITER, 0, 0.0
     nrw = nrd = nri = gap = 0.0
     while True:
         nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs, vw[4])
@@ -699,10 +718,22 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
             for r in range(nr[k]):
                 sig[k, r] = lam[k, r] / t[k, r]
         if not _factor(qp, el, dims, sig, fw):
-            status = FACTOR_FAILED
-            break
+            # huge barrier weights cancel in the Riccati recursion (Mehrotra's centring
+            # drove λ t far below what the stop asks): once per solve, lift the products to
+            # a tenth of the stop's per-row gap and keep the centring target there
+            if mu_min > 0.0:
+                status = FACTOR_FAILED
+                break
+            mu_min = LIFT * tol_d * max(0.01, 1e-4 * nrows) / max(nrows, 1)
+            _lift(nr, lam, t, mu_min)
+            for k in range(N1):
+                for r in range(nr[k]):
+                    sig[k, r] = lam[k, r] / t[k, r]
+            if not _factor(qp, el, dims, sig, fw):
+                status = FACTOR_FAILED
+                break
         _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt,
-              gap / max(nrows, 1), nrows)
+              gap / max(nrows, 1), nrows, mu_min)
     # an iteration cap or a factorisation lost to diverging multipliers: is it infeasible?
     if (status == MAX_ITER or status == FACTOR_FAILED) and nri > tol_p \
             and _certificate(qp, dims, pi, lam, rw) < 0.0:

@@ -30,7 +30,7 @@ def qpsolvers_names() -> list[str]:
 
 
 #: superr's own backends: name -> (module, class)
-_OWN = {"auto": ("riccati", "AutoBackend"), "riccati": ("riccati", "RiccatiBackend")}
+_OWN = {"auto": ("auto", "AutoBackend"), "riccati": ("riccati", "RiccatiBackend")}
 
 
 def available_backends() -> list[str]:

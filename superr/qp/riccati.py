@@ -1,4 +1,5 @@
-"""``riccati``: superr's own structured interior point, and ``auto``, the default backend.
+"""``riccati``: superr's own structured interior point (``auto``, the default backend, runs
+it first: :mod:`superr.qp.auto`).
 
 The multiple-shooting QP of :class:`~superr.qp.QPStructure` is banded by knot: knot ``k``
 owns ``[δx_k, δu_k, its slacks]``, the dynamics rows couple knot ``k`` to ``k + 1`` only and
@@ -8,11 +9,6 @@ with the Riccati-structured predictor-corrector of :mod:`superr.kernels.ipm` —
 of HPIPM, compiled with numba: linear in ``N``, no sparse factorisation, no allocation per
 solve. Given the last answer as ``warm`` (the solver passes it from the second QP of a solve
 and between MPC steps), it starts from its own last multipliers, centred.
-
-:class:`AutoBackend` (``qp="auto"``, the default) runs it on every QP that has the structure
-and keeps its answer when it solved or certified infeasibility (a Farkas test on the diverging
-multipliers); a QP it stopped on (iteration cap, lost factorisation) or one given without a
-structure goes to the persistent PIQP path, whose verdict and words are then returned.
 """
 
 from __future__ import annotations
@@ -544,62 +540,3 @@ class RiccatiBackend(QPBackend):
     def _not_structured(t0) -> QPResult:
         return QPResult("failed", solve_time=time.perf_counter() - t0,
                         info="riccati: the QP is not the knot-banded QP of a QPStructure")
-
-
-class AutoBackend(QPBackend):
-    """``riccati`` where it applies, PIQP for every QP it did not solve (the default)."""
-
-    name = "auto"
-    persistent = True
-
-    def __init__(self, **options):
-        super().__init__(**options)
-        from ..kernels import numba_available
-        from .piqp_fast import PiqpBackend
-
-        # without numba (a broken install) auto is PIQP alone
-        self.fast = RiccatiBackend(**options) if numba_available() else None
-        self.fallback = PiqpBackend()
-        self.fallbacks = 0
-
-    def configure(self, structure):
-        """Both solvers learn the structure."""
-        if self.fast is not None:
-            self.fast.configure(structure)
-        self.fallback.configure(structure)
-
-    def reset(self):
-        """Both solvers start afresh."""
-        if self.fast is not None:
-            self.fast.reset()
-        self.fallback.reset()
-
-    def stage(self, structure, lin, dx0, backoffs):
-        """``riccati``'s staged fill (None without numba)."""
-        return None if self.fast is None else self.fast.stage(structure, lin, dx0, backoffs)
-
-    def solve_staged(self, staged, warm=None) -> QPResult:
-        """As :meth:`solve`, on a QP ``riccati`` wrote into its blocks; PIQP gets its
-        matrices, filled then."""
-        if self.fast is None or staged.backend is not self.fast:
-            return self.solve(*staged.matrices(), warm=warm)
-        return self._or_fallback(self.fast.solve_staged(staged, warm), staged.matrices, warm)
-
-    def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
-        """``riccati`` first; PIQP (its verdict, its words) when that neither solved nor
-        certified infeasibility."""
-        if self.fast is None:
-            return self.fallback.solve(P, q, A, b, G, h, warm)
-        return self._or_fallback(self.fast.solve(P, q, A, b, G, h, warm),
-                                 lambda: (P, q, A, b, G, h), warm)
-
-    def _or_fallback(self, res, matrices, warm) -> QPResult:
-        """``riccati``'s answer when it solved or certified infeasibility (a Farkas
-        certificate), else PIQP's on ``matrices()`` with both verdicts in its words."""
-        if res.ok or res.status == "infeasible":
-            return res
-        self.fallbacks += 1
-        out = self.fallback.solve(*matrices(), warm=warm)
-        out.info = f"{out.info or 'piqp: ' + out.status} (after {res.info})"
-        out.solve_time += res.solve_time
-        return out
