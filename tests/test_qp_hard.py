@@ -58,7 +58,7 @@ def test_auto_solves_what_clarabel_solves_and_no_answer_is_wrong(mixed):
             assert v["auto"] == "solved"
     assert counts["riccati"]["wrong"] == counts["auto"]["wrong"] == 0, counts
     assert counts["piqp"]["wrong"] == 0, counts
-    # measured: riccati 33 solved, PIQP 35, Clarabel 35 (and 2 wrong), auto 36
+    # measured: riccati 34 solved, PIQP 37, Clarabel 37 (and 1 wrong), auto 38
     assert counts["auto"]["solved"] >= max(counts["piqp"]["solved"],
                                            counts["clarabel"]["solved"]) + 1, counts
 

@@ -608,10 +608,12 @@ def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta) -> bool:
 
 
 @jit
-def _lift(nr, lam, t, mu_min) -> None:
+def _lift(qp, el, dims, sig, fw, lam, t, mu_min) -> bool:
     """Every row whose product ``λ t`` is below ``mu_min`` has its smaller factor raised
     until it is ``mu_min`` (an active row its ``t``, an inactive one its ``λ``): the barrier
-    weights ``λ / t`` are then at most ``λ² / mu_min``."""
+    weights ``λ / t`` are then at most ``λ² / mu_min``. Then factorise again (False: that
+    failed too)."""
+    nr = qp[8]
     for k in range(lam.shape[0]):
         for r in range(nr[k]):
             prod = lam[k, r] * t[k, r]
@@ -620,6 +622,8 @@ def _lift(nr, lam, t, mu_min) -> None:
                     t[k, r] = mu_min / lam[k, r]
                 else:
                     lam[k, r] = mu_min / t[k, r]
+            sig[k, r] = lam[k, r] / t[k, r]
+    return _factor(qp, el, dims, sig, fw)
 
 
 @jit
@@ -645,9 +649,10 @@ def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nr
     mu_aff /= max(nrows, 1)
     sigma = min((mu_aff / mu) ** 3, 1.0) if mu > 0.0 else 0.0
     # corrector: r_c = λ t + Δt_aff Δλ_aff − σ μ
+    target = max(sigma * mu, mu_min)
     for k in range(N1):
         for r in range(nr[k]):
-            rc[k, r] = lam[k, r] * t[k, r] + dt[k, r] * dlam[k, r] - max(sigma * mu, mu_min)
+            rc[k, r] = lam[k, r] * t[k, r] + dt[k, r] * dlam[k, r] - target
     _newton_rhs(qp, rw, lam, t, ri, rc, g_hat)
     _newton(qp, el, dims, sig, fw, vw, g_hat, rd)
     alpha = min(1.0, 0.995 * _recover(qp, el, dims, sig, rw, lam, t, ri, rc, dw, dlam, dt))
@@ -725,11 +730,7 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
                 status = FACTOR_FAILED
                 break
             mu_min = LIFT * tol_d * max(0.01, 1e-4 * nrows) / max(nrows, 1)
-            _lift(nr, lam, t, mu_min)
-            for k in range(N1):
-                for r in range(nr[k]):
-                    sig[k, r] = lam[k, r] / t[k, r]
-            if not _factor(qp, el, dims, sig, fw):
+            if not _lift(qp, el, dims, sig, fw, lam, t, mu_min):
                 status = FACTOR_FAILED
                 break
         _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt,
