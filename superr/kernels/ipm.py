@@ -649,7 +649,9 @@ def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nr
     mu_aff /= max(nrows, 1)
     sigma = min((mu_aff / mu) ** 3, 1.0) if mu > 0.0 else 0.0
     # corrector: r_c = λ t + Δt_aff Δλ_aff − σ μ
-    target = max(sigma * mu, mu_min)
+    target = sigma * mu
+    if target < mu_min:  # (the robust path's floor)
+        target = mu_min
     for k in range(N1):
         for r in range(nr[k]):
             rc[k, r] = lam[k, r] * t[k, r] + dt[k, r] * dlam[k, r] - target
