@@ -20,7 +20,14 @@ theme:
     accent: blue
 
 hooks:
-  - docs/hooks.py   # the API reference must cover every module of superr/ (a warning otherwise)
+  - docs/hooks.py   # the API reference must cover every module of superr/ (a warning otherwise);
+                    # MathJax served from the site itself (copied from django-static-mathjax)
+
+# MathJax 3: the configuration, then the script (both served by this site: nothing is fetched
+# from elsewhere when a page is read)
+extra_javascript:
+  - javascripts/mathjax-config.js
+  - javascripts/mathjax/tex-svg.js
 
 # strict mode (make docs) turns every one of these warnings into a failed build
 validation:
@@ -36,6 +43,8 @@ markdown_extensions:
   - tables
   - toc:
       permalink: true
+  - pymdownx.arithmatex:   # maths: $...$, $$...$$, rendered by the bundled MathJax
+      generic: true
   - pymdownx.details
   - pymdownx.highlight
   - pymdownx.superfences

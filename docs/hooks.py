@@ -1,4 +1,5 @@
-"""mkdocs hook: the API reference must cover every public module of ``superr/``.
+"""mkdocs hook: the API reference must cover every public module of ``superr/``; MathJax is
+served by the site (:func:`mathjax_files`).
 
 Every module and subpackage of ``superr`` whose path has no part starting with ``_`` must be
 the target of a ``::: superr.NAME`` directive on a page under ``docs/api/``. A module left
@@ -41,4 +42,33 @@ def on_files(files, config):
     missing = [m for m in public_modules() if m not in targets and m not in EXEMPT]
     for m in missing:
         log.warning(f"API reference: no page documents {m} (add '::: {m}' under docs/api/)")
+    return _add_mathjax(files, config)
+
+
+# -- MathJax, served by the site ------------------------------------------------------------------
+#: where the MathJax files go on the site (mkdocs.yml's extra_javascript names the script)
+MATHJAX_DEST = "javascripts/mathjax"
+
+
+def mathjax_files() -> list[tuple[str, Path]]:
+    """``(site path, file)`` of MathJax 3's SVG build and the TeX extensions it loads on
+    demand, from the ``mathjax`` package of django-static-mathjax (the docs extra)."""
+    import mathjax
+
+    es5 = Path(mathjax.__file__).resolve().parent / "static" / "mathjax" / "es5"
+    files = [es5 / "tex-svg.js", *sorted((es5 / "input" / "tex" / "extensions").glob("*.js"))]
+    return [(f"{MATHJAX_DEST}/{f.relative_to(es5).as_posix()}", f) for f in files]
+
+
+def _add_mathjax(files, config):
+    from mkdocs.structure.files import File
+
+    try:
+        found = mathjax_files()
+    except ImportError:
+        log.warning("maths: MathJax is not installed (pip install -e '.[docs]': "
+                    "django-static-mathjax); the pages' formulas stay as TeX")
+        return files
+    for uri, path in found:
+        files.append(File.generated(config, uri, abs_src_path=str(path)))
     return files

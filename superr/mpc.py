@@ -197,8 +197,8 @@ class MPC:
         return plan
 
     def step(self, estimate: Estimate, t: float | None = None) -> StepResult:
-        """Lines 6-12: one MPC iteration from an :class:`~superr.Estimate`; returns the
-        command and what happened."""
+        """One MPC iteration (lines 6-12 of the paper's Algorithm 1) from an
+        :class:`~superr.Estimate`; returns the command and what happened."""
         estimate, x0, p = self._read_estimate(estimate)  # line 7, checked before it is used
         if t is not None:
             t = _check_time(t, self.t if self.xs is not None else None)
