@@ -89,6 +89,7 @@ nav:
       - Obstacle (§VII-B2): experiments/obstacle.md
       - Crossing (Fig. 1): experiments/crossing.md
   - How-to: howto.md
+  - Your own robot, end to end: own-robot.md
   - API reference:
       - api/index.md
       - Problem and costs: api/problem.md

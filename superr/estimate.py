@@ -9,16 +9,37 @@ import numpy as np
 
 @dataclass
 class Estimate:
-    """What an estimator hands to the planner at one instant.
+    """What an estimator hands to the planner at one instant (:meth:`superr.MPC.step`).
+
+    Every field but ``x`` may be left out; :meth:`~superr.MPC.step` then keeps what it had:
 
     Attributes
     ----------
-    x : (nx,) state mean.
-    Sx : (ndx, ndx) state covariance in the tangent space.
-    p : (npar,) parameter mean.
-    Sp : (npar, npar) parameter covariance.
-    t : time stamp [s].
-    obstacles : optional per-obstacle estimates (used by obstacle sources).
+    x
+        (nx,) state mean (the MPC plans from it: ``x̂_0``).
+    Sx
+        (ndx, ndx) state covariance in the tangent space (12 × 12 for the quadrotor), or
+        None: the :class:`~superr.uncertainty.StateEstimate` source keeps its last
+        covariance (the one it was made with, or the previous estimate's).
+    p
+        (npar,) parameter mean, or None: the MPC keeps its current parameters (those of the
+        last estimate that had them, else those given to :meth:`~superr.MPC.reset`, else the
+        model's ``p_nominal``).
+    Sp
+        (npar, npar) parameter covariance, or None: the
+        :class:`~superr.uncertainty.Parameters` source keeps its last covariance.
+    t
+        The estimate's own time stamp [s], kept for the caller (logs, replays). It is *not*
+        the MPC's clock: that is the ``t`` argument of :meth:`~superr.MPC.step` (or one
+        ``control_dt`` per step), and nothing in the step reads this field.
+    obstacles
+        Free-form per-obstacle estimates for a source of your own to read in its ``update``
+        (see :class:`~superr.uncertainty.UncertaintySource`). No source shipped with superr
+        reads it: an :class:`~superr.uncertainty.ObstacleEstimate` takes its centre and
+        covariance from its tracker or its fixed values instead.
+
+    A bad field (a wrong shape, a NaN, a covariance that is not positive semi-definite) makes
+    that step raise a :class:`~superr.SuperrError` and is not kept.
     """
 
     x: np.ndarray

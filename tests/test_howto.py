@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 HOWTO = Path(__file__).resolve().parents[1] / "docs" / "howto.md"
+OWN_ROBOT = HOWTO.with_name("own-robot.md")
 FENCE = re.compile(r"^```python[ \t]*\n(.*?)^```[ \t]*$", re.S | re.M)
 
 RUNNER = r"""
@@ -74,6 +75,17 @@ def test_howto_has_the_sections_and_blocks():
 
 def test_howto_blocks_run():
     error = run_blocks(HOWTO)
+    if error:
+        pytest.fail(error)
+
+
+def test_own_robot_page_runs_a_users_model_in_an_mpc_loop():
+    text = OWN_ROBOT.read_text(encoding="utf-8")
+    code = "\n".join(python_blocks(text))
+    for needed in ("DifferentialActionModelAbstract", "superr.MPC(", "SphereObstacle(",
+                   "ObstacleEstimate(", "superr.Estimate(", "mpc.step("):
+        assert needed in code, needed
+    error = run_blocks(OWN_ROBOT)
     if error:
         pytest.fail(error)
 
