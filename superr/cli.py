@@ -9,12 +9,23 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 from importlib.metadata import version as _dist_version
 
 from . import cli_args as ca
 from .exceptions import SuperrError
 from .qp import DEFAULT_QP
+
+_ROLE = re.compile(r":(?:py:)?[a-z]+:`~?([^`]+)`")
+
+
+def plain(text: str) -> str:
+    """A docstring line as a terminal shows it: reStructuredText roles (``:class:`~a.B```)
+    as their name (``B``), literals without their double backticks."""
+    text = _ROLE.sub(lambda m: m.group(1).rsplit(".", 1)[-1] if m.group(0).count("~")
+                     else m.group(1), text)
+    return text.replace("``", "")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -238,7 +249,7 @@ def _mpc_rows(a, name, counts):
 
 
 def _print_reproduce(table, mode, counts, a):
-    from .experiments.report import format_table
+    from .experiments.report import SUCCESS_NOTE, format_table
 
     def pct(v):
         return "-" if v is None else (v if isinstance(v, str) else f"{100 * v:.1f}%")
@@ -255,10 +266,14 @@ def _print_reproduce(table, mode, counts, a):
     print(f"\nsuperr reproduce ({mode}: trials per method {counts}, seed {a.seed}, qp {a.qp})")
     print(format_table(table, ["experiment", "method", "ours", "ci", "paper", "iter_ms",
                                "paper_ms", "backoff", "rmse"],
-                       ["experiment", "method", "ours", "95% CI", "paper", "our median iter",
-                        "paper iter", "mean backoff", "tracking rmse"],
+                       ["experiment", "method", "our success rate", "95% CI",
+                        "paper's success rate", "our median iter", "paper iter",
+                        "mean backoff", "tracking rmse"],
                        formats={"ours": pct, "ci": ci, "paper": pct, "iter_ms": ms,
                                 "paper_ms": ms, "backoff": metres, "rmse": metres}))
+    print("success rate: toy, the share of perturbed open-loop rollouts whose every knot stays "
+          "in the corridor and clear of the obstacle;\n  closed loop, the share of trials "
+          + SUCCESS_NOTE)
     print("mean backoff: first-knot back-off of the state constraints (walls, obstacle);"
           " tracking rmse: true position to the reference.")
     print("paper iteration times: C++ on an i7 (racetrack), Odroid XU4 (obstacle, crossing);"
@@ -289,7 +304,7 @@ def cmd_sources(a):
 
     for name in SOURCES.names():
         cls = SOURCES.get(name)
-        doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+        doc = plain((cls.__doc__ or "").strip().splitlines()[0]) if cls.__doc__ else ""
         print(f"{name:18s} {SOURCES.origin(name)}\n{'':18s} {doc}")
     return 0
 
@@ -319,7 +334,7 @@ def _method_list(text):
 
 def build_parser():
     """The ``superr`` argument parser (one-line errors, checked types)."""
-    p = _Parser(prog="superr", description=__doc__.splitlines()[0])
+    p = _Parser(prog="superr", description=plain(__doc__.splitlines()[0]))
     p.add_argument("--version", action="version", version=f"%(prog)s {_dist_version('superr')}")
     sub = p.add_subparsers(dest="command", required=True)
     t = sub.add_parser("toy", help="the paper's 2-D toy example (§VII-A, Fig. 2)")
@@ -345,19 +360,23 @@ def build_parser():
     b.add_argument("target", choices=("toy", "quadrotor", "obstacle", "qp"),
                    help="toy, quadrotor, obstacle, or qp (every backend on the same "
                         "recorded racetrack QPs, by horizon)")
-    b.add_argument("--repeats", type=ca.positive_int, default=200)
+    b.add_argument("--repeats", type=ca.positive_int, default=200,
+                   help="timed solves or MPC steps per row (default 200)")
     b.add_argument("--qp", default=DEFAULT_QP,
                    help="backend (for `bench qp`: comma-separated backends to compare)")
-    b.add_argument("--json", dest="json_file", default=None)
+    b.add_argument("--json", dest="json_file", default=None, help="write the rows as JSON here")
     b.set_defaults(fn=cmd_bench)
     r = sub.add_parser("reproduce", help="all four experiments, ours beside the paper's")
     r.add_argument("--quick", action="store_true", help="few trials (what `make run` runs)")
-    r.add_argument("--seed", type=ca.seed, default=0)
-    r.add_argument("--workers", type=ca.positive_int, default=None)
-    r.add_argument("--qp", default=DEFAULT_QP)
-    r.add_argument("--out", default="results")
-    r.add_argument("--json", dest="json_file", default=None)
-    r.add_argument("--quiet", action="store_true")
+    r.add_argument("--seed", type=ca.seed, default=0, help="base seed (default 0)")
+    r.add_argument("--workers", type=ca.positive_int, default=None,
+                   help="worker processes (default: all cores)")
+    r.add_argument("--qp", default=DEFAULT_QP, help="QP backend (see `superr backends`)")
+    r.add_argument("--out", default="results",
+                   help="output directory: the campaigns' trials (a rerun resumes them)")
+    r.add_argument("--json", dest="json_file", default=None,
+                   help="write the table and every experiment's results as JSON here")
+    r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.add_argument("--scheduler", default=None, help="Dask scheduler tcp://HOST:PORT")
     r.set_defaults(fn=cmd_reproduce)
     s = sub.add_parser("sources", help="list registered uncertainty sources")

@@ -231,6 +231,14 @@ def mpc_rows(records, paper: dict, methods) -> list[dict]:
     return rows
 
 
+#: what a closed-loop trial's success means (printed under the tables)
+SUCCESS_NOTE = ("that fly the whole run without a collision (the true robot inside a wall or "
+                "obstacle), a loss of control (tilt over 60°, altitude off by 0.75 m, rotors "
+                "pinned while falling) or more than 10 fallback steps in a row; reaching the "
+                "goal is not required (obstacle, crossing: the unmodelled hanging mass leaves "
+                "the robot 0.6-0.7 m from it, the MPC having no integral action)")
+
+
 def format_mpc_rows(title: str, rows, paper: dict) -> str:
     """The terminal table of a closed-loop experiment, ours beside the paper's."""
     def num(v, fmt):
@@ -259,4 +267,5 @@ def format_mpc_rows(title: str, rows, paper: dict) -> str:
                      + f" ({paper.get('platform', 'C++')}); ours: Python, one core per worker")
     lines.append("backoff: mean first-knot back-off of the state constraints [m]; rmse: "
                  "position error to the reference [m]")
+    lines.append("success: trials " + SUCCESS_NOTE)
     return "\n".join(lines)

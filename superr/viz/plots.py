@@ -31,6 +31,18 @@ def _family(method: str) -> str:
     return "D"
 
 
+#: the order of the methods in every figure: the paper's (D, PS, SuperR), then Adaptive
+FAMILY_ORDER = ("D", "PS", "SuperR", "Adaptive")
+
+
+def ordered(records_by_method) -> dict:
+    """``records_by_method`` with its methods in :data:`FAMILY_ORDER` (D-MPC, PS-MPC,
+    SuperR-MPC, Adaptive-SuperR-MPC), not in the order (often alphabetical) they came in;
+    methods of one family keep their order."""
+    items = list(dict(records_by_method).items())
+    return dict(sorted(items, key=lambda kv: FAMILY_ORDER.index(_family(kv[0]))))
+
+
 def _save(fig, path):
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=130, bbox_inches="tight")
@@ -152,8 +164,10 @@ def _panels(n, w=4.3, h=4.3):
 
 
 def racetrack_figure(records_by_method, path):
-    """Fig. 4: one top view per method, walls, waypoints, green successes / red failures and
-    the nominal run (``"nominal": true``, else the first record) bold in the method's colour."""
+    """Fig. 4: one top view per method (D, PS, SuperR, Adaptive), walls, waypoints, green
+    successes / red failures and the nominal run (``"nominal": true``, else the first
+    record) bold in the method's colour."""
+    records_by_method = ordered(records_by_method)
     fig, axes = _panels(len(records_by_method))
     for ax, (method, recs) in zip(axes, records_by_method.items(), strict=True):
         col = NOMINAL[_family(method)]
@@ -176,8 +190,10 @@ def racetrack_figure(records_by_method, path):
 
 
 def obstacle_figure(records_by_method, path):
-    """Fig. 5: top view around the obstacle per method; green/red trajectories, successful
-    final positions in the method's colour and failures' last states in grey."""
+    """Fig. 5: top view around the obstacle per method (D, PS, SuperR, Adaptive); green/red
+    trajectories, successful final positions in the method's colour and failures' last
+    states in grey; the legend below each panel."""
+    records_by_method = ordered(records_by_method)
     fig, axes = _panels(len(records_by_method), w=4.6, h=3.6)
     for ax, (method, recs) in zip(axes, records_by_method.items(), strict=True):
         col = NOMINAL[_family(method)]
@@ -210,7 +226,9 @@ def obstacle_figure(records_by_method, path):
                  Line2D([], [], ls="", marker="o", color=col, mec="k", label="final (success)"),
                  Line2D([], [], ls="", marker="X", color="0.5", mec="k", label="at failure")]
         h, _ = ax.get_legend_handles_labels()
-        ax.legend(handles=extra + h, fontsize=6.5, loc="best", framealpha=0.85)
+        # below the panel: inside it the legend would cover the obstacle or the paths
+        ax.legend(handles=extra + h, fontsize=6.5, loc="upper center", ncol=2,
+                  bbox_to_anchor=(0.5, -0.2), framealpha=0.85)
     fig.tight_layout()
     return _save(fig, path)
 
