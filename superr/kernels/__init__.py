@@ -16,11 +16,12 @@ environment variable ``SUPERR_KERNELS`` (``numpy``, ``numba`` or ``auto``) sets 
 default of a new process. Both paths give the same results to rounding (the tests compare
 them to 1e-9 on every model, source and constraint).
 
-Kernels are compiled on first use with ``cache=True``: the machine code is written next to
-this package (or, for a read-only install, to numba's user-wide cache directory) and loaded
-by later processes, so the compilation is paid once per machine. numba is imported only
-when a kernel first runs, never at ``import superr``. Where no cache directory is writable
-the kernels still run, compiled once per process.
+Kernels are compiled on first use and cached on disk (``~/.cache/superr/numba`` or
+``$SUPERR_KERNEL_CACHE``: :mod:`superr.kernels._jit`), so the compilation is paid once per
+machine; a process that compiles on a cold cache says so in one line on stderr, and warns once
+where no cache directory can be written (:mod:`superr.kernels._notice`; the kernels still run,
+compiled once per process). ``python -m superr.kernels`` compiles them ahead of time (``make
+install`` does). numba is imported only when a kernel first runs, never at ``import superr``.
 """
 
 from __future__ import annotations

@@ -1,13 +1,26 @@
-"""``jit``: numba's ``njit`` with an on-disk cache shared by every install on the machine.
+"""``jit``: numba's ``njit`` for superr's kernels, cached once per machine.
 
-Compiled kernels are cached by the content of their source file, in
-``$SUPERR_KERNEL_CACHE`` or ``$XDG_CACHE_HOME/superr/numba`` (default ``~/.cache``): a
-fresh clone, a new venv or a wheel install of the same kernels loads what another one
-compiled, so compilation is paid once per machine. When that directory is not writable,
-numba's own locations are tried (``__pycache__`` beside the source, numba's user-wide
-cache; ``NUMBA_CACHE_DIR`` when set takes precedence over all of these); where nothing is
-writable numba refuses ``cache=True`` at decoration time and the kernel is compiled once per
-process instead — a read-only install works, only its first call is slower.
+What it adds to ``numba.njit(cache=True)``:
+
+- **One specialisation per argument type.** numba types a constant passed from one kernel to
+  another (``_v2(F, fm, 3)``, ``lyapunov(Fx, SQ, False, out)``) as a literal of that one
+  value and compiles the callee again for each value; superr's dispatcher types it as the
+  plain ``int64`` / ``bool`` (every kernel reads such arguments at run time anyway).
+- **Inlining in numba's IR** for ``jit(inline=True)`` helpers (numba's ``inline="always"``,
+  as before): the 16-wide loops of :mod:`superr.kernels.linalg` are specialised to their
+  callers' constant strides that way. (LLVM's ``alwaysinline``, numba's ``forceinline``,
+  compiles the toy's kernels 1.5 times faster but made the Riccati interior point and the
+  sensitivities 40-50 % slower per step: measured, not taken.)
+- **A content-addressed cache** in ``$SUPERR_KERNEL_CACHE`` or ``$XDG_CACHE_HOME/superr/numba``
+  (default ``~/.cache``): one directory per kernel file, named by the hash of that file and of
+  this one, so a fresh clone, a new venv or a wheel install of the same kernels loads what
+  another one compiled. When that directory is not writable, numba's own locations are tried
+  (``__pycache__`` beside the source, numba's user-wide cache; ``NUMBA_CACHE_DIR`` when set
+  takes precedence over all of these); where nothing is writable the kernels are compiled once
+  per process, and :mod:`superr.kernels._notice` warns once.
+
+The compile notice (one line on stderr while a cold cache compiles) is
+:mod:`superr.kernels._notice`; ``python -m superr.kernels`` compiles everything ahead of time.
 """
 
 from __future__ import annotations
@@ -17,19 +30,37 @@ import os
 import sys
 
 import numba
+from numba.core import types as nbtypes
+from numba.core.registry import CPUDispatcher
 
-# fastmath stays off: the kernels reproduce the NumPy reference to rounding
+from . import _notice
+
+# fastmath stays off unless asked for: the kernels reproduce the NumPy reference to rounding;
+# forceinline is set off on every kernel (numba would otherwise inherit it from the caller)
 _OPTS = {"nogil": True, "error_model": "numpy", "boundscheck": False}
 _HERE = os.path.dirname(os.path.abspath(__file__))
+_DIGESTS: dict[str, str] = {}
 
 
-def _cache_root() -> str:
+def cache_root() -> str:
+    """The directory superr's compiled kernels are cached in (see the module docstring)."""
     root = os.environ.get("SUPERR_KERNEL_CACHE")
     if not root:
         base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"),
                                                                   ".cache")
         root = os.path.join(base, "superr", "numba")
     return root
+
+
+def _digest(py_file: str) -> str:
+    """sha256 of a kernel file and of this file (the compile options), 20 hex digits."""
+    if py_file not in _DIGESTS:
+        h = hashlib.sha256()
+        for path in (py_file, os.path.abspath(__file__)):
+            with open(path, "rb") as f:
+                h.update(f.read())
+        _DIGESTS[py_file] = h.hexdigest()[:20]
+    return _DIGESTS[py_file]
 
 
 def _register_locator() -> None:
@@ -46,20 +77,22 @@ def _register_locator() -> None:
         return
 
     class SuperrKernelLocator(mixin, base_cls):
-        """``<cache root>/<python>-<sha256 of the kernel file>``: one directory per kernel
-        source, whatever path the package is installed at."""
+        """``<cache root>/<python>-<kernel file>-<digest>``: one directory per kernel
+        source, whatever path the package is installed at; the digest is also the index's
+        freshness stamp (not the file's modification time, which a clone changes)."""
 
         def __init__(self, py_func, py_file):
             self._py_file = py_file
             self._lineno = py_func.__code__.co_firstlineno
-            with open(py_file, "rb") as f:
-                digest = hashlib.sha256(f.read()).hexdigest()[:20]
             tag = f"py{sys.version_info[0]}{sys.version_info[1]}"
             name = os.path.splitext(os.path.basename(py_file))[0]
-            self._cache_path = os.path.join(_cache_root(), f"{tag}-{name}-{digest}")
+            self._cache_path = os.path.join(cache_root(), f"{tag}-{name}-{_digest(py_file)}")
 
         def get_cache_path(self):
             return self._cache_path
+
+        def get_source_stamp(self):
+            return _digest(self._py_file)
 
         @classmethod
         def from_function(cls, py_func, py_file):
@@ -73,15 +106,41 @@ def _register_locator() -> None:
 
 
 _register_locator()
+_notice.listen()
 
 
-def jit(fn=None, *, inline: bool = False):
-    """``numba.njit(fn, cache=True)``, falling back to no cache when none can be written;
-    ``inline=True`` inlines a small helper into its callers (numba's ``inline="always"``)."""
+class _Dispatcher(CPUDispatcher):
+    """numba's CPU dispatcher, typing a call from another kernel by its arguments' plain
+    types: ``Literal[int](3)`` is ``int64``, ``Literal[bool](False)`` is ``bool``."""
+
+    def get_call_template(self, args, kws):
+        args = tuple(nbtypes.unliteral(a) for a in args)
+        kws = {k: nbtypes.unliteral(v) for k, v in kws.items()}
+        return super().get_call_template(args, kws)
+
+
+def jit(fn=None, *, inline: bool = False, fastmath=False):
+    """``numba.njit(fn, cache=True)`` through superr's dispatcher (see the module docstring).
+
+    Parameters
+    ----------
+    fn : function, optional
+        The kernel; without it, a decorator with these options.
+    inline : bool
+        Inline ``fn`` into its callers' numba IR (a small helper of hot loops).
+    fastmath : bool or set of str
+        numba's ``fastmath`` flags (off: the kernels reproduce the NumPy reference).
+    """
     if fn is None:
-        return lambda f: jit(f, inline=inline)
-    opts = dict(_OPTS, inline="always") if inline else _OPTS
+        return lambda f: jit(f, inline=inline, fastmath=fastmath)
+    if numba.config.DISABLE_JIT:
+        return fn
+    opts = dict(_OPTS, nopython=True, forceinline=False, fastmath=fastmath)
+    if inline:
+        opts["inline"] = "always"
+    disp = _Dispatcher(py_func=fn, locals={}, targetoptions=opts)
     try:
-        return numba.njit(cache=True, **opts)(fn)
+        disp.enable_caching()
     except RuntimeError:  # "cannot cache function ...: no locator available"
-        return numba.njit(cache=False, **opts)(fn)
+        _notice.cache_unwritable(cache_root())
+    return disp

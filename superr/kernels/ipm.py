@@ -20,10 +20,8 @@ against PIQP's optimum, multipliers and verdicts (no reference kernel to match t
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
-from ._jit import _OPTS
 from ._jit import jit as _exact_jit  # no fast-math: the staged fill copies, to the bit
 from .linalg import scatter1, scatter_flat, scatter_rhs
 
@@ -33,11 +31,10 @@ _FAST = {"reassoc", "contract", "nsz", "arcp"}
 
 
 def jit(fn):
-    """``numba.njit`` with the package's on-disk cache and fast-math reassociation."""
-    try:
-        return numba.njit(cache=True, fastmath=_FAST, **_OPTS)(fn)
-    except RuntimeError:  # no cache directory can be written: compile once per process
-        return numba.njit(cache=False, fastmath=_FAST, **_OPTS)(fn)
+    """:func:`superr.kernels._jit.jit` (the package's on-disk cache) with fast-math
+    reassociation."""
+    return _exact_jit(fn, fastmath=_FAST)
+
 
 @jit
 def load(Hf, h_ij, h_ji, Pd, gf, fx, q, ABf, a_dst, a_src, Ad, a_id, x0, cf, b, Dvf, g_dst, Gd,
@@ -99,7 +96,7 @@ def _weights(qp, el, dims, sig, fw):
                 sige[k, r] = sig[k, r]
 
 
-@numba.njit(inline="always", fastmath=_FAST, **_OPTS)
+@_exact_jit(inline=True, fastmath=_FAST)
 def _axpy4(D, i, c0, c1, c2, c3, x, n):
     """Rows ``i … i+3`` of ``D`` += ``c_r x`` over the first ``n`` columns (four rows per
     load of ``x``: the jammed loops of :func:`_factor`)."""
