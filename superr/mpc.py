@@ -172,8 +172,9 @@ class MPC:
         return plan
 
     def step(self, estimate: Estimate, t: float | None = None) -> StepResult:
-        """Lines 6-12: one MPC iteration from an :class:`~superr.Estimate`; returns the
-        command and what happened (see the step contract in the module docstring)."""
+        """One MPC iteration (lines 6-12 of the paper's Algorithm 1) from an
+        :class:`~superr.Estimate`; returns the command and what happened (see the step
+        contract in the module docstring)."""
         estimate, x0, p, far = self._read_estimate(estimate)  # line 7, checked before use
         if t is not None:
             t = _check_time(t, self.t if self._clock else None, self.horizon)

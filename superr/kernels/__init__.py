@@ -20,11 +20,12 @@ and means ``"auto"``: the variable is read lazily, by the first kernel call of a
 deep inside whatever computation comes first, where an error would stop a controller or a
 campaign over a choice that changes speed, never results.
 
-Kernels are compiled on first use with ``cache=True``: the machine code is written next to
-this package (or, for a read-only install, to numba's user-wide cache directory) and loaded
-by later processes, so the compilation is paid once per machine. numba is imported only
-when a kernel first runs, never at ``import superr``. Where no cache directory is writable
-the kernels still run, compiled once per process.
+Kernels are compiled on first use and cached on disk (``~/.cache/superr/numba`` or
+``$SUPERR_KERNEL_CACHE``: :mod:`superr.kernels._jit`), so the compilation is paid once per
+machine; a process that compiles on a cold cache says so in one line on stderr, and warns once
+where no cache directory can be written (:mod:`superr.kernels._notice`; the kernels still run,
+compiled once per process). ``python -m superr.kernels`` compiles them ahead of time (``make
+install`` does). numba is imported only when a kernel first runs, never at ``import superr``.
 """
 
 from __future__ import annotations
