@@ -30,7 +30,8 @@ class FramePositionCost(QuadraticCost):
     target : (3,) world position [m].
     weight : ``w`` of the running knots 0..N-1 [1/m²].
     terminal_weight : ``w_T`` of knot N [1/m²].
-    Q, R, QT, x_ref, u_ref : the quadratic part (:class:`~superr.costs.QuadraticCost`).
+    **quadratic : ``Q``, ``R``, ``QT``, ``x_ref``, ``u_ref`` of the quadratic part
+        (:class:`~superr.costs.QuadraticCost`).
     """
 
     def __init__(self, frame, target, weight=0.0, terminal_weight=0.0, **quadratic):
