@@ -84,6 +84,9 @@ class MultibodyModel(ActionModelAbstract):
         self.pin_model = dynamics.pin_model
         self.nq, self.nv = dynamics.nq, dynamics.nv
         self._eye = np.eye(self.nv)
+        #: the constant part of a Euclidean step's ``Fx``: [[I, dt I], [0, I]]
+        self._identity_part = np.eye(2 * self.nv)
+        self._identity_part[:self.nv, self.nv:] = self.dt * self._eye
         #: frames that costs and constraints asked for, filled by the batch derivative
         self.kinematics = FrameKinematics(self.pin_model)
 
@@ -189,41 +192,35 @@ class MultibodyModel(ActionModelAbstract):
         v, vn = xs[:, nq:], xnext[:, nq:]
         np.multiply(w.a[:n], dt, out=vn)
         vn += v
-        np.multiply(w.Aq[:n], dt, out=Fx[:, nv:, :nv])
-        np.multiply(w.Av[:n], dt, out=Fx[:, nv:, nv:])
-        Fx[:, nv:, nv:] += self._eye
-        np.multiply(w.Au[:n], dt, out=Fu[:, nv:])
-        np.multiply(w.Ap[:n], dt, out=Fp[:, nv:])
+        np.multiply(w.Ax[:n], dt, out=Fx[:, nv:])  # [dt ∂q̈/∂δq, dt ∂q̈/∂v]
+        np.multiply(w.Minv[:n] if self.dynamics._full else w.Au[:n], dt, out=Fu[:, nv:])
+        Fs = (Fx, Fu)
+        if self.npar:
+            np.multiply(w.Ap[:n], dt, out=Fp[:, nv:])
+            Fs = (Fx, Fu, Fp)
         symplectic = self.integrator == "symplectic"
         step = vn if symplectic else v
-        if self.state.euclidean:
+        if self.state.euclidean:  # δq⁺ = δq + dt δv⁺ (symplectic) or δq + dt δv
             np.multiply(step, dt, out=xnext[:, :nq])
             xnext[:, :nq] += xs[:, :nq]
-            Jq = Jv = None
-        else:
-            Jq, Jv = np.empty((n, nv, nv)), np.empty((n, nv, nv))
-            for k in range(n):
-                qk, dq = xs[k, :nq], dt * step[k]
-                xnext[k, :nq] = pin.integrate(self.pin_model, qk, dq)
-                Jq[k], Jv[k] = self.state.Jintegrate_q(qk, dq)
-        _position_rows(Fx, Fu, Fp, Jq, Jv, dt, nv, symplectic)
-
-
-def _position_rows(Fx, Fu, Fp, Jq, Jv, dt, nv, symplectic):
-    """Rows of ``δq⁺`` from the velocity rows: symplectic ``δq⁺ = Jq δq + dt Jv δv⁺``,
-    explicit ``δq⁺ = Jq δq + dt Jv δv`` (``Jq = Jv = I`` when both are None)."""
-    if symplectic:
-        rows = (Fx[:, nv:], Fu[:, nv:], Fp[:, nv:])
-        if Jv is None:
-            for F, r in zip((Fx, Fu, Fp), rows, strict=True):
-                np.multiply(r, dt, out=F[:, :nv])
-        else:
-            Fx[:, :nv], Fu[:, :nv], Fp[:, :nv] = (dt * (Jv @ r) for r in rows)
-        if Jq is None:
-            Fx[:, :nv, :nv] += np.eye(nv)
-        else:
+            for F in Fs:
+                if symplectic:
+                    np.multiply(F[:, nv:], dt, out=F[:, :nv])
+                else:
+                    F[:, :nv] = 0.0
+            Fx += self._identity_part  # [[I, dt I], [0, I]]
+            return
+        Fx[:, nv:, nv:] += self._eye
+        Jq, Jv = np.empty((n, nv, nv)), np.empty((n, nv, nv))
+        for k in range(n):
+            qk, dq = xs[k, :nq], dt * step[k]
+            xnext[k, :nq] = pin.integrate(self.pin_model, qk, dq)
+            Jq[k], Jv[k] = self.state.Jintegrate_q(qk, dq)
+        if symplectic:  # δq⁺ = Jq δq + dt Jv δv⁺
+            for F in Fs:
+                F[:, :nv] = dt * (Jv @ F[:, nv:])
             Fx[:, :nv, :nv] += Jq
-        return
-    Fx[:, :nv, :nv] = np.eye(nv) if Jq is None else Jq
-    Fx[:, :nv, nv:] = dt * (np.eye(nv) if Jv is None else Jv)
-    Fu[:, :nv], Fp[:, :nv] = 0.0, 0.0
+        else:  # δq⁺ = Jq δq + dt Jv δv
+            Fx[:, :nv, :nv], Fx[:, :nv, nv:] = Jq, dt * Jv
+            for F in Fs[1:]:
+                F[:, :nv] = 0.0

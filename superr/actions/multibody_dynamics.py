@@ -34,7 +34,9 @@ class _Work:
         for _ in range(self.pin_model.njoints):
             self.fext.append(pin.Force.Zero())
         self.p, self.dpi = None, None
-        self.a, self.Aq, self.Av = np.zeros((n, nv)), np.zeros((n, nv, nv)), np.zeros((n, nv, nv))
+        # [∂q̈/∂δq, ∂q̈/∂v] side by side: the integrator scales both with one operation
+        self.a, self.Ax = np.zeros((n, nv)), np.zeros((n, nv, 2 * nv))
+        self.Aq, self.Av = self.Ax[:, :, :nv], self.Ax[:, :, nv:]
         self.Minv, self.Au = np.zeros((n, nv, nv)), np.zeros((n, nv, nu))
         self.Y = np.zeros((n, nv, 10 * len(dyn.bound)))
         self.Ap = np.zeros((n, nv, npar))
@@ -189,8 +191,8 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
 
     def finish(self, work, n) -> None:
         """``∂q̈/∂u_j = M⁻¹ B`` and ``∂q̈/∂p = −M⁻¹ Y ∂π/∂p`` for the first ``n`` rows."""
-        if self._full:
-            work.Au[:n] = work.Minv[:n]
+        if self._full:  # ∂q̈/∂u = M⁻¹: the integrator reads work.Minv itself
+            pass
         elif self.B.shape[1]:
             work.Au[:n, :, self.nt:] = work.Minv[:n] @ self.B
         if self.bound:
@@ -215,5 +217,5 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
         data.fx[:nv] = 0.0
         data.fx[:nv, nv:] = np.eye(nv)
         data.fx[nv:, :nv], data.fx[nv:, nv:] = w.Aq[0], w.Av[0]
-        data.fu[:nv], data.fu[nv:] = 0.0, w.Au[0]
+        data.fu[:nv], data.fu[nv:] = 0.0, w.Minv[0] if self._full else w.Au[0]
         data.fp[:nv], data.fp[nv:] = 0.0, w.Ap[0]

@@ -66,7 +66,7 @@ class FrameKinematics:
         q = xs[:, :self.pin_model.nq]
         c = self._xs
         if c is not None and len(q) <= len(c):
-            for r in (0, len(c) - len(q), 1):  # the whole trajectory, its tail, knots 1..
+            for r in (0, 1, len(c) - len(q)):  # the whole trajectory, knots 1.., its tail
                 if r + len(q) <= len(c) and np.array_equal(c[r:r + len(q)], q):
                     return self._P[r:r + len(q), idx], self._J[r:r + len(q), idx]
         return self.compute(xs, [self.fids[i] for i in idx])

@@ -178,4 +178,7 @@ class JointLimits(ConstraintAbstract):
 
     def evaluate(self, data, xs, us):
         """``g = sign · x[i] − bound`` with a constant ``Gx``."""
-        return ConstraintValues(xs[:, data.qi] * data.sign - data.bound, data.Gx_knots)
+        g = np.take(xs, data.qi, axis=1)  # C order (``xs[:, qi]`` is Fortran's: the
+        g *= data.sign                    # staged QP fill takes C arrays only)
+        g -= data.bound
+        return ConstraintValues(g, data.Gx_knots)

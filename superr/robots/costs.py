@@ -84,8 +84,9 @@ class FramePositionCost(QuadraticCost):
         r, J = self.residuals(data, xs)
         w = 2.0 * data.w[:len(xs), None, None]
         nv = J.shape[2]
-        gx = gx.copy()
-        Hxx = np.array(Hxx)
-        gx[:, :nv] += (w[:, :, 0] * np.einsum("kij,ki->kj", J, r))
-        Hxx[:, :nv, :nv] += w * (np.swapaxes(J, 1, 2) @ J)
+        if not (gx.flags.writeable and Hxx.flags.writeable):  # (the quadratic part's
+            gx, Hxx = np.array(gx), np.array(Hxx)             # are new arrays: no copy)
+        Jt = np.swapaxes(J, 1, 2)
+        gx[:, :nv] += (w * (Jt @ r[:, :, None]))[:, :, 0]
+        Hxx[:, :nv, :nv] += w * (Jt @ J)
         return gx, gu, Hxx, Huu
