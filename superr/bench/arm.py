@@ -9,11 +9,17 @@ the same nominal dynamics stepped at 0.01 s, from x0, for at least 300 steps (3 
 - SuperR-MPC: the state estimate (1e-6 I), the mass of a payload at the hand (nominal 0 kg,
   variance 0.05 kg²: the plant carries none) and process noise (1e-8 I), δ = 0.05.
 
+Both solve the hard QP first (``MPC(soft=False)``: the peer's constraints are hard too) and
+the exact-penalty QP only when that is infeasible (never on this problem). The MPC's default,
+the exact-penalty QP at every step, gives each of the 15 state rows of a knot an ℓ1 slack
+(285 slacks at N 20); the interior point then takes 9 iterations instead of 6 (cold 14
+against 10) and each costs 20 % more: 1.8 against 1.0 ms per QP at N 20.
+
 Each row is timed by the steps' own ``timings`` (phases as in ``superr bench quadrotor``);
 its notes give the hand's distance to the target at 3 s, the largest violation of the
-torque, joint and table limits over the run, and the median time of the derivatives of all
-``N + 1`` knots alone (``problem.linearize``: dynamics, cost and constraint Jacobians, the
-peer's ``problem.calcDiff``).
+torque, joint and table limits over the run, the steps whose first (hard) QP was not solved,
+and the median time of the derivatives of all ``N + 1`` knots alone (``problem.linearize``:
+dynamics, cost and constraint Jacobians, the peer's ``problem.calcDiff``).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from .common import first_call, phases_ms, stats
 
 STEPS = 300  # 3 s at 100 Hz
 SX, SP, SQ = 1e-6, 0.05, 1e-8
+SOFT = False  # hard QP first, the exact-penalty one as the fallback (module docstring)
 
 
 def _mpc(N, method, qp):
@@ -41,7 +48,8 @@ def _mpc(N, method, qp):
     nd = robot.model.ndx
     sources = [] if method == "D-MPC" else [
         StateEstimate(SX * np.eye(nd)), Parameters(SP * np.eye(1)), ProcessNoise(SQ * np.eye(nd))]
-    mpc = superr.MPC(problem, sources=sources, delta=0.05, qp=qp, control_dt=0.01)
+    mpc = superr.MPC(problem, sources=sources, delta=0.05, qp=qp, control_dt=0.01,
+                     soft=SOFT)
     return robot, problem, mpc
 
 
@@ -58,12 +66,13 @@ def reach_loop(N, method, steps=STEPS, qp=DEFAULT_QP) -> dict:
     Sx, Sp = SX * np.eye(m.ndx), (SP * np.eye(m.npar) if m.npar else None)
     t0 = time.perf_counter()
     mpc.reset(x, p)
-    timings, viol = [], 0.0
+    timings, viol, fallback = [], 0.0, 0
     for i in range(steps):
         res = mpc.step(superr.Estimate(x, Sx, p, Sp, t=0.01 * i))
         if i == 0:
             first = (time.perf_counter() - t0) * 1e3
         timings.append(res.timings)
+        fallback += res.qp_status != "solved"  # the first QP failed: a fallback QP ran
         x = plant.step(x, res.u, np.zeros(0))
         z = robot.frame_position(x)[2]
         viol = max(viol, Z_TABLE - z, np.max(robot.q_lower - x[:7]),
@@ -71,7 +80,7 @@ def reach_loop(N, method, steps=STEPS, qp=DEFAULT_QP) -> dict:
     err = float(np.linalg.norm(robot.frame_position(x) - TARGET))
     lin = _linearize_ms(problem, mpc)
     return {"timings": timings, "error_m": err, "violation": float(viol), "first_ms": first,
-            "linearize_ms": lin}
+            "linearize_ms": lin, "fallbacks": fallback}
 
 
 def _linearize_ms(problem, mpc, reps=100):
@@ -104,6 +113,7 @@ def bench_arm(repeats: int = 280, qp: str = DEFAULT_QP, Ns=(20, 40),
                          "linearize_ms": run["linearize_ms"],
                          "notes": (f"hand error {100 * run['error_m']:.2f} cm at 3 s, max "
                                    f"violation {run['violation']:.1e}, derivatives of "
-                                   f"{N + 1} knots {run['linearize_ms']:.3f} ms")})
+                                   f"{N + 1} knots {run['linearize_ms']:.3f} ms, first QP "
+                                   f"unsolved in {run['fallbacks']} steps")})
     return {"benchmark": "arm", "qp": qp, "kernels": get_kernels(), "repeats": repeats,
             "rows": rows}
