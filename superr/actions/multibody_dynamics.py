@@ -125,8 +125,8 @@ class MultibodyDynamics(DifferentialActionModelAbstract):
 
     def set_parameters(self, work: _Work, p) -> None:
         """Give ``work``'s Pinocchio model the inertias of ``p`` (once per new ``p``)."""
-        if work.p is not None and np.array_equal(work.p, p):
-            return
+        if not self.npar or (work.p is not None and np.array_equal(work.p, p)):
+            return  # (no parameters: nothing to set)
         dpi = []
         for b, sl in zip(self.bound, self.slices, strict=True):
             pi, D = b.pi(p[sl])
