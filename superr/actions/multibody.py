@@ -167,15 +167,18 @@ class MultibodyModel(ActionModelAbstract):
         D.set_parameters(w, p)
         if kin is not None:
             kin.begin(n)
-        if D._full and not D.bound:  # τ = u: the knot loop is ABA derivatives alone
+        if D._full:  # τ = u: the knot loop is ABA derivatives (and regressors) alone
             pm, pd, aba = w.pin_model, w.pin_data, pin.computeABADerivatives
-            Aq, Av, Mi, a = w.Aq, w.Av, w.Minv, w.a
+            Aq, Av, Mi, a, Y = w.Aq, w.Av, w.Minv, w.a, w.Y
             q, v = xs[:, :nq], xs[:, nq:]
+            cols, reg = D._ycols, pin.computeJointTorqueRegressor
             for k in range(n):
                 Aq[k], Av[k], Mi[k] = aba(pm, pd, q[k], v[k], us[k])
                 a[k] = pd.ddq
                 if kin is not None:  # the knot's kinematics are there: the frames' for free
                     kin.fill(pm, pd, k)
+                if cols is not None:  # (after the frames: it runs its own kinematics)
+                    Y[k] = reg(pm, pd, q[k], v[k], a[k])[:, cols]
         else:
             for k in range(n):
                 D.derivatives(w, k, xs[k, :nq], xs[k, nq:], us[k], p)
