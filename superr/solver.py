@@ -23,53 +23,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .exceptions import CovarianceError, InfeasibleError, InputError, QPError, ShapeError
+from .exceptions import InfeasibleError, InputError, QPError
 from .gains import active_input_rows, compute_gains
 from .kernels import fast
 from .problem import ProblemLinearization, ShootingProblem
 from .qp import DEFAULT_QP, QPBackend, QPResult, QPStructure, StagedQP, make_backend
 from .risk import RiskBudget, check_risk, solve_budget
-from .sensitivity import paper_covariances
 from .tightening import constraint_back_offs
-from .uncertainty.base import Contribution, PropagationContext, SourceData, UncertaintySource
-from .uncertainty.sources import Parameters, ProcessNoise, StateEstimate
+from .uncertainty.base import UncertaintySource
+from .uncertainty.total import BoundSource, Uncertainty, total
 from .validation import as_vector
 
 PHASES = ("derivatives", "gains", "sensitivities", "qp_build", "qp_solve")
 USABLE = ("solved", "max_iter")
-
-
-@dataclass
-class BoundSource:
-    """A source bound to one problem: the description and the data this binding owns."""
-
-    source: UncertaintySource
-    data: SourceData
-
-    @property
-    def name(self) -> str:
-        """The source's label in reports."""
-        return self.source.name or type(self.source).__name__
-
-
-@dataclass
-class Uncertainty:
-    """The summed covariances along a plan and the back-offs they give (eq. 21, 22, 25, 27).
-
-    Attributes
-    ----------
-    Sx : (N+1, ndx, ndx) state covariance, or None without state contributions.
-    Su : (N, nu, nu) input covariance, or None.
-    Se : constraint -> (N+1, ne, ne) exogenous (obstacle-centre) covariance.
-    contributions : source label -> its :class:`~superr.uncertainty.Contribution`.
-    backoffs : one (K_c, m_c) array per constraint [constraint units].
-    """
-
-    Sx: np.ndarray | None = None
-    Su: np.ndarray | None = None
-    Se: dict = field(default_factory=dict)
-    contributions: dict = field(default_factory=dict)
-    backoffs: list = field(default_factory=list)
 
 
 @dataclass
@@ -167,12 +133,8 @@ def _positive(name, v) -> float:
     return v
 
 
-_sum, _min, _max = np.add.reduce, np.minimum.reduce, np.maximum.reduce
+_sum, _max = np.add.reduce, np.maximum.reduce
 _F8 = np.dtype(np.float64)
-
-
-def _add(a, b):
-    return b if a is None else (a if b is None else a + b)
 
 
 def _step_size(S, xs, us, dxs, dus) -> float:
@@ -194,143 +156,6 @@ def _max_change(a, b) -> float:
         return 0.0
     return max((float(_max(np.abs(x - y), axis=None, initial=0.0))
                 for x, y in zip(a, b, strict=True)), default=0.0)
-
-
-def _check_shapes(name: str, c, problem) -> None:
-    """A contribution's type and shapes (its values: :func:`_check_values`)."""
-    if not isinstance(c, Contribution):
-        raise InputError(f"{name}.contribute", "a Contribution", type(c).__name__)
-    m, N = problem.model, problem.N
-    for part, S, shape in (("Sx", c.Sx, (N + 1, m.ndx, m.ndx)), ("Su", c.Su, (N, m.nu, m.nu))):
-        if S is not None and (not isinstance(S, np.ndarray) or S.shape != shape):
-            raise ShapeError(f"{name}: {part}", f"shape {shape}",
-                             str(getattr(S, "shape", type(S).__name__)))
-    for con, S in c.Se.items():
-        ne = int(getattr(con, "ne", 0))
-        if ne < 1 or not any(con is k for k in problem.constraints):
-            raise InputError(f"{name}: Se", "keys that are the problem's uncertain-centre "
-                             "constraints", getattr(con, "name", repr(con)))
-        shape = (N + 1, ne, ne)
-        if np.shape(S) != shape:
-            raise ShapeError(f"{name}: Se[{con.name}]", f"shape {shape}", str(np.shape(S)))
-
-
-def _nonnegative_diagonal(name: str, part, S) -> None:
-    d = S.diagonal(0, 1, 2)
-    lo = _min(d, axis=None, initial=0.0)
-    if lo < 0.0:  # lo == 0 passes whatever the largest entry is
-        hi = _max(d, axis=None, initial=0.0)
-        if lo < -1e-12 * max(1.0, hi, -lo):
-            k = int(np.argmin(np.min(d, axis=1)))
-            raise CovarianceError(_where(name, part), "a non-negative diagonal",
-                                  f"{float(d.min()):.3g} at knot {k}")
-
-
-def _where(name: str, part) -> str:
-    """``"source: Sx"``, ``"source: Su"`` or ``"source: Se[constraint]"`` (made when raising)."""
-    return f"{name}: {part}" if isinstance(part, str) else f"{name}: Se[{part.name}]"
-
-
-def diagonal_range(S: np.ndarray) -> tuple[float, float, bool]:
-    """``(min(0, min diagonal), max(0, max diagonal), all entries finite)`` of a stack
-    (K, n, n): one compiled pass when the kernels are active (float64, C order), else the
-    NumPy reductions (the reference)."""
-    nb = fast()
-    if nb is not None and S.dtype == np.float64 and S.flags.c_contiguous:
-        return nb.diagonal_range(S)
-    d = S.diagonal(0, 1, 2)
-    return (float(_min(d, axis=None, initial=0.0)), float(_max(d, axis=None, initial=0.0)),
-            bool(np.isfinite(S).all()))
-
-
-def _stacks(contributions: dict):
-    """``(name, part, stack)`` of every contribution's stacks, in order."""
-    for name, c in contributions.items():
-        for part, S in (("Sx", c.Sx), ("Su", c.Su), *(c.Se.items() if c.Se else ())):
-            if S is not None:  # part: "Sx", "Su" or a constraint (named only when raising)
-                yield name, part, (S if type(S) is np.ndarray else np.asarray(S))
-
-
-def _check_values(contributions: dict, u: Uncertainty, arrays: tuple | None = None) -> None:
-    """Finite covariances with non-negative diagonals, or an error naming the source.
-
-    Compiled kernels: every contribution stack in one call (``first_failing``; stacks that
-    are not float64 in C order take the reference). ``arrays`` are those stacks when the
-    caller gathered them already (in :func:`_stacks` order). The reference reads
-    finiteness off the sums (a NaN or inf in any contribution makes its sum non-finite): one
-    reduction per summed stack. Only when a check fails are the contributions checked one
-    by one, in order, for the error to name the first failing source."""
-    nb = fast()
-    if arrays is None:
-        arrays = tuple(S for _, _, S in _stacks(contributions))
-    plain = nb is not None and len(arrays) > 0
-    for S in arrays if plain else ():
-        if not (S.dtype is _F8 and S.flags.c_contiguous):
-            plain = False
-            break
-    if plain:
-        if nb.first_failing(arrays) < 0:
-            return
-        finite = False
-    else:
-        finite = all(S is None or np.isfinite(_sum(S, axis=None))
-                     for S in (u.Sx, u.Su, *u.Se.values()))
-    for name, part, S in _stacks(contributions):
-        if not finite and not np.isfinite(_sum(S, axis=None)):
-            raise CovarianceError(_where(name, part), "finite covariances", "NaN or inf")
-        _nonnegative_diagonal(name, part, S)
-
-
-def check_contribution(name: str, c, problem) -> Contribution:
-    """A source's :class:`~superr.uncertainty.Contribution`, checked (errors name the source)."""
-    _check_shapes(name, c, problem)
-    _check_values({name: c}, Uncertainty(Sx=c.Sx, Su=c.Su, Se=dict(c.Se)))
-    return c
-
-
-_PAPER_KINDS = {StateEstimate: 1, Parameters: 2, ProcessNoise: 4}
-
-
-def _paper_contributions(lin, bound, K):
-    """The contributions of the paper's three sources (exactly those classes, as given:
-    the open-loop state estimate, the parameters, the open-loop propagated process noise;
-    at most one of each) in one compiled call (:func:`superr.sensitivity.paper_covariances`:
-    the kernels their ``contribute`` runs, the same bits): ``(contributions, totals)``,
-    the contributions in ``bound`` order with None for every other source; when there is
-    no other source, ``totals`` is ``(Σ^x, Σ^u, ok)`` as the solver's sum and value check
-    would find them (the state terms added in ``bound`` order), else None. None when there
-    is none of them or the kernels are off."""
-    if not bound or fast() is None:
-        return None
-    which, last, slots, sigma = 0, 0, [], [None] * 5
-    for b in bound:
-        s = b.source
-        kind = _PAPER_KINDS.get(type(s), 0)
-        if kind and (kind & which or (kind != 2 and s.closed_loop)
-                     or (kind == 4 and not s.propagate)):
-            kind = 0  # a second one, or a variant: its own contribute
-        if kind:
-            which |= kind
-            last = kind  # (each of them has a state term)
-            sigma[kind] = b.data.Sigma
-        slots.append(kind)
-    if not which:
-        return None
-    complete = 0 not in slots
-    out = paper_covariances(lin.Fx, lin.Fu, lin.Fp, K, sigma[1], sigma[2], sigma[4],
-                            last if complete else 0)
-    if out is None:
-        return None
-    est, (Sxp, Sup), noise, Sx, ok = out[0], out[1] or (None, None), out[2], out[3], out[4]
-    cs = [None if not k else Contribution(est) if k == 1 else  # (positional: cheaper)
-          Contribution(Sxp, Sup) if k == 2 else Contribution(noise) for k in slots]
-    return cs, ((Sx, Sup, ok) if complete else None)
-
-
-def _label(cs: dict, name: str) -> str:
-    """A source's key in the contributions ``cs``: its name, or ``name#2``, ``name#3`` ...
-    for a second, third source of that name (every source is kept)."""
-    return name if name not in cs else f"{name}#{sum(k.split('#')[0] == name for k in cs) + 1}"
 
 
 class Solver:
@@ -375,8 +200,6 @@ class Solver:
         self.backend = make_backend(qp, **(qp_options or {}))
         self.qp_name = qp if isinstance(qp, str) else self.backend.name
         self.structure = QPStructure(problem)
-        m = problem.model  # a contribution's Sx and Su shapes
-        self._shapes = ((problem.N + 1, m.ndx, m.ndx), (problem.N, m.nu, m.nu))
         self.backend.configure(self.structure)
         self._soft = {}
         self.max_iter, self.tol, self.feedback = int(max_iter), float(tol), bool(feedback)
@@ -451,65 +274,9 @@ class Solver:
                     K: np.ndarray | None = None) -> Uncertainty:
         """Step 3: every bound source's contribution at ``lin``, summed, and the back-offs."""
         pb = self.problem
-        fused = _paper_contributions(lin, bound, K)
-        totals = None if fused is None else fused[1]
-        shapes = self._shapes
-        if totals is not None and totals[0].shape == shapes[0] and (
-                totals[1] is None or totals[1].shape == shapes[1]):  # summed and checked
-            Sx, Su, ok = totals
-            u = Uncertainty(Sx, Su)
-            cs = u.contributions
-            for b, c in zip(bound, fused[0], strict=True):
-                cs[_label(cs, b.name)] = c
-            if not ok:
-                _check_values(cs, u)  # raises, naming the first failing source
-        else:
-            u = self._summed(lin, bound, None if fused is None else fused[0], K)
+        u = total(pb, lin, bound, K)
         u.backoffs = constraint_back_offs(lin.cons, pb.knots, pb.constraints, u.Sx, u.Su, u.Se,
                                           delta)
-        return u
-
-    def _summed(self, lin, bound, fused, K) -> Uncertainty:
-        """:meth:`uncertainty`'s contributions, sums and value check (no back-offs), the
-        sources ``fused`` computed (None, or one entry per source, None for the others)
-        taken as they are, every other source's ``contribute`` asked."""
-        pb = self.problem
-        ctx = None if fused is not None and None not in fused else PropagationContext(
-            pb, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu, lin.Fp, K, t0=pb.t0)
-        u = Uncertainty()
-        cs = u.contributions
-        shapes = self._shapes
-        arrays = []  # every stack, in _stacks order, for one value check
-        Sx = Su = None
-        own_x = False  # Sx is a sum this step made (not a source's array): add on in place
-        for i, b in enumerate(bound):
-            c = fused[i] if fused is not None and fused[i] is not None else \
-                b.source.contribute(ctx, b.data)
-            key = b.name
-            cx, cu = (c.Sx, c.Su) if type(c) is Contribution else (None, None)
-            if (cx is None and cu is None) or c.Se or not (
-                    (cx is None or (type(cx) is np.ndarray and cx.shape == shapes[0]))
-                    and (cu is None or (type(cu) is np.ndarray and cu.shape == shapes[1]))):
-                _check_shapes(key, c, pb)  # the general case (and the errors)
-                cx, cu = c.Sx, c.Su
-            cs[_label(cs, key)] = c
-            if cx is not None:
-                if Sx is None:
-                    Sx = cx
-                elif own_x and cx.dtype is _F8:
-                    Sx += cx
-                else:
-                    Sx = Sx + cx
-                    own_x = Sx.dtype is _F8
-                arrays.append(cx)
-            if cu is not None:
-                Su = cu if Su is None else Su + cu
-                arrays.append(cu)
-            for con, S in c.Se.items():
-                u.Se[con] = S if con not in u.Se else u.Se[con] + S
-                arrays.append(S if type(S) is np.ndarray else np.asarray(S))
-        u.Sx, u.Su = Sx, Su
-        _check_values(cs, u, tuple(arrays))
         return u
 
     def build_qp(self, structure: QPStructure, lin: ProblemLinearization, x0, backoffs,

@@ -466,7 +466,7 @@ def test_diagonal_range_and_first_failing_match_the_reference():
     """The contributions' value check: the compiled one-pass range (smallest / largest
     diagonal, finiteness from the exponent bits) equals the NumPy reductions, and the stack
     ``first_failing`` names is the first the reference rejects."""
-    from superr.solver import diagonal_range
+    from superr.uncertainty.total import diagonal_range
 
     rng = np.random.default_rng(5)
     stacks = [np.abs(rng.normal(size=(21, 12, 12))), np.abs(rng.normal(size=(20, 4, 4))),

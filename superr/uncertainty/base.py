@@ -180,6 +180,27 @@ class Contribution:
     Se: dict = field(default_factory=dict)  # constraint -> (N+1, ne, ne)
 
 
+class BatchKernel(ABC):
+    """Several bound sources' contributions in one call (a compiled kernel, say): what a
+    source offers through :meth:`UncertaintySource.batch_kernel`.
+
+    :func:`superr.uncertainty.total.total` groups the bound sources by the kernel they
+    offer and calls :meth:`contribute_batch` once per group."""
+
+    @abstractmethod
+    def contribute_batch(self, ctx: PropagationContext, members: list, whole: bool):
+        """The contributions of ``members`` (the :class:`~superr.uncertainty.total.BoundSource`
+        es that offered this kernel, in bound order) at ``ctx``.
+
+        Returns None (then every member's own ``contribute`` runs) or ``(contributions,
+        totals)``: one :class:`Contribution` per member, each what its ``contribute`` gives,
+        or None for a member left to its own ``contribute``; ``totals`` is None, or, when
+        ``whole`` (the members are every bound source) and the kernel computed them all,
+        ``(Σ^x, Σ^u, ok)``: the sums ``total`` would form (state terms added in bound
+        order; a term alone is its own sum) and whether every term is finite with a
+        non-negative diagonal."""
+
+
 class UncertaintySource(ABC):
     """Base class of uncertainty sources. Subclasses set ``name`` and implement ``contribute``.
 
@@ -208,6 +229,14 @@ class UncertaintySource(ABC):
     def prepare(self, data: SourceData, t: float) -> None:  # noqa: B027 (optional hook, no-op)
         """Called before each solve of the horizon starting at ``t`` [s] (e.g. to set
         predicted obstacle centres for that solve through ``data.problem``)."""
+
+    def batch_kernel(self) -> BatchKernel | None:
+        """The batched kernel that computes this source together with others (one object
+        shared by the sources it serves), or None (default): its own :meth:`contribute`.
+
+        A kernel must give what :meth:`contribute` gives, to the bit; a subclass that
+        overrides :meth:`contribute` must not offer its parent's kernel."""
+        return None
 
     def __repr__(self):
         return f"{type(self).__name__}()"

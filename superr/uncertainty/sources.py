@@ -7,14 +7,62 @@ import weakref
 import numpy as np
 
 from ..exceptions import InputError
-from ..sensitivity import accumulate_noise, cross_covariance, propagate, propagate_noise, sandwich
+from ..sensitivity import (
+    accumulate_noise,
+    cross_covariance,
+    paper_covariances,
+    propagate,
+    propagate_noise,
+    sandwich,
+)
 from ..validation import as_covariance, as_matrix
-from .base import Contribution, PropagationContext, SourceData, UncertaintySource, register_source
+from .base import (
+    BatchKernel,
+    Contribution,
+    PropagationContext,
+    SourceData,
+    UncertaintySource,
+    register_source,
+)
 
 _all = np.logical_and.reduce
 
 #: source -> (size, the covariance it had, that covariance checked and sized)
 _SIZED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+class _PaperKernel(BatchKernel):
+    """The paper's three sources (open-loop state estimate, parameters, open-loop
+    propagated process noise; at most one of each, a second takes its own ``contribute``)
+    in one compiled call, :func:`superr.sensitivity.paper_covariances`: the kernels their
+    ``contribute`` runs, the same bits. None when the kernels are off or a shape does not
+    fit."""
+
+    def contribute_batch(self, ctx, members, whole):
+        """The members' contributions in one call (see :class:`BatchKernel`)."""
+        which, last, slots, sigma = 0, 0, [], [None] * 5
+        for b in members:
+            kind = b.source._paper_kind
+            if kind & which:
+                kind = 0  # a second one: its own contribute
+            else:
+                which |= kind
+                last = kind  # (each of them has a state term)
+                sigma[kind] = b.data.Sigma
+            slots.append(kind)
+        complete = whole and 0 not in slots
+        out = paper_covariances(ctx.Fx, ctx.Fu, ctx.Fp, ctx.K, sigma[1], sigma[2], sigma[4],
+                                last if complete else 0)
+        if out is None:
+            return None
+        est, (Sxp, Sup), noise, Sx, ok = out[0], out[1] or (None, None), out[2], out[3], out[4]
+        cs = [None if not k else Contribution(est) if k == 1 else  # (positional: cheaper)
+              Contribution(Sxp, Sup) if k == 2 else Contribution(noise) for k in slots]
+        return cs, ((Sx, Sup, ok) if complete else None)
+
+
+#: the one batched kernel of the three paper sources
+PAPER_KERNEL = _PaperKernel()
 
 
 class _CovSource(UncertaintySource):
@@ -104,6 +152,14 @@ class StateEstimate(_CovSource):
             return Contribution(Sx=sandwich(G, data.Sigma), Su=sandwich(Gu, data.Sigma))
         return Contribution(Sx=ctx.psi_covariance(data.Sigma))
 
+    _paper_kind = 1
+
+    def batch_kernel(self):
+        """:data:`PAPER_KERNEL` for the open-loop estimate (its ``contribute`` not
+        overridden), else None."""
+        return (PAPER_KERNEL if not self.closed_loop
+                and type(self).contribute is StateEstimate.contribute else None)
+
 
 @register_source(name="parameters")
 class Parameters(_CovSource):
@@ -122,6 +178,12 @@ class Parameters(_CovSource):
     def contribute(self, ctx: PropagationContext, data) -> Contribution:
         """Σ^x_k = Π_k Σ^p Π_kᵀ and Σ^u_k = Θ_k Σ^p Θ_kᵀ."""
         return Contribution(*ctx.pi_theta_covariance(data.Sigma))
+
+    _paper_kind = 2
+
+    def batch_kernel(self):
+        """:data:`PAPER_KERNEL` (its ``contribute`` not overridden), else None."""
+        return PAPER_KERNEL if type(self).contribute is Parameters.contribute else None
 
 
 @register_source(name="process_noise")
@@ -162,6 +224,14 @@ class ProcessNoise(_CovSource):
             return Contribution(Sx=Sx, Su=Su)
         Sx = propagate_noise(ctx.Fx, S) if self.propagate else accumulate_noise(ctx.N, S)
         return Contribution(Sx=Sx)
+
+    _paper_kind = 4
+
+    def batch_kernel(self):
+        """:data:`PAPER_KERNEL` for the open-loop propagated noise (its ``contribute`` not
+        overridden), else None."""
+        return (PAPER_KERNEL if self.propagate and not self.closed_loop
+                and type(self).contribute is ProcessNoise.contribute else None)
 
 
 @register_source(name="joint_estimate")
