@@ -112,3 +112,132 @@ def test_the_check_sees_an_upward_arrow(tmp_path):
         assert ("kernels", "solver") in _graph()
     finally:
         ROOT = old
+
+
+def _concrete_sources() -> set[str]:
+    """The names of the concrete source classes that ``superr.uncertainty`` exports."""
+    import inspect
+
+    import superr.uncertainty as su
+
+    return {n for n in su.__all__ if isinstance(getattr(su, n), type)
+            and issubclass(getattr(su, n), su.UncertaintySource)
+            and not inspect.isabstract(getattr(su, n))}
+
+
+def test_only_the_uncertainty_part_names_a_concrete_source():
+    """Below the applications, no module outside ``superr/uncertainty/`` names a concrete
+    source (``StateEstimate``, ``Parameters``, ...) in its code: the solver, the loop and
+    the maths take any source through the contract (``contribute``, ``batch_kernel``).
+    Experiments, benchmarks and the command line build sources, as users do."""
+    concrete = _concrete_sources()
+    assert {"StateEstimate", "Parameters", "ProcessNoise", "ObstacleEstimate"} <= concrete
+    top = LEVEL["experiments"]
+    found = []
+    for path in ROOT.rglob("*.py"):
+        module = _module(path)
+        if _part(module) == "uncertainty" or LEVEL[_part(module)] >= top:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            name = (node.id if isinstance(node, ast.Name) else node.attr
+                    if isinstance(node, ast.Attribute) else node.name
+                    if isinstance(node, ast.alias) else None)
+            if name in concrete:
+                found.append(f"{module}:{node.lineno}: {name}")
+    assert found == []
+
+
+#: the longest a function of ``superr/`` may be, in code lines (no blank, comment-only or
+#: docstring lines)
+MAX_FUNCTION_LINES = 75
+
+#: the functions over the limit today, with their length now: the list may only shrink.
+#: An entry fails the test when its function grows, and when it is split or gone (then
+#: delete the entry). Never add one: split the function, or generate it (a file whose first
+#: lines say in a comment that it is generated is not read).
+LONG_FUNCTIONS = {
+    # the RK4 step of the quadrotor with its Jacobians, unrolled by hand so LLVM
+    # vectorises it (issue 21 item 3: to be generated from a short description)
+    "superr/kernels/quadrotor.py::quad_rk4": 360,
+    # the interior point's Riccati factorisation (issue 21 item 3: to be split by subject)
+    "superr/kernels/ipm.py::_factor": 105,
+}
+
+
+def _generated(src: str) -> bool:
+    """A generated file says so in a comment on its first lines."""
+    return any(line.lstrip().startswith("#") and "generated" in line.lower()
+               for line in src.splitlines()[:5])
+
+
+def _code_lines(src: str) -> tuple[set[int], ast.Module]:
+    """The line numbers that hold code (not blank, not only a comment, not a docstring)."""
+    import io
+    import tokenize
+
+    skip = {tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT,
+            tokenize.DEDENT, tokenize.ENDMARKER}
+    lines = set()
+    for tok in tokenize.generate_tokens(io.StringIO(src).readline):
+        if tok.type not in skip:
+            lines.update(range(tok.start[0], tok.end[0] + 1))
+    tree = ast.parse(src)
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef, ast.Module))
+                and body and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)):
+            lines -= set(range(body[0].lineno, body[0].end_lineno + 1))
+    return lines, tree
+
+
+def _function_lengths(root: Path) -> dict[str, int]:
+    """``"superr/path.py::qualname"`` -> code lines of every function in ``root``."""
+    out = {}
+    for path in sorted(root.rglob("*.py")):
+        src = path.read_text(encoding="utf-8")
+        if _generated(src):
+            continue
+        lines, tree = _code_lines(src)
+        rel = path.relative_to(root.parent).as_posix()
+
+        def walk(node, prefix, rel=rel, lines=lines):
+            for child in ast.iter_child_nodes(node):
+                if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                    name = prefix + child.name
+                    if not isinstance(child, ast.ClassDef):
+                        out[f"{rel}::{name}"] = sum(
+                            1 for n in lines if child.lineno <= n <= child.end_lineno)
+                    walk(child, name + ".")
+
+        walk(tree, "")
+    return out
+
+
+def test_no_function_over_75_code_lines():
+    """Every function of ``superr/`` (generated files aside) has at most 75 code lines, but
+    those of :data:`LONG_FUNCTIONS`, which may not grow and leave the list once split."""
+    lengths = _function_lengths(ROOT)
+    long = {f: n for f, n in lengths.items() if n > MAX_FUNCTION_LINES}
+    new = {f: n for f, n in long.items() if f not in LONG_FUNCTIONS}
+    grown = {f: (n, LONG_FUNCTIONS[f]) for f, n in long.items()
+             if f in LONG_FUNCTIONS and n > LONG_FUNCTIONS[f]}
+    fixed = sorted(f for f in LONG_FUNCTIONS if f not in long)
+    assert new == {}, f"functions over {MAX_FUNCTION_LINES} code lines: split them"
+    assert grown == {}, "allowed long functions grew (now, allowed)"
+    assert fixed == [], "now short or gone: delete their LONG_FUNCTIONS entries"
+
+
+def test_the_length_check_counts_code_lines_only(tmp_path):
+    """Docstrings, comments and blank lines do not count; a generated file is not read."""
+    pkg = tmp_path / "superr"
+    pkg.mkdir()
+    body = "".join(f"    x{i} = {i}\n" for i in range(76))
+    (pkg / "long.py").write_text('def f():\n    """Doc.\n\n    More."""\n    # note\n\n'
+                                 + body + "    return x0\n")
+    (pkg / "short.py").write_text("def g():\n" + "    # comment\n" * 90 + "    return 1\n")
+    (pkg / "gen.py").write_text("# generated by tools/gen.py: do not edit\n" + "def h():\n"
+                                + body)
+    lengths = _function_lengths(pkg)
+    assert lengths == {"superr/long.py::f": 78, "superr/short.py::g": 2}
