@@ -19,6 +19,7 @@ fixed point of each other. Sources are bound to the problem explicitly
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,6 +34,7 @@ from .tightening import constraint_back_offs
 from .uncertainty.base import UncertaintySource
 from .uncertainty.total import BoundSource, Uncertainty, total
 from .validation import as_vector
+from .warnings import ConvergenceWarning
 
 PHASES = ("derivatives", "gains", "sensitivities", "qp_build", "qp_solve")
 USABLE = ("solved", "max_iter")
@@ -421,7 +423,9 @@ class Solver:
 
         ``xs``/``us`` warm-start the SQP (default: roll out zero inputs / ``u_ref``);
         ``max_iter`` (a positive integer) caps its iterations (default: the solver's). The
-        sources are bound for this solve only. A backend that raises counts as a failed QP
+        sources are bound for this solve only. A solve that stops at ``max_iter`` before
+        converging warns with :class:`~superr.warnings.ConvergenceWarning` (its plan is
+        usable: ``status`` "max_iter"). A backend that raises counts as a failed QP
         (its exception in ``plan.reason``). With ``raise_on_failure``, a plan without a
         solution raises :class:`~superr.InfeasibleError` (no QP solution at this δ) or
         :class:`~superr.QPError` (the backend failed), carrying the plan.
@@ -429,6 +433,11 @@ class Solver:
         bound = self.bind(sources)
         self.prepare(bound)
         plan = self.solve_bound(x0, p0, bound, delta, xs=xs, us=us, max_iter=max_iter)
+        if plan.status == "max_iter":
+            warnings.warn(f"the SQP stopped at its cap of {plan.iterations} iterations before "
+                          f"converging (tol {self.tol:g}): plan.status is 'max_iter' (raise "
+                          "max_iter, or warm-start with xs, us)", ConvergenceWarning,
+                          stacklevel=2)
         if raise_on_failure and not plan.feasible:
             cls = InfeasibleError if plan.status == "infeasible" else QPError
             info = getattr(plan.qp, "info", "") if plan.qp is not None else ""

@@ -12,4 +12,8 @@ class PluginWarning(SuperrWarning):
 
 
 class ConvergenceWarning(SuperrWarning):
-    """An iterative method stopped at its iteration limit before converging."""
+    """An iterative method stopped at its iteration limit before converging.
+
+    :meth:`superr.Solver.solve` warns so when its SQP stops at ``max_iter`` (the plan's
+    ``status`` is "max_iter"). The MPC's real-time iterations stop at their cap by design
+    and do not warn: each step's record says how its SQP ended."""

@@ -14,7 +14,7 @@ from superr.experiments import toy
 from superr.experiments.closed_loop import build_mpc, hover_state
 from superr.qp import DEFAULT_QP, make_backend
 from superr.qp.base import kkt_residuals
-from superr.qp.piqp_fast import PiqpBackend
+from superr.qp.piqp import PiqpBackend
 
 
 def _objective(P, q, x):

@@ -158,3 +158,24 @@ def test_solver_and_problem_reject_bad_input():
         InputBounds(1.0, -1.0)
     for exc in (superr.ShapeError, superr.CovarianceError, superr.UnknownNameError):
         assert issubclass(exc, ValueError) and issubclass(exc, superr.SuperrError)
+
+
+def test_a_solve_stopped_at_its_cap_warns_and_a_converged_one_does_not(reference):
+    """``Solver.solve`` warns ConvergenceWarning when its SQP stops at ``max_iter`` (the
+    plan usable, status "max_iter"); a converged solve and the MPC's capped real-time
+    iterations stay silent."""
+    import warnings
+
+    from superr.warnings import ConvergenceWarning
+
+    problem, solver, sources, x0 = toy.build("piqp")
+    with pytest.warns(ConvergenceWarning, match="cap of 1 iterations"):
+        plan = solver.solve(x0, sources=sources, delta=0.1, max_iter=1)
+    assert plan.status == "max_iter" and plan.iterations == 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ConvergenceWarning)
+        assert solver.solve(x0).status == "solved"
+        mpc = superr.MPC(problem, sources=sources, delta=0.1, qp="piqp")
+        for i in range(3):
+            r = mpc.step(superr.Estimate(x=x0), t=i * problem.model.dt)
+            assert r.status in ("rti", "projected") and r.iterations == mpc.sqp_iter

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..qp import available_backends, make_backend
+from ..qp import available_backends, formulation, make_backend
 
 #: limits measured on full 500-step racetrack trials, beyond what a short run shows
 UNSUITABLE = {
@@ -35,6 +35,7 @@ class Survey:
     """One backend's measurements and the reasons (if any) it is unsuitable for MPC."""
 
     name: str
+    formulation: str = ""
     toy_ms: float = float("nan")
     toy_status: str = ""
     toy_cost: float = float("nan")
@@ -99,7 +100,7 @@ def racetrack_run(name: str, steps: int):
 
 def survey(name: str, reference_cost: float | None, *, repeats: int = 5, steps: int = 50):
     """Measure backend ``name`` (``steps=0``: no racetrack run) and judge it."""
-    s = Survey(name)
+    s = Survey(name, formulation(name))
     try:
         s.toy_ms, plan = toy_dto(name, repeats)
         s.toy_ms *= 1e3
@@ -145,24 +146,25 @@ def survey_all(names=None, *, repeats: int = 5, steps: int = 50, progress=None):
 
 
 def format_row(s: Survey) -> str:
-    """One line of ``superr backends``: name, verdict, loop figures, toy D-TO (status and
-    optimum last, so scripts can read them)."""
+    """One line of ``superr backends``: name, the form of the QP it reads, verdict, loop
+    figures, toy D-TO (status and optimum last, so scripts can read them)."""
     qp = f"{s.qp_ms:.2f} ms/iter" if np.isfinite(s.qp_ms) else "not run"
     if s.suitable:
         verdict = "yes" + (f" (QP {s.qp_ms:.1f} ms > {CONTROL_DT * 1e3:.0f} ms control period "
                            f"on this machine)" if s.qp_ms > CONTROL_DT * 1e3 else "")
     else:
         verdict = "unsuitable for MPC: " + "; ".join(s.reasons)
-    return (f"{s.name:12s} {verdict} | QP {qp}, {s.shifted}/{s.steps} shifted, infeasible "
-            f"certified: {'yes' if s.certifies else 'no'} | toy D-TO {s.toy_ms:.2f} ms "
-            f"{s.toy_status or 'error'} {s.toy_cost:.8f}")
+    return (f"{s.name:12s} [{s.formulation}] {verdict} | QP {qp}, {s.shifted}/{s.steps} "
+            f"shifted, infeasible certified: {'yes' if s.certifies else 'no'} | toy D-TO "
+            f"{s.toy_ms:.2f} ms {s.toy_status or 'error'} {s.toy_cost:.8f}")
 
 
 def header(steps: int, repeats: int) -> str:
     """The first line of ``superr backends``: what each part of a row means."""
-    return (f"{'backend':12s} suitable for MPC | median QP time per SQP iteration over {steps} "
-            f"racetrack SuperR-MPC steps, steps on the shifted plan, infeasible toy QP (δ 0.03) "
-            f"certified | toy D-TO median of {repeats}, status, optimum")
+    return (f"{'backend':12s} [QP it reads] suitable for MPC | median QP time per SQP "
+            f"iteration over {steps} racetrack SuperR-MPC steps, steps on the shifted plan, "
+            f"infeasible toy QP (δ 0.03) certified | toy D-TO median of {repeats}, status, "
+            "optimum")
 
 
 def record_qps(N: int, steps: int, qp: str = "auto"):

@@ -17,20 +17,6 @@ import numpy as np
 from ._jit import jit
 
 
-@jit
-def quat_to_rot_into(w, x, y, z, R):
-    """``(L(q) R(q)ᵀ)[1:, 1:]`` of a quaternion (w, x, y, z) into R (3, 3)."""
-    R[0, 0] = w * w + x * x - y * y - z * z
-    R[0, 1] = 2.0 * (x * y - w * z)
-    R[0, 2] = 2.0 * (x * z + w * y)
-    R[1, 0] = 2.0 * (x * y + w * z)
-    R[1, 1] = w * w - x * x + y * y - z * z
-    R[1, 2] = 2.0 * (y * z - w * x)
-    R[2, 0] = 2.0 * (x * z - w * y)
-    R[2, 1] = 2.0 * (y * z + w * x)
-    R[2, 2] = w * w - x * x - y * y + z * z
-
-
 @jit(inline=True)
 def rodrigues_into(p0, p1, p2, E, Jr, jac):
     """``exp(φ)`` into E and (if ``jac``) the right Jacobian into Jr (rigid._rodrigues)."""
