@@ -2,6 +2,7 @@
 
 from .base import (
     SOURCES,
+    BatchKernel,
     Contribution,
     PropagationContext,
     UncertaintySource,
@@ -13,6 +14,7 @@ from .obstacle import ObstacleEstimate  # registers "obstacle_estimate"
 from .sources import JointEstimate, Parameters, ProcessNoise, StateEstimate
 
 __all__ = [
+    "BatchKernel",
     "Contribution",
     "JointEstimate",
     "ObstacleEstimate",
