@@ -100,6 +100,9 @@ def test_per_constraint_delta_overrides_default():
     np.testing.assert_allclose(plan.backoffs[1][:, 0], chance_factor(0.4) * sig, rtol=1e-9)
 
 
+# tol 1e-10 is near rounding: a perturbed solve may stop at its cap (and warn), its u_0
+# still within the finite difference's tolerance
+@pytest.mark.filterwarnings("ignore::superr.warnings.ConvergenceWarning")
 def test_gains_match_finite_difference_of_first_input():
     """K_0 from COMPUTEGAINS equals d u_0*/d x_0 of the solved problem (active bounds incl.)."""
     m = LinearToyModel(0.05)

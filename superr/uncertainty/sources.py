@@ -138,6 +138,7 @@ class StateEstimate(_CovSource):
 
     _arg = "Sx0"
     _estimate_field = "Sx"
+    _paper_kind = 1  # its bit in PAPER_KERNEL
 
     def __init__(self, Sx0, closed_loop: bool = False):
         super().__init__(Sx0)
@@ -151,8 +152,6 @@ class StateEstimate(_CovSource):
             G, Gu = propagate(ctx.Fx, None, Fu=ctx.Fu, K=ctx.K, initial=np.eye(ctx.Fx.shape[1]))
             return Contribution(Sx=sandwich(G, data.Sigma), Su=sandwich(Gu, data.Sigma))
         return Contribution(Sx=ctx.psi_covariance(data.Sigma))
-
-    _paper_kind = 1
 
     def batch_kernel(self):
         """:data:`PAPER_KERNEL` for the open-loop estimate (its ``contribute`` not
@@ -171,6 +170,7 @@ class Parameters(_CovSource):
     _dim_attr = "npar"
     _arg = "Sp"
     _estimate_field = "Sp"
+    _paper_kind = 2  # its bit in PAPER_KERNEL
 
     def __init__(self, Sp):
         super().__init__(Sp)
@@ -178,8 +178,6 @@ class Parameters(_CovSource):
     def contribute(self, ctx: PropagationContext, data) -> Contribution:
         """Σ^x_k = Π_k Σ^p Π_kᵀ and Σ^u_k = Θ_k Σ^p Θ_kᵀ."""
         return Contribution(*ctx.pi_theta_covariance(data.Sigma))
-
-    _paper_kind = 2
 
     def batch_kernel(self):
         """:data:`PAPER_KERNEL` (its ``contribute`` not overridden), else None."""
@@ -201,6 +199,7 @@ class ProcessNoise(_CovSource):
     """
 
     _arg = "SQ"
+    _paper_kind = 4  # its bit in PAPER_KERNEL
 
     def __init__(self, SQ, propagate: bool = True, closed_loop: bool = False):
         super().__init__(SQ)
@@ -224,8 +223,6 @@ class ProcessNoise(_CovSource):
             return Contribution(Sx=Sx, Su=Su)
         Sx = propagate_noise(ctx.Fx, S) if self.propagate else accumulate_noise(ctx.N, S)
         return Contribution(Sx=Sx)
-
-    _paper_kind = 4
 
     def batch_kernel(self):
         """:data:`PAPER_KERNEL` for the open-loop propagated noise (its ``contribute`` not
