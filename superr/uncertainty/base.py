@@ -233,6 +233,7 @@ class UncertaintySource(ABC):
     def batch_kernel(self) -> BatchKernel | None:
         """The batched kernel that computes this source together with others (one object
         shared by the sources it serves), or None (default): its own :meth:`contribute`.
+        Asked once, when the source is bound to a problem.
 
         A kernel must give what :meth:`contribute` gives, to the bit; a subclass that
         overrides :meth:`contribute` must not offer its parent's kernel."""

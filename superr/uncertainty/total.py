@@ -26,10 +26,15 @@ _F8 = np.dtype(np.float64)
 
 @dataclass
 class BoundSource:
-    """A source bound to one problem: the description and the data this binding owns."""
+    """A source bound to one problem: the description, the data this binding owns, and the
+    batched kernel the source offered when it was bound (None: its own ``contribute``)."""
 
     source: UncertaintySource
     data: SourceData
+    kernel: object = field(init=False)
+
+    def __post_init__(self):
+        self.kernel = self.source.batch_kernel()  # (the description is fixed once bound)
 
     @property
     def name(self) -> str:
@@ -157,13 +162,16 @@ def _batched(ctx: PropagationContext, bound: list[BoundSource]):
     """What the sources' batched kernels give: ``(contributions, totals)``, the
     contributions one per bound source (None where its own ``contribute`` runs), the totals
     ``(Σ^x, Σ^u, ok)`` when one kernel computed every source, else None."""
-    groups: dict = {}
+    one = bound[0].kernel
+    if one is not None and all(b.kernel is one for b in bound):  # one kernel for all
+        out = one.contribute_batch(ctx, bound, True)
+        return (out[0], out[1]) if out is not None else ([None] * len(bound), None)
+    groups: dict = {}  # kernel -> the indices of its sources (a kernel hashes by identity)
     for i, b in enumerate(bound):
-        kernel = b.source.batch_kernel()
-        if kernel is not None:
-            groups.setdefault(id(kernel), (kernel, []))[1].append(i)
+        if b.kernel is not None:
+            groups.setdefault(b.kernel, []).append(i)
     cs, totals = [None] * len(bound), None
-    for kernel, idx in groups.values():
+    for kernel, idx in groups.items():
         out = kernel.contribute_batch(ctx, [bound[i] for i in idx], len(idx) == len(bound))
         if out is not None:
             for i, c in zip(idx, out[0], strict=True):
