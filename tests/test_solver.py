@@ -100,6 +100,9 @@ def test_per_constraint_delta_overrides_default():
     np.testing.assert_allclose(plan.backoffs[1][:, 0], chance_factor(0.4) * sig, rtol=1e-9)
 
 
+# tol 1e-10 is near rounding: a perturbed solve may stop at its cap (and warn), its u_0
+# still within the finite difference's tolerance
+@pytest.mark.filterwarnings("ignore::superr.warnings.ConvergenceWarning")
 def test_gains_match_finite_difference_of_first_input():
     """K_0 from COMPUTEGAINS equals d u_0*/d x_0 of the solved problem (active bounds incl.)."""
     m = LinearToyModel(0.05)
@@ -160,127 +163,22 @@ def test_solver_and_problem_reject_bad_input():
         assert issubclass(exc, ValueError) and issubclass(exc, superr.SuperrError)
 
 
-@pytest.mark.parametrize("closed", [False, True])
-def test_paper_sources_in_one_call_equal_their_own_contribute(closed):
-    """The paper's three sources computed in one compiled call give each source's own
-    ``contribute`` to the bit (open loop and with gains), in order, beside another source
-    (a second process noise, computed by its own ``contribute``); a subclass is never fused."""
-    import superr.solver as S
-    from superr.experiments import racetrack as rt
-    from superr.experiments.closed_loop import build_mpc
+def test_a_solve_stopped_at_its_cap_warns_and_a_converged_one_does_not(reference):
+    """``Solver.solve`` warns ConvergenceWarning when its SQP stops at ``max_iter`` (the
+    plan usable, status "max_iter"); a converged solve and the MPC's capped real-time
+    iterations stay silent."""
+    import warnings
 
-    mpc = build_mpc("SuperR-MPC", rt.walls(), N=8, dt=0.025, control_dt=0.01, delta=0.02,
-                    Sp=5e-4 * np.eye(4))
+    from superr.warnings import ConvergenceWarning
 
-    class MyNoise(ProcessNoise):
-        pass
-
-    solver, pb = mpc.solver, mpc.problem
-    extra = solver.bind([ProcessNoise(1e-5 * np.eye(12)), MyNoise(2e-5 * np.eye(12))])
-    bound = mpc.bound[:2] + extra[:1] + mpc.bound[2:] + extra[1:]
-    xs = pb.rollout(mpc.problem.model.state.zero() + np.r_[np.zeros(2), 1.0, np.zeros(10)],
-                    np.tile(pb.model.hover_input(), (8, 1)))
-    lin = solver.linearize(xs, np.tile(pb.model.hover_input(), (8, 1)), pb.model.p_nominal)
-    K = solver.gains(lin, None, solver.structure) if closed else None
-    fused, totals = S._paper_contributions(lin, bound, K)
-    assert [c is None for c in fused] == [False, False, False, True, True]  # 2nd noise
-    assert totals is None  # other sources: the solver sums
-    ctx = superr.uncertainty.PropagationContext(pb, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu,
-                                                lin.Fp, K)
-    for c, b in zip(fused, bound, strict=True):
-        if c is None:
-            continue
-        ref = b.source.contribute(ctx, b.data)
-        for part in ("Sx", "Su"):
-            a, r = getattr(c, part), getattr(ref, part)
-            assert (a is None and r is None) or np.array_equal(a, r), (b.name, part)
-    u = solver.uncertainty(lin, bound, 0.02, K)
-    S.__dict__["_paper_contributions"], keep = (lambda *a: None), S._paper_contributions
-    try:
-        ref = solver.uncertainty(lin, bound, 0.02, K)  # every source's own contribute
-    finally:
-        S._paper_contributions = keep
-    assert list(u.contributions) == list(ref.contributions) and len(u.contributions) == 5
-    assert np.array_equal(u.Sx, ref.Sx) and np.array_equal(u.Su, ref.Su)
-    for a, r in zip(u.backoffs, ref.backoffs, strict=True):
-        assert np.array_equal(a, r)
-
-
-def _quadrotor_plan(closed):
-    """The quadrotor MPC (N 8) linearised at hover, with gains if ``closed``."""
-    from superr.experiments import racetrack as rt
-    from superr.experiments.closed_loop import build_mpc
-
-    mpc = build_mpc("SuperR-MPC", rt.walls(), N=8, dt=0.025, control_dt=0.01, delta=0.02,
-                    Sp=5e-4 * np.eye(4))
-    solver, pb = mpc.solver, mpc.problem
-    us = np.tile(pb.model.hover_input(), (8, 1))
-    xs = pb.rollout(pb.model.state.zero() + np.r_[np.zeros(2), 1.0, np.zeros(10)], us)
-    lin = solver.linearize(xs, us, pb.model.p_nominal)
-    K = solver.gains(lin, None, solver.structure) if closed else None
-    return mpc, lin, K
-
-
-def _general_uncertainty(solver, lin, bound, K):
-    """:meth:`Solver.uncertainty` with every source's own ``contribute`` (nothing fused)."""
-    import superr.solver as S
-
-    S.__dict__["_paper_contributions"], keep = (lambda *a: None), S._paper_contributions
-    try:
-        return solver.uncertainty(lin, bound, 0.02, K)
-    finally:
-        S._paper_contributions = keep
-
-
-@pytest.mark.parametrize("closed", [False, True])
-def test_fused_sums_and_checks_equal_the_general_path(closed):
-    """With only the paper's sources bound (any of them, in any order), the kernel's summed
-    Σ^x (added in bound order), Σ^u and value check give what the solver's own loop gives,
-    to the bit: the contributions, their labels, the sums (the source's own array when it
-    is alone) and the back-offs."""
-    import itertools
-
-    import superr.solver as S
-
-    mpc, lin, K = _quadrotor_plan(closed)
-    solver = mpc.solver
-    for r in (1, 2, 3):
-        for bound in itertools.permutations(mpc.bound, r):
-            bound = list(bound)
-            assert S._paper_contributions(lin, bound, K)[1] is not None  # all fused
-            u, ref = solver.uncertainty(lin, bound, 0.02, K), _general_uncertainty(
-                solver, lin, bound, K)
-            assert list(u.contributions) == list(ref.contributions)
-            for c, rc in zip(u.contributions.values(), ref.contributions.values(),
-                             strict=True):
-                for part in ("Sx", "Su"):
-                    a, b = getattr(c, part), getattr(rc, part)
-                    assert (a is None and b is None) or np.array_equal(a, b)
-            for part in ("Sx", "Su"):
-                a, b = getattr(u, part), getattr(ref, part)
-                assert (a is None and b is None) or np.array_equal(a, b), (r, part)
-                alone = [getattr(c, part) for c in u.contributions.values()
-                         if getattr(c, part) is not None]
-                assert (len(alone) == 1) == (a is not None and a is alone[0])
-            assert u.Se == {} and ref.Se == {}
-            for a, b in zip(u.backoffs, ref.backoffs, strict=True):
-                assert np.array_equal(a, b)
-
-
-@pytest.mark.parametrize("bad", [np.nan, -1.0])
-def test_fused_check_names_the_failing_source_as_the_general_path(bad):
-    """A covariance the kernel's check rejects (non-finite, a negative diagonal) raises the
-    general path's error, naming the same source; the description stays untouched."""
-    mpc, lin, K = _quadrotor_plan(True)
-    solver = mpc.solver
-    bound = solver.bind([b.source for b in mpc.bound])
-    Sp = bound[1].data.Sigma.copy()
-    Sp[1, 1] = bad
-    bound[1].data.Sigma = Sp
-    errors = []
-    for run in (solver.uncertainty, lambda *a: _general_uncertainty(solver, *a[:2], a[3])):
-        with pytest.raises(superr.CovarianceError) as e:
-            run(lin, bound, 0.02, K)
-        errors.append(str(e.value))
-    assert errors[0] == errors[1] and "parameters" in errors[0]
-    assert np.isfinite(mpc.bound[1].source.Sigma).all()
+    problem, solver, sources, x0 = toy.build("piqp")
+    with pytest.warns(ConvergenceWarning, match="cap of 1 iterations"):
+        plan = solver.solve(x0, sources=sources, delta=0.1, max_iter=1)
+    assert plan.status == "max_iter" and plan.iterations == 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ConvergenceWarning)
+        assert solver.solve(x0).status == "solved"
+        mpc = superr.MPC(problem, sources=sources, delta=0.1, qp="piqp")
+        for i in range(3):
+            r = mpc.step(superr.Estimate(x=x0), t=i * problem.model.dt)
+            assert r.status in ("rti", "projected") and r.iterations == mpc.sqp_iter

@@ -41,7 +41,7 @@ class AutoBackend(QPBackend):
     def __init__(self, **options):
         super().__init__(**options)
         from ..kernels import numba_available
-        from .piqp_fast import PiqpBackend
+        from .piqp import PiqpBackend
 
         # without numba (a broken install) auto is PIQP (then Clarabel) alone
         self.fast = RiccatiBackend(**options) if numba_available() else None
@@ -106,7 +106,7 @@ class AutoBackend(QPBackend):
         if res.ok or not self._has_last:
             return res
         if self.last is None:
-            from .clarabel_direct import ClarabelBackend
+            from .clarabel import ClarabelBackend
 
             self.last = ClarabelBackend()
             if self._structure is not None:
