@@ -24,7 +24,7 @@ LAYERS = [
     ("solver", {"solver"}),
     ("loop", {"mpc", "step", "estimation", "sim"}),
     ("applications", {"experiments", "viz"}),
-    ("entry points", {"bench", "cli_args", "cli", "__init__"}),
+    ("entry points", {"bench", "cli_args", "cli", "__init__", "__main__"}),
 ]
 LEVEL = {part: i for i, (_, parts) in enumerate(LAYERS) for part in parts}
 
@@ -52,8 +52,11 @@ def _imports(path: Path, module: str) -> set[str]:
 
 
 def _part(module: str) -> str:
-    """The top-level part of ``superr`` a module belongs to (``__init__`` for the package)."""
+    """The top-level part of ``superr`` a module belongs to (``__init__`` for the package;
+    ``__main__`` for a ``python -m`` entry point anywhere, which stands on top)."""
     parts = module.split(".")
+    if parts[-1] == "__main__":
+        return "__main__"
     return parts[1] if len(parts) > 1 else "__init__"
 
 

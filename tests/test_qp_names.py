@@ -9,7 +9,7 @@ from superr.qp import QPBackend, available_backends, formulation, make_backend
 
 #: the persistent paths and superr's own: qp= name -> the module that defines its class
 OWN_MODULES = {"piqp": "piqp", "proxsuite": "proxsuite", "osqp": "osqp", "daqp": "daqp",
-               "clarabel": "clarabel", "riccati": "riccati", "auto": "riccati"}
+               "clarabel": "clarabel", "riccati": "riccati", "auto": "auto"}
 
 
 @pytest.mark.parametrize("name", available_backends())
