@@ -233,8 +233,8 @@ def mpc_rows(records, paper: dict, methods) -> list[dict]:
 
 #: what a closed-loop trial's success means (printed under the tables)
 SUCCESS_NOTE = ("that fly the whole run without a collision (the true robot inside a wall or "
-                "obstacle), a loss of control (tilt over 60°, altitude off by 0.75 m, rotors "
-                "pinned while falling) or more than 10 fallback steps in a row; reaching the "
+                "obstacle), a loss of control (tilt over 60° or altitude off the reference by "
+                "0.75 m) or more than 10 fallback steps in a row; reaching the "
                 "goal is not required (obstacle, crossing: the unmodelled hanging mass leaves "
                 "the robot 0.6-0.7 m from it, the MPC having no integral action)")
 
