@@ -284,6 +284,8 @@ def _print_reproduce(table, mode, counts, a):
                         "paper iter", "mean backoff", "tracking rmse"],
                        formats={"ours": pct, "ci": ci, "paper": pct, "iter_ms": ms,
                                 "paper_ms": ms, "backoff": metres, "rmse": metres}))
+    print("arm*: beyond the paper (superr arm: a Panda carrying an uncertain payload past an"
+          " uncertain obstacle; no paper number).")
     print("mean backoff: first-knot back-off of the state constraints (walls, obstacle);"
           " tracking rmse: true position to the reference.")
     print("paper iteration times: C++ on an i7 (racetrack), Odroid XU4 (obstacle, crossing);"
@@ -305,6 +307,10 @@ def cmd_reproduce(a):
     for name in ("racetrack", "obstacle", "crossing"):
         rows, per[name] = _mpc_rows(a, name, counts)
         table += rows
+    from .experiments import arm_cli  # beyond the paper: the Panda's carry (arm*)
+
+    rows, per["arm"] = arm_cli.reproduce_rows(a, a.quick)
+    table += rows
     mode = "quick" if a.quick else "full"
     _print_reproduce(table, mode, counts, a)
     _write_json(a.json_file, to_jsonable({"mode": mode, "counts": counts, "table": table,
@@ -374,6 +380,11 @@ def build_parser():
                        help="comma-separated subset of the methods (default: all of "
                             "D-MPC,PS-MPC,SuperR-MPC,Adaptive-SuperR-MPC)")
         e.set_defaults(fn=cmd_mpc)
+    from .experiments import arm_cli
+
+    e = arm_cli.add_parser(sub, _common, ca.positive_int)
+    e._option_string_actions["--trials"].help = ("trials per method (default: all of "
+                                                 "--payloads x --seeds)")
     b = sub.add_parser("bench", help="timing medians of solves, by phase")
     from . import bench
 
