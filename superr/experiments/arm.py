@@ -57,6 +57,7 @@ from ..qp import DEFAULT_QP
 from .arm_trial import FIXED, KNOWN, run_arm_trial
 from .campaign import run_campaign, trial_seeds
 from .closed_loop import ADAPTIVE, ALL_METHODS
+
 SETTINGS = dict(
     N=12, dt=0.05, control_dt=0.02, delta=0.02, T=3.0, t_start=0.2, move=2.0,
     mass=1.5, mass_sd=0.3, com=[0.0, 0.0, 0.10], com_sd=0.02,           # [kg], [m]
@@ -87,10 +88,11 @@ def true_payload(payload_seed, s=SETTINGS) -> np.ndarray:
     return np.r_[m, np.asarray(s["com"], float) + s["com_sd"] * rng.standard_normal(3)]
 
 
-def trial(spec: dict) -> dict:
-    """Campaign trial: one method, one payload set, one noise seed."""
+def trial(spec: dict, hooks=()) -> dict:
+    """Campaign trial: one method, one payload set, one noise seed (``hooks``: ClosedLoop
+    hooks, in-process runs only)."""
     s = {**SETTINGS, **spec.get("settings", {})}
-    return run_arm_trial(spec, s, true_payload(spec["payload_seed"], s))
+    return run_arm_trial(spec, s, true_payload(spec["payload_seed"], s), hooks)
 
 
 def run(trials=None, payloads=10, seeds=10, seed=0, workers=None, qp=DEFAULT_QP,

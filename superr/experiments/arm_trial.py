@@ -12,7 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..estimation import ObstacleTracker, PositionMeasurement, UnscentedKalmanFilter
+from ..estimation import (
+    ObstacleTracker,
+    PositionMeasurement,
+    UnscentedKalmanFilter,
+    sample_measurement,
+)
 from ..estimation.joint import JointUKF
 from ..exceptions import InputError
 from ..mpc import MPC
@@ -44,8 +49,8 @@ class ArmObstacle:
     """The obstacle's noisy detector and tracker; :meth:`prepare` sets the tracked mean as
     every method's predicted centres (the ``prepare`` hook of a ClosedLoop)."""
 
-    def __init__(self, s, rng, constraint):
-        self.s, self.rng, self.constraint = s, rng, constraint
+    def __init__(self, s, rng):
+        self.s, self.rng, self.constraint, self.source = s, rng, None, None
         dtc, n = s["control_dt"], int(round(s["warmup"] / s["control_dt"]))
         R = s["det_sd"] ** 2 * np.eye(3)
         self.tracker = ObstacleTracker(3, meas_cov=R, accel_psd=s["accel_psd"],
@@ -53,9 +58,12 @@ class ArmObstacle:
                                        t0=-n * dtc)
         for k in range(n - 1, 0, -1):
             self.tracker.step(dtc, self.measure(-k * dtc))
-        self.source = ObstacleEstimate(constraint, self.tracker)
         self.last_t = -dtc if n else 0.0
         self.log = []
+
+    def attach(self, constraint) -> None:
+        """The planner's obstacle constraint (built at the tracked centre) and its source."""
+        self.constraint, self.source = constraint, ObstacleEstimate(constraint, self.tracker)
 
     def measure(self, t) -> np.ndarray:
         """A detection of the true centre at ``t`` (noise s.d. ``det_sd``)."""
@@ -88,8 +96,7 @@ def make_sources(method, s, obstacle_source):
 def make_estimator(method, s, model, x0, rng):
     """Encoders (positions, s.d. ``enc_sd``) and the method's filter, from a first reading."""
     meas = PositionMeasurement(range(7), s["enc_sd"] ** 2 * np.eye(7))
-    z = x0[:7] + s["enc_sd"] * rng.standard_normal(7)
-    xh = np.r_[z, np.zeros(7)]
+    xh = np.r_[sample_measurement(meas, x0, rng), np.zeros(7)]
     P0 = np.diag([s["enc_sd"] ** 2] * 7 + [1e-4] * 7)
     p0, Sp = p_nominal(s), payload_cov(s)
     if method in (ADAPTIVE, FIXED):
@@ -129,10 +136,11 @@ def run_arm_trial(spec, s, p_true, hooks=()):
     robot = load_arm(s["dt"], s)
     at = carry_reference(s, robot.x0[:7])
     x0 = at(0.0)
-    problem, ball = build_problem(robot, s, obstacle_center(0.0, s))
+    scene = ArmObstacle(s, rng_obs)
+    problem, ball = build_problem(robot, s, scene.tracker.position)  # never the truth
+    scene.attach(ball)
     problem.set_reference(u_ref=make_reference(at, s["N"], s["dt"],
                                                nominal_pin_model(robot, s))(0.0)[1])
-    scene = ArmObstacle(s, rng_obs, ball)
     mpc = MPC(problem, make_sources(method, s, scene.source), delta=s["delta"],
               qp=spec.get("qp", DEFAULT_QP), control_dt=s["control_dt"])
     sim = load_arm(s["control_dt"], s)
