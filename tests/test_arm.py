@@ -1,0 +1,113 @@
+"""The arm experiment (issue 22): a short trial's record, common random numbers across the
+methods, no truth in any command (measurements replayed on another truth), CLI errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import superr.experiments.arm_trial as at
+import superr.sim.closed_loop as scl
+from superr.cli import main
+from superr.experiments import arm
+
+SHORT = {"T": 0.16}  # 8 control steps
+
+
+def _spec(method, settings=SHORT, **kw):
+    return {**arm.specs(2, 2, 0, methods=[method], settings=settings)[0], **kw}
+
+
+def test_a_short_trial_runs_and_records_its_fields():
+    r = arm.trial(_spec("SuperR-MPC"))
+    for key in ("success", "outcome", "steps", "iteration_samples_ms", "mean_backoff",
+                "tracking_rmse", "goal_error", "min_table", "min_obstacle",
+                "max_torque_ratio", "p_true", "p_est_final"):
+        assert key in r, key
+    assert r["steps"] == 8 and len(r["iteration_samples_ms"]) == 8
+    assert r["outcome"] == "goal"  # 0.16 s: far from the goal, nothing hit
+    assert r["min_table"] > 0 and r["min_obstacle"] > 0
+    assert r["mean_backoff"] > 0 and 0 < r["max_torque_ratio"] <= 1 + 1e-9
+
+
+def test_the_methods_see_the_same_draws():
+    specs = arm.specs(2, 3, 5)
+    by = {}
+    for s in specs:
+        by.setdefault((s["param_set"], s["noise_seed"]), set()).add(
+            (s["payload_seed"], s["seed"]))
+    assert len(by) == 6 and all(len(v) == 1 for v in by.values())
+    assert len({s["payload_seed"] for s in specs}) == 2
+    assert len({s["seed"] for s in specs}) == 3
+    p = [arm.true_payload(s["payload_seed"]) for s in specs[:3]]
+    assert not np.allclose(p[0], arm.true_payload(specs[3]["payload_seed"]))  # set 1
+    np.testing.assert_array_equal(p[0], arm.true_payload(specs[0]["payload_seed"]))
+    # the draws are the prior's: 200 payloads, mass mean and spread within Monte Carlo error
+    m = np.array([arm.true_payload(k)[0] for k in range(200)])
+    assert abs(m.mean() - 1.5) < 4 * 0.3 / np.sqrt(200) and 0.25 < m.std() < 0.35
+
+
+class Tape:
+    """Records every measurement (encoders, detector); hands them back on the replay."""
+
+    def __init__(self, monkeypatch):
+        self.z, self.o, self.replay, self.i, self.j = [], [], False, 0, 0
+        real, real_obs = scl.sample_measurement, at.ArmObstacle.measure
+
+        def enc(meas, x, rng):
+            z = real(meas, x, rng)
+            if self.replay:
+                self.i += 1
+                return self.z[self.i - 1].copy()
+            self.z.append(np.array(z, copy=True))
+            return z
+
+        def det(scene, t):
+            z = real_obs(scene, t)
+            if self.replay:
+                self.j += 1
+                return self.o[self.j - 1].copy()
+            self.o.append(np.array(z, copy=True))
+            return z
+
+        monkeypatch.setattr(scl, "sample_measurement", enc)
+        monkeypatch.setattr(at, "sample_measurement", enc)
+        monkeypatch.setattr(at.ArmObstacle, "measure", det)
+
+
+class Commands:
+    """Hook: the command and the true state of every step."""
+
+    def __init__(self):
+        self.u, self.x = [], []
+
+    def step(self, loop, info):
+        self.u.append(info.u.copy())
+        self.x.append(info.x_true.copy())
+
+
+@pytest.mark.parametrize("method", ["D-MPC", "Adaptive-SuperR-MPC"])
+def test_commands_do_not_depend_on_the_truth(monkeypatch, method):
+    s = {**arm.SETTINGS, **SHORT}
+    spec = _spec(method)
+    tape = Tape(monkeypatch)
+    a, b = Commands(), Commands()
+    at.run_arm_trial(spec, s, arm.true_payload(spec["payload_seed"]), (a,))
+    tape.replay = True
+    moved = {**s, "obstacle": [0.60, 0.05, 0.32]}  # another obstacle, a heavier payload
+    at.run_arm_trial(spec, moved, np.array([2.2, 0.01, -0.02, 0.12]), (b,))
+    assert tape.i == len(tape.z) and tape.j == len(tape.o) > 0
+    assert len(a.u) == len(b.u) == 8
+    np.testing.assert_array_equal(np.array(a.u), np.array(b.u))
+    assert np.max(np.abs(np.array(a.x) - np.array(b.x))) > 1e-4  # the truth did differ
+
+
+def test_cli_bad_argument_is_one_line_exit_2(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["arm", "--seeds", "0"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("superr: error:") and "--seeds" in err[0]
+    with pytest.raises(SystemExit) as exc:
+        main(["arm", "--methods", "E-MPC"])
+    assert exc.value.code == 2
