@@ -284,8 +284,6 @@ def _print_reproduce(table, mode, counts, a):
                         "paper iter", "mean backoff", "tracking rmse"],
                        formats={"ours": pct, "ci": ci, "paper": pct, "iter_ms": ms,
                                 "paper_ms": ms, "backoff": metres, "rmse": metres}))
-    print("arm*: beyond the paper (superr arm: a Panda carrying an uncertain payload past an"
-          " uncertain obstacle; no paper number).")
     print("mean backoff: first-knot back-off of the state constraints (walls, obstacle);"
           " tracking rmse: true position to the reference.")
     print("paper iteration times: C++ on an i7 (racetrack), Odroid XU4 (obstacle, crossing);"
@@ -307,14 +305,14 @@ def cmd_reproduce(a):
     for name in ("racetrack", "obstacle", "crossing"):
         rows, per[name] = _mpc_rows(a, name, counts)
         table += rows
-    from .experiments import arm_cli  # beyond the paper: the Panda's carry (arm*)
+    from .experiments import arm_cli  # beyond the paper: the Panda's carry
 
-    rows, per["arm"] = arm_cli.reproduce_rows(a, a.quick)
-    table += rows
+    beyond, per["arm"] = arm_cli.reproduce_rows(a, a.quick)
     mode = "quick" if a.quick else "full"
     _print_reproduce(table, mode, counts, a)
+    print(arm_cli.format_beyond(beyond, per["arm"]["counts"]))
     _write_json(a.json_file, to_jsonable({"mode": mode, "counts": counts, "table": table,
-                                          "experiments": per}))
+                                          "beyond_the_paper": beyond, "experiments": per}))
     return 1 if getattr(a, "errored", 0) else 0
 
 

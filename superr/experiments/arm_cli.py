@@ -109,9 +109,36 @@ def reproduce_rows(a, quick):
                             out=a.out, scheduler=a.scheduler)
     rows, _ = run_arm(ns, n["payloads"], n["seeds"])
     a.errored = getattr(a, "errored", 0) + ns.errored
-    table = [{"experiment": "arm*", "method": row["method"], "ours": row["success_rate"],
-              "ci": row["ci95"], "paper": None,
-              "iter_ms": (row["iteration_ms"] or {}).get("median"), "paper_ms": None,
+    table = [{"experiment": "arm", "method": row["method"], "ours": row["success_rate"],
+              "ci": row["ci95"], "trials": row["trials"],
+              "iter_ms": (row["iteration_ms"] or {}).get("median"),
+              "iter_p90": (row["iteration_ms"] or {}).get("p90"),
               "backoff": row.get("mean_backoff"), "rmse": row.get("tracking_rmse")}
              for row in rows]
     return table, {"results": rows, "counts": n}
+
+
+def format_beyond(table, counts) -> str:
+    """The "beyond the paper" section of ``superr reproduce``: the arm's table."""
+    from .report import format_table
+
+    def pct(v):
+        return "-" if v is None else f"{100 * v:.1f}%"
+
+    def ms(v):
+        return "-" if v is None else f"{v:.2f} ms"
+
+    def metres(v):
+        return "-" if v is None else f"{v:.4f} m"
+
+    head = (f"\nbeyond the paper: superr arm (a Panda carrying an uncertain payload past an "
+            f"uncertain obstacle; {counts['payloads']} payloads x {counts['seeds']} seeds)")
+    body = format_table(table, ["method", "trials", "ours", "ci", "iter_ms", "iter_p90",
+                                "backoff", "rmse"],
+                        ["method", "trials", "success", "95% CI", "median iter", "p90 iter",
+                         "mean backoff", "hand rmse"],
+                        formats={"ours": pct, "iter_ms": ms, "iter_p90": ms,
+                                 "backoff": metres, "rmse": metres,
+                                 "ci": lambda v: "-" if v is None else
+                                 f"[{100 * v[0]:.0f}, {100 * v[1]:.0f}]"})
+    return "\n".join([head, body, NOTE])
