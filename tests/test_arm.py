@@ -22,7 +22,7 @@ def test_a_short_trial_runs_and_records_its_fields():
     r = arm.trial(_spec("SuperR-MPC"))
     for key in ("success", "outcome", "steps", "iteration_samples_ms", "mean_backoff",
                 "tracking_rmse", "goal_error", "min_table", "min_obstacle",
-                "max_torque_ratio", "p_true", "p_est_final"):
+                "max_torque_ratio", "p_true", "p_est_final", "hand_path"):
         assert key in r, key
     assert r["steps"] == 8 and len(r["iteration_samples_ms"]) == 8
     assert r["outcome"] == "goal"  # 0.16 s: far from the goal, nothing hit

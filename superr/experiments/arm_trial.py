@@ -151,12 +151,14 @@ def run_arm_trial(spec, s, p_true, hooks=()):
     metrics.rows = [(i, j) for i, j in metrics.rows  # metres only: table and obstacle
                     if problem.constraints[i].name.startswith(("table", "obstacle"))]
     torque = _TorqueCheck(sim.u_min, sim.u_max)
-    err = []
+    err, path = [], []
     ref_s = _Reference(make_reference(at, s["N"], s["dt"], nominal_pin_model(robot, s)),
                        problem)
 
     def keepout(x, t):
-        err.append(float(np.linalg.norm(geom.positions(x)[0] - geom.positions(at(t))[0])))
+        hand = geom.positions(x)[0]
+        path.append(hand)
+        err.append(float(np.linalg.norm(hand - geom.positions(at(t))[0])))
         return geom.check(x, obstacle_center(t, s))
 
     loop = ClosedLoop(plant, estimator, mpc, reference=ref_s, prepare=scene.prepare,
@@ -180,6 +182,7 @@ def run_arm_trial(spec, s, p_true, hooks=()):
             "goal_error": goal, "min_table": geom.min_table,
             "min_obstacle": geom.min_obstacle, "max_torque_ratio": torque.max_ratio,
             "p_true": np.asarray(p_true).tolist(), "p_est_final": np.asarray(est).tolist(),
+            "hand_path": np.round(path[::5] + path[-1:], 4).tolist(),  # every 0.1 s [m]
             "commands": torque.commands if spec.get("keep_commands") else None}
 
 
