@@ -79,6 +79,7 @@ nav:
       - Racetrack (§VII-B1): experiments/racetrack.md
       - Obstacle (§VII-B2): experiments/obstacle.md
       - Crossing (Fig. 1): experiments/crossing.md
+      - "Beyond the paper: the arm": experiments/arm.md
   - How-to: howto.md
   - "How-to: a joint risk budget": howto-risk.md
   - Architecture: architecture.md

@@ -11,16 +11,21 @@ def test_reproduce_prints_one_table_beside_the_paper(tmp_path, monkeypatch, caps
     monkeypatch.setitem(cli.QUICK, "toy", 100)
     for name in ("racetrack", "obstacle", "crossing"):
         monkeypatch.setitem(cli.QUICK, name, 1)
+    from superr.experiments import arm_cli
+
+    monkeypatch.setattr(arm_cli, "QUICK", {"payloads": 1, "seeds": 1})  # the arm: 1 trial
     out = tmp_path / "rep.json"
     assert cli.main(["reproduce", "--quick", "--quiet", "--workers", "2", "--out",
                      str(tmp_path), "--json", str(out)]) == 0
     text = capsys.readouterr().out
     for token in ("toy", "racetrack", "obstacle", "crossing", "SuperR-MPC", "95% CI",
-                  "88.4%", "93.0%", "8.48 ms", "13.57 ms"):
+                  "88.4%", "93.0%", "8.48 ms", "13.57 ms", "beyond the paper: superr arm"):
         assert token in text, token
     r = json.loads(out.read_text())
     exps = {row["experiment"] for row in r["table"]}
     assert exps == {"toy", "racetrack", "obstacle", "crossing"}
+    assert [row["method"] for row in r["beyond_the_paper"]] == [
+        "D-MPC", "PS-MPC", "SuperR-MPC", "Adaptive-SuperR-MPC"]
     for row in r["table"]:
         if row["experiment"] != "toy":
             assert row["iter_ms"] > 0 and row["ci"][0] <= row["ours"] <= row["ci"][1]
@@ -28,7 +33,7 @@ def test_reproduce_prints_one_table_beside_the_paper(tmp_path, monkeypatch, caps
     lines = {p.name: p.read_text().count("\n") for p in tmp_path.glob("*.jsonl")}
     from superr.experiments.closed_loop import ALL_METHODS
 
-    assert len(lines) == 3 and all(v == len(ALL_METHODS) for v in lines.values())
+    assert len(lines) == 4 and all(v == len(ALL_METHODS) for v in lines.values())
     assert cli.main(["reproduce", "--quick", "--quiet", "--workers", "1", "--out",
                      str(tmp_path)]) == 0
     assert {p.name: p.read_text().count("\n") for p in tmp_path.glob("*.jsonl")} == lines
