@@ -103,6 +103,10 @@ def test_commands_do_not_depend_on_the_truth(monkeypatch, method):
 
 
 def test_cli_bad_argument_is_one_line_exit_2(capsys):
+    from superr.experiments.arm_cli import method_list
+    from superr.experiments.arm_trial import KNOWN
+
+    assert method_list(",".join(KNOWN)) == list(KNOWN)  # every name passes --methods
     with pytest.raises(SystemExit) as exc:
         main(["arm", "--seeds", "0"])
     assert exc.value.code == 2

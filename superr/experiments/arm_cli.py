@@ -17,7 +17,7 @@ TITLE = "superr arm (beyond the paper: Panda, uncertain payload and obstacle)"
 QUICK = {"payloads": 2, "seeds": 2}  # `superr reproduce --quick`: 4 trials per method
 NOTE = ("Adaptive-SuperR-MPC: joint UKF on (q, v, payload) with state noise q_joint_v; the "
         "other methods' UKF uses q_ukf_v (100x larger) to cover the payload's torque. "
-        "'Adaptive filter, payload fixed' = the same joint filter, payload held at the prior.")
+        "'Joint filter (payload fixed)' = the same joint filter, payload held at the prior.")
 
 
 def method_list(text):
@@ -47,8 +47,8 @@ def add_parser(sub, common, positive_int):
                    help="Dask scheduler address tcp://HOST:PORT (superr[cluster])")
     e.add_argument("--methods", type=method_list, default=None,
                    help="comma-separated subset of the methods (default: D-MPC,PS-MPC,"
-                        "SuperR-MPC,Adaptive-SuperR-MPC; also 'Adaptive filter, payload "
-                        "fixed', the ablation)")
+                        "SuperR-MPC,Adaptive-SuperR-MPC; also 'Joint filter (payload "
+                        "fixed)', the ablation)")
     e.set_defaults(fn=cmd_arm)
     return e
 
@@ -79,8 +79,11 @@ def run_arm(a, payloads, seeds, trials=None, crossing=False, methods=None):
     n = max((r["trials"] for r in rows), default=0)
     title = (f"\n{TITLE}{' — crossing' if crossing else ''} — {n} trials per method "
              f"({payloads} payloads x {seeds} seeds), seed {a.seed}, qp {a.qp}")
+    from .closed_loop import FILTER_NOTE  # the quadrotor's note: not this experiment's
+
     text = format_mpc_rows(title, rows, {}).replace(
-        "position error to the reference", "hand position error to the reference")
+        "position error to the reference", "hand position error to the reference").replace(
+        "\n" + FILTER_NOTE, "")
     if any(r["method"].startswith("Adaptive") for r in rows):
         text += "\n" + NOTE
     return rows, text

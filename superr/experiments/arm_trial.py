@@ -36,7 +36,7 @@ from .arm_setup import (
 )
 from .closed_loop import ADAPTIVE, ALL_METHODS, TrialMetrics
 
-FIXED = "Adaptive filter, payload fixed"
+FIXED = "Joint filter (payload fixed)"
 KNOWN = ALL_METHODS + (FIXED,)
 
 
