@@ -18,8 +18,9 @@ def _spec(method, settings=SHORT, **kw):
     return {**arm.specs(2, 2, 0, methods=[method], settings=settings)[0], **kw}
 
 
-def test_a_short_trial_runs_and_records_its_fields():
-    r = arm.trial(_spec("SuperR-MPC"))
+@pytest.mark.parametrize("method", ["SuperR-MPC", arm.FIXED])
+def test_a_short_trial_runs_and_records_its_fields(method):
+    r = arm.trial(_spec(method))
     for key in ("success", "outcome", "steps", "iteration_samples_ms", "mean_backoff",
                 "tracking_rmse", "goal_error", "min_table", "min_obstacle",
                 "max_torque_ratio", "p_true", "p_est_final", "hand_path"):

@@ -10,6 +10,8 @@ lives in the plant only. The keep-out check and the metrics read the truth.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from ..estimation import (
@@ -121,8 +123,9 @@ class _FixedPayload(FilterEstimator):
         self._p, self._Sp = p, Sp
 
     def estimate(self):
-        """The filter's state estimate with the prior payload."""
-        return self.filter.estimate(p=self._p, Sp=self._Sp)
+        """The filter's state estimate with the prior payload (no state-payload coupling)."""
+        est = self.filter.estimate()
+        return dataclasses.replace(est, p=self._p.copy(), Sp=self._Sp.copy(), Sxp=None)
 
 
 def run_arm_trial(spec, s, p_true, hooks=()):
