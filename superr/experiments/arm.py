@@ -10,8 +10,8 @@ Setting (our choices; fixed for all methods):
   0.10 m along the hand's z (between the fingertips, ``panda_hand_tcp``); per payload set
   the true mass is drawn from N(1.5, 0.3²) kg and the CoM offset from N(nominal, 0.02² I) m.
   Why these values: Franka rates the Panda for 3 kg; 1.5 ± 3σ (0.6-2.4 kg) stays inside it,
-  and the holding torques along the carry stay below ≈ 45 N·m on the shoulder joints and
-  ≈ 3 N·m on the wrist (a quarter of the 12 N·m limit), so a real Panda lifts every drawn
+  and at +3σ (2.4 kg, CoM 16 cm out) the gravity torques along the carry peak at 42 N·m
+  (joint 2, limit 87) and 4.4 N·m (joint 6, limit 12), so a real Panda lifts every drawn
   payload with its torque limits to spare for the motion.
 - Task: carry the payload in 2 s (minimum-jerk timing, from t = 0.2 s) along the straight
   hand line from (0.45, −0.30, 0.40) m to (0.45, 0.30, 0.40) m, hand pointing down, over a
