@@ -96,13 +96,21 @@ def cmd_arm(a):
     rows, text = run_arm(a, a.payloads, a.seeds, a.trials, a.crossing, a.methods)
     print(text)
     if a.json_file:
-        from ..cli import _write_json
-
         _write_json(a.json_file, to_jsonable({"experiment": "arm", "crossing": a.crossing,
                                               "payloads": a.payloads, "seeds": a.seeds,
                                               "trials": a.trials, "seed": a.seed,
                                               "qp": a.qp, "results": rows}))
     return 1 if a.errored else 0
+
+
+def _write_json(path, obj) -> None:
+    """``obj`` as indented JSON at ``path`` (its folder made), as the other commands do."""
+    import json
+
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(obj, f, indent=1)
+    print(f"wrote {path}")
 
 
 def reproduce_rows(a, quick):
