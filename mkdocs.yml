@@ -88,6 +88,7 @@ nav:
       - Racetrack (§VII-B1): experiments/racetrack.md
       - Obstacle (§VII-B2): experiments/obstacle.md
       - Crossing (Fig. 1): experiments/crossing.md
+      - "Beyond the paper: the arm": experiments/arm.md
   - How-to: howto.md
   - Your own robot, end to end: own-robot.md
   - "How-to: robots from a URDF": howto-robots.md

@@ -320,10 +320,14 @@ def cmd_reproduce(a):
     for name in ("racetrack", "obstacle", "crossing"):
         rows, per[name] = _mpc_rows(a, name, counts)
         table += rows
+    from .experiments import arm_cli  # beyond the paper: the Panda's carry
+
+    beyond, per["arm"] = arm_cli.reproduce_rows(a, a.quick)
     mode = "quick" if a.quick else "full"
     _print_reproduce(table, mode, counts, a)
+    print(arm_cli.format_beyond(beyond, per["arm"]["counts"]))
     _write_json(a.json_file, to_jsonable({"mode": mode, "counts": counts, "table": table,
-                                          "experiments": per}))
+                                          "beyond_the_paper": beyond, "experiments": per}))
     return 1 if getattr(a, "errored", 0) else 0
 
 
@@ -389,6 +393,11 @@ def build_parser():
                        help="comma-separated subset of the methods (default: all of "
                             "D-MPC,PS-MPC,SuperR-MPC,Adaptive-SuperR-MPC)")
         e.set_defaults(fn=cmd_mpc)
+    from .experiments import arm_cli
+
+    e = arm_cli.add_parser(sub, _common, ca.positive_int)
+    e._option_string_actions["--trials"].help = ("trials per method (default: all of "
+                                                 "--payloads x --seeds)")
     b = sub.add_parser("bench", help="timing medians of solves, by phase")
     from . import bench
 
