@@ -126,3 +126,13 @@ def test_figures_order_the_methods_as_the_paper_and_keep_the_legend_off_the_obst
         assert not legend.overlaps(ax.get_window_extent(renderer)) or \
             legend.y1 <= ax.get_window_extent(renderer).y0 + 1
     assert np.isfinite(fig.get_size_inches()).all()
+
+
+def test_ahead_of_time_compile_runs_every_stage():
+    """``python -m superr.kernels`` (what ``make install`` runs) goes through all its stages and
+    says the kernels are ready (with the machine's cache warm, in seconds)."""
+    out = subprocess.run([sys.executable, "-m", "superr.kernels"], capture_output=True,
+                         text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    text = out.stdout + out.stderr
+    assert "[4/4]" in text and "kernels ready" in text

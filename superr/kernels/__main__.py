@@ -38,7 +38,7 @@ def _toy_mpc():
 
 
 def _quadrotor(obstacle: bool):
-    from ..bench import _nominal_loop
+    from ..bench.quadrotor import nominal_loop
     from ..constraints import CylinderWall
     from ..experiments import obstacle as ob
     from ..experiments import racetrack as rt
@@ -57,7 +57,7 @@ def _quadrotor(obstacle: bool):
         mpc = build_mpc("SuperR-MPC", rt.walls(), N=20, dt=0.025, control_dt=0.01, delta=0.02,
                         Sp=5e-4 * np.eye(4))
         start, ref, control_dt = [0, 0, 1], rt.make_reference(20, 0.025), 0.01
-    _nominal_loop(mpc, hover_state(start), ref, control_dt).run(3)
+    nominal_loop(mpc, hover_state(start), ref, control_dt).run(3)
 
 
 STAGES = (("the toy's solves (the README's snippet)", _toy),
