@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _replay import Commands, Tape
 
 import superr.experiments.arm_trial as at
 import superr.sim.closed_loop as scl
@@ -48,56 +49,22 @@ def test_the_methods_see_the_same_draws():
     assert abs(m.mean() - 1.5) < 4 * 0.3 / np.sqrt(200) and 0.25 < m.std() < 0.35
 
 
-class Tape:
-    """Records every measurement (encoders, detector); hands them back on the replay."""
-
-    def __init__(self, monkeypatch):
-        self.z, self.o, self.replay, self.i, self.j = [], [], False, 0, 0
-        real, real_obs = scl.sample_measurement, at.ArmObstacle.measure
-
-        def enc(meas, x, rng):
-            z = real(meas, x, rng)
-            if self.replay:
-                self.i += 1
-                return self.z[self.i - 1].copy()
-            self.z.append(np.array(z, copy=True))
-            return z
-
-        def det(scene, t):
-            z = real_obs(scene, t)
-            if self.replay:
-                self.j += 1
-                return self.o[self.j - 1].copy()
-            self.o.append(np.array(z, copy=True))
-            return z
-
-        monkeypatch.setattr(scl, "sample_measurement", enc)
-        monkeypatch.setattr(at, "sample_measurement", enc)
-        monkeypatch.setattr(at.ArmObstacle, "measure", det)
-
-
-class Commands:
-    """Hook: the command and the true state of every step."""
-
-    def __init__(self):
-        self.u, self.x = [], []
-
-    def step(self, loop, info):
-        self.u.append(info.u.copy())
-        self.x.append(info.x_true.copy())
-
-
 @pytest.mark.parametrize("method", ["D-MPC", "Adaptive-SuperR-MPC"])
 def test_commands_do_not_depend_on_the_truth(monkeypatch, method):
     s = {**arm.SETTINGS, **SHORT}
     spec = _spec(method)
-    tape = Tape(monkeypatch)
+    tape = Tape()
+    enc = tape.wrap("encoders", scl.sample_measurement)
+    monkeypatch.setattr(scl, "sample_measurement", enc)
+    monkeypatch.setattr(at, "sample_measurement", enc)
+    monkeypatch.setattr(at.ArmObstacle, "measure", tape.wrap("detector", at.ArmObstacle.measure))
     a, b = Commands(), Commands()
     at.run_arm_trial(spec, s, arm.true_payload(spec["payload_seed"]), (a,))
     tape.replay = True
     moved = {**s, "obstacle": [0.60, 0.05, 0.32]}  # another obstacle, a heavier payload
     at.run_arm_trial(spec, moved, np.array([2.2, 0.01, -0.02, 0.12]), (b,))
-    assert tape.i == len(tape.z) and tape.j == len(tape.o) > 0
+    assert tape.used["encoders"] == len(tape.seen["encoders"])
+    assert tape.used["detector"] == len(tape.seen["detector"]) > 0
     assert len(a.u) == len(b.u) == 8
     np.testing.assert_array_equal(np.array(a.u), np.array(b.u))
     assert np.max(np.abs(np.array(a.x) - np.array(b.x))) > 1e-4  # the truth did differ

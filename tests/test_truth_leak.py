@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _replay import Commands, Tape
 
 import superr.estimation
 import superr.experiments.closed_loop as ecl
@@ -22,58 +23,21 @@ from superr.experiments import crossing, obstacle, racetrack
 from superr.experiments.closed_loop import ADAPTIVE, TUNED
 
 
-class Tape:
-    """Records measurements on the first pass, hands them back in order on the replay."""
-
-    def __init__(self):
-        self.robot, self.obstacle, self.replay, self.i, self.j = [], [], False, 0, 0
-
-    def patch(self, monkeypatch):
-        real = superr.estimation.sample_measurement
-        real_obstacle = obstacle.ObstacleScene._measure
-
-        def robot(meas, x, rng):
-            z = real(meas, x, rng)  # draws the same random numbers on both passes
-            if self.replay:
-                self.i += 1
-                return self.robot[self.i - 1].copy()
-            self.robot.append(np.array(z, copy=True))
-            return z
-
-        def obst(scene, t):
-            z = real_obstacle(scene, t)
-            if self.replay:
-                self.j += 1
-                return self.obstacle[self.j - 1].copy()
-            self.obstacle.append(np.array(z, copy=True))
-            return z
-
-        monkeypatch.setattr(scl, "sample_measurement", robot)
-        monkeypatch.setattr(ecl, "sample_measurement", robot)
-        monkeypatch.setattr(obstacle.ObstacleScene, "_measure", obst)
-
-
-class Commands:
-    """Hook: the command and the true state of every step."""
-
-    def __init__(self):
-        self.u, self.x = [], []
-
-    def step(self, loop, info):
-        self.u.append(info.u.copy())
-        self.x.append(info.x_true.copy())
-
-
 def _twice(monkeypatch, first, second):
     """Commands of ``first(hooks)`` and of ``second(hooks)`` on the replayed measurements."""
     tape = Tape()
-    tape.patch(monkeypatch)
+    robot = tape.wrap("robot", superr.estimation.sample_measurement)
+    monkeypatch.setattr(scl, "sample_measurement", robot)
+    monkeypatch.setattr(ecl, "sample_measurement", robot)
+    monkeypatch.setattr(obstacle.ObstacleScene, "_measure",
+                        tape.wrap("obstacle", obstacle.ObstacleScene._measure))
     a, b = Commands(), Commands()
     first((a,))
     tape.replay = True
     second((b,))
     # the replay runs open loop on the new truth, which may end it early (lost control)
-    assert 0 < tape.i <= len(tape.robot) and tape.j <= len(tape.obstacle)
+    assert 0 < tape.used["robot"] <= len(tape.seen["robot"])
+    assert tape.used["obstacle"] <= len(tape.seen["obstacle"])
     return a, b
 
 
