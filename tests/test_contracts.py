@@ -17,6 +17,7 @@ from superr.uncertainty import (
     StateEstimate,
     UncertaintySource,
 )
+from superr.warnings import ConvergenceWarning
 
 
 def toy_mpc(qp="piqp", sources=None):
@@ -162,10 +163,13 @@ def test_a_plan_is_feasible_only_if_the_constraints_hold():
     arena = superr.ShootingProblem(LinearToyModel(), 20, QuadraticCost(R=5e-3, QT=500,
                                                                        x_ref=[1.0, 0.1]),
                                    [disc, InputBounds(-6, 6)])
-    short = superr.Solver(arena, max_iter=1).solve([0.0, 0.1])
+    with pytest.warns(ConvergenceWarning, match="cap of 1 iterations"):
+        short = superr.Solver(arena, max_iter=1).solve([0.0, 0.1])
     assert short.status == "max_iter"
     assert short.violation > 1e-2 and not short.feasible
-    assert superr.Solver(arena).solve([0.0, 0.1]).feasible
+    # the SQP creeps along the disc's boundary: feasible, but not converged within 50 (warned)
+    with pytest.warns(ConvergenceWarning, match="cap of 50 iterations"):
+        assert superr.Solver(arena).solve([0.0, 0.1]).feasible
     pb, solver, src, x0 = toy.build("piqp")
     full = solver.solve(x0)
     assert full.feasible and full.violation <= 1e-6
