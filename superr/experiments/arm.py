@@ -70,14 +70,16 @@ SETTINGS = dict(
 CROSSING = {"obstacle": [0.57, 0.0, 0.31], "obstacle_velocity": [-0.1, 0.0, 0.0]}
 
 
-def specs(payloads=10, seeds=10, seed=0, methods=ALL_METHODS, qp=DEFAULT_QP, settings=None):
+def specs(payloads=10, seeds=10, seed=0, methods=ALL_METHODS, qp=DEFAULT_QP, settings=None,
+          out=None):
     """``payloads × seeds`` trials per method; payload set ``j`` and noise seed ``k`` are the
-    same for every method (common random numbers)."""
+    same for every method (common random numbers). ``out``: each trial writes its replay
+    record under it (:mod:`superr.experiments.arm_record`)."""
     pseeds, nseeds = trial_seeds(seed, 2)
     ps, ns = trial_seeds(pseeds, payloads), trial_seeds(nseeds, seeds)
     return [{"key": f"{m}/{j}/{k}", "method": m, "param_set": j, "noise_seed": k,
              "index": j * seeds + k, "payload_seed": ps[j], "seed": ns[k], "qp": qp,
-             "settings": settings or {}}
+             "settings": settings or {}, **({"out": out} if out else {})}
             for m in methods for j in range(payloads) for k in range(seeds)]
 
 
@@ -97,10 +99,11 @@ def trial(spec: dict, hooks=()) -> dict:
 
 def run(trials=None, payloads=10, seeds=10, seed=0, workers=None, qp=DEFAULT_QP,
         progress=True, results_path=None, methods=ALL_METHODS, settings=None,
-        scheduler=None):
+        scheduler=None, record_dir=None):
     """Run the campaign (``trials`` per method, if given, keeps the first ones of the
-    ``payloads × seeds`` grid); resumable through ``results_path`` (JSON lines)."""
-    sp = specs(payloads, seeds, seed, methods, qp, settings)
+    ``payloads × seeds`` grid); resumable through ``results_path`` (JSON lines).
+    ``record_dir``: the trials run write their replay records there (``superr viz``)."""
+    sp = specs(payloads, seeds, seed, methods, qp, settings, record_dir)
     if trials is not None:
         sp = [s for s in sp if s["index"] < trials]
     return run_campaign(trial, sp, results_path, workers=workers, progress=progress,

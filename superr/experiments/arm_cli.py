@@ -3,7 +3,9 @@
 The campaign is resumable: every finished trial goes to
 ``OUT/arm_{seed}_{payloads}x{seeds}_{qp}[_crossing].jsonl`` at once, and a rerun with the same
 options skips the trials already there. ``--trials N`` keeps the first ``N`` trials per
-method of the ``--payloads × --seeds`` grid (payload sets first).
+method of the ``--payloads × --seeds`` grid (payload sets first). ``--record`` writes each
+trial it runs as a replay record (``OUT/arm/METHOD/trial_NNNN.json``, see
+:mod:`~superr.experiments.arm_record`) for ``superr viz OUT --experiment arm --trial N``.
 """
 
 from __future__ import annotations
@@ -43,6 +45,9 @@ def add_parser(sub, common, positive_int):
                    help="noise seeds per payload set (default 10)")
     e.add_argument("--crossing", action="store_true",
                    help="the moving variant: the obstacle crosses the hand's line")
+    e.add_argument("--record", action="store_true",
+                   help="write each trial run's replay record to OUT/arm/METHOD/trial_NNNN.json "
+                        "(for superr viz OUT --experiment arm --trial N)")
     e.add_argument("--scheduler", default=None,
                    help="Dask scheduler address tcp://HOST:PORT (superr[cluster])")
     e.add_argument("--methods", type=method_list, default=None,
@@ -66,7 +71,8 @@ def run_arm(a, payloads, seeds, trials=None, crossing=False, methods=None):
     recs = arm.run(trials=trials, payloads=payloads, seeds=seeds, seed=a.seed,
                    workers=a.workers, qp=a.qp, progress=not a.quiet, results_path=path,
                    settings=arm.CROSSING if crossing else None,
-                   scheduler=getattr(a, "scheduler", None), **kw)
+                   scheduler=getattr(a, "scheduler", None),
+                   record_dir=a.out if getattr(a, "record", False) else None, **kw)
     bad = [r for r in recs if "error" in r["result"]]
     a.errored = getattr(a, "errored", 0) + len(bad)
     if bad:

@@ -26,6 +26,7 @@ from ..mpc import MPC
 from ..qp import DEFAULT_QP
 from ..sim import ClosedLoop, FilterEstimator, Plant
 from ..uncertainty import ObstacleEstimate, Parameters, ProcessNoise, StateEstimate
+from .arm_record import ArmRecorder, write_record
 from .arm_setup import (
     ArmGeometry,
     build_problem,
@@ -154,6 +155,8 @@ def run_arm_trial(spec, s, p_true, hooks=()):
     metrics.rows = [(i, j) for i, j in metrics.rows  # metres only: table and obstacle
                     if problem.constraints[i].name.startswith(("table", "obstacle"))]
     torque = _TorqueCheck(sim.u_min, sim.u_max)
+    recorder = (ArmRecorder(sim.pin_model, scene, lambda t: obstacle_center(t, s))
+                if spec.get("out") else None)
     err, path = [], []
     ref_s = _Reference(make_reference(at, s["N"], s["dt"], nominal_pin_model(robot, s)),
                        problem)
@@ -165,7 +168,8 @@ def run_arm_trial(spec, s, p_true, hooks=()):
         return geom.check(x, obstacle_center(t, s))
 
     loop = ClosedLoop(plant, estimator, mpc, reference=ref_s, prepare=scene.prepare,
-                      keepout=keepout, max_fallbacks=10, hooks=[metrics, torque, *hooks])
+                      keepout=keepout, max_fallbacks=10, hooks=[metrics, torque, *hooks]
+                      + ([recorder] if recorder else []))
     res = loop.run(int(round(s["T"] / s["control_dt"])))
     goal = float(np.linalg.norm(geom.positions(res.x_final)[0] - np.asarray(s["goal"])))
     outcome = res.outcome or ("torque" if torque.violations else
@@ -173,7 +177,7 @@ def run_arm_trial(spec, s, p_true, hooks=()):
     times = res.timings["total"]
     sens = res.timings.get("sensitivities", np.zeros_like(times))
     est = metrics.p[-1] if metrics.p and metrics.p[-1] is not None else p_nominal(s)
-    return {"success": outcome == "success", "outcome": outcome, "steps": res.steps,
+    out = {"success": outcome == "success", "outcome": outcome, "steps": res.steps,
             "iteration_ms": float(np.mean(times) * 1e3),
             "iteration_ms_median": float(np.median(times) * 1e3),
             "sensitivity_ms": float(np.mean(sens) * 1e3),
@@ -187,6 +191,10 @@ def run_arm_trial(spec, s, p_true, hooks=()):
             "p_true": np.asarray(p_true).tolist(), "p_est_final": np.asarray(est).tolist(),
             "hand_path": np.round(path[::5] + path[-1:], 4).tolist(),  # every 0.1 s [m]
             "commands": torque.commands if spec.get("keep_commands") else None}
+    if recorder is not None:  # `superr arm --record`: the replay's file
+        out["record_path"] = write_record(
+            recorder, spec, s, out, "arm_crossing" if np.any(s["obstacle_velocity"]) else "arm")
+    return out
 
 
 class _Reference:

@@ -12,8 +12,9 @@ The replay reads no state layout: positions and attitudes come from a model's
 ``poses(xs)`` and the robot's look from its ``visual()``. A record may name its model
 (``"model"``: ``"quadrotor"``, the default when absent, or ``"linear_toy"``); any other
 model (an example's, a user's) is passed as ``model=`` to :func:`build_scene`, :func:`play`
-or :func:`record_to_html`. ``superr viz DIR --trial N --html FILE`` writes one replay;
-without ``--html`` it serves it live on 127.0.0.1.
+or :func:`record_to_html`; an arm trial's record (``"model": "panda"``, ``superr arm
+--record``) is drawn by :mod:`superr.viz.arm_replay`. ``superr viz DIR --trial N --html
+FILE`` writes one replay; without ``--html`` it serves it live on 127.0.0.1.
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def as_record(rec: dict, source="record") -> dict:
     if "x_est" in rec:
         rec["x_est"] = np.asarray(rec["x_est"], dtype=float)
     plans = rec.get("plans") or {}
-    rec["plans"] = {"k": np.asarray(plans.get("k", []), dtype=int),
+    rec["plans"] = {**plans, "k": np.asarray(plans.get("k", []), dtype=int),
                     "xs": np.asarray(plans.get("xs", []), dtype=float),
                     "Sx_pos": np.asarray(plans.get("Sx_pos", []), dtype=float)}
     rec["scene"] = dict(rec["scene"])
@@ -241,6 +242,10 @@ def play(record, scene, speed=1.0, fps=30, *, model=None):
     frame, which is also the scene's static state."""
     if not speed > 0:
         raise InputError("speed", "a positive factor", repr(speed))
+    if record.get("model") == "panda":  # an arm trial (superr arm --record)
+        from .arm_replay import play_arm
+
+        return play_arm(record, scene, speed=speed, fps=fps)
     from meshcat.animation import Animation
 
     from .meshcat import COLORS, ellipsoid_transform, pose_matrix
@@ -303,7 +308,8 @@ def record_to_html(record, html_path, *, speed=1.0, scene=None, model=None) -> s
 
     _check_html_path(html_path)
     rec = as_record(record) if isinstance(record, dict) else load_record(record)
-    model = record_model(rec, model)  # fail before starting a server
+    if rec.get("model") != "panda":  # (an arm trial: superr.viz.arm_replay poses the Panda)
+        model = record_model(rec, model)  # fail before starting a server
     own = scene is None
     scene = MeshcatScene() if own else scene
     try:
@@ -358,7 +364,8 @@ def add_parser(subparsers):
     v.add_argument("dir", help="the --out DIR of an experiment")
     v.add_argument("--trial", type=int, required=True, help="trial number")
     v.add_argument("--method", default=None, help="e.g. SuperR-MPC (needed if ambiguous)")
-    v.add_argument("--experiment", default=None, help="racetrack, obstacle or crossing")
+    v.add_argument("--experiment", default=None,
+                   help="racetrack, obstacle, crossing, arm or arm_crossing")
     v.add_argument("--html", default=None,
                    help="write a self-contained HTML file (default: serve it live on 127.0.0.1)")
     v.add_argument("--speed", type=float, default=1.0, help="playback speed (default 1)")
