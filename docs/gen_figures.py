@@ -1,7 +1,9 @@
 """Draw the figures of the documentation site by running the experiments (``make docs``).
 
 Short runs of the four experiments write their figures into ``docs/figures/`` (git-ignored),
-which the experiment pages embed, plus a static meshcat replay of one racetrack trial. A
+which the experiment pages embed, plus a static meshcat replay of one racetrack trial; a
+short arm campaign (2 payloads, 1 seed) draws the arm's paths figure and the meshcat replay
+of its SuperR-MPC trial (the Panda's meshes, payload, obstacle, δ-ellipsoids). A
 figure newer than every file of ``superr/`` is kept; ``--force`` redraws all. Runs the
 installed ``superr`` through this interpreter (``python -m superr.cli``).
 
@@ -29,6 +31,8 @@ RUNS = {
     "crossing.png": ["crossing", "--trials", "2"],
 }
 REPLAY = "racetrack_replay.html"
+ARM, ARM_REPLAY, ARM_SHOT = "arm.png", "arm_replay.html", "arm_replay.png"
+CHROMIUM = "/usr/bin/chromium"
 
 
 def superr(*args: str) -> None:
@@ -57,7 +61,54 @@ def main(force: bool = False) -> int:
                 superr("viz", out, "--trial", "0", "--method", "SuperR-MPC",
                        "--experiment", "racetrack", "--html", str(FIGURES / REPLAY))
         print(f"wrote {target.relative_to(ROOT)}")
+    arm_figures(stale_before)
     return 0
+
+
+def arm_figures(stale_before: float) -> None:
+    """``arm.png`` (python -m superr.experiments.arm_figure) and ``arm_replay.html`` (superr
+    viz) from a short recorded ``superr arm`` run, unless both are newer than ``superr/``."""
+    fig, page, shot = FIGURES / ARM, FIGURES / ARM_REPLAY, FIGURES / ARM_SHOT
+    if all(p.is_file() and p.stat().st_mtime > stale_before for p in (fig, page, shot)):
+        print(f"up to date: {fig.relative_to(ROOT)}, {page.relative_to(ROOT)}")
+        return
+    with tempfile.TemporaryDirectory(prefix="superr-docs-") as out:
+        superr("arm", "--payloads", "2", "--seeds", "1", "--record", "--quiet", "--seed", "0",
+               "--out", out)
+        jsonl = next(Path(out).glob("arm_0_2x1_*.jsonl"))
+        cmd = [sys.executable, "-m", "superr.experiments.arm_figure", str(jsonl), str(fig)]
+        print("+ python -m superr.experiments.arm_figure", jsonl.name, fig.name, flush=True)
+        subprocess.run(cmd, check=True, cwd=ROOT, env={**os.environ, "MPLBACKEND": "Agg"})
+        superr("viz", out, "--trial", "0", "--method", "SuperR-MPC", "--experiment", "arm",
+               "--html", str(page))
+    screenshot(page, shot)
+    print(f"wrote {fig.relative_to(ROOT)}, {page.relative_to(ROOT)}, {shot.relative_to(ROOT)}")
+
+
+def screenshot(page: Path, png: Path) -> None:
+    """A headless-Chromium screenshot of the replay ``page`` (the replay's last frame); without
+    Chromium a placeholder image saying so (the page links it either way)."""
+    if not os.access(CHROMIUM, os.X_OK):
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        f = plt.figure(figsize=(8, 1))
+        f.text(0.5, 0.5, f"(no screenshot: {CHROMIUM} missing; open the replay page)",
+               ha="center", va="center")
+        f.savefig(png)
+        plt.close(f)
+        return
+    with tempfile.TemporaryDirectory(prefix="superr-chromium-") as prof:
+        subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
+                        "--use-gl=angle", "--use-angle=swiftshader",
+                        "--enable-unsafe-swiftshader", "--disable-background-networking",
+                        "--disable-component-update", "--disable-sync", "--no-first-run",
+                        "--host-resolver-rules=MAP * ~NOTFOUND", f"--user-data-dir={prof}",
+                        "--window-size=800,600", "--virtual-time-budget=10000",
+                        f"--screenshot={png}", f"file://{page}"],
+                       check=True, capture_output=True, timeout=300)
 
 
 if __name__ == "__main__":
