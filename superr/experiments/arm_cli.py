@@ -4,8 +4,9 @@ The campaign is resumable: every finished trial goes to
 ``OUT/arm_{seed}_{payloads}x{seeds}_{qp}[_crossing].jsonl`` at once, and a rerun with the same
 options skips the trials already there. ``--trials N`` keeps the first ``N`` trials per
 method of the ``--payloads × --seeds`` grid (payload sets first). ``--record`` writes each
-trial it runs as a replay record (``OUT/arm/METHOD/trial_NNNN.json``, see
-:mod:`~superr.experiments.arm_record`) for ``superr viz OUT --experiment arm --trial N``.
+trial it runs (not those resumed from the results file) as a replay record
+(``OUT/arm/METHOD/trial_NNNN.json``, see :mod:`~superr.experiments.arm_record`) for
+``superr viz OUT --experiment arm --trial N``.
 """
 
 from __future__ import annotations
