@@ -18,6 +18,10 @@ from .report import format_mpc_rows, mpc_rows
 
 TITLE = "superr arm (beyond the paper: Panda, uncertain payload and obstacle)"
 QUICK = {"payloads": 2, "seeds": 2}  # `superr reproduce --quick`: 4 trials per method
+#: what an arm trial's success means (printed under its table)
+SUCCESS = ("in which no collision sphere (hand, payload) touches the table or the true "
+           "obstacle at any step, every torque command stays inside the limits, and the hand "
+           "ends within 3 cm of the goal")
 NOTE = ("Adaptive-SuperR-MPC: joint UKF on (q, v, payload) with state noise q_joint_v; the "
         "other methods' UKF uses q_ukf_v (100x larger) to cover the payload's torque. "
         "'Joint filter (payload fixed)' = the same joint filter, payload held at the prior.")
@@ -88,7 +92,7 @@ def run_arm(a, payloads, seeds, trials=None, crossing=False, methods=None):
              f"({payloads} payloads x {seeds} seeds), seed {a.seed}, qp {a.qp}")
     from .closed_loop import FILTER_NOTE  # the quadrotor's note: not this experiment's
 
-    text = format_mpc_rows(title, rows, {}).replace(
+    text = format_mpc_rows(title, rows, {}, SUCCESS).replace(
         "position error to the reference", "hand position error to the reference").replace(
         "\n" + FILTER_NOTE, "")
     if any(r["method"].startswith("Adaptive") for r in rows):

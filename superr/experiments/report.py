@@ -239,8 +239,9 @@ SUCCESS_NOTE = ("that fly the whole run without a collision (the true robot insi
                 "the robot 0.6-0.7 m from it, the MPC having no integral action)")
 
 
-def format_mpc_rows(title: str, rows, paper: dict) -> str:
-    """The terminal table of a closed-loop experiment, ours beside the paper's."""
+def format_mpc_rows(title: str, rows, paper: dict, success_note: str = SUCCESS_NOTE) -> str:
+    """The terminal table of a closed-loop experiment, ours beside the paper's, with what its
+    success means (``success_note``, after "success: trials ")."""
     def num(v, fmt):
         return "-" if v is None else format(v, fmt)
 
@@ -271,5 +272,5 @@ def format_mpc_rows(title: str, rows, paper: dict) -> str:
         from .closed_loop import FILTER_NOTE
 
         lines.append(FILTER_NOTE)
-    lines.append("success: trials " + SUCCESS_NOTE)
+    lines.append("success: trials " + success_note)
     return "\n".join(lines)
