@@ -130,9 +130,13 @@ def test_figures_order_the_methods_as_the_paper_and_keep_the_legend_off_the_obst
 
 def test_ahead_of_time_compile_runs_every_stage():
     """``python -m superr.kernels`` (what ``make install`` runs) goes through all its stages and
-    says the kernels are ready (with the machine's cache warm, in seconds)."""
+    says the kernels are ready (with the machine's cache warm, in seconds), marking the cache
+    ready."""
     out = subprocess.run([sys.executable, "-m", "superr.kernels"], capture_output=True,
                          text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-2000:]
     text = out.stdout + out.stderr
     assert "[4/4]" in text and "kernels ready" in text
+    from superr.kernels import _background  # the default kernels now start compiled
+
+    assert _background.is_ready()

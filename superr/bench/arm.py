@@ -30,7 +30,7 @@ import numpy as np
 
 from ..kernels import get_kernels
 from ..qp import DEFAULT_QP
-from .common import first_call, phases_ms, stats
+from .common import compiled_kernels, first_call, phases_ms, stats
 
 STEPS = 300  # 3 s at 100 Hz
 SX, SP, SQ = 1e-6, 0.05, 1e-8
@@ -96,6 +96,7 @@ def bench_arm(repeats: int = 280, qp: str = DEFAULT_QP, Ns=(20, 40),
               methods=("D-MPC", "SuperR-MPC"), warmup: int = 20) -> dict:
     """Rows by N and method: step median / p90 over ``repeats`` steps after ``warmup``,
     phases, first call, and the notes (module docstring)."""
+    compiled_kernels()
     from ..solver import PHASES
 
     rows = []

@@ -1,5 +1,5 @@
-"""What every ``superr bench`` target shares: statistics, the phase split, timing a first
-call, timing repeated solves, and the text table."""
+"""What every ``superr bench`` target shares: compiled kernels, statistics, the phase split,
+timing a first call, timing repeated solves, and the text table."""
 
 from __future__ import annotations
 
@@ -8,6 +8,17 @@ import time
 import numpy as np
 
 from ..solver import PHASES
+
+
+def compiled_kernels() -> str:
+    """Make the process time compiled kernels: wait for a background compile that runs, or
+    compile in the foreground (:func:`superr.kernels.wait`), unless the NumPy reference is
+    chosen explicitly or numba is missing; returns the active kernels' name. Every target
+    calls it first: a benchmark run on a cold cache must not time the NumPy reference that
+    the tiered start would run meanwhile."""
+    from ..kernels import wait
+
+    return wait(unless_numpy=True)
 
 
 def stats(samples):

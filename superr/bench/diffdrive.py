@@ -28,7 +28,7 @@ from ..actions import ActionModelAbstract, DifferentialActionModelAbstract
 from ..actions import IntegratedActionModelRK4 as RK4
 from ..kernels import get_kernels
 from ..qp import DEFAULT_QP
-from .common import first_step, loop_row
+from .common import compiled_kernels, first_step, loop_row
 
 TRACK, R_WHEEL, SIGMA_R = 0.3, 0.05, 0.002  # [m] track width, wheel radius and its σ
 DT, CONTROL_DT, SPEED = 0.1, 0.05, 0.5       # [s] knots, [s] control period, [m/s] reference
@@ -153,6 +153,7 @@ def bench_diffdrive(repeats: int = 300, qp: str = DEFAULT_QP, Ns=(20,),
     (after ``warmup``), in episodes of ``episode`` steps from the start, and the median of
     each phase.
     """
+    compiled_kernels()
     rows = []
     for form in forms:
         for N in Ns:

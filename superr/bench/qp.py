@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from ..kernels import get_kernels
 from ..qp import DEFAULT_QP
+from .common import compiled_kernels
 
 
 def bench_qp(repeats: int = 100, qp: str = DEFAULT_QP, Ns=(8, 20, 40, 80)) -> dict:
     """Every suitable QP backend (or those named in ``qp``, comma-separated) on the same
     recorded racetrack SuperR-MPC QP sequences: ``repeats`` MPC steps per horizon ``N``."""
+    compiled_kernels()
     from .survey import qp_comparison
 
     names = None if qp == DEFAULT_QP else [n.strip() for n in qp.split(",") if n.strip()]

@@ -7,7 +7,7 @@ import numpy as np
 
 from ..kernels import get_kernels
 from ..qp import DEFAULT_QP
-from .common import first_step, loop_row
+from .common import compiled_kernels, first_step, loop_row
 
 
 def nominal_loop(mpc, x0, reference, control_dt):
@@ -28,6 +28,7 @@ def bench_quadrotor(repeats: int = 300, qp: str = DEFAULT_QP, Ns=(8, 20, 40, 80)
     Each row: median / p90 of the step time (``timings["total"]``) over ``repeats``
     consecutive steps (after ``warmup`` steps), and the median of each phase.
     """
+    compiled_kernels()
     from ..experiments import racetrack as rt
     from ..experiments.closed_loop import build_mpc, hover_state
 
@@ -55,6 +56,7 @@ def bench_obstacle(repeats: int = 300, qp: str = DEFAULT_QP, counts=(1, 10),
     The robot flies the line in episodes of ``episode`` steps (4 s), each from the start
     with a fresh warm start, so the steps keep passing the obstacle.
     """
+    compiled_kernels()
     from ..constraints import CylinderWall
     from ..experiments import obstacle as ob
     from ..experiments.closed_loop import build_mpc, hover_state

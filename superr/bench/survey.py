@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..qp import available_backends, formulation, make_backend
+from .common import compiled_kernels
 
 #: limits measured on full 500-step racetrack trials, beyond what a short run shows
 UNSUITABLE = {
@@ -133,6 +134,7 @@ def survey(name: str, reference_cost: float | None, *, repeats: int = 5, steps: 
 def survey_all(names=None, *, repeats: int = 5, steps: int = 50, progress=None):
     """:class:`Survey` of each backend (default: every installed one), piqp's optimum as the
     reference."""
+    compiled_kernels()
     names = list(names or available_backends())
     ref = None
     if "piqp" in available_backends():
@@ -234,6 +236,7 @@ def replay(name: str, rec) -> dict:
 def qp_comparison(Ns=(8, 20, 40, 80), steps: int = 100, names=None) -> list[dict]:
     """Each backend on the same recorded racetrack QP sequences, by horizon: median and p90
     solve time, median iterations, and QPs whose verdict differs from PIQP's."""
+    compiled_kernels()
     names = list(names or [n for n in available_backends() if n not in UNSUITABLE])
     rows = []
     for N in Ns:

@@ -5,11 +5,12 @@ from __future__ import annotations
 from ..kernels import get_kernels
 from ..qp import DEFAULT_QP
 from ..solver import PHASES
-from .common import first_call, timed
+from .common import compiled_kernels, first_call, timed
 
 
 def bench_toy(repeats: int = 200, qp: str = DEFAULT_QP) -> dict:
     """D-TO solve, SuperR-TO solve (δ 0.1, warm-started from D-TO) and the two together."""
+    compiled_kernels()
     from ..experiments import toy
 
     problem, solver, sources, x0 = toy.build(qp)

@@ -5,10 +5,14 @@ MPC step of the toy, a few quadrotor SuperR-MPC steps between the racetrack's wa
 the obstacle experiment's cylinder — printing one line per stage with its time. Later
 processes load the machine code from the cache (:func:`superr.kernels._jit.cache_root`) in
 about a second. ``make install`` runs it; with the cache already warm it takes a few seconds.
+At its end it writes the cache's ready marker: processes with the default kernels start
+compiled once it is there (before, they run the NumPy reference while one background run of
+this command compiles: :mod:`superr.kernels._background`).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -68,27 +72,50 @@ STAGES = (("the toy's solves (the README's snippet)", _toy),
 
 def warm(out=sys.stderr) -> float:
     """Compile (or load) every kernel of :data:`STAGES`, one progress line per stage on
-    ``out``; returns the total wall time [s]."""
-    from . import _notice, get_kernels
+    ``out``, then mark the cache ready (:func:`superr.kernels._background.mark`: later
+    processes with the default kernels start compiled); returns the total wall time [s].
+    A background compile that runs is waited for first."""
+    from . import _background, _notice, numba_available, set_kernels
     from ._jit import cache_root
 
-    if get_kernels() != "numba":
+    if os.environ.get("SUPERR_KERNELS", "").strip().lower() == "numpy" or \
+            not numba_available():
         print("superr: the NumPy kernels are active (SUPERR_KERNELS or no numba): nothing to "
               "compile", file=out)
         return 0.0
+    set_kernels("numba")
     _notice.mute()
     print(f"superr: compiling its kernels once for this machine into {cache_root()} "
           f"(a few minutes the first time, seconds after)", file=out, flush=True)
     t0 = time.perf_counter()
-    for i, (what, fn) in enumerate(STAGES, 1):
-        t = time.perf_counter()
-        fn()
-        print(f"  [{i}/{len(STAGES)}] {what}: {time.perf_counter() - t:.1f} s", file=out,
-              flush=True)
+    try:
+        for i, (what, fn) in enumerate(STAGES, 1):
+            t = time.perf_counter()
+            fn()
+            print(f"  [{i}/{len(STAGES)}] {what}: {time.perf_counter() - t:.1f} s", file=out,
+                  flush=True)
+    except BaseException:
+        _background.mark(ok=False)
+        raise
+    _background.mark(ok=True)
     total = time.perf_counter() - t0
     print(f"superr: kernels ready ({total:.0f} s)", file=out, flush=True)
     return total
 
 
-if __name__ == "__main__":
+def main(argv=None) -> None:
+    """``python -m superr.kernels [--background]``: :func:`warm`; ``--background`` (the
+    tiered start's detached compile) lowers this process's priority first and stamps the
+    log."""
+    argv = sys.argv[1:] if argv is None else argv
+    if "--background" in argv:
+        from ._background import NICE
+
+        os.nice(NICE)
+        print(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} pid {os.getpid()}: background "
+              "compile", file=sys.stderr, flush=True)
     warm()
+
+
+if __name__ == "__main__":
+    main()

@@ -12,6 +12,13 @@ share it. A process that only compiles a new specialisation of already cached ke
 array of another dtype, a read-only array) says nothing: that takes a second or two. Where no
 cache directory can be written, a :class:`~superr.warnings.SuperrWarning` says so once per
 process (every process then compiles again).
+
+With the default kernels on a cold cache the compile goes to the background instead
+(:mod:`superr.kernels._background`) and the line says that, once per process::
+
+    superr: compiling its numba kernels for this machine in the background (about 140 s, once;
+    into /home/me/.cache/superr/numba, log .../compile.log); this process runs the NumPy
+    reference meanwhile, later ones start compiled (superr.kernels.wait() waits for them)
 """
 
 from __future__ import annotations
@@ -64,14 +71,37 @@ def _cold(cache_dir: str | None) -> bool:
 
 def message(names, cache_dir: str | None) -> str:
     """The one line announcing the compilation of the kernel files ``names``."""
-    seconds = sum(ABOUT_S.get(n, 5) for n in names)
-    about = f"about {max(10, round(seconds, -1)):.0f} s"
     if cache_dir is None:
         where = "not cached: no writable cache directory"
     else:
         where = f"cached in {os.path.dirname(cache_dir)}"
-    return (f"superr: compiling its numba kernels for this machine, once ({about}; {where}; "
+    return (f"superr: compiling its numba kernels for this machine, once ({about(names)}; {where}; "
             "`python -m superr.kernels` does it ahead of time)")
+
+
+def about(names=None) -> str:
+    """``about N s``: the typical cold compile of the kernel files ``names`` (all: None)."""
+    seconds = sum(ABOUT_S.get(n, 5) for n in names) if names is not None else \
+        sum(ABOUT_S.values())
+    return f"about {max(10, round(seconds, -1)):.0f} s"
+
+
+def background(root: str, log: str, pid: str, started: bool) -> None:
+    """The one line of a process that runs the NumPy reference while the kernels compile in
+    the background (``started`` by this process, else by process ``pid``)."""
+    if started:
+        what = (f"compiling its numba kernels for this machine in the background ({about()}, "
+                f"once; into {root}, log {log})")
+    else:
+        what = (f"its numba kernels are compiling in the background (pid {pid}, log {log})")
+    print(f"superr: {what}; this process runs the NumPy reference meanwhile, later ones start "
+          "compiled (superr.kernels.wait() waits for them)", file=sys.stderr, flush=True)
+
+
+def waiting(pid: str, log: str) -> None:
+    """The line of a process that waits for the background compile (``wait()``)."""
+    print(f"superr: waiting for the background compile of its numba kernels (pid {pid}, "
+          f"{about()} from its start; log {log})", file=sys.stderr, flush=True)
 
 
 def _on_start(dispatcher) -> None:

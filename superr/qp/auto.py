@@ -12,6 +12,10 @@ the last solver's, its words followed by the verdicts before it; PIQP's "infeasi
 when Clarabel does not solve the QP either. Clarabel's "solved" is checked on the QP itself
 (:data:`LAST_TOL`): it stops on its own scaled problem's residuals, and an answer it calls
 solved can violate a badly scaled row.
+
+Without numba, and in a process that runs the NumPy reference while superr's kernels compile
+in the background (the tiered start of :mod:`superr.kernels`), ``auto`` is PIQP, then
+Clarabel: the Riccati interior point is a compiled kernel, left out rather than waited for.
 """
 
 from __future__ import annotations
@@ -40,11 +44,13 @@ class AutoBackend(QPBackend):
 
     def __init__(self, **options):
         super().__init__(**options)
-        from ..kernels import numba_available
+        from ..kernels import in_background, numba_available
         from .piqp import PiqpBackend
 
-        # without numba (a broken install) auto is PIQP (then Clarabel) alone
-        self.fast = RiccatiBackend(**options) if numba_available() else None
+        # without numba (a broken install), or while the kernels compile in the background
+        # (superr.kernels: the tiered start), auto is PIQP (then Clarabel) alone
+        compiled = numba_available() and not in_background()
+        self.fast = RiccatiBackend(**options) if compiled else None
         self.fallback = PiqpBackend()
         self.last = None  # Clarabel, made at its first use
         self._has_last = _clarabel_installed()
