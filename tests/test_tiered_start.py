@@ -156,3 +156,20 @@ def test_bench_times_compiled_kernels_unless_numpy_is_chosen(monkeypatch):
         assert compiled_kernels() == "numpy"  # an explicit choice stays
         monkeypatch.setitem(kernels._state, "background", True)  # the tiered start's numpy
         assert compiled_kernels() == "numba" and not kernels.in_background()
+
+
+def _kernels_trial(spec):
+    return {"kernels": kernels.get_kernels()}
+
+
+def test_a_campaign_runs_its_trials_compiled(monkeypatch, tmp_path):
+    from superr.experiments import run_campaign
+
+    monkeypatch.setitem(kernels._state, "name", "numpy")  # a cold process's tiered start
+    monkeypatch.setitem(kernels._state, "background", True)
+    recs = run_campaign(_kernels_trial, [{"key": "a"}], tmp_path / "r.jsonl", workers=1)
+    assert recs[0]["result"] == {"kernels": "numba"}
+    monkeypatch.setitem(kernels._state, "background", False)  # numpy chosen: kept
+    kernels.set_kernels("numpy")
+    recs = run_campaign(_kernels_trial, [{"key": "b"}], tmp_path / "s.jsonl", workers=1)
+    assert recs[0]["result"] == {"kernels": "numpy"}
