@@ -94,7 +94,7 @@ def test_cold_processes_share_one_background_compile_then_start_compiled(tmp_pat
     assert second == ["numpy", "True", "True", "True"]
     assert len(lines) == 1 and lines[0].startswith(f"{RUNNING}{pid},"), lines
     assert (tmp_path / "starts").read_text().split() == [str(pid)]
-    assert not _background.is_ready()
+    assert not list((tmp_path / "c").glob("ready-*"))
     # wait(): this one waits for it (one line), then runs compiled; the marker is there
     go.write_text("")
     waited, lines = _probe(tmp_path, before="k.wait()")
