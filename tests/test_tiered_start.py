@@ -146,7 +146,8 @@ def test_the_ready_marker_is_keyed_by_the_kernel_files(tmp_path, monkeypatch):
     assert name.startswith(f"ready-py{sys.version_info[0]}{sys.version_info[1]}-")
     from superr.kernels import _jit
 
-    some = next(p for p in _jit._DIGESTS)  # a kernel file's digest changes: not ready
+    some = next(p for p in _jit._DIGESTS if not os.path.basename(p).startswith("_")
+                and os.path.dirname(p) == _background._HERE)  # a kernel file changes
     monkeypatch.setitem(_jit._DIGESTS, some, "0" * 20)
     assert not _background.is_ready()
 
