@@ -95,11 +95,14 @@ def test_cold_processes_share_one_background_compile_then_start_compiled(tmp_pat
     assert len(lines) == 1 and lines[0].startswith(f"{RUNNING}{pid},"), lines
     assert (tmp_path / "starts").read_text().split() == [str(pid)]
     assert not list((tmp_path / "c").glob("ready-*"))
-    # wait(): this one waits for it (one line), then runs compiled; the marker is there
-    go.write_text("")
-    waited, lines = _probe(tmp_path, before="k.wait()")
+    # wait(): this one waits for it (one line; the go-ahead comes a second later), then
+    # runs compiled; the marker is there
+    let_go = f"import threading; threading.Timer(1.0, open, ({str(go)!r}, 'w')).start()"
+    waited, lines = _probe(tmp_path, before=f"{let_go}\nk.wait()")
     assert waited == ["numba", "False", "False", "False"]
-    assert all("waiting for the background compile" in ln for ln in lines), lines
+    assert len(lines) == 1 and lines[0].startswith(
+        f"superr: waiting for the background compile of its numba kernels (pid {pid}, "
+        "started "), lines
     assert list((tmp_path / "c").glob("ready-*"))
     # with the marker, a new process runs compiled and says nothing
     later, lines = _probe(tmp_path)

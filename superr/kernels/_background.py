@@ -125,6 +125,16 @@ def _holder(root: str) -> str:
         return "?"
 
 
+def _age(root: str) -> float | None:
+    """Seconds since the compile named in the lock file started (None when unreadable)."""
+    try:
+        with open(os.path.join(root, LOCK)) as f:
+            stamp = f.read().split()[1]
+        return time.time() - time.mktime(time.strptime(stamp, "%Y-%m-%dT%H:%M:%S"))
+    except (OSError, IndexError, ValueError, OverflowError):
+        return None
+
+
 def start() -> bool:
     """Called by ``"auto"`` at a process's first kernel call: True when this process is to
     run the NumPy reference (a background compile now runs, started here or by another
@@ -186,7 +196,7 @@ def wait() -> None:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            _notice.waiting(_holder(root), os.path.join(root, LOG))
+            _notice.waiting(_holder(root), os.path.join(root, LOG), _age(root))
             fcntl.flock(fd, fcntl.LOCK_EX)
     finally:
         os.close(fd)

@@ -98,10 +98,12 @@ def background(root: str, log: str, pid: str, started: bool) -> None:
           "compiled (superr.kernels.wait() waits for them)", file=sys.stderr, flush=True)
 
 
-def waiting(pid: str, log: str) -> None:
-    """The line of a process that waits for the background compile (``wait()``)."""
+def waiting(pid: str, log: str, age: float | None = None) -> None:
+    """The line of a process that waits for the background compile (``wait()``), started
+    ``age`` seconds ago (None: unknown)."""
+    since = "" if age is None or age < 0 else f"started {age:.0f} s ago, "
     print(f"superr: waiting for the background compile of its numba kernels (pid {pid}, "
-          f"{about()} from its start; log {log})", file=sys.stderr, flush=True)
+          f"{since}{about()} in all; log {log})", file=sys.stderr, flush=True)
 
 
 def _on_start(dispatcher) -> None:
