@@ -162,18 +162,35 @@ def test_bench_times_compiled_kernels_unless_numpy_is_chosen(monkeypatch):
         assert compiled_kernels() == "numba" and not kernels.in_background()
 
 
-def _kernels_trial(spec):
-    return {"kernels": kernels.get_kernels()}
+class _Built(Exception):
+    """Raised by a stand-in MPC builder: the trial got that far."""
 
 
-def test_a_campaign_runs_its_trials_compiled(monkeypatch, tmp_path):
-    from superr.experiments import run_campaign
+@pytest.mark.parametrize("which", ["quadrotor", "arm"])
+def test_a_closed_loop_trial_runs_compiled(monkeypatch, which):
+    from superr.experiments import arm_trial, closed_loop
+
+    seen = []
+
+    def builder(*args, **kw):
+        seen.append(kernels.get_kernels())
+        raise _Built
+
+    def trial():
+        if which == "quadrotor":
+            monkeypatch.setattr(closed_loop, "build_mpc", builder)
+            closed_loop.run_trial(method="D-MPC", reference=None, keepout=None, scene=None,
+                                  T=1.0, N=4, dt=0.05, control_dt=0.05, delta=0.1, Sp=None,
+                                  p_true=None, x0=None, rng=None)
+        else:
+            monkeypatch.setattr(arm_trial, "load_arm", builder)
+            arm_trial.run_arm_trial({"method": "D-MPC", "seed": 0}, {"dt": 0.05}, None)
 
     monkeypatch.setitem(kernels._state, "name", "numpy")  # a cold process's tiered start
     monkeypatch.setitem(kernels._state, "background", True)
-    recs = run_campaign(_kernels_trial, [{"key": "a"}], tmp_path / "r.jsonl", workers=1)
-    assert recs[0]["result"] == {"kernels": "numba"}
-    monkeypatch.setitem(kernels._state, "background", False)  # numpy chosen: kept
-    kernels.set_kernels("numpy")
-    recs = run_campaign(_kernels_trial, [{"key": "b"}], tmp_path / "s.jsonl", workers=1)
-    assert recs[0]["result"] == {"kernels": "numpy"}
+    with pytest.raises(_Built):
+        trial()
+    kernels.set_kernels("numpy")  # the reference chosen: kept
+    with pytest.raises(_Built):
+        trial()
+    assert seen == ["numba", "numpy"]

@@ -22,6 +22,7 @@ from ..estimation import (
 )
 from ..estimation.joint import JointUKF
 from ..exceptions import InputError
+from ..kernels import wait as wait_for_kernels
 from ..mpc import MPC
 from ..qp import DEFAULT_QP
 from ..sim import ClosedLoop, FilterEstimator, Plant
@@ -135,6 +136,7 @@ def run_arm_trial(spec, s, p_true, hooks=()):
     method = spec["method"]
     if method not in KNOWN:
         raise InputError("method", f"one of {KNOWN}", repr(method))
+    wait_for_kernels(unless_numpy=True)  # compiled (see closed_loop.run_trial)
     rng_obs, rng_run = (np.random.default_rng(c) for c in
                         np.random.SeedSequence(spec["seed"]).spawn(2))
     robot = load_arm(s["dt"], s)

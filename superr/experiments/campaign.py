@@ -233,11 +233,6 @@ def run_campaign(trial_fn, specs, results_path=None, *, workers=None, scheduler=
         check_results_path(path)
     out = _finished(path, by_key, rerun_errors, check)
     todo = [s for s in norm if s["key"] not in out]
-    if todo:  # every trial compiled, as on a warm machine: not the NumPy reference that a
-        # cold cache's tiered start runs meanwhile (7x slower MPC steps; superr.kernels)
-        from ..kernels import wait
-
-        wait(unless_numpy=True)
     if progress and out:
         print(f"resumed {len(out)} finished trials from {path}", file=sys.stderr, flush=True)
 

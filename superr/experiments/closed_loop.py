@@ -73,6 +73,7 @@ from ..estimation import (
 )
 from ..estimation.joint import PARAM_RW, JointUKF
 from ..exceptions import InputError
+from ..kernels import wait as wait_for_kernels
 from ..mpc import MPC
 from ..problem import ShootingProblem
 from ..qp import DEFAULT_QP
@@ -315,6 +316,9 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     """
     if method not in KNOWN_METHODS:
         raise InputError("method", f"one of {KNOWN_METHODS}", repr(method))
+    # compiled, as on a warm machine: not the NumPy reference (7x slower steps, PIQP for
+    # the QPs) that a cold cache's tiered start runs meanwhile (superr.kernels.wait)
+    wait_for_kernels(unless_numpy=True)
     mpc = build_mpc(method, constraints, N=N, dt=dt, control_dt=control_dt, delta=delta,
                     Sp=Sp, qp=qp, hardware=hardware, extra_sources=extra_sources,
                     closed_loop_sources=closed_loop_sources)
