@@ -27,7 +27,8 @@ start compiled (:mod:`superr.kernels._background`; ``SUPERR_BACKGROUND_COMPILE=0
 off). The choice is made once per process, at its first kernel call, and kept: a process
 never swaps kernels by itself. :func:`wait` (or ``set_kernels("numba")``) switches to the
 compiled kernels now, waiting for a background compile that runs, else compiling them in the
-foreground; ``superr bench`` does so (it times compiled kernels). An explicit
+foreground; ``superr bench`` does so (it times compiled kernels), and so do the experiments'
+closed-loop trials (:func:`superr.experiments.closed_loop.run_trial`). An explicit
 ``qp="riccati"`` in such a process compiles its interior point (a numba kernel, with no NumPy
 twin) in the foreground, with the compile notice; the process's other kernels stay NumPy.
 
