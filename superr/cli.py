@@ -167,6 +167,10 @@ def run_mpc_experiment(name, a, *, quick=False, hooks=()):
         kw["sources"] = a.source
     if getattr(a, "methods", None):
         kw["methods"] = a.methods
+    if getattr(a, "budget", None) is not None:  # SuperR-MPC with a joint budget, beside
+        from .experiments.closed_loop import ALL_METHODS, budget_method
+
+        kw["methods"] = [*kw.get("methods", ALL_METHODS), budget_method(a.budget)]
     if hooks:
         kw["hooks"] = list(hooks)
     recs = mod.run(**kw)
@@ -389,6 +393,10 @@ def build_parser():
         if name == "racetrack":
             e.add_argument("--source", action="append", default=[],
                            help="extra registered source for SuperR-MPC, NAME or NAME:ARG")
+            e.add_argument("--budget", type=ca.probability, default=None,
+                           help="also run SuperR-MPC with this joint risk budget per step "
+                                "(iterative allocation over the whole plan) beside the "
+                                "per-row delta")
         e.add_argument("--methods", type=_method_list, default=None,
                        help="comma-separated subset of the methods (default: all of "
                             "D-MPC,PS-MPC,SuperR-MPC,Adaptive-SuperR-MPC)")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from ..cli_args import probability
 from .report import format_mpc_rows, mpc_rows
 
 TITLE = "superr arm (beyond the paper: Panda, uncertain payload and obstacle)"
@@ -59,14 +60,23 @@ def add_parser(sub, common, positive_int):
                    help="comma-separated subset of the methods (default: D-MPC,PS-MPC,"
                         "SuperR-MPC,Adaptive-SuperR-MPC; also 'Joint filter (payload "
                         "fixed)', the ablation)")
+    e.add_argument("--budget", type=probability, default=None,
+                   help="also run SuperR-MPC with this joint risk budget per step "
+                        "(iterative allocation over the whole plan) beside the per-row delta")
     e.set_defaults(fn=cmd_arm)
     return e
 
 
-def run_arm(a, payloads, seeds, trials=None, crossing=False, methods=None):
-    """Run (or resume) the campaign; ``(rows, text)`` of :func:`~.report.mpc_rows`."""
+def run_arm(a, payloads, seeds, trials=None, crossing=False, methods=None, budget=None):
+    """Run (or resume) the campaign; ``(rows, text)`` of :func:`~.report.mpc_rows`.
+    ``budget``: also SuperR-MPC with that joint risk budget per step
+    (:func:`~.closed_loop.budget_method`)."""
     from . import arm
+    from .closed_loop import ALL_METHODS, budget_method
     from .files import check_results_path
+
+    if budget is not None:
+        methods = [*(methods or ALL_METHODS), budget_method(budget)]
 
     os.makedirs(a.out, exist_ok=True)
     tag = "_crossing" if crossing else ""
@@ -104,13 +114,14 @@ def cmd_arm(a):
     """``superr arm``: the campaign, its table, ``--json``."""
     from .campaign import to_jsonable
 
-    rows, text = run_arm(a, a.payloads, a.seeds, a.trials, a.crossing, a.methods)
+    rows, text = run_arm(a, a.payloads, a.seeds, a.trials, a.crossing, a.methods, a.budget)
     print(text)
     if a.json_file:
         _write_json(a.json_file, to_jsonable({"experiment": "arm", "crossing": a.crossing,
                                               "payloads": a.payloads, "seeds": a.seeds,
                                               "trials": a.trials, "seed": a.seed,
-                                              "qp": a.qp, "results": rows}))
+                                              "qp": a.qp, "budget": a.budget,
+                                              "results": rows}))
     return 1 if a.errored else 0
 
 

@@ -37,7 +37,14 @@ from .arm_setup import (
     p_nominal,
     payload_cov,
 )
-from .closed_loop import ADAPTIVE, ALL_METHODS, TrialMetrics
+from .closed_loop import (
+    ADAPTIVE,
+    ALL_METHODS,
+    TrialMetrics,
+    base_method,
+    budget_method,
+    method_risk,
+)
 
 FIXED = "Joint filter (payload fixed)"
 KNOWN = ALL_METHODS + (FIXED,)
@@ -89,7 +96,7 @@ def make_sources(method, s, obstacle_source):
     Sp = payload_cov(s)
     if method == "PS-MPC":
         return [Parameters(Sp)]
-    if method in ("SuperR-MPC", ADAPTIVE, FIXED):
+    if base_method(method) in ("SuperR-MPC", ADAPTIVE, FIXED):
         q = s["q_plant_v"] * s["dt"] / s["control_dt"]
         SQ = np.diag([q * s["dt"] ** 2] * 7 + [q] * 7)
         return [StateEstimate(1e-6), Parameters(Sp), ProcessNoise(SQ), obstacle_source]
@@ -133,8 +140,8 @@ def run_arm_trial(spec, s, p_true, hooks=()):
     """One trial (``spec``: method, seed, qp) with the true payload ``p_true``; a dict of
     the outcome and metrics (see :func:`superr.experiments.closed_loop.run_trial`)."""
     method = spec["method"]
-    if method not in KNOWN:
-        raise InputError("method", f"one of {KNOWN}", repr(method))
+    if base_method(method) not in KNOWN:
+        raise InputError("method", f"one of {KNOWN} or {budget_method(0.05)!r}", repr(method))
     rng_obs, rng_run = (np.random.default_rng(c) for c in
                         np.random.SeedSequence(spec["seed"]).spawn(2))
     robot = load_arm(s["dt"], s)
@@ -145,7 +152,8 @@ def run_arm_trial(spec, s, p_true, hooks=()):
     scene.attach(ball)
     problem.set_reference(u_ref=make_reference(at, s["N"], s["dt"],
                                                nominal_pin_model(robot, s))(0.0)[1])
-    mpc = MPC(problem, make_sources(method, s, scene.source), delta=s["delta"],
+    mpc = MPC(problem, make_sources(method, s, scene.source),
+              delta=method_risk(method, s["delta"]),
               qp=spec.get("qp", DEFAULT_QP), control_dt=s["control_dt"])
     sim = load_arm(s["control_dt"], s)
     plant = Plant(sim.model, x0, p_true, Q=np.diag([1e-12] * 7 + [s["q_plant_v"]] * 7),

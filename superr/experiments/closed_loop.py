@@ -50,6 +50,11 @@ Beyond the paper (:data:`ALL_METHODS`, the experiments' default):
 - ``closed_loop_sources=True`` (:func:`run_trial`, :func:`build_mpc`) propagates the
   state-estimate and process-noise sources through the closed loop ``F_x + F_u K`` and adds
   ``K Σx Kᵀ`` to ``Σu`` (default False: the paper's open-loop model).
+- **SuperR-MPC (Δ=0.05 joint)** (:func:`budget_method`, ``--budget 0.05``): SuperR-MPC
+  with a joint risk budget per step instead of the per-row δ: each plan violates any of
+  its constraint rows (every constraint, input bounds included) at any knot with
+  probability at most Δ (Boole's bound), the budget shared by iterative risk allocation
+  (:class:`~superr.RiskBudget`, one allocation pass per step).
 - Every trial reports ``mean_backoff`` [m]: the mean over its steps of the mean back-off of
   every state-constraint row at knot 1 (the first knot they act on: walls, obstacle; all in
   metres; input bounds are not included), and ``tracking_rmse`` [m]: the RMS over its
@@ -59,6 +64,7 @@ Beyond the paper (:data:`ALL_METHODS`, the experiments' default):
 from __future__ import annotations
 
 import functools
+import re
 
 import numpy as np
 
@@ -76,6 +82,7 @@ from ..exceptions import InputError
 from ..mpc import MPC
 from ..problem import ShootingProblem
 from ..qp import DEFAULT_QP
+from ..risk import RiskBudget
 from ..sim import ClosedLoop, FilterEstimator, Plant
 from ..uncertainty import Parameters, ProcessNoise, StateEstimate
 
@@ -102,9 +109,36 @@ Q_JOINT = Q_PLANT
 PARAM_RW_EXPERIMENT = PARAM_RW
 
 
+_BUDGET = re.compile(r"SuperR-MPC \(Δ=([0-9.eE+-]+) joint\)")
+
+
+def budget_method(total: float) -> str:
+    """The name of SuperR-MPC with a joint budget Δ per step: ``"SuperR-MPC (Δ=0.05 joint)"``."""
+    return f"SuperR-MPC (Δ={float(total):g} joint)"
+
+
+def method_budget(method) -> float | None:
+    """Δ of a :func:`budget_method` name (None for any other method)."""
+    m = _BUDGET.fullmatch(str(method))
+    return float(m.group(1)) if m else None
+
+
+def method_risk(method, delta):
+    """The MPC's risk argument of ``method``: a :class:`~superr.RiskBudget` of its Δ
+    (iterative allocation over the whole plan) for a :func:`budget_method`, else ``delta``."""
+    total = method_budget(method)
+    return delta if total is None else RiskBudget(total)
+
+
+def base_method(method) -> str:
+    """``"SuperR-MPC"`` for a :func:`budget_method` name, else the name itself."""
+    return "SuperR-MPC" if method_budget(method) is not None else method
+
+
 def uses_superr_sources(method) -> bool:
-    """SuperR-MPC, Adaptive-SuperR-MPC and TUNED: every source (extra ones included)."""
-    return method in ("SuperR-MPC", ADAPTIVE, TUNED)
+    """SuperR-MPC (any risk), Adaptive-SuperR-MPC and TUNED: every source (extra ones
+    included)."""
+    return base_method(method) in ("SuperR-MPC", ADAPTIVE, TUNED)
 
 
 def table1_weights(hardware: bool = False):
@@ -155,7 +189,7 @@ def build_mpc(method, constraints, *, N, dt, control_dt, delta, Sp, qp=DEFAULT_Q
     problem = ShootingProblem(model, N, cost, cons)
     sources = make_sources(method, Sp, Q_PLANT * (dt / NOISE_DT), extra=extra_sources,
                            closed_loop=closed_loop_sources)
-    return MPC(problem, sources, delta=delta, qp=qp, control_dt=control_dt)
+    return MPC(problem, sources, delta=method_risk(method, delta), qp=qp, control_dt=control_dt)
 
 
 def lost_control(x, ref_z):
@@ -313,8 +347,9 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     paper's methods) and, if ``record``, the trajectory record of ``superr.viz.replay``
     (``t``, ``x``, ``x_est``, ``plans``; plus ``p_true``, ``p_est``, ``Sp_diag`` per step).
     """
-    if method not in KNOWN_METHODS:
-        raise InputError("method", f"one of {KNOWN_METHODS}", repr(method))
+    if base_method(method) not in KNOWN_METHODS:
+        raise InputError("method", f"one of {KNOWN_METHODS} or {budget_method(0.05)!r}",
+                         repr(method))
     mpc = build_mpc(method, constraints, N=N, dt=dt, control_dt=control_dt, delta=delta,
                     Sp=Sp, qp=qp, hardware=hardware, extra_sources=extra_sources,
                     closed_loop_sources=closed_loop_sources)
