@@ -16,9 +16,11 @@ def test_the_budget_method_names_its_budget():
     assert name == "SuperR-MPC (Δ=0.05 joint)"
     assert cl.method_budget(name) == 0.05 and cl.base_method(name) == "SuperR-MPC"
     assert cl.method_budget("SuperR-MPC") is None and cl.base_method("PS-MPC") == "PS-MPC"
-    risk = cl.method_risk(name, 0.02)
+    risk = cl.method_risk(name, 0.02, ["inner_wall", "outer_wall"])
     assert isinstance(risk, superr.RiskBudget) and risk.total == 0.05
-    assert risk.allocation == "iterative"
+    assert risk.allocation == "iterative" and risk.others == 0.02
+    assert risk.groups == [("inner_wall+outer_wall", ("inner_wall", "outer_wall"), 0.05)]
+    assert cl.method_risk(name, 0.02).groups[0][1] is None  # no names: the whole plan
     assert cl.method_risk("SuperR-MPC", 0.02) == 0.02
     assert cl.uses_superr_sources(name)
     with pytest.raises(superr.InputError, match="budget"):
@@ -50,7 +52,7 @@ def test_a_racetrack_trial_under_a_joint_budget_keeps_its_bound():
     assert all(t is None for t in hooks[0].totals)  # per-row δ: no budget runs
     totals = [t for t in hooks[1].totals if t is not None]
     assert len(totals) >= len(hooks[1].totals) - 1  # (the first step: no report before it)
-    assert max(totals) <= 0.05 * (1 + 1e-9)
+    assert max(totals) <= 0.05 * (1 + 1e-9)  # the walls' rows; the rotor bounds keep δ
     # the guarantee over the whole plan costs back-off: every row gets well under 0.02
     assert out[1]["mean_backoff"] > 1.5 * out[0]["mean_backoff"]
 
@@ -108,3 +110,21 @@ def test_the_cross_term_probe_compares_like_with_like():
                            **{k: {"median": 0.01, "max_abs": 0.02} for k in
                               ("trace_N", "trace_mean", "backoff_mean", "max_corr")}})
     assert "+1.00 %" in text
+
+
+def test_an_arm_trial_budgets_its_collision_constraints_only():
+    from superr.experiments import arm
+    from superr.experiments.arm_trial import COLLISION
+
+    class Budget:
+        def step(self, loop, info):
+            self.groups = loop.mpc.risk.groups
+            self.names = [c.name for c in loop.mpc.problem.constraints]
+            self.report = loop.mpc.risk.report
+
+    spec = arm.specs(1, 1, methods=[cl.budget_method(0.05)], settings={"T": 0.1})[0]
+    h = Budget()
+    arm.trial(spec, hooks=[h])
+    (grp,) = h.groups
+    assert sorted(h.names[i] for i in grp.index) == sorted(COLLISION) and grp.total == 0.05
+    assert h.report is not None and h.report.total <= 0.05 * (1 + 1e-9)

@@ -47,6 +47,8 @@ from .closed_loop import (
 )
 
 FIXED = "Joint filter (payload fixed)"
+#: the constraints a joint budget covers (``--budget``): what the success test checks
+COLLISION = ("table (hand)", "table (payload)", "obstacle")
 KNOWN = ALL_METHODS + (FIXED,)
 
 
@@ -153,7 +155,7 @@ def run_arm_trial(spec, s, p_true, hooks=()):
     problem.set_reference(u_ref=make_reference(at, s["N"], s["dt"],
                                                nominal_pin_model(robot, s))(0.0)[1])
     mpc = MPC(problem, make_sources(method, s, scene.source),
-              delta=method_risk(method, s["delta"]),
+              delta=method_risk(method, s["delta"], COLLISION),
               qp=spec.get("qp", DEFAULT_QP), control_dt=s["control_dt"])
     sim = load_arm(s["control_dt"], s)
     plant = Plant(sim.model, x0, p_true, Q=np.diag([1e-12] * 7 + [s["q_plant_v"]] * 7),

@@ -51,10 +51,11 @@ Beyond the paper (:data:`ALL_METHODS`, the experiments' default):
   state-estimate and process-noise sources through the closed loop ``F_x + F_u K`` and adds
   ``K Σx Kᵀ`` to ``Σu`` (default False: the paper's open-loop model).
 - **SuperR-MPC (Δ=0.05 joint)** (:func:`budget_method`, ``--budget 0.05``): SuperR-MPC
-  with a joint risk budget per step instead of the per-row δ: each plan violates any of
-  its constraint rows (every constraint, input bounds included) at any knot with
-  probability at most Δ (Boole's bound), the budget shared by iterative risk allocation
-  (:class:`~superr.RiskBudget`, one allocation pass per step).
+  with a joint risk budget per step instead of the per-row δ on the collision
+  constraints (the ``constraints`` given: walls, obstacles): each plan violates any row
+  of them at any knot with probability at most Δ (Boole's bound), the budget shared by
+  iterative risk allocation (:class:`~superr.RiskBudget`, one allocation pass per step);
+  the rotor-speed bounds keep the per-row δ (they are hard limits of the command).
 - Every trial reports ``mean_backoff`` [m]: the mean over its steps of the mean back-off of
   every state-constraint row at knot 1 (the first knot they act on: walls, obstacle; all in
   metres; input bounds are not included), and ``tracking_rmse`` [m]: the RMS over its
@@ -123,11 +124,17 @@ def method_budget(method) -> float | None:
     return float(m.group(1)) if m else None
 
 
-def method_risk(method, delta):
-    """The MPC's risk argument of ``method``: a :class:`~superr.RiskBudget` of its Δ
-    (iterative allocation over the whole plan) for a :func:`budget_method`, else ``delta``."""
+def method_risk(method, delta, names=()):
+    """The MPC's risk argument of ``method``: ``delta`` (per row), or for a
+    :func:`budget_method` a :class:`~superr.RiskBudget` of its Δ over the constraints
+    named ``names`` (the experiment's collision constraints: walls, obstacles, the table;
+    iterative allocation), every other constraint keeping the per-row ``delta`` (the whole
+    plan if ``names`` is empty)."""
     total = method_budget(method)
-    return delta if total is None else RiskBudget(total)
+    if total is None:
+        return delta
+    names = tuple(dict.fromkeys(names))
+    return RiskBudget({names: total} if names else total, others=delta)
 
 
 def base_method(method) -> str:
@@ -189,7 +196,8 @@ def build_mpc(method, constraints, *, N, dt, control_dt, delta, Sp, qp=DEFAULT_Q
     problem = ShootingProblem(model, N, cost, cons)
     sources = make_sources(method, Sp, Q_PLANT * (dt / NOISE_DT), extra=extra_sources,
                            closed_loop=closed_loop_sources)
-    return MPC(problem, sources, delta=method_risk(method, delta), qp=qp, control_dt=control_dt)
+    risk = method_risk(method, delta, [c.name for c in constraints])
+    return MPC(problem, sources, delta=risk, qp=qp, control_dt=control_dt)
 
 
 def lost_control(x, ref_z):
