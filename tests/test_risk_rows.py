@@ -108,7 +108,8 @@ def test_the_cross_term_probe_compares_like_with_like():
     assert np.max(np.abs(late["trace"])) > 1e-3  # ... and the cross term acts after it
     text = format_summary({"trials": 1, "seed": 0, "steps": 4, "outcomes": ["success"],
                            **{k: {"median": 0.01, "max_abs": 0.02} for k in
-                              ("trace_N", "trace_mean", "backoff_mean", "max_corr")}})
+                              ("trace_N", "trace_N_first_second", "trace_N_after",
+                               "trace_mean", "backoff_mean", "max_corr")}})
     assert "+1.00 %" in text
 
 

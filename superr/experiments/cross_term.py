@@ -64,7 +64,8 @@ class CrossTermProbe:
 
 def run(trials: int = 2, seed: int = 0, every: int = 10, T: float | None = None) -> dict:
     """Probe ``trials`` Adaptive-SuperR-MPC racetrack trials; the summary dict (relative
-    changes as fractions; ``trace_N`` at the last knot, ``trace_mean`` over the knots,
+    changes as fractions; ``trace_N`` at the last knot (also split at t = 1 s:
+    ``trace_N_first_second``, ``trace_N_after``), ``trace_mean`` over the knots,
     ``backoff_mean`` over the wall rows, each as median and largest |·| over the probed
     steps)."""
     from . import racetrack
@@ -80,8 +81,12 @@ def run(trials: int = 2, seed: int = 0, every: int = 10, T: float | None = None)
         v = np.asarray(v, float)
         return {"median": float(np.median(v)), "max_abs": float(np.max(np.abs(v)))}
 
+    early = [r["trace"][-1] for r in rows if r["t"] < 1.0]
+    late = [r["trace"][-1] for r in rows if r["t"] >= 1.0]
     return {"trials": trials, "seed": seed, "steps": len(rows), "outcomes": outcomes,
             "trace_N": stats([r["trace"][-1] for r in rows]),
+            "trace_N_first_second": stats(early or [np.nan]),
+            "trace_N_after": stats(late or [np.nan]),
             "trace_mean": stats([np.mean(r["trace"][1:]) for r in rows]),
             "backoff_mean": stats([np.mean(r["backoff"]) for r in rows]),
             "max_corr": stats([r["max_corr"] for r in rows])}
@@ -96,6 +101,9 @@ def format_summary(s: dict) -> str:
         f"cross term on the racetrack: {s['trials']} Adaptive-SuperR-MPC trials, seed "
         f"{s['seed']}, {s['steps']} probed steps ({', '.join(s['outcomes'])})",
         f"  trace of the position covariance at the last knot: {pct(s['trace_N'])}",
+        f"  ... in the first second:                           "
+        f"{pct(s['trace_N_first_second'])}",
+        f"  ... after it:                                      {pct(s['trace_N_after'])}",
         f"  ... averaged over knots 1..N:                      {pct(s['trace_mean'])}",
         f"  walls' back-off (δ 0.02), mean over rows and knots: {pct(s['backoff_mean'])}",
         f"  largest |corr(δx, δp)| of the estimate:             "
