@@ -403,7 +403,7 @@ def build_parser():
         e.set_defaults(fn=cmd_mpc)
     from .experiments import arm_cli
 
-    e = arm_cli.add_parser(sub, _common, ca.positive_int)
+    e = arm_cli.add_parser(sub, _common, ca.positive_int, ca.probability)
     e._option_string_actions["--trials"].help = ("trials per method (default: all of "
                                                  "--payloads x --seeds)")
     b = sub.add_parser("bench", help="timing medians of solves, by phase")

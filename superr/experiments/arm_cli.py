@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import os
 
-from ..cli_args import probability
 from .report import format_mpc_rows, mpc_rows
 
 TITLE = "superr arm (beyond the paper: Panda, uncertain payload and obstacle)"
@@ -40,8 +39,9 @@ def method_list(text):
     return list(dict.fromkeys(names))
 
 
-def add_parser(sub, common, positive_int):
-    """Register ``superr arm`` on the subparsers ``sub`` (``common`` adds the shared options)."""
+def add_parser(sub, common, positive_int, probability=float):
+    """Register ``superr arm`` on the subparsers ``sub`` (``common`` adds the shared options;
+    ``positive_int``, ``probability``: the command line's checked types)."""
     e = sub.add_parser("arm", help="beyond the paper: a Panda carrying an uncertain payload "
                                    "past an uncertain obstacle")
     common(e, None)

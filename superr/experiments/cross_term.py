@@ -110,10 +110,21 @@ def format_summary(s: dict) -> str:
         f"median {s['max_corr']['median']:.2f}, largest {s['max_corr']['max_abs']:.2f}"])
 
 
+def _count(minimum):
+    def parse(text):
+        try:
+            n = int(text)
+        except ValueError:
+            n = None
+        if n is None or n < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}")
+        return n
+    return parse
+
+
 def main(argv=None) -> int:
     """``python -m superr.experiments.cross_term [--trials N] [--seed S] [--every K]``."""
-    from ..cli_args import positive_int, seed
-
+    positive_int, seed = _count(1), _count(0)
     p = argparse.ArgumentParser(prog="python -m superr.experiments.cross_term",
                                 description="the cross term's effect on the racetrack")
     p.add_argument("--trials", type=positive_int, default=2)
