@@ -395,8 +395,8 @@ def build_parser():
                            help="extra registered source for SuperR-MPC, NAME or NAME:ARG")
             e.add_argument("--budget", type=ca.probability, default=None,
                            help="also run SuperR-MPC with this joint risk budget per step "
-                                "(iterative allocation over the whole plan) beside the "
-                                "per-row delta")
+                                "over the walls (iterative allocation; the rotor bounds "
+                                "keep the per-row delta 0.02) beside the per-row delta")
         e.add_argument("--methods", type=_method_list, default=None,
                        help="comma-separated subset of the methods (default: all of "
                             "D-MPC,PS-MPC,SuperR-MPC,Adaptive-SuperR-MPC)")

@@ -61,8 +61,9 @@ def add_parser(sub, common, positive_int, probability=float):
                         "SuperR-MPC,Adaptive-SuperR-MPC; also 'Joint filter (payload "
                         "fixed)', the ablation)")
     e.add_argument("--budget", type=probability, default=None,
-                   help="also run SuperR-MPC with this joint risk budget per step "
-                        "(iterative allocation over the whole plan) beside the per-row delta")
+                   help="also run SuperR-MPC with this joint risk budget per step over "
+                        "the table and the obstacle (iterative allocation; torque and joint "
+                        "limits keep the per-row delta) beside the per-row delta")
     e.set_defaults(fn=cmd_arm)
     return e
 
