@@ -167,6 +167,10 @@ def run_mpc_experiment(name, a, *, quick=False, hooks=()):
         kw["sources"] = a.source
     if getattr(a, "methods", None):
         kw["methods"] = a.methods
+    if getattr(a, "budget", None) is not None:  # SuperR-MPC with a joint budget, beside
+        from .experiments.closed_loop import ALL_METHODS, budget_method
+
+        kw["methods"] = [*kw.get("methods", ALL_METHODS), budget_method(a.budget)]
     if hooks:
         kw["hooks"] = list(hooks)
     recs = mod.run(**kw)
@@ -389,13 +393,17 @@ def build_parser():
         if name == "racetrack":
             e.add_argument("--source", action="append", default=[],
                            help="extra registered source for SuperR-MPC, NAME or NAME:ARG")
+            e.add_argument("--budget", type=ca.probability, default=None,
+                           help="also run SuperR-MPC with this joint risk budget per step "
+                                "over the walls (iterative allocation; the rotor bounds "
+                                "keep the per-row delta 0.02) beside the per-row delta")
         e.add_argument("--methods", type=_method_list, default=None,
                        help="comma-separated subset of the methods (default: all of "
                             "D-MPC,PS-MPC,SuperR-MPC,Adaptive-SuperR-MPC)")
         e.set_defaults(fn=cmd_mpc)
     from .experiments import arm_cli
 
-    e = arm_cli.add_parser(sub, _common, ca.positive_int)
+    e = arm_cli.add_parser(sub, _common, ca.positive_int, ca.probability)
     e._option_string_actions["--trials"].help = ("trials per method (default: all of "
                                                  "--payloads x --seeds)")
     b = sub.add_parser("bench", help="timing medians of solves, by phase")
