@@ -1,4 +1,4 @@
-"""Risk stated once: a joint chance-constraint budget, its allocation, and Boole's bound.
+"""Risk stated once: a joint chance-constraint budget, its allocation, and its bound.
 
 The paper's δ is a risk per constraint row and knot: ``P(g_i(x_k) > 0) ≤ δ``. What a user
 can state is a budget Δ over a set of rows and knots R: ``P(some (i, k) ∈ R violated) ≤ Δ``.
@@ -7,7 +7,10 @@ with ``Σ δ_j ≤ Δ``; every row is then tightened at its own δ_j (the back-o
 ``Φ⁻¹(1 − δ_j) σ_j`` is closed-form in δ, so an allocation changes the tightening only,
 never the derivatives or the covariances). Within the linear-Gaussian model of the
 tightening, a plan whose tightened rows all hold violates some row of R with probability
-at most ``Σ δ_j`` (the *Boole bound* it guarantees).
+at most ``Σ δ_j`` (the *Boole bound* it guarantees). With ``bound="hunter"`` (the
+default) the guarantee is Hunter's bound instead (:mod:`superr.risk.bounds`), which counts
+the rows' correlations across knots (:mod:`superr.risk.structure`) and lets the rows take
+more δ each for the same Δ (:mod:`superr.risk.joint`); "Σ δ ≤ Δ" below reads "bound ≤ Δ".
 
 Two allocations (free functions over per-constraint arrays (K_c, m_c), Pinocchio's habit):
 
@@ -50,6 +53,8 @@ from scipy.special import ndtr
 from ..exceptions import InputError
 from ..tightening import chance_factor, chance_factors, row_deviations
 from ..validation import check_delta
+from .bounds import BOUNDS
+from .joint import group_bound, iterative_share, margin_bound, uniform_share
 
 ALLOCATIONS = ("uniform", "iterative")
 JOINT = "plan"  # the label of a budget over every constraint
@@ -100,6 +105,9 @@ class RiskBudget:
         constraints, named by their ``name`` (a name shared by several constraints covers
         them all). Each means "P(any of these rows violated at any knot) ≤ Δ".
     allocation : ``"iterative"`` (Ono and Williams' risk allocation) or ``"uniform"``.
+    bound : ``"hunter"`` (default: Hunter's bound with the rows' correlations across
+        knots; rows a source without known cross-knot structure affects fall back towards
+        Boole's) or ``"boole"`` (``Σ δ ≤ Δ``, the rows taken as unrelated).
     passes : most allocation passes (warm-started SQP solves) of one ``Solver.solve``.
     tol : stop when no row's δ moves more than ``tol · Δ`` in a pass.
     alpha : share of an inactive row's δ kept per iterative pass, in (0, 1).
@@ -108,12 +116,15 @@ class RiskBudget:
         0.5 leaves them untightened.
     """
 
-    def __init__(self, budget, allocation: str = "iterative", *, passes: int = 20,
-                 tol: float = 1e-2, alpha: float = 0.7, far_share: float = 1e-3,
-                 others: float = 0.5):
+    def __init__(self, budget, allocation: str = "iterative", *, bound: str = "hunter",
+                 passes: int = 20, tol: float = 1e-2, alpha: float = 0.7,
+                 far_share: float = 1e-3, others: float = 0.5):
         self.groups = _groups(budget)
         if allocation not in ALLOCATIONS:
             raise InputError("allocation", f"one of {', '.join(ALLOCATIONS)}", repr(allocation))
+        if not (isinstance(bound, str) and bound in BOUNDS):
+            raise InputError("bound", f"one of {', '.join(BOUNDS)}", repr(bound))
+        self.bound = bound
         if isinstance(passes, bool) or not isinstance(passes, (int, np.integer)) or passes < 1:
             raise InputError("passes", "a positive integer", repr(passes))
         for name, v in (("tol", tol), ("alpha", alpha), ("far_share", far_share)):
@@ -151,7 +162,7 @@ class RiskBudget:
 
     def __repr__(self):
         g = {lab: d for lab, _, d in self.groups}
-        return f"RiskBudget({g}, allocation={self.allocation!r})"
+        return f"RiskBudget({g}, allocation={self.allocation!r}, bound={self.bound!r})"
 
 
 @dataclass
@@ -172,9 +183,15 @@ class RiskReport:
     ----------
     allocation : δ per row and knot the plan was solved with, one (K_c, m_c) array per
         constraint.
-    bound : group label -> Σ δ of its rows, the Boole bound on P(any of them violated).
-    estimate : group label -> Σ Φ(g/σ) over its rows with variance at the plan, the Boole
-        bound of the margins the plan keeps (at most ``bound`` when the tightened rows hold).
+    bound : group label -> the bound on P(any of its rows violated) the allocation
+        guarantees at the plan (``method``'s; Boole's is ``Σ δ``).
+    estimate : group label -> the same bound of the rows' own risks Φ(g/σ) at the margins
+        the plan keeps (at most ``bound`` when the tightened rows hold).
+    method : ``"hunter"`` or ``"boole"``, the bound of ``bound`` and ``estimate``.
+    boole : group label -> Σ δ, Boole's bound of the same allocation (``bound`` is at most
+        it).
+    unknown : names of the sources whose cross-knot structure is not known (Hunter's
+        bound takes the least correlation their share allows on the rows they affect).
     active : bool (K_c, m_c) per constraint: the tightened row binds at the plan.
     passes, converged : allocation passes made, and whether the last moved less than tol.
     costs : the plan's cost after each feasible pass.
@@ -187,6 +204,9 @@ class RiskReport:
     passes: int = 0
     converged: bool = False
     costs: list = field(default_factory=list)
+    method: str = "boole"
+    boole: dict = field(default_factory=dict)
+    unknown: list = field(default_factory=list)
 
     @property
     def total(self) -> float:
@@ -229,11 +249,14 @@ def negligible_share(total: float, n: int, far_share: float) -> float:
     return far_share * total / max(n, 1)
 
 
-def uniform_allocation(groups, fixed, gs, sigmas, far_share: float = 1e-3, near=None):
+def uniform_allocation(groups, fixed, gs, sigmas, far_share: float = 1e-3, near=None,
+                       rows=None):
     """Δ of each group split evenly over its rows that can be active; far rows get η.
 
     ``gs``, ``sigmas``: per constraint (K_c, m_c) values and deviations at the iterate;
-    ``near``: per-group bool masks of rows already near (kept near). Returns
+    ``near``: per-group bool masks of rows already near (kept near); ``rows``: one
+    :class:`~superr.risk.structure.GroupRows` per group for Hunter's bound (the common δ
+    of the near rows is then the largest with bound = Δ), None for Boole's. Returns
     ``(deltas, near)``."""
     out, masks = _fixed(fixed, gs), []
     for j, grp in enumerate(groups):
@@ -246,6 +269,8 @@ def uniform_allocation(groups, fixed, gs, sigmas, far_share: float = 1e-3, near=
         d = np.full(g.size, eta if n_near else min(0.5, grp.total / max(g.size, 1)))
         if n_near:
             d[is_near] = min(0.5, (grp.total - eta * (g.size - n_near)) / n_near)
+            if rows is not None:
+                d = uniform_share(rows[j], s, is_near, d, grp.total)
         masks.append(is_near)
         _unflat(d, gs, grp.index, out)
     return out, masks
@@ -257,10 +282,12 @@ def active_rows(g, sigma, delta, rtol: float = 1e-3) -> np.ndarray:
 
 
 def iterative_allocation(groups, deltas, gs, sigmas, alpha: float = 0.7,
-                         far_share: float = 1e-3):
-    """One pass of iterative risk allocation; returns ``(deltas, active)`` (per group)."""
+                         far_share: float = 1e-3, rows=None):
+    """One pass of iterative risk allocation; returns ``(deltas, active)`` (per group).
+    ``rows`` (one :class:`~superr.risk.structure.GroupRows` per group): the freed risk is
+    given to the active rows as far as Hunter's bound allows, not Σ δ."""
     out, act_masks = list(deltas), []
-    for grp in groups:
+    for j, grp in enumerate(groups):
         g, s, d = (_flat(a, grp.index) for a in (gs, sigmas, deltas))
         eta = negligible_share(grp.total, g.size, far_share)
         act = active_rows(g, s, d)
@@ -269,11 +296,13 @@ def iterative_allocation(groups, deltas, gs, sigmas, alpha: float = 0.7,
         r = np.where(s[free] > 0.0, margin_risk(g[free], s[free]), 0.0)  # (σ = 0: no risk)
         new[free] = np.maximum(eta, alpha * d[free] + (1 - alpha) * r)
         n_act = int(act.sum())
-        if n_act:
+        if rows is not None:
+            new = iterative_share(rows[j], s, act, new, eta, grp.total)
+        elif n_act:
             spare = grp.total - float(new.sum())
             new[act] = np.minimum(0.5, new[act] + max(spare, 0.0) / n_act)
         excess = float(new.sum()) - grp.total  # rounding: never above Δ
-        if excess > 0.0:
+        if excess > 0.0 and rows is None:
             new *= grp.total / float(new.sum())
         act_masks.append(act)
         _unflat(new, deltas, grp.index, out)
@@ -293,15 +322,32 @@ def plan_rows(problem, cons, Sx, Su, Se, gs=None):
     return [cv.g for cv in cons] if gs is None else gs, sig
 
 
-def report(groups, deltas, gs, sigmas, **kw) -> RiskReport:
-    """The :class:`RiskReport` of allocation ``deltas`` at rows ``(gs, sigmas)``."""
+def joint_bound(groups, deltas, sigmas, rows, far_share: float = 1e-3) -> dict:
+    """Group label -> Hunter's bound of allocation ``deltas`` (``rows``: one
+    :class:`~superr.risk.structure.GroupRows` per group at the plan)."""
+    out = {}
+    for grp, gr in zip(groups, rows, strict=True):
+        d, s = _flat(deltas, grp.index), _flat(sigmas, grp.index)
+        out[grp.label] = group_bound(gr, d, s, negligible_share(grp.total, d.size, far_share))
+    return out
+
+
+def report(groups, deltas, gs, sigmas, rows=None, unknown=(), far_share: float = 1e-3,
+           **kw) -> RiskReport:
+    """The :class:`RiskReport` of allocation ``deltas`` at rows ``(gs, sigmas)``; with
+    ``rows`` (one :class:`~superr.risk.structure.GroupRows` per group) its bounds are
+    Hunter's, ``unknown`` the sources without cross-knot structure."""
     est = {}
-    for grp in groups:  # (a row without variance is the QP's: plan.violation says if it holds)
-        s = _flat(sigmas, grp.index)
-        est[grp.label] = float(np.where(s > 0.0, margin_risk(_flat(gs, grp.index), s), 0.0).sum())
+    for j, grp in enumerate(groups):  # (a row without variance is the QP's: plan.violation)
+        s, g = _flat(sigmas, grp.index), _flat(gs, grp.index)
+        r = np.where(s > 0.0, margin_risk(g, s), 0.0)
+        est[grp.label] = float(r.sum()) if rows is None else margin_bound(
+            rows[j], g, s, negligible_share(grp.total, g.size, far_share))
     act = [np.zeros(np.shape(g), bool) for g in gs]
     for grp in groups:
         for i in grp.index:
             act[i] = active_rows(gs[i], sigmas[i], deltas[i])
-    return RiskReport([np.array(d) for d in deltas], boole_bound(groups, deltas), est, act,
-                      **kw)
+    boole = boole_bound(groups, deltas)
+    bound = boole if rows is None else joint_bound(groups, deltas, sigmas, rows, far_share)
+    return RiskReport([np.array(d) for d in deltas], bound, est, act, method=(
+        "boole" if rows is None else "hunter"), boole=boole, unknown=list(unknown), **kw)

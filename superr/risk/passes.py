@@ -8,6 +8,13 @@ budget's ``tol`` or ``passes`` are used up. :class:`BudgetTracker` is what an
 the last step's allocation shifted with the plan (so the real-time iterations and the
 allocation converge together). Neither imports the solver: they call the methods of the
 one they are given.
+
+With Hunter's bound (``RiskBudget(bound="hunter")``) every pass also takes the rows'
+cross-knot structure at its plan (:func:`superr.risk.structure.group_rows`); a solve's
+passes stop only when the allocation has settled *and* its bound at the last plan is
+within Δ (the allocation was made at the plan before). In an MPC the last step's allocation,
+shifted, is scaled down where needed to fit the bound at the structure of the warm start
+(where the step's real-time iteration linearises; one more linearisation per step).
 """
 
 from __future__ import annotations
@@ -17,34 +24,60 @@ import numpy as np
 from ..validation import as_vector
 from .allocation import (
     Allocation,
+    Group,
     RiskReport,
+    _flat,
     allocation_change,
     boole_bound,
     iterative_allocation,
+    joint_bound,
     plan_rows,
     report,
     uniform_allocation,
 )
+from .bounds import largest_within
+from .structure import group_rows
 
 
-def rows_at(solver, bound, xs, us, p, K=None):
-    """``(g, σ)`` per constraint at a trajectory, the covariances of the ``bound`` sources
-    there (open loop unless gains ``K`` are given)."""
+def _structure(solver, budget, groups, lin, K, bound, contributions):
+    """``(GroupRows per group, unknown source names)`` for Hunter's bound, else ``(None, [])``."""
+    if budget is None or budget.bound != "hunter":
+        return None, []
+    return group_rows(solver.problem, lin, K, bound, list(contributions.values()), groups)
+
+
+def rows_at(solver, bound, xs, us, p, K=None, budget=None, groups=None):
+    """``(g, σ, rows, unknown)`` per constraint at a trajectory, the covariances of the
+    ``bound`` sources there (open loop unless gains ``K`` are given); ``rows``, ``unknown``
+    the cross-knot structure when ``budget`` asks for Hunter's bound (else None, [])."""
     lin = solver.linearize(xs, us, p)
     unc = solver.uncertainty(lin, bound, 0.5, K)
-    return plan_rows(solver.problem, lin.cons, unc.Sx, unc.Su, unc.Se)
+    gs, sig = plan_rows(solver.problem, lin.cons, unc.Sx, unc.Su, unc.Se)
+    return (gs, sig, *_structure(solver, budget, groups, lin, K, bound, unc.contributions))
 
 
-def _plan_rows(solver, plan):
+def _plan_rows(solver, plan, budget, groups, bound):
     lin = solver.linearize(plan.xs, plan.us, plan.p)
-    return plan_rows(solver.problem, lin.cons, plan.Sx, plan.Su, plan.Se)
+    gs, sig = plan_rows(solver.problem, lin.cons, plan.Sx, plan.Su, plan.Se)
+    return (gs, sig, *_structure(solver, budget, groups, lin, plan.K, bound,
+                                 plan.contributions))
 
 
-def _next(budget, groups, fixed, deltas, gs, sig, near):
-    """The allocation after one pass at rows ``(gs, sig)``: ``(deltas, near)``."""
+def _next(budget, groups, fixed, deltas, gs, sig, near, rows=None):
+    """The allocation after one pass at rows ``(gs, sig)`` (``rows``: their structure for
+    Hunter's bound): ``(deltas, near)``."""
     if budget.allocation == "uniform":
-        return uniform_allocation(groups, fixed, gs, sig, budget.far_share, near)
-    return iterative_allocation(groups, deltas, gs, sig, budget.alpha, budget.far_share)[0], near
+        return uniform_allocation(groups, fixed, gs, sig, budget.far_share, near, rows)
+    return iterative_allocation(groups, deltas, gs, sig, budget.alpha, budget.far_share,
+                                rows)[0], near
+
+
+def _fits(groups, deltas, sig, rows, far_share) -> bool:
+    """The allocation's bound at the structure ``rows`` is within every group's Δ."""
+    if rows is None:
+        return True
+    b = joint_bound(groups, deltas, sig, rows, far_share)
+    return all(b[grp.label] <= grp.total * (1 + 1e-9) for grp in groups)
 
 
 def solve_budget(solver, x0, p, bound, budget, *, xs=None, us=None, max_iter=None):
@@ -56,8 +89,8 @@ def solve_budget(solver, x0, p, bound, budget, *, xs=None, us=None, max_iter=Non
     x0, p = as_vector("x0", x0, pb.model.nx), pb.check_p(p)
     us = pb.u_ref if us is None else us
     xs, us = pb.check_trajectory(pb.rollout(x0, us, p) if xs is None else xs, us)
-    gs, sig = rows_at(solver, bound, xs, us, p)
-    deltas, near = uniform_allocation(groups, fixed, gs, sig, budget.far_share)
+    gs, sig, rows, unknown = rows_at(solver, bound, xs, us, p, budget=budget, groups=groups)
+    deltas, near = uniform_allocation(groups, fixed, gs, sig, budget.far_share, rows=rows)
     best, costs, converged, n = None, [], False, 0
     while n < budget.passes:
         n += 1
@@ -65,29 +98,34 @@ def solve_budget(solver, x0, p, bound, budget, *, xs=None, us=None, max_iter=Non
                                   max_iter=max_iter)
         if not plan.feasible:  # Δ too small (first pass), or a non-convex turn: stop
             break
-        gs, sig = _plan_rows(solver, plan)
+        gs, sig, rows, unknown = _plan_rows(solver, plan, budget, groups, bound)
         costs.append(plan.cost)
-        best = (plan, deltas, gs, sig)
-        new, near = _next(budget, groups, fixed, deltas, gs, sig, near)
-        converged = allocation_change(groups, new, deltas) <= budget.tol
+        best = (plan, deltas, gs, sig, rows, unknown)
+        new, near = _next(budget, groups, fixed, deltas, gs, sig, near, rows)
+        converged = (allocation_change(groups, new, deltas) <= budget.tol
+                     and _fits(groups, deltas, sig, rows, budget.far_share))
         if converged:
             break
         deltas, xs, us = new, plan.xs, plan.us
     if best is None:  # say why, beside the backend's words
-        plan.risk = RiskReport([np.array(d) for d in deltas], boole_bound(groups, deltas),
-                               passes=n)
+        boole = boole_bound(groups, deltas)
+        plan.risk = RiskReport([np.array(d) for d in deltas], boole if rows is None else
+                               joint_bound(groups, deltas, sig, rows, budget.far_share),
+                               passes=n, method=budget.bound, boole=boole, unknown=unknown)
         most = max((float(np.max(d, initial=0.0)) for d in deltas), default=0.0)
         plan.reason = (f"risk budget {budget.total:g}: no plan at its uniform allocation "
                        f"(largest per-row δ {most:.3g}); {plan.reason}")
         return plan
-    plan, deltas, gs, sig = best
-    plan.risk = report(groups, deltas, gs, sig, passes=n, converged=converged, costs=costs)
+    plan, deltas, gs, sig, rows, unknown = best
+    plan.risk = report(groups, deltas, gs, sig, rows, unknown, budget.far_share, passes=n,
+                       converged=converged, costs=costs)
     return plan
 
 
-def shift_allocation(groups, deltas, knots: int) -> list:
+def shift_allocation(groups, deltas, knots: int, scale: bool = True) -> list:
     """The allocation moved ``knots`` knots along the horizon (the last knot's δ repeated),
-    scaled down where a group's Σ δ would exceed its Δ."""
+    scaled down where a group's Σ δ would exceed its Δ (``scale``; Hunter's bound is
+    fitted at the next plan instead, :func:`fit_allocation`)."""
     out = list(deltas)
     if knots <= 0:
         return out
@@ -97,9 +135,28 @@ def shift_allocation(groups, deltas, knots: int) -> list:
             s = min(knots, len(d) - 1) if len(d) else 0
             out[i] = np.concatenate([d[s:], np.repeat(d[-1:], s, axis=0)]) if s else d
         total = sum(float(out[i].sum()) for i in grp.index)
-        if total > grp.total:
+        if scale and total > grp.total:
             for i in grp.index:
                 out[i] = out[i] * (grp.total / total)
+    return out
+
+
+def fit_allocation(groups, deltas, sigmas, rows, far_share: float = 1e-3) -> list:
+    """``deltas`` scaled down, group by group, until Hunter's bound at the structure
+    ``rows`` (and the rows' ``sigmas``) is within its Δ (Boole's scale always is)."""
+    out = list(deltas)
+    for j, grp in enumerate(groups):
+        d, s = _flat(deltas, grp.index), _flat(sigmas, grp.index)
+        one = [Group(grp.label, grp.total, [0])]
+
+        def bound(x, d=d, s=s, one=one, gr=rows[j]):
+            return joint_bound(one, [d * x], [s], [gr], far_share)[one[0].label]
+
+        if d.size == 0 or bound(1.0) <= grp.total:
+            continue
+        lam = largest_within(bound, min(1.0, grp.total / float(d.sum())), 1.0, grp.total)
+        for i in grp.index:
+            out[i] = deltas[i] * lam
     return out
 
 
@@ -109,32 +166,45 @@ class BudgetTracker:
     Each step tightens at :attr:`deltas` (the uniform allocation at the warm start on the
     first step), then :meth:`update` makes one allocation pass at the step's plan and
     shifts the allocation with it; :attr:`report` is the last step's
-    :class:`~superr.risk.RiskReport` (the allocation it was planned with, its Boole bound,
-    the active rows).
+    :class:`~superr.risk.RiskReport` (the allocation it was planned with, its bound at the
+    step's plan, the active rows).
     """
 
     def __init__(self, budget, problem):
         self.budget = budget
         self.groups, self.fixed = budget.layout(problem)
         self.deltas = None
-        self._last = None  # (allocation, g, σ, converged) of the last step; report on demand
+        self._last = None  # (allocation, g, σ, converged, rows, unknown) of the last step
         self._report = None
 
     @property
     def report(self) -> RiskReport | None:
         """The last step's :class:`~superr.risk.RiskReport` (made when asked), or None."""
         if self._report is None and self._last is not None:
-            deltas, gs, sig, converged = self._last
-            self._report = report(self.groups, deltas, gs, sig, passes=1, converged=converged)
+            deltas, gs, sig, converged, rows, unknown = self._last
+            self._report = report(self.groups, deltas, gs, sig, rows, unknown,
+                                  self.budget.far_share, passes=1, converged=converged)
         return self._report
 
     def allocation(self, mpc) -> Allocation:
-        """The allocation of this step (made at the MPC's warm start on the first one)."""
-        if self.deltas is None:  # (a new run: forget the last one's report too)
+        """The allocation of this step: made at the MPC's warm start on the first one; with
+        Hunter's bound, the last step's (shifted) fitted to the structure at the warm
+        start (where this step's real-time iteration linearises)."""
+        first, hunter = self.deltas is None, self.budget.bound == "hunter"
+        if first or hunter:
+            sv = mpc.solver
+            K = None
+            if sv.feedback and not first:
+                K = sv.gains(sv.linearize(mpc.xs, mpc.us, mpc.p), mpc.res, sv.structure)
+            gs, sig, rows, _ = rows_at(sv, mpc.bound, mpc.xs, mpc.us, mpc.p, K,
+                                       budget=self.budget, groups=self.groups)
+        if first:  # (a new run: forget the last one's report too)
             self._last = self._report = None
-            gs, sig = rows_at(mpc.solver, mpc.bound, mpc.xs, mpc.us, mpc.p)
             self.deltas = uniform_allocation(self.groups, self.fixed, gs, sig,
-                                             self.budget.far_share)[0]
+                                             self.budget.far_share, rows=rows)[0]
+        elif hunter:
+            self.deltas = fit_allocation(self.groups, self.deltas, sig, rows,
+                                         self.budget.far_share)
         return Allocation(self.deltas, self.budget.total)
 
     def update(self, mpc, it, status: str, xs, us) -> None:
@@ -146,8 +216,12 @@ class BudgetTracker:
             gs = [cv.g for cv in pb.evaluate_constraints(xs, us)]
             u = it.uncertainty
             gs, sig = plan_rows(pb, it.lin.cons, u.Sx, u.Su, u.Se, gs)
-            new, _ = _next(self.budget, self.groups, self.fixed, self.deltas, gs, sig, None)
-            moved = allocation_change(self.groups, new, self.deltas)
-            self._last, self._report = (self.deltas, gs, sig, moved <= self.budget.tol), None
+            rows, unknown = _structure(mpc.solver, self.budget, self.groups, it.lin, it.K,
+                                       mpc.bound, u.contributions)
+            new, _ = _next(self.budget, self.groups, self.fixed, self.deltas, gs, sig, None,
+                           rows)
+            moved = allocation_change(self.groups, new, self.deltas) <= self.budget.tol
+            self._last, self._report = (self.deltas, gs, sig, moved, rows, unknown), None
             self.deltas = new
-        self.deltas = shift_allocation(self.groups, self.deltas, int(round(mpc.fraction)))
+        self.deltas = shift_allocation(self.groups, self.deltas, int(round(mpc.fraction)),
+                                       self.budget.bound == "boole")
