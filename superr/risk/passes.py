@@ -80,42 +80,78 @@ def _fits(groups, deltas, sig, rows, far_share) -> bool:
     return all(b[grp.label] <= grp.total * (1 + 1e-9) for grp in groups)
 
 
+#: Hunter's allocations aim this fraction below Δ: the structure moves a little with the
+#: plan a pass makes, and the bound is checked at the plan (:func:`_fits`)
+AIM = 1.0 - 1e-3
+
+
+def _scaled(groups, f: float) -> list:
+    """The groups with their Δ scaled by ``f`` (at most 0.999)."""
+    return groups if f == 1.0 else [Group(g.label, min(g.total * f, 0.999), g.index)
+                                     for g in groups]
+
+
+def _failed(plan, budget, groups, deltas, sig, rows, unknown, n, f):
+    """An infeasible plan's report and reason (no plan within the budget)."""
+    boole = boole_bound(groups, deltas)
+    plan.risk = RiskReport([np.array(d) for d in deltas], boole if rows is None else
+                           joint_bound(groups, deltas, sig, rows, budget.far_share),
+                           passes=n, method=budget.bound, boole=boole, unknown=unknown)
+    most = max((float(np.max(d, initial=0.0)) for d in deltas), default=0.0)
+    where = ("its uniform allocation" if f == 1.0 else
+             f"an allocation within {f:.3g} × the budget (the passes got no closer)")
+    plan.reason = (f"risk budget {budget.total:g}: no plan at {where} (largest per-row δ "
+                   f"{most:.3g}); {plan.reason}")
+    plan.status = "infeasible" if plan.feasible else plan.status
+    return plan
+
+
 def solve_budget(solver, x0, p, bound, budget, *, xs=None, us=None, max_iter=None):
     """A plan within ``budget``: passes of ``solver.solve_bound`` at an allocation (sources
     bound and prepared); the plan carries its :class:`~superr.risk.RiskReport` as
-    ``plan.risk`` and ``plan.delta`` is the budget's total."""
+    ``plan.risk`` and ``plan.delta`` is the budget's total.
+
+    Iterative allocation whose first (uniform) pass has no plan starts from the uniform
+    allocation of a budget widened by 1.5, 1.5², … (the first with a plan) and narrows
+    it by 0.8 a pass back to Δ: only a plan at Δ itself is returned feasible."""
     pb = solver.problem
     groups, fixed = budget.layout(pb)
     x0, p = as_vector("x0", x0, pb.model.nx), pb.check_p(p)
     us = pb.u_ref if us is None else us
     xs, us = pb.check_trajectory(pb.rollout(x0, us, p) if xs is None else xs, us)
-    gs, sig, rows, unknown = rows_at(solver, bound, xs, us, p, budget=budget, groups=groups)
-    deltas, near = uniform_allocation(groups, fixed, gs, sig, budget.far_share, rows=rows)
-    best, costs, converged, n = None, [], False, 0
+    start = rows_at(solver, bound, xs, us, p, budget=budget, groups=groups)
+    gs, sig, rows, unknown = start
+    aim = 1.0 if rows is None else AIM
+    deltas, near = uniform_allocation(_scaled(groups, aim), fixed, gs, sig, budget.far_share,
+                                      rows=rows)
+    best, last, costs, converged, n, f = None, None, [], False, 0, 1.0
+    widen = budget.allocation == "iterative"
     while n < budget.passes:
         n += 1
         plan = solver.solve_bound(x0, p, bound, Allocation(deltas, budget.total), xs=xs, us=us,
                                   max_iter=max_iter)
-        if not plan.feasible:  # Δ too small (first pass), or a non-convex turn: stop
-            break
+        if not plan.feasible:  # Δ too small: widen it (iterative, nothing solved yet), or stop
+            f *= 1.5
+            if not (widen and last is None and max(g.total for g in groups) * f < 1.0):
+                f /= 1.5
+                break
+            deltas, near = uniform_allocation(_scaled(groups, f * aim), fixed, start[0], start[1],
+                                              budget.far_share, rows=start[2])
+            continue
         gs, sig, rows, unknown = _plan_rows(solver, plan, budget, groups, bound)
-        costs.append(plan.cost)
-        best = (plan, deltas, gs, sig, rows, unknown)
-        new, near = _next(budget, groups, fixed, deltas, gs, sig, near, rows)
-        converged = (allocation_change(groups, new, deltas) <= budget.tol
-                     and _fits(groups, deltas, sig, rows, budget.far_share))
+        last, fits = plan, f == 1.0 and _fits(groups, deltas, sig, rows, budget.far_share)
+        if fits:  # (a plan whose bound at itself is over Δ is not returned)
+            costs.append(plan.cost)
+            best = (plan, deltas, gs, sig, rows, unknown)
+        f_next = max(1.0, 0.8 * f)
+        new, near = _next(budget, _scaled(groups, f_next * aim), fixed, deltas, gs, sig, near,
+                          rows)
+        converged = fits and allocation_change(groups, new, deltas) <= budget.tol
         if converged:
             break
-        deltas, xs, us = new, plan.xs, plan.us
+        deltas, xs, us, f = new, plan.xs, plan.us, f_next
     if best is None:  # say why, beside the backend's words
-        boole = boole_bound(groups, deltas)
-        plan.risk = RiskReport([np.array(d) for d in deltas], boole if rows is None else
-                               joint_bound(groups, deltas, sig, rows, budget.far_share),
-                               passes=n, method=budget.bound, boole=boole, unknown=unknown)
-        most = max((float(np.max(d, initial=0.0)) for d in deltas), default=0.0)
-        plan.reason = (f"risk budget {budget.total:g}: no plan at its uniform allocation "
-                       f"(largest per-row δ {most:.3g}); {plan.reason}")
-        return plan
+        return _failed(plan, budget, groups, deltas, sig, rows, unknown, n, f)
     plan, deltas, gs, sig, rows, unknown = best
     plan.risk = report(groups, deltas, gs, sig, rows, unknown, budget.far_share, passes=n,
                        converged=converged, costs=costs)
