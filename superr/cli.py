@@ -82,20 +82,23 @@ def cmd_toy_budget(a):
     from .experiments.campaign import to_jsonable
 
     allocations = ("uniform", "iterative") if a.allocation in (None, "both") else (a.allocation,)
+    a.bound = a.bound or "hunter"
     r = toy.run_budget(a.budget, allocations, trials=a.trials, seed=a.seed, workers=a.workers,
-                       qp=a.qp, progress=not a.quiet,
+                       qp=a.qp, progress=not a.quiet, bound=a.bound,
                        results_dir=os.path.join(_toy_dir(a), "budget"))
-    print(f"\nsuperr toy --budget {a.budget:g} — {a.trials} perturbed rollouts per plan, "
-          f"seed {a.seed}, qp {a.qp}; P(violation) = a rollout leaves the constraints at any knot")
-    print(f"{'method':16s} {'allocation':>10s} {'status':>10s} {'cost':>9s} {'Boole':>7s} "
-          f"{'P(violation)':>13s} {'95% interval':>16s}")
+    print(f"\nsuperr toy --budget {a.budget:g} --bound {a.bound} — {a.trials} perturbed "
+          f"rollouts per plan, seed {a.seed}, qp {a.qp}; P(violation) = a rollout leaves the "
+          "constraints at any knot; bound = the plan's guarantee, Boole = Σδ of its allocation")
+    print(f"{'method':16s} {'allocation':>10s} {'status':>10s} {'cost':>9s} {'bound':>7s} "
+          f"{'Boole':>7s} {'P(violation)':>13s} {'95% interval':>16s}")
     for row in r["results"]:
-        bound = "" if row["boole_bound"] is None else f"{row['boole_bound']:.4f}"
+        bound = "" if row["bound"] is None else f"{row['bound']:.4f}"
+        boole = "" if row["boole_bound"] is None else f"{row['boole_bound']:.4f}"
         rate = "" if row["violation_rate"] is None else f"{row['violation_rate']:.4f}"
         ci = "" if row["ci"] is None else f"[{row['ci'][0]:.4f}, {row['ci'][1]:.4f}]"
         cost = f"{row['cost']:9.5f}" if row["feasible"] else "-"
         print(f"{row['method']:16s} {row['allocation'] or '-':>10s} {row['status']:>10s} "
-              f"{cost:>9s} {bound:>7s} {rate:>13s} {ci:>16s}")
+              f"{cost:>9s} {bound:>7s} {boole:>7s} {rate:>13s} {ci:>16s}")
         if row["lowest_feasible_budget"] is not None:
             print(f"  no plan within Δ={a.budget:g} ({row['allocation']}): the smallest budget "
                   f"with one is {row['lowest_feasible_budget']:.2f}")
@@ -110,9 +113,10 @@ def cmd_toy(a):
 
     if a.budget is not None:
         return cmd_toy_budget(a)
-    if a.allocation is not None:
-        raise ca.ArgumentError("--allocation", "--budget beside it",
-                               f"--allocation {a.allocation} alone")
+    for opt in ("allocation", "bound"):
+        if getattr(a, opt) is not None:
+            raise ca.ArgumentError(f"--{opt}", "--budget beside it",
+                                   f"--{opt} {getattr(a, opt)} alone")
 
     r = toy.run(trials=a.trials, seed=a.seed, workers=a.workers, qp=a.qp,
                 progress=not a.quiet, results_dir=_toy_dir(a))
@@ -376,6 +380,9 @@ def build_parser():
                    help="joint risk budget over the whole plan: calibrate it instead")
     t.add_argument("--allocation", choices=("uniform", "iterative", "both"), default=None,
                    help="risk allocation of --budget (default both)")
+    t.add_argument("--bound", choices=("hunter", "boole"), default=None,
+                   help="the joint bound --budget keeps: hunter (default; counts the rows' "
+                        "correlations across knots) or boole (Σ δ)")
     t.set_defaults(fn=cmd_toy)
     for name, (_, _, title) in EXPERIMENTS.items():
         e = sub.add_parser(name, help=title.replace("superr ", "the paper's "))

@@ -195,11 +195,13 @@ def run(trials: int = 1000, seed: int = 0, workers=None, qp: str = DEFAULT_QP, p
             "_figure": fig}
 
 
-def lowest_feasible_budget(solver, x0, sources, det, allocation, lo=0.01, hi=0.99, tol=0.01):
-    """Bisection for the smallest joint budget Δ with a plan (``allocation``), or None."""
+def lowest_feasible_budget(solver, x0, sources, det, allocation, lo=0.01, hi=0.99, tol=0.01,
+                           bound="hunter"):
+    """Bisection for the smallest joint budget Δ with a plan (``allocation``, ``bound``), or
+    None."""
     def ok(d):
-        return solver.solve(x0, sources=sources, delta=RiskBudget(d, allocation), xs=det.xs,
-                            us=det.us).feasible
+        return solver.solve(x0, sources=sources, delta=RiskBudget(d, allocation, bound=bound),
+                            xs=det.xs, us=det.us).feasible
 
     if not ok(hi):
         return None
@@ -211,12 +213,18 @@ def lowest_feasible_budget(solver, x0, sources, det, allocation, lo=0.01, hi=0.9
 
 def run_budget(budget: float, allocations=("uniform", "iterative"), trials: int = 20000,
                seed: int = 0, workers=None, qp: str = DEFAULT_QP, progress=True,
-               results_dir=None, scheduler=None):
+               results_dir=None, scheduler=None, bound: str = "hunter"):
     """Calibration of a joint risk budget Δ over the whole plan (:class:`~superr.RiskBudget`):
-    per allocation, the plan's cost, Boole bound and the empirical probability that a
+    per allocation, the plan's cost, its guaranteed bound (``bound``: Hunter's or Boole's;
+    Boole's Σ δ of the same allocation beside it) and the empirical probability that a
     rollout violates any constraint at any knot (1 − success rate); beside them the per-row
     δ = Δ of the paper, whose joint risk nothing bounds. A budget with no plan gives an
-    infeasible row and the smallest budget that has one (bisection to 0.01)."""
+    infeasible row and the smallest budget that has one (bisection to 0.01).
+
+    On the toy no plan reaches a joint risk near 0.1: the plan of the lowest feasible
+    per-row δ (0.049) violates some row in about 12 % of its rollouts (two knots under the
+    obstacle, where the wall and the obstacle each take about 5 %), so budgets of 0.1 and
+    below are infeasible under any sound bound."""
     problem, solver, sources, x0 = build(qp)
     det = solver.solve(x0)
     per_row = min(budget, 0.5)
@@ -224,16 +232,19 @@ def run_budget(budget: float, allocations=("uniform", "iterative"), trials: int 
                                                         xs=det.xs, us=det.us))]
     for a in allocations:
         runs.append((f"budget Δ={budget:g}", a, solver.solve(
-            x0, sources=sources, delta=RiskBudget(budget, a), xs=det.xs, us=det.us)))
+            x0, sources=sources, delta=RiskBudget(budget, a, bound=bound), xs=det.xs,
+            us=det.us)))
     rows = []
     for method, a, plan in runs:
         row = {"method": method, "allocation": a, "budget": budget, "feasible": plan.feasible,
                "status": plan.status, "cost": plan.cost, "trials": 0, "violation_rate": None,
-               "ci": None, "boole_bound": None, "estimate": None, "passes": None,
-               "lowest_feasible_budget": None}
+               "ci": None, "bound": None, "bound_method": None, "boole_bound": None,
+               "estimate": None, "passes": None, "lowest_feasible_budget": None}
         if plan.risk is not None:
-            row.update(boole_bound=plan.risk.total, passes=plan.risk.passes,
-                       estimate=sum(plan.risk.estimate.values()) if plan.risk.estimate else None)
+            r = plan.risk
+            row.update(bound=r.total, bound_method=r.method, passes=r.passes,
+                       boole_bound=float(sum(r.boole.values())),
+                       estimate=sum(r.estimate.values()) if r.estimate else None)
         if plan.feasible:
             label = f"{a or 'per-row'}@{budget:.4f}"
             rp = None if results_dir is None else f"{results_dir}/toy_budget_{label}.jsonl"
@@ -243,7 +254,8 @@ def run_budget(budget: float, allocations=("uniform", "iterative"), trials: int 
             row.update(trials=s["trials"], violation_rate=fails / s["trials"],
                        ci=wilson_interval(fails, s["trials"]))
         elif a is not None:
-            row["lowest_feasible_budget"] = lowest_feasible_budget(solver, x0, sources, det, a)
+            row["lowest_feasible_budget"] = lowest_feasible_budget(solver, x0, sources, det, a,
+                                                                   bound=bound)
         rows.append(row)
-    return {"experiment": "toy-budget", "budget": budget, "trials": trials, "seed": seed,
-            "qp": qp, "results": rows}
+    return {"experiment": "toy-budget", "budget": budget, "bound": bound, "trials": trials,
+            "seed": seed, "qp": qp, "results": rows}
