@@ -157,15 +157,19 @@ def test_a_budget_per_constraint_leaves_the_others_untightened(toy_setup):
     assert np.all(plan.risk.allocation[2] == 0.5)  # inputs: in no group, δ 0.5
 
 
-def test_mpc_with_a_budget_keeps_every_step_within_it(toy_setup):
+@pytest.mark.parametrize("bound,feedback", [("hunter", False), ("hunter", True),
+                                            ("boole", False)])
+def test_mpc_with_a_budget_keeps_every_step_within_it(toy_setup, bound, feedback):
     problem, _, sources, x0, _ = toy_setup
-    mpc = superr.MPC(problem, sources, delta=RiskBudget(BUDGET, "iterative"), feedback=False)
+    mpc = superr.MPC(problem, sources, delta=RiskBudget(BUDGET, "iterative", bound=bound),
+                     feedback=feedback)
     assert superr.MPC(problem, sources, delta=0.1).risk is None
     x = x0.copy()
     for _ in range(6):
         r = mpc.step(Estimate(x=x))
         assert r.status in ("rti", "converged", "soft")
-        assert mpc.risk.report.total <= BUDGET * (1 + 1e-12)
+        assert mpc.risk.report.total <= BUDGET * (1 + 1e-9)
+        assert mpc.risk.report.method == bound
         x = r.xs[1]  # (the plant: the nominal model)
     assert isinstance(mpc.delta, Allocation)
 

@@ -2,9 +2,12 @@
 
 ``superr.RiskBudget(0.05)`` is accepted wherever a per-row δ is (``Solver.solve``,
 ``MPC``): "the probability that the plan violates any constraint at any knot is at most
-0.05" (Boole's bound). :mod:`superr.risk.allocation` has the maths (budgets, the uniform
-and iterative allocations, the bound) as free functions; :mod:`superr.risk.passes` runs
-them inside a solve and across MPC steps.
+0.05" (Hunter's bound by default, Boole's with ``bound="boole"``).
+:mod:`superr.risk.allocation` has the maths (budgets, the uniform and iterative
+allocations) as free functions, :mod:`superr.risk.bounds` the two union bounds,
+:mod:`superr.risk.structure` the rows' joint Gaussian across knots and
+:mod:`superr.risk.joint` the allocations under Hunter's bound; :mod:`superr.risk.passes`
+runs them inside a solve and across MPC steps.
 """
 
 from ..exceptions import InputError
@@ -17,13 +20,16 @@ from .allocation import (
     allocation_change,
     boole_bound,
     iterative_allocation,
+    joint_bound,
     margin_risk,
     uniform_allocation,
 )
-from .passes import BudgetTracker, shift_allocation, solve_budget
+from .bounds import BOUNDS, hunter_bound, orthant
+from .passes import BudgetTracker, fit_allocation, shift_allocation, solve_budget
 
 __all__ = [
     "ALLOCATIONS",
+    "BOUNDS",
     "check_risk",
     "Allocation",
     "BudgetTracker",
@@ -31,8 +37,12 @@ __all__ = [
     "RiskReport",
     "allocation_change",
     "boole_bound",
+    "fit_allocation",
+    "hunter_bound",
     "iterative_allocation",
+    "joint_bound",
     "margin_risk",
+    "orthant",
     "shift_allocation",
     "solve_budget",
     "uniform_allocation",

@@ -46,11 +46,28 @@ def _structure(solver, budget, groups, lin, K, bound, contributions):
     return group_rows(solver.problem, lin, K, bound, list(contributions.values()), groups)
 
 
-def rows_at(solver, bound, xs, us, p, K=None, budget=None, groups=None):
+def _step_gains(mpc, lin):
+    """The gains the MPC's next real-time iteration computes at ``lin`` (None without
+    feedback): its first QP variant's structure, the last step's QP as the warm start."""
+    sv = mpc.solver
+    if not sv.feedback:
+        return None
+    kind = mpc._chain[0][0]
+    st = sv.soft("state" if kind is True else kind)[0] if kind else sv.structure
+    res = mpc.res
+    if res is not None and res.x is not None and len(res.x) != st.nz:
+        res = None
+    return sv.gains(lin, res, st)
+
+
+def rows_at(solver, bound, xs, us, p, K=None, budget=None, groups=None, mpc=None):
     """``(g, σ, rows, unknown)`` per constraint at a trajectory, the covariances of the
-    ``bound`` sources there (open loop unless gains ``K`` are given); ``rows``, ``unknown``
-    the cross-knot structure when ``budget`` asks for Hunter's bound (else None, [])."""
+    ``bound`` sources there (open loop unless gains ``K`` are given, or ``mpc``'s next
+    gains); ``rows``, ``unknown`` the cross-knot structure when ``budget`` asks for
+    Hunter's bound (else None, [])."""
     lin = solver.linearize(xs, us, p)
+    if mpc is not None:
+        K = _step_gains(mpc, lin)
     unc = solver.uncertainty(lin, bound, 0.5, K)
     gs, sig = plan_rows(solver.problem, lin.cons, unc.Sx, unc.Su, unc.Se)
     return (gs, sig, *_structure(solver, budget, groups, lin, K, bound, unc.contributions))
@@ -228,12 +245,9 @@ class BudgetTracker:
         start (where this step's real-time iteration linearises)."""
         first, hunter = self.deltas is None, self.budget.bound == "hunter"
         if first or hunter:
-            sv = mpc.solver
-            K = None
-            if sv.feedback and not first:
-                K = sv.gains(sv.linearize(mpc.xs, mpc.us, mpc.p), mpc.res, sv.structure)
-            gs, sig, rows, _ = rows_at(sv, mpc.bound, mpc.xs, mpc.us, mpc.p, K,
-                                       budget=self.budget, groups=self.groups)
+            gs, sig, rows, _ = rows_at(mpc.solver, mpc.bound, mpc.xs, mpc.us, mpc.p,
+                                       budget=self.budget, groups=self.groups,
+                                       mpc=mpc)
         if first:  # (a new run: forget the last one's report too)
             self._last = self._report = None
             self.deltas = uniform_allocation(self.groups, self.fixed, gs, sig,
