@@ -21,7 +21,7 @@ from superr.risk.allocation import Group, active_rows, margin_risk
 from superr.tightening import allocated_back_offs, constraint_back_offs
 
 HOWTO_RISK = Path(__file__).resolve().parents[1] / "docs" / "howto-risk.md"
-BUDGET = 0.6  # the toy has a plan within a joint budget from about 0.49 (Boole), 0.14 (Hunter)
+BUDGET = 0.6  # a plan from Δ 0.49 (Boole, uniform) or 0.14 (Hunter, iterative) on
 
 
 @pytest.fixture(scope="module")
