@@ -31,7 +31,7 @@ from .problem import ProblemLinearization, ShootingProblem
 from .qp import DEFAULT_QP, QPBackend, QPResult, QPStructure, StagedQP, make_backend
 from .risk import RiskBudget, check_risk, solve_budget
 from .tightening import constraint_back_offs
-from .uncertainty.base import UncertaintySource
+from .uncertainty.base import PropagationContext, UncertaintySource
 from .uncertainty.total import BoundSource, Uncertainty, total
 from .validation import as_vector
 from .warnings import ConvergenceWarning
@@ -280,6 +280,16 @@ class Solver:
         u.backoffs = constraint_back_offs(lin.cons, pb.knots, pb.constraints, u.Sx, u.Su, u.Se,
                                           delta)
         return u
+
+    def knot_factors(self, lin: ProblemLinearization, bound: list[BoundSource],
+                     K: np.ndarray | None = None) -> list:
+        """Every bound source's error across knots at ``lin`` (its
+        :meth:`~superr.uncertainty.UncertaintySource.knot_factor`, None where it is not
+        known): what a joint risk bound needs beyond the per-knot covariances."""
+        pb = self.problem
+        ctx = PropagationContext(pb, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu, lin.Fp, K,
+                                 t0=pb.t0)
+        return [b.source.knot_factor(ctx, b.data) for b in bound]
 
     def build_qp(self, structure: QPStructure, lin: ProblemLinearization, x0, backoffs,
                  backend=None):

@@ -15,7 +15,7 @@ from superr.experiments.report import wilson_interval
 from superr.risk import RiskBudget, iterative_allocation, uniform_allocation
 from superr.risk.allocation import Group, joint_bound, plan_rows
 from superr.risk.bounds import hunter_bound, max_spanning_tree, orthant, thresholds
-from superr.risk.structure import GroupRows, group_rows, source_factor
+from superr.risk.structure import GroupRows, group_rows
 from superr.uncertainty import (
     Contribution,
     JointEstimate,
@@ -108,7 +108,7 @@ def test_factors_give_every_sources_own_contribution(feedback):
                ProcessNoise(2e-6, propagate=False), ProcessNoise(3e-6, closed_loop=True),
                ObstacleEstimate(obstacle, covs=1e-4)]
     for b in s2.bind(sources):
-        f = source_factor(ctx, b)
+        f = b.source.knot_factor(ctx, b.data)
         c = b.source.contribute(ctx, b.data)
         if c.Sx is not None:
             np.testing.assert_allclose(f.Lx @ np.swapaxes(f.Lx, 1, 2), c.Sx, atol=1e-14)
@@ -123,8 +123,7 @@ def test_cross_knot_covariance_matches_the_toys_rollouts():
     det = solver.solve(x0)
     plan = solver.solve(x0, sources=sources, delta=0.1, xs=det.xs, us=det.us)
     lin = solver.linearize(plan.xs, plan.us, plan.p)
-    ctx = PropagationContext(problem, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu, lin.Fp)
-    L = np.concatenate([source_factor(ctx, b).Lx for b in solver.bind(sources)], axis=2)
+    L = np.concatenate([f.Lx for f in solver.knot_factors(lin, solver.bind(sources))], axis=2)
     n = 20000
     paths = np.asarray(toy.rollout_chunk({"seed": 3, "n": n, "us": plan.us.tolist(),
                                           "keep_paths": True})["paths"])
@@ -168,6 +167,19 @@ def test_a_bad_bound_is_an_input_error():
             RiskBudget(0.1, bound=bad)
 
 
+def test_a_subclass_that_overrides_contribute_has_no_factor():
+    class Scaled(Parameters):
+        def contribute(self, ctx, data):
+            c = super().contribute(ctx, data)
+            return Contribution(2 * c.Sx, 2 * c.Su)
+
+    problem, solver, _, x0 = toy.build()
+    det = solver.solve(x0)
+    lin = solver.linearize(det.xs, det.us, det.p)
+    f = solver.knot_factors(lin, solver.bind([Scaled(2e-3), Parameters(2e-3)]))
+    assert f[0] is None and f[1] is not None
+
+
 class _Drift(UncertaintySource):
     """A plugin: per-knot covariance only (its cross-knot structure unknown)."""
 
@@ -194,8 +206,8 @@ def test_a_plugin_without_structure_is_named_and_bounded_conservatively(toy_setu
     lin = solver.linearize(plan.xs, plan.us, plan.p)
     bound = solver.bind(srcs)
     _, sig = plan_rows(problem, lin.cons, plan.Sx, plan.Su, plan.Se)
-    full, names = group_rows(problem, lin, plan.K, bound, list(plan.contributions.values()),
-                             groups)
+    full, names = group_rows(problem, lin, solver.knot_factors(lin, bound, plan.K),
+                             [b.name for b in bound], list(plan.contributions.values()), groups)
     assert names == ["drift"]
     d = plan.risk.allocation
     with_plugin = joint_bound(groups, d, sig, full)["plan"]

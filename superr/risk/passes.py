@@ -43,7 +43,8 @@ def _structure(solver, budget, groups, lin, K, bound, contributions):
     """``(GroupRows per group, unknown source names)`` for Hunter's bound, else ``(None, [])``."""
     if budget is None or budget.bound != "hunter":
         return None, []
-    return group_rows(solver.problem, lin, K, bound, list(contributions.values()), groups)
+    return group_rows(solver.problem, lin, solver.knot_factors(lin, bound, K),
+                      [b.name for b in bound], list(contributions.values()), groups)
 
 
 def _step_gains(mpc, lin):

@@ -4,7 +4,9 @@ Per-knot covariances ``Σ^x_k``, ``Σ^u_k`` give each row's σ but not how the r
 knots move together, which Hunter's bound needs (:mod:`superr.risk.bounds`). Each source of
 the paper is linear in one random vector ``ξ ~ N(0, I)`` over the whole horizon, a
 *factor* ``δx_k = L^x_k ξ``, ``δu_k = L^u_k ξ``, ``δc_k = L^e_k ξ`` (``L L^T`` is the
-source's own contribution):
+source's own contribution), which it gives through the source contract
+(:meth:`~superr.uncertainty.UncertaintySource.knot_factor`, a
+:class:`~superr.uncertainty.Factor`; ``Solver.knot_factors`` asks every bound source):
 
 - :class:`~superr.uncertainty.StateEstimate`: ``L^x_k = Ψ_k Σ_0^{1/2}`` (closed loop: the
   closed-loop Ψ, and ``L^u_k = K_k L^x_k``);
@@ -23,7 +25,7 @@ whose cross-knot structure is not known (a user's plugin, a tracked obstacle, a 
 that overrides ``contribute``) adds its per-row variance ``u_a`` only; a pair that both
 rows take from such sources gets the least covariance it allows, ``v_a · v_b − √(u_a u_b)``
 (Cauchy–Schwarz), so Hunter's bound falls back towards Boole's for the rows it affects. A
-plugin can give its factor by a method ``knot_factor(ctx, data) -> Factor``.
+plugin gives its own by overriding ``knot_factor``.
 """
 
 from __future__ import annotations
@@ -32,76 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..sensitivity import propagate
 from ..tightening import row_variance
-from ..uncertainty import JointEstimate, ObstacleEstimate, Parameters, ProcessNoise, StateEstimate
-from ..uncertainty.base import PropagationContext
-
-
-@dataclass
-class Factor:
-    """One source as ``δx_k = Lx[k] ξ``, ``δu_k = Lu[k] ξ``, ``δc_k = Le[c][k] ξ``, ξ ~ N(0, I)."""
-
-    Lx: np.ndarray | None = None        # (N+1, ndx, r)
-    Lu: np.ndarray | None = None        # (N, nu, r)
-    Le: dict = field(default_factory=dict)  # constraint -> (N+1, ne, r)
-
-
-def root(S: np.ndarray) -> np.ndarray:
-    """``R`` (n, r) with ``R Rᵀ = S`` for a PSD ``S`` (eigenvectors of its positive part)."""
-    S = np.atleast_2d(np.asarray(S, dtype=float))
-    lam, U = np.linalg.eigh(0.5 * (S + S.T))
-    keep = lam > 1e-14 * max(float(lam.max(initial=0.0)), 1e-300)
-    return U[:, keep] * np.sqrt(lam[keep])
-
-
-def _is(source, cls) -> bool:
-    return type(source).contribute is cls.contribute
-
-
-def _noise(ctx: PropagationContext, src, S) -> Factor:
-    R = root(S)
-    N, n, r = ctx.N, ctx.Fx.shape[1], R.shape[1]
-    B = np.zeros((N, n, N * r))
-    for k in range(N):
-        B[k, :, k * r:(k + 1) * r] = R
-    if not src.propagate:  # the paper's k Σ^Q: δx_k = w_0 + … + w_{k−1}
-        return Factor(Lx=np.concatenate([np.zeros((1, n, N * r)), np.cumsum(B, axis=0)]))
-    if src.closed_loop and ctx.K is not None:
-        G, Gu = propagate(ctx.Fx, B, Fu=ctx.Fu, K=ctx.K)
-        return Factor(Lx=G, Lu=Gu)
-    return Factor(Lx=propagate(ctx.Fx, B)[0])
-
-
-def source_factor(ctx: PropagationContext, b) -> Factor | None:
-    """The :class:`Factor` of a bound source at ``ctx``, or None when its cross-knot
-    structure is not known."""
-    s, d = b.source, b.data
-    hook = getattr(s, "knot_factor", None)
-    if callable(hook):
-        return hook(ctx, d)
-    if _is(s, StateEstimate):
-        R = root(d.Sigma)
-        if s.closed_loop and ctx.K is not None:
-            G, Gu = propagate(ctx.Fx, None, Fu=ctx.Fu, K=ctx.K, initial=np.eye(ctx.Fx.shape[1]))
-            return Factor(Lx=G @ R, Lu=Gu @ R)
-        return Factor(Lx=ctx.psi() @ R)
-    if _is(s, Parameters):
-        R = root(d.Sigma)
-        Pi, Theta = ctx.pi_theta()
-        return Factor(Lx=Pi @ R, Lu=Theta @ R)
-    if _is(s, JointEstimate):
-        n = d.Sx0.shape[0]
-        R = root(np.block([[d.Sx0, d.Sxp], [d.Sxp.T, d.Sp]]))
-        Pi, Theta = ctx.pi_theta()
-        return Factor(Lx=ctx.psi() @ R[:n] + Pi @ R[n:], Lu=Theta @ R[n:])
-    if _is(s, ProcessNoise):
-        return _noise(ctx, s, d.Sigma)
-    if _is(s, ObstacleEstimate) and s.tracker is None and d.covs is not None \
-            and np.all(d.covs == d.covs[0]):
-        R = root(d.covs[0])
-        return Factor(Le={s.constraint: np.broadcast_to(R, (len(d.covs),) + R.shape)})
-    return None
 
 
 @dataclass
@@ -127,7 +60,7 @@ class GroupRows:
         return rho
 
 
-def _rank(f: Factor) -> int:
+def _rank(f) -> int:
     """The length r of a factor's random vector (0: it has no arrays)."""
     for a in (f.Lx, f.Lu, *f.Le.values()):
         if a is not None:
@@ -164,20 +97,19 @@ def _unknown_variance(cv, ks, con, contributions):
     return np.maximum(u, 0.0)
 
 
-def group_rows(problem, lin, K, bound, contributions, groups):
+def group_rows(problem, lin, factors, names, contributions, groups):
     """``(one GroupRows per group, names of the sources without cross-knot structure)`` at
-    the linearisation ``lin`` with gains ``K`` (None: open loop); ``contributions`` are
-    the bound sources' own, in order (a plan's ``contributions.values()``)."""
-    ctx = PropagationContext(problem, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu, lin.Fp, K,
-                             t0=problem.t0)
-    factors, unknown, names = [], [], []
-    for b, c in zip(bound, contributions, strict=True):
-        f = source_factor(ctx, b)
+    the linearisation ``lin``: ``factors`` are the bound sources' (``Solver.knot_factors``,
+    None where not known), ``names`` and ``contributions`` theirs, in the same order (a
+    plan's ``contributions.values()``)."""
+    known, unknown, missing = [], [], []
+    for f, name, c in zip(factors, names, contributions, strict=True):
         if f is None:
             unknown.append(c)
-            names.append(b.name)
+            missing.append(name)
         else:
-            factors.append(f)
+            known.append(f)
+    factors = known
     factors = [f for f in factors if _rank(f)]
     width = sum(_rank(f) for f in factors)
     out = []
@@ -193,4 +125,4 @@ def group_rows(problem, lin, K, bound, contributions, groups):
         u = np.concatenate(us) if us else np.zeros(0)
         out.append(GroupRows(V, u, np.sqrt(np.sum(V * V, axis=1) + u),
                              np.concatenate(kn) if kn else np.zeros(0, int), shapes))
-    return out, names
+    return out, missing

@@ -4,6 +4,7 @@ from .base import (
     SOURCES,
     BatchKernel,
     Contribution,
+    Factor,
     PropagationContext,
     UncertaintySource,
     available_sources,
@@ -16,6 +17,7 @@ from .sources import JointEstimate, Parameters, ProcessNoise, StateEstimate
 __all__ = [
     "BatchKernel",
     "Contribution",
+    "Factor",
     "JointEstimate",
     "ObstacleEstimate",
     "Parameters",

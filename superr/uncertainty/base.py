@@ -180,6 +180,27 @@ class Contribution:
     Se: dict = field(default_factory=dict)  # constraint -> (N+1, ne, ne)
 
 
+@dataclass
+class Factor:
+    """A source's error as one linear map of one random vector ``ξ ~ N(0, I_r)`` over the
+    whole horizon: ``δx_k = Lx[k] ξ``, ``δu_k = Lu[k] ξ``, ``δc_k = Le[c][k] ξ`` (so
+    ``L Lᵀ`` is the source's own :class:`Contribution`, and ``Lx[k] Lx[l]ᵀ`` the covariance
+    of its errors at knots k and l): what :meth:`UncertaintySource.knot_factor` returns
+    for joint risk bounds (:mod:`superr.risk.structure`)."""
+
+    Lx: np.ndarray | None = None            # (N+1, ndx, r)
+    Lu: np.ndarray | None = None            # (N, nu, r)
+    Le: dict = field(default_factory=dict)  # constraint -> (N+1, ne, r)
+
+
+def covariance_root(S) -> np.ndarray:
+    """``R`` (n, r) with ``R Rᵀ = S`` for a PSD ``S`` (its positive eigen-directions)."""
+    S = np.atleast_2d(np.asarray(S, dtype=float))
+    lam, U = np.linalg.eigh(0.5 * (S + S.T))
+    keep = lam > 1e-14 * max(float(lam.max(initial=0.0)), 1e-300)
+    return U[:, keep] * np.sqrt(lam[keep])
+
+
 class BatchKernel(ABC):
     """Several bound sources' contributions in one call (a compiled kernel, say): what a
     source offers through :meth:`UncertaintySource.batch_kernel`.
@@ -229,6 +250,13 @@ class UncertaintySource(ABC):
     def prepare(self, data: SourceData, t: float) -> None:  # noqa: B027 (optional hook, no-op)
         """Called before each solve of the horizon starting at ``t`` [s] (e.g. to set
         predicted obstacle centres for that solve through ``data.problem``)."""
+
+    def knot_factor(self, ctx: PropagationContext, data: SourceData) -> Factor | None:
+        """This source's error across knots as a :class:`Factor` at ``ctx``, or None
+        (default): its cross-knot structure is not known, and joint risk bounds take the
+        least favourable correlation for the rows it affects. A subclass that overrides
+        :meth:`contribute` must not inherit its parent's factor."""
+        return None
 
     def batch_kernel(self) -> BatchKernel | None:
         """The batched kernel that computes this source together with others (one object

@@ -29,7 +29,14 @@ import numpy as np
 from ..constraints.base import ConstraintAbstract
 from ..exceptions import CovarianceError, InputError, ShapeError
 from ..validation import as_covariance
-from .base import Contribution, PropagationContext, UncertaintySource, register_source
+from .base import (
+    Contribution,
+    Factor,
+    PropagationContext,
+    UncertaintySource,
+    covariance_root,
+    register_source,
+)
 
 
 def _stacked_covariance(name: str, value, n: int, ne: int) -> np.ndarray:
@@ -200,6 +207,16 @@ class ObstacleEstimate(UncertaintySource):
                                  and data.cdata.solve_prediction is None):
             self.prepare(data, ctx.t0)  # used without a prepare: predict now
         return Contribution(Se={self.constraint: data.covs})
+
+    def knot_factor(self, ctx, data):
+        """Fixed mode with one covariance: the centre error is one draw,
+        ``Le_k = Σ_j^{1/2}`` at every knot; None when tracked or the covariance varies
+        (how the centre's errors at two knots relate is not known then)."""
+        if (type(self).contribute is not ObstacleEstimate.contribute or self.tracker is not None
+                or data.covs is None or not np.all(data.covs == data.covs[0])):
+            return None
+        R = covariance_root(data.covs[0])
+        return Factor(Le={self.constraint: np.broadcast_to(R, (len(data.covs),) + R.shape)})
 
     def __repr__(self):
         mode = type(self.tracker).__name__ if self.tracker is not None else "fixed"

@@ -19,9 +19,11 @@ from ..validation import as_covariance, as_matrix
 from .base import (
     BatchKernel,
     Contribution,
+    Factor,
     PropagationContext,
     SourceData,
     UncertaintySource,
+    covariance_root,
     register_source,
 )
 
@@ -153,6 +155,16 @@ class StateEstimate(_CovSource):
             return Contribution(Sx=sandwich(G, data.Sigma), Su=sandwich(Gu, data.Sigma))
         return Contribution(Sx=ctx.psi_covariance(data.Sigma))
 
+    def knot_factor(self, ctx, data):
+        """``Lx_k = Ψ_k Σ_0^{1/2}`` (closed loop: the closed-loop Ψ, ``Lu_k = K_k Lx_k``)."""
+        if type(self).contribute is not StateEstimate.contribute:
+            return None
+        R = covariance_root(data.Sigma)
+        if self.closed_loop and ctx.K is not None:
+            G, Gu = propagate(ctx.Fx, None, Fu=ctx.Fu, K=ctx.K, initial=np.eye(ctx.Fx.shape[1]))
+            return Factor(Lx=G @ R, Lu=Gu @ R)
+        return Factor(Lx=ctx.psi() @ R)
+
     def batch_kernel(self):
         """:data:`PAPER_KERNEL` for the open-loop estimate (its ``contribute`` not
         overridden), else None."""
@@ -178,6 +190,14 @@ class Parameters(_CovSource):
     def contribute(self, ctx: PropagationContext, data) -> Contribution:
         """Σ^x_k = Π_k Σ^p Π_kᵀ and Σ^u_k = Θ_k Σ^p Θ_kᵀ."""
         return Contribution(*ctx.pi_theta_covariance(data.Sigma))
+
+    def knot_factor(self, ctx, data):
+        """``Lx_k = Π_k Σ_p^{1/2}``, ``Lu_k = Θ_k Σ_p^{1/2}``: one parameter draw."""
+        if type(self).contribute is not Parameters.contribute:
+            return None
+        R = covariance_root(data.Sigma)
+        Pi, Theta = ctx.pi_theta()
+        return Factor(Lx=Pi @ R, Lu=Theta @ R)
 
     def batch_kernel(self):
         """:data:`PAPER_KERNEL` (its ``contribute`` not overridden), else None."""
@@ -223,6 +243,25 @@ class ProcessNoise(_CovSource):
             return Contribution(Sx=Sx, Su=Su)
         Sx = propagate_noise(ctx.Fx, S) if self.propagate else accumulate_noise(ctx.N, S)
         return Contribution(Sx=Sx)
+
+    def knot_factor(self, ctx, data):
+        """``ξ = (w_0, …, w_{N−1})``: ``Lx_{k+1} = A_k Lx_k + E_k`` (``A_k = F_{x,k}``, or
+        ``F_{x,k} + F_{u,k} K_k`` closed loop with ``Lu_k = K_k Lx_k``; ``E_k`` is
+        ``Σ_Q^{1/2}`` in block k), so ``δx_l = Φ(l, k) δx_k +`` later noise; the paper's
+        ``k Σ^Q`` is ``δx_k = w_0 + … + w_{k−1}``."""
+        if type(self).contribute is not ProcessNoise.contribute:
+            return None
+        R = covariance_root(data.Sigma)
+        N, n, r = ctx.N, ctx.Fx.shape[1], R.shape[1]
+        B = np.zeros((N, n, N * r))
+        for k in range(N):
+            B[k, :, k * r:(k + 1) * r] = R
+        if not self.propagate:
+            return Factor(Lx=np.concatenate([np.zeros((1, n, N * r)), np.cumsum(B, axis=0)]))
+        if self.closed_loop and ctx.K is not None:
+            G, Gu = propagate(ctx.Fx, B, Fu=ctx.Fu, K=ctx.K)
+            return Factor(Lx=G, Lu=Gu)
+        return Factor(Lx=propagate(ctx.Fx, B)[0])
 
     def batch_kernel(self):
         """:data:`PAPER_KERNEL` for the open-loop propagated noise (its ``contribute`` not
@@ -301,6 +340,16 @@ class JointEstimate(UncertaintySource):
         if np.any(data.Sxp):
             Sx = Sx + cross_covariance(ctx.psi(), ctx.pi_theta()[0], data.Sxp)
         return Contribution(Sx=Sx, Su=Su)
+
+    def knot_factor(self, ctx, data):
+        """``Lx_k = [Ψ_k, Π_k] J^{1/2}``, ``Lu_k = [0, Θ_k] J^{1/2}`` with ``J`` the joint
+        covariance (the cross term included)."""
+        if type(self).contribute is not JointEstimate.contribute:
+            return None
+        n = data.Sx0.shape[0]
+        R = covariance_root(np.block([[data.Sx0, data.Sxp], [data.Sxp.T, data.Sp]]))
+        Pi, Theta = ctx.pi_theta()
+        return Factor(Lx=ctx.psi() @ R[:n] + Pi @ R[n:], Lu=Theta @ R[n:])
 
     def __repr__(self):
         return f"JointEstimate(cross={'none' if self.Sxp is None else np.shape(self.Sxp)})"
