@@ -184,7 +184,8 @@ def _rc(argv) -> int:
 
 def test_cli_budget_route_and_its_errors(tmp_path, capsys):
     for argv in (["--budget", "1.5"], ["--budget", "0"], ["--allocation", "iterative"],
-                 ["--budget", "0.5", "--allocation", "greedy"]):
+                 ["--budget", "0.5", "--allocation", "greedy"], ["--bound", "boole"],
+                 ["--budget", "0.5", "--bound", "bonferroni"]):
         assert _rc(["toy", *argv, "--out", str(tmp_path), "--quiet"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("superr: error:"), err
@@ -192,6 +193,7 @@ def test_cli_budget_route_and_its_errors(tmp_path, capsys):
                    "200", "--workers", "1", "--quiet", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert rc == 0 and "iterative" in out and "per-row δ=0.5" in out and "Boole" in out
+    assert "--bound hunter" in out
 
 
 def test_howto_risk_blocks_run():
