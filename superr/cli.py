@@ -82,11 +82,13 @@ def cmd_toy_budget(a):
     from .experiments.campaign import to_jsonable
 
     allocations = ("uniform", "iterative") if a.allocation in (None, "both") else (a.allocation,)
-    a.bound = a.bound or "hunter"
+    a.bound, variant = a.bound or "hunter", a.variant or "paper"
+    folder = "budget" if variant == "paper" else f"budget_{variant}"
     r = toy.run_budget(a.budget, allocations, trials=a.trials, seed=a.seed, workers=a.workers,
-                       qp=a.qp, progress=not a.quiet, bound=a.bound,
-                       results_dir=os.path.join(_toy_dir(a), "budget"))
-    print(f"\nsuperr toy --budget {a.budget:g} --bound {a.bound} — {a.trials} perturbed "
+                       qp=a.qp, progress=not a.quiet, bound=a.bound, variant=a.variant,
+                       results_dir=os.path.join(_toy_dir(a), folder))
+    print(f"\nsuperr toy --variant {variant} --budget {a.budget:g} --bound {a.bound} — "
+          f"{a.trials} perturbed "
           f"rollouts per plan, seed {a.seed}, qp {a.qp}; P(violation) = a rollout leaves the "
           "constraints at any knot; bound = the plan's guarantee, Boole = Σδ of its allocation")
     print(f"{'method':16s} {'allocation':>10s} {'status':>10s} {'cost':>9s} {'bound':>7s} "
@@ -113,7 +115,7 @@ def cmd_toy(a):
 
     if a.budget is not None:
         return cmd_toy_budget(a)
-    for opt in ("allocation", "bound"):
+    for opt in ("allocation", "bound", "variant"):
         if getattr(a, opt) is not None:
             raise ca.ArgumentError(f"--{opt}", "--budget beside it",
                                    f"--{opt} {getattr(a, opt)} alone")
@@ -383,6 +385,10 @@ def build_parser():
     t.add_argument("--bound", choices=("hunter", "boole"), default=None,
                    help="the joint bound --budget keeps: hunter (default; counts the rows' "
                         "correlations across knots) or boole (Σ δ)")
+    t.add_argument("--variant", choices=("paper", "wide"), default=None,
+                   help="the toy's geometry for --budget: paper (default) or wide (obstacle "
+                        "radius 0.125, a 7.5 cm gap beneath it, where budgets of 0.1 and 0.05 "
+                        "have plans)")
     t.set_defaults(fn=cmd_toy)
     for name, (_, _, title) in EXPERIMENTS.items():
         e = sub.add_parser(name, help=title.replace("superr ", "the paper's "))

@@ -185,7 +185,8 @@ def _rc(argv) -> int:
 def test_cli_budget_route_and_its_errors(tmp_path, capsys):
     for argv in (["--budget", "1.5"], ["--budget", "0"], ["--allocation", "iterative"],
                  ["--budget", "0.5", "--allocation", "greedy"], ["--bound", "boole"],
-                 ["--budget", "0.5", "--bound", "bonferroni"]):
+                 ["--budget", "0.5", "--bound", "bonferroni"], ["--variant", "wide"],
+                 ["--budget", "0.1", "--variant", "narrow"]):
         assert _rc(["toy", *argv, "--out", str(tmp_path), "--quiet"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("superr: error:"), err

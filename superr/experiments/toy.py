@@ -14,6 +14,14 @@ Choices where the paper is silent (fixed for every method):
   0 ≤ y ≤ 0.2 or lies inside the obstacle (robot treated as a point, as in the paper).
 - Process noise is propagated through the dynamics (``ProcessNoise(propagate=True)``); the
   paper's ``k ΣQ`` is at most 4 % smaller here.
+
+Variants (``build(variant=...)``, :data:`VARIANTS`; not the paper's): ``"wide"`` shrinks the
+obstacle to radius 0.125 so the corridor beneath it is 7.5 cm wide instead of 2.5 cm. Under
+the obstacle the plan's lateral spread is σ_y ≈ 0.7 cm; the paper's gap (about 3 σ_y) puts
+both walls of the corridor within reach at the same knots, so no plan keeps the joint risk
+of the whole plan at 0.1, while the wide gap (about 10 σ_y) leaves the obstacle as the binding
+constraint (D-TO still hits it in about half of its rollouts) and joint budgets from 0.02 on
+have plans. Everything else is the paper's setting.
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ import numpy as np
 from ..actions import LinearToyModel
 from ..constraints import HalfSpace, InputBounds, SphereObstacle
 from ..costs import QuadraticCost
+from ..exceptions import InputError
 from ..problem import ShootingProblem
 from ..qp import DEFAULT_QP
 from ..risk import RiskBudget
@@ -44,10 +53,24 @@ SETTINGS = dict(dt=0.01, N=20, x0=(0.0, 0.1), target=(1.0, 0.1), y_max=0.2,
                 obstacle=(0.5, 0.2), radius=0.175, u_max=6.0, QT=500.0, R=5e-3,
                 Sx0=2e-5, Sp=2e-3, SQ=2e-6)
 
+VARIANTS = {"paper": {}, "wide": {"radius": 0.125}}  # radius [m]; see the module docstring
 
-def build(qp: str = DEFAULT_QP, settings: dict | None = None):
-    """The toy's problem, solver and sources: ``(problem, solver, sources, x0)``."""
-    s = {**SETTINGS, **(settings or {})}
+
+def variant_settings(variant: str | None = None, settings: dict | None = None) -> dict:
+    """The settings of ``variant`` (:data:`VARIANTS`; None: the paper's) updated by
+    ``settings``."""
+    if variant is not None and variant not in VARIANTS:
+        raise InputError("variant", f"one of {', '.join(map(repr, VARIANTS))}",
+                         f"{variant!r:.40}")
+    return {**SETTINGS, **VARIANTS[variant or "paper"], **(settings or {})}
+
+
+def build(qp: str = DEFAULT_QP, settings: dict | None = None, variant: str | None = None):
+    """The toy's problem, solver and sources: ``(problem, solver, sources, x0)``.
+
+    ``variant`` (:data:`VARIANTS`, default the paper's) sets the geometry; ``settings``
+    overrides single entries of :data:`SETTINGS` on top of it."""
+    s = variant_settings(variant, settings)
     model = LinearToyModel(s["dt"])
     cost = QuadraticCost(R=s["R"], QT=s["QT"], x_ref=s["target"])
     cons = [HalfSpace([[0, 1], [0, -1]], [s["y_max"], 0.0], name="corridor"),
@@ -99,19 +122,24 @@ def check_chunk(spec: dict, result: dict) -> str | None:
 
 
 def evaluate(plan, trials: int, seed: int, *, workers=None, progress=True, label="",
-             chunk: int = 100, keep_paths: int = 0, results_path=None, scheduler=None):
+             chunk: int = 100, keep_paths: int = 0, results_path=None, scheduler=None,
+             variant: str | None = None):
     """Success statistics of ``trials`` perturbed rollouts of a plan (deterministic in seed).
 
+    The rollouts run in the geometry of ``variant`` (:data:`VARIANTS`; None: the paper's).
     Chunks that ``results_path`` records with an error run again; a chunk that errors now
     raises :class:`~superr.experiments.campaign.TrialError`, a malformed recorded result a
     :class:`~superr.experiments.campaign.CampaignFileError` (each naming the file)."""
+    variant_settings(variant)  # (an unknown variant: InputError)
+    geometry = VARIANTS[variant or "paper"]
+    extra = {"settings": geometry} if geometry else {}
     nchunks = max(1, -(-trials // chunk))
     seeds = trial_seeds(seed, nchunks)
     specs = []
     for i, sd in enumerate(seeds):
         n = min(chunk, trials - i * chunk)
         specs.append({"key": f"{label}/{i}", "seed": sd, "n": n, "us": plan.us.tolist(),
-                      "keep_paths": i * chunk < keep_paths})
+                      "keep_paths": i * chunk < keep_paths, **extra})
     recs = run_campaign(rollout_chunk, specs, results_path, workers=workers, progress=progress,
                         desc=f"toy {label}", scheduler=scheduler, rerun_errors=True,
                         check=check_chunk)
@@ -213,7 +241,8 @@ def lowest_feasible_budget(solver, x0, sources, det, allocation, lo=0.01, hi=0.9
 
 def run_budget(budget: float, allocations=("uniform", "iterative"), trials: int = 20000,
                seed: int = 0, workers=None, qp: str = DEFAULT_QP, progress=True,
-               results_dir=None, scheduler=None, bound: str = "hunter"):
+               results_dir=None, scheduler=None, bound: str = "hunter",
+               variant: str | None = None):
     """Calibration of a joint risk budget Δ over the whole plan (:class:`~superr.RiskBudget`):
     per allocation, the plan's cost, its guaranteed bound (``bound``: Hunter's or Boole's;
     Boole's Σ δ of the same allocation beside it) and the empirical probability that a
@@ -224,11 +253,14 @@ def run_budget(budget: float, allocations=("uniform", "iterative"), trials: int 
     On the toy no plan reaches a joint risk near 0.1: the plan of the lowest feasible
     per-row δ (0.049) violates some row in about 12 % of its rollouts (two knots under the
     obstacle, where the wall and the obstacle each take about 5 %), so budgets of 0.1 and
-    below are infeasible under any sound bound."""
-    problem, solver, sources, x0 = build(qp)
+    below are infeasible under any sound bound. ``variant="wide"`` (:data:`VARIANTS`) has
+    plans at those budgets; its first row, D-TO, shows how far the untightened plan is from
+    them."""
+    problem, solver, sources, x0 = build(qp, variant=variant)
     det = solver.solve(x0)
     per_row = min(budget, 0.5)
-    runs = [(f"per-row δ={per_row:g}", None, solver.solve(x0, sources=sources, delta=per_row,
+    runs = [("D-TO", None, det),
+            (f"per-row δ={per_row:g}", None, solver.solve(x0, sources=sources, delta=per_row,
                                                         xs=det.xs, us=det.us))]
     for a in allocations:
         runs.append((f"budget Δ={budget:g}", a, solver.solve(
@@ -246,10 +278,10 @@ def run_budget(budget: float, allocations=("uniform", "iterative"), trials: int 
                        boole_bound=float(sum(r.boole.values())),
                        estimate=sum(r.estimate.values()) if r.estimate else None)
         if plan.feasible:
-            label = f"{a or 'per-row'}@{budget:.4f}"
+            label = f"{a or ('D-TO' if plan is det else 'per-row')}@{budget:.4f}"
             rp = None if results_dir is None else f"{results_dir}/toy_budget_{label}.jsonl"
             s = evaluate(plan, trials, seed, workers=workers, progress=progress, label=label,
-                         keep_paths=0, results_path=rp, scheduler=scheduler)
+                         keep_paths=0, results_path=rp, scheduler=scheduler, variant=variant)
             fails = s["trials"] - s["successes"]
             row.update(trials=s["trials"], violation_rate=fails / s["trials"],
                        ci=wilson_interval(fails, s["trials"]))
@@ -258,4 +290,4 @@ def run_budget(budget: float, allocations=("uniform", "iterative"), trials: int 
                                                                    bound=bound)
         rows.append(row)
     return {"experiment": "toy-budget", "budget": budget, "bound": bound, "trials": trials,
-            "seed": seed, "qp": qp, "results": rows}
+            "seed": seed, "qp": qp, "variant": variant or "paper", "results": rows}
