@@ -77,7 +77,7 @@ def _trial_errors(records) -> int:
 
 def cmd_toy_budget(a):
     """``superr toy --budget Δ``: a joint risk budget's calibration (uniform and iterative
-    allocation beside the per-row δ = Δ)."""
+    allocation beside D-TO and the per-row δ = Δ) on the toy of ``--variant``."""
     from .experiments import toy
     from .experiments.campaign import to_jsonable
 
