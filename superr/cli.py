@@ -375,11 +375,8 @@ def _method_list(text):
     return list(dict.fromkeys(names))
 
 
-def build_parser():
-    """The ``superr`` argument parser (one-line errors, checked types)."""
-    p = _Parser(prog="superr", description=plain(__doc__.splitlines()[0]))
-    p.add_argument("--version", action="version", version=f"%(prog)s {_dist_version('superr')}")
-    sub = p.add_subparsers(dest="command", required=True)
+def _add_toy(sub):
+    """``superr toy``: the toy's campaign, or the calibration of a joint budget."""
     t = sub.add_parser("toy", help="the paper's 2-D toy example (§VII-A, Fig. 2)")
     _common(t, 1000)
     t.add_argument("--budget", type=ca.probability, default=None,
@@ -394,6 +391,10 @@ def build_parser():
                         "radius 0.125, a 7.5 cm gap beneath it, where budgets of 0.1 and 0.05 "
                         "have plans)")
     t.set_defaults(fn=cmd_toy)
+
+
+def _add_experiments(sub):
+    """``superr racetrack | obstacle | crossing``: the paper's MPC experiments."""
     for name, (_, _, title) in EXPERIMENTS.items():
         e = sub.add_parser(name, help=title.replace("superr ", "the paper's "))
         _common(e, 100 if name == "racetrack" else 20)
@@ -414,6 +415,15 @@ def build_parser():
                        help="comma-separated subset of the methods (default: all of "
                             "D-MPC,PS-MPC,SuperR-MPC,Adaptive-SuperR-MPC)")
         e.set_defaults(fn=cmd_mpc)
+
+
+def build_parser():
+    """The ``superr`` argument parser (one-line errors, checked types)."""
+    p = _Parser(prog="superr", description=plain(__doc__.splitlines()[0]))
+    p.add_argument("--version", action="version", version=f"%(prog)s {_dist_version('superr')}")
+    sub = p.add_subparsers(dest="command", required=True)
+    _add_toy(sub)
+    _add_experiments(sub)
     from .experiments import arm_cli
 
     e = arm_cli.add_parser(sub, _common, ca.positive_int, ca.probability)
