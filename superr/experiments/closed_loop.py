@@ -130,12 +130,14 @@ def method_risk(method, delta, names=()):
     :func:`budget_method` a :class:`~superr.RiskBudget` of its Δ over the constraints
     named ``names`` (the experiment's collision constraints: walls, obstacles, the table;
     iterative allocation), every other constraint keeping the per-row ``delta`` (the whole
-    plan if ``names`` is empty)."""
+    plan if ``names`` is empty). Boole's bound, not the default Hunter's: on the racetrack
+    Hunter's costs about 8 ms more per step (its cross-knot structure and one more
+    linearisation) for the same back-off (4.80 against 4.89 cm, 4 trials at seed 0)."""
     total = method_budget(method)
     if total is None:
         return delta
     names = tuple(dict.fromkeys(names))
-    return RiskBudget({names: total} if names else total, others=delta)
+    return RiskBudget({names: total} if names else total, others=delta, bound="boole")
 
 
 def base_method(method) -> str:
