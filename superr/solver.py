@@ -28,7 +28,7 @@ from .exceptions import InfeasibleError, InputError, QPError
 from .gains import active_input_rows, compute_gains
 from .kernels import fast
 from .problem import ProblemLinearization, ShootingProblem
-from .qp import DEFAULT_QP, QPBackend, QPResult, QPStructure, StagedQP, make_backend
+from .qp import DEFAULT_QP, QPBackend, QPResult, QPStructure, StageQP, make_backend
 from .risk import RiskBudget, check_risk, solve_budget
 from .tightening import constraint_back_offs
 from .uncertainty.base import UncertaintySource
@@ -284,7 +284,7 @@ class Solver:
     def build_qp(self, structure: QPStructure, lin: ProblemLinearization, x0, backoffs,
                  backend=None):
         """Step 4: the tightened QP ``(P, q, A, b, G, h)`` at ``lin`` from the estimate ``x0``;
-        given the ``backend`` that will solve it, the :class:`~superr.qp.StagedQP` it wrote
+        given the ``backend`` that will solve it, the :class:`~superr.qp.StageQP` it copied
         into its own blocks when it can (``riccati``: no CSC matrices in between)."""
         dx0 = self.problem.model.state.difference(lin.xs[0], x0)
         if backend is not None:
@@ -299,11 +299,11 @@ class Solver:
     @staticmethod
     def solve_qp(backend, mats, previous: QPResult | None) -> QPResult:
         """Step 5: solve, warm-started in delta form (zero step, the previous multipliers);
-        ``mats`` are the matrices or a :class:`~superr.qp.StagedQP` of :meth:`build_qp`."""
+        ``mats`` are the matrices or a :class:`~superr.qp.StageQP` of :meth:`build_qp`."""
         ws = None if previous is None or previous.x is None else QPResult(
             "solved", x=np.zeros(previous.x.shape), y=previous.y, z=previous.z)
         try:
-            res = (backend.solve_staged(mats, warm=ws) if type(mats) is StagedQP
+            res = (backend.solve_staged(mats, warm=ws) if type(mats) is StageQP
                    else backend.solve(*mats, warm=ws))
         except Exception as exc:  # a backend that raises is a failed QP (the MPC goes on)
             return QPResult("failed", info=f"{getattr(backend, 'name', '') or backend!r} "

@@ -105,14 +105,14 @@ def test_joint_limits_rows():
 def test_reach_qp_is_written_into_the_riccati_stages():
     # the staged fill takes C-ordered blocks only; anything else falls back to the CSC fill
     pytest.importorskip("numba")
-    from superr.qp import StagedQP
+    from superr.qp import StageQP
 
     r, pb = reach_problem(4)
     s = superr.Solver(pb, qp="riccati")
     lin = s.linearize(np.tile(r.x0, (5, 1)), np.tile(r.u0, (4, 1)), r.model.p_nominal)
     zero = [np.zeros(cv.g.shape) for cv in lin.cons]
     assert all(cv.g.flags.c_contiguous for cv in lin.cons)
-    assert isinstance(s.build_qp(s.structure, lin, r.x0, zero, s.backend), StagedQP)
+    assert isinstance(s.build_qp(s.structure, lin, r.x0, zero, s.backend), StageQP)
 
 
 def test_frame_cost_gauss_newton_gradient():

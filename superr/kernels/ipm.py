@@ -22,8 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import jit as _exact_jit  # no fast-math: the staged fill copies, to the bit
-from .linalg import scatter1, scatter_flat, scatter_rhs
+from ._jit import jit as _exact_jit  # no fast-math: the stage-wise load copies, to the bit
 
 # a solver, not a reference twin: reassociation and fused multiply-adds let LLVM vectorise the
 # small dot products (NaN/inf semantics kept: no "nnan"/"ninf")
@@ -789,8 +788,8 @@ def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_re
     ``x`` (the QP's variables), ``y`` (equality multipliers, PIQP's sign), ``z`` (inequality
     multipliers) are written and the multipliers kept for a warm start. Returns
     ``(status, iterations, primal, dual, gap)``; status -1: not the structure's QP. With
-    ``staged`` the stage blocks were written by :func:`fill_staged` (the CSC arguments are
-    not read)."""
+    ``staged`` the stage blocks were written by :func:`load_stages` and :func:`load_rows`
+    (the CSC arguments are not read)."""
     H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
     Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
     w, pi, lam, t = _v2(F, fm, 7), _v2(F, fm, 8), _v2(F, fm, 9), _v2(F, fm, 10)
@@ -827,28 +826,16 @@ def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_re
     return status, it, rp, rd, gap
 
 
-# -- the staged fill: a QPStructure's blocks straight into the stage arrays ----------------------
-#: rows of the staged fill's map table (superr.qp.riccati._StageMaps builds them): the maps of
-#: the constant entries, then four per constraint (its Gx block, Gu block, right-hand sides,
-#: slack caps; empty where it has none)
-STAGED_FIXED = ("pc", "ac", "qc", "gc", "hc")
-
-
+# -- the stage-wise QP (superr.qp.stagewise.StageQP) copied into the stage arrays ---------------
 @_exact_jit
-def fill_staged(F, fm, S, sm, V, vm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, q, h):
-    """What :meth:`superr.qp.QPStructure.fill` writes into the CSC matrices and :func:`load`
-    then reads into the stage blocks, in one pass, every value unchanged (the same bits),
-    but the constraints' (:func:`stage_constraint`): knot ``k``'s stage holds
-    ``[δx_k, δu_k, slacks]``, so the Hessian's upper triangles (mirrored, as the load does),
-    ``[F_x F_u]`` (``−(−F)``: the fill's sign, then the load's), the gradients, ``δx_0``
-    and the gaps are copied block by block; the constant entries go through the composed
-    maps ``S``/``sm`` (rows of :data:`STAGED_FIXED`) by the CSC fill's own scatters, their
-    values in ``V``/``vm`` (A's negated, as the load negates them); ``q``/``h``: the
-    structure's vectors (their constant entries)."""
+def load_stages(F, fm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, slack_at, penalty, slack_h):
+    """A :class:`~superr.qp.stagewise.StageQP`'s cost and dynamics into the stage blocks:
+    knot ``k``'s stage holds ``[δx_k, δu_k, slacks]``, so the Hessian blocks (their upper
+    triangles, mirrored), ``[F_x F_u]``, the gradients, ``δx_0`` and the gaps are copied
+    block by block, and each slack column (``slack_at``: its stage and local column) gets
+    the Hessian ``slack_h`` and the gradient ``penalty``. The constraints:
+    :func:`load_rows`."""
     H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
-    Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
-    Hf, gf, ABf, Dvf, df = H.reshape(-1), g.reshape(-1), AB.reshape(-1), Dv.reshape(-1), \
-        d.reshape(-1)
     N1, n, nu = Hxx.shape[0], Hxx.shape[1], Huu.shape[1]
     for k in range(N1):
         for i in range(n):
@@ -866,36 +853,41 @@ def fill_staged(F, fm, S, sm, V, vm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, q, h):
                 g[k, n + i] = gu[k, i]
             for i in range(n):
                 for j in range(n):
-                    AB[k, i, j] = -(-1.0 * Fx[k, i, j])
+                    AB[k, i, j] = Fx[k, i, j]
                 for j in range(nu):
-                    AB[k, i, n + j] = -(-1.0 * Fu[k, i, j])
-    m = _v2(S, sm, 0)
-    pv = V[vm[0, 0]:vm[0, 0] + vm[0, 1]]
-    scatter1(Hf, m[0], pv)
-    scatter1(Hf, m[1], pv)
-    scatter1(ABf, _v2(S, sm, 1)[0], V[vm[1, 0]:vm[1, 0] + vm[1, 1]])  # (the values negated)
-    scatter_flat(gf, _v2(S, sm, 2), q, 1.0)
+                    AB[k, i, n + j] = Fu[k, i, j]
+                c[k, i] = gaps[k, i]
     for i in range(n):
         x0[i] = dx0[i]
-    for k in range(N1 - 1):
-        for i in range(n):
-            c[k, i] = gaps[k, i]
-    scatter1(Dvf, _v2(S, sm, 3)[0], V[vm[2, 0]:vm[2, 0] + vm[2, 1]])
-    scatter_flat(df, _v2(S, sm, 4), h, 1.0)
+    for s in range(penalty.size):
+        k, j = slack_at[0, s], slack_at[1, s]
+        H[k, j, j] = slack_h
+        g[k, j] = penalty[s]
 
 
 @_exact_jit
-def stage_constraint(F, fm, S, sm, row, Gx, Gu, g, beta):
-    """One constraint's part of :func:`fill_staged`, by the CSC fill's own scatters: its
-    ``Gx``, ``Gu`` blocks (maps ``row``, ``row + 1``; a block without a map is not read),
-    its tightened right-hand sides ``−g − β`` (``row + 2``: the rows' stage entries, shaped
-    as ``g``) and slack caps ``β`` (``row + 3``)."""
-    Dvf, df = _v3(F, fm, 5).reshape(-1), _v2(F, fm, 6).reshape(-1)
-    m = _v2(S, sm, row)
-    if m.shape[1]:
-        scatter_flat(Dvf, m, Gx.reshape(-1), 1.0)
-    m = _v2(S, sm, row + 1)
-    if m.shape[1]:
-        scatter_flat(Dvf, m, Gu.reshape(-1), 1.0)
-    scatter_rhs(df, _v2(S, sm, row + 2), g, beta)
-    scatter1(df, _v2(S, sm, row + 3)[0], beta.reshape(-1))
+def load_rows(F, fm, knots, rows, support, Gx, Gu, g, beta, floor, cap):
+    """One constraint's rows (:class:`~superr.qp.stagewise.StageRows`) into the stage
+    blocks: row ``r`` at ``knots[a]`` is stage row ``rows[a, r]``, its entries ``Gx`` on
+    ``support``, then ``Gu`` (when it has rows), then ``−1`` on its slack (when ``floor``
+    has rows: the slack's ``−s ≤ 0`` rows; ``cap``: its ``s ≤ β`` rows), its right-hand
+    side the tightened ``−g − β``."""
+    Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
+    ns, nu = support.size, Gu.shape[2]
+    soft, capped = floor.shape[0] > 0, cap.shape[0] > 0
+    for a in range(rows.shape[0]):
+        k = knots[a]
+        for r in range(rows.shape[1]):
+            lr = rows[a, r]
+            for j in range(ns):
+                Dv[k, lr, j] = Gx[a, r, support[j]]
+            for j in range(nu):
+                Dv[k, lr, ns + j] = Gu[a, r, j]
+            d[k, lr] = -g[a, r] - beta[a, r]
+            if soft:
+                Dv[k, lr, ns + nu] = -1.0
+                Dv[k, floor[a, r], 0] = -1.0
+                d[k, floor[a, r]] = 0.0
+                if capped:
+                    Dv[k, cap[a, r], 0] = 1.0
+                    d[k, cap[a, r]] = beta[a, r]

@@ -13,7 +13,8 @@ condensed and dense).
 from __future__ import annotations
 
 from ..exceptions import UnknownNameError
-from .base import QPBackend, QPResult, StagedQP
+from .base import QPBackend, QPResult
+from .stagewise import StageLayout, StageQP, StageRows
 from .structure import QPStructure
 
 #: the backend used when none is named (``qp=`` of every solver, MPC, experiment and command)
@@ -97,5 +98,5 @@ def make_backend(name, **options) -> QPBackend:
     raise UnknownNameError("qp", name, available_backends() + _generic_names())
 
 
-__all__ = ["DEFAULT_QP", "QPBackend", "QPResult", "QPStructure", "StagedQP", "available_backends",
-           "formulation", "make_backend"]
+__all__ = ["DEFAULT_QP", "QPBackend", "QPResult", "QPStructure", "StageLayout", "StageQP",
+           "StageRows", "available_backends", "formulation", "make_backend"]

@@ -46,24 +46,6 @@ class QPResult:
                 and bool(_all(np.isfinite(self.x), axis=None)))
 
 
-class StagedQP:
-    """A QP a backend wrote straight into its own blocks (:meth:`QPBackend.stage`), with what
-    it was made from: the CSC matrices are filled only when asked (:meth:`matrices`: a
-    fallback solver, a backend without a staged path)."""
-
-    __slots__ = ("structure", "lin", "dx0", "backoffs", "backend", "_mats")
-
-    def __init__(self, structure, lin, dx0, backoffs, backend):
-        self.structure, self.lin, self.dx0, self.backoffs = structure, lin, dx0, backoffs
-        self.backend, self._mats = backend, None
-
-    def matrices(self):
-        """``(P, q, A, b, G, h)`` of this QP (:meth:`superr.qp.QPStructure.fill`, once)."""
-        if self._mats is None:
-            self._mats = self.structure.fill(self.lin, self.dx0, self.backoffs)
-        return self._mats
-
-
 class QPBackend(ABC):
     """A QP solver kept between solves. ``options`` pass through to the solver unchanged."""
 
@@ -84,14 +66,16 @@ class QPBackend(ABC):
     def reset(self) -> None:  # noqa: B027 (optional hook, no-op)
         """Forget the persistent set-up (the next solve sets up again)."""
 
-    def stage(self, structure, lin, dx0, backoffs) -> StagedQP | None:
-        """Optional: write the QP of ``structure`` at ``lin`` straight into this backend's
-        own data, without the CSC matrices, for :meth:`solve_staged`; None (the default)
-        when it cannot (then the matrices are filled and :meth:`solve` runs)."""
+    def stage(self, structure, lin, dx0, backoffs):
+        """Optional: the :class:`~superr.qp.stagewise.StageQP` of ``structure`` at ``lin``,
+        copied straight into this backend's own data, without the CSC rendering, for
+        :meth:`solve_staged`; None (the default) when it cannot (then the matrices are
+        rendered and :meth:`solve` runs)."""
         return None
 
-    def solve_staged(self, staged: StagedQP, warm=None) -> QPResult:
-        """Solve a :class:`StagedQP` (default: its matrices through :meth:`solve`)."""
+    def solve_staged(self, staged, warm=None) -> QPResult:
+        """Solve a :class:`~superr.qp.stagewise.StageQP` (default: its CSC rendering
+        through :meth:`solve`)."""
         return self.solve(*staged.matrices(), warm=warm)
 
     def twin(self) -> QPBackend:

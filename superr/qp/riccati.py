@@ -18,8 +18,8 @@ import time
 import numpy as np
 
 from ..exceptions import InputError
-from ..kernels import _F8
-from .base import QPBackend, QPResult, StagedQP
+from .base import QPBackend, QPResult
+from .stagewise import SLACK_HESSIAN, StageQP
 
 #: tolerances as PIQP's defaults (absolute 1e-8, relative 1e-9; the complementarity Σ λ t
 #: within 1e-2 of the dual tolerance, or 1e-4 of it per inequality row where looser: the
@@ -88,8 +88,7 @@ class _Layout:
     def __init__(self, st, P, A, G, eliminate=True):
         self._patterns = [(M.indptr, M.indices) for M in (P, A, G)]
         self.inputs = None  # the objects of the last checked solve (RiccatiBackend.solve)
-        self.stage_maps = None  # the staged fill's maps (RiccatiBackend.stage), made once
-        self.staged = None  # the StagedQP the stage blocks hold, until it is solved
+        self.staged = None  # the StageQP the stage blocks hold, until it is solved
         N1, nx, nz = st.N + 1, st.ndx, st.nz
         starts = np.r_[st.ix, nz]
         stage = np.repeat(np.arange(N1), np.diff(starts))
@@ -102,6 +101,33 @@ class _Layout:
         self._rows(G, stage, local)
         self._eliminate(P, stage, local, eliminate)
         self._work()
+
+    @classmethod
+    def declared(cls, stages, eliminate=True):
+        """The stage arrays of a :class:`~superr.qp.stagewise.StageLayout`, from what its
+        structure declared (no pattern read): a :class:`~superr.qp.stagewise.StageQP` is
+        copied in by :func:`superr.kernels.ipm.load_stages` / ``load_rows``; the CSC load's
+        maps are empty (this layout solves stage-wise QPs only)."""
+        self = cls.__new__(cls)
+        self._patterns, self.inputs, self.staged = None, None, None
+        N1, nx, nw, nab = stages.N1, stages.nx, stages.nw, stages.nab
+        self.nx, self.N1, self.nw, self.nab, self.rmax = nx, N1, nw, nab, stages.rmax
+        self.fx, self.d_dst = stages.col, stages.row
+        self.H = np.zeros((N1, nw, nw))
+        for s, size in enumerate(stages.width):  # padded variables: unit Hessian
+            for j in range(int(size), nw):
+                self.H[s, j, j] = 1.0
+        self.g = np.zeros((N1, nw))
+        self.AB = np.zeros((max(N1 - 1, 1), nx, nw))
+        self.c = np.zeros((max(N1 - 1, 1), nx))
+        self.nr, self.Dn, self.Dc = stages.nr, stages.Dn.copy(), stages.Dc.copy()
+        self.Dv = np.zeros(self.Dc.shape)
+        self.d = np.zeros((N1, stages.rmax))
+        none = np.zeros(0, dtype=np.int64)
+        self.h_ij = self.h_ji = self.a_dst = self.a_src = self.a_id = self.g_dst = none
+        self._eliminate_by(stages.coupled, eliminate)
+        self._work()
+        return self
 
     def _hessian(self, P, stage, local):
         N1, nw = self.N1, self.nw
@@ -177,14 +203,19 @@ class _Layout:
         return j >= self.nab and not P_off[:, j].any() and in_rows[:, j].all()
 
     def _eliminate(self, P, stage, local, eliminate):
-        """Columns from ``nwr`` on (slacks, padding) leave the Riccati recursion: each is
-        eliminated exactly through its rows (see :func:`superr.kernels.ipm._weights`)."""
-        N1, nw, rmax = self.N1, self.nw, self.rmax
+        """:meth:`_eliminate_by` on the Hessian's off-diagonal pattern."""
         cols = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
         off = P.indices != cols
-        P_off = np.zeros((N1, nw), dtype=bool)
+        P_off = np.zeros((self.N1, self.nw), dtype=bool)
         P_off[stage[cols[off]], local[cols[off]]] = True
         P_off[stage[cols[off]], local[P.indices[off]]] = True
+        self._eliminate_by(P_off, eliminate)
+
+    def _eliminate_by(self, P_off, eliminate):
+        """Columns from ``nwr`` on (slacks, padding) leave the Riccati recursion: each is
+        eliminated exactly through its rows (see :func:`superr.kernels.ipm._weights`);
+        ``P_off`` (stage, local column): the column has off-diagonal Hessian entries."""
+        N1, nw, rmax = self.N1, self.nw, self.rmax
         Dc, Dn = self.Dc, self.Dn
         nwr = self.nab if eliminate else nw
         while True:
@@ -289,125 +320,6 @@ _DUMMY3 = np.zeros((0, 0, 0))
 _DUMMY1 = np.zeros(0)
 
 
-class _StageMaps:
-    """The staged fill's maps (:func:`superr.kernels.ipm.fill_staged`): each value of a
-    :class:`~superr.qp.QPStructure` fill composed with the layout's load, from the
-    linearisation's block straight to its stage entry; made once per structure and
-    layout. ``ok`` is False when the structure's constant entries are not what the load
-    expects (then the CSC path runs)."""
-
-    def __init__(self, lay, st):
-        from ..kernels.ipm import STAGED_FIXED
-
-        maps = getattr(st, "_maps", None) or st._scatter_maps()
-        Ad = st.A.matrix.data
-        inv_a = np.full(Ad.size, -1, dtype=np.int64)
-        inv_a[lay.a_src] = lay.a_dst
-        self.ok = bool(np.all(Ad[lay.a_id] == 1.0))  # the dynamics' identities
-        pi, pv, ai, av, gi, gv = maps["consts"]
-        a_const = inv_a[ai] >= 0
-        # every A entry is an identity, a stage entry from Fx / Fu or a constant one
-        covered = np.zeros(Ad.size, dtype=bool)
-        covered[lay.a_id] = True
-        covered[maps["Fx"][0]] = covered[maps["Fu"][0]] = True
-        covered[ai[a_const]] = True
-        self.ok = self.ok and bool(covered.all()) and bool(np.all(inv_a[maps["Fx"][0]] >= 0)) \
-            and bool(np.all(inv_a[maps["Fu"][0]] >= 0))
-        fx, d_dst = lay.fx, lay.d_dst
-        self.ok = self.ok and self._blocks_in_place(lay, st, maps, inv_a)
-        qcols = np.ones(st.nz, dtype=bool)
-        qcols[maps["qx"].ravel()] = qcols[maps["qu"].ravel()] = False
-        qc = np.flatnonzero(qcols)
-        hrows = np.ones(st.h.size, dtype=bool)
-        for rows in st.con_rows:
-            hrows[rows.ravel()] = False
-        caps = dict(st._caps)
-        for rows in caps.values():
-            hrows[rows] = False
-        hc = np.flatnonzero(hrows)
-        fixed = {
-            "pc": np.stack([lay.h_ij[pi], lay.h_ji[pi]]),
-            "ac": inv_a[ai[a_const]][None],
-            "qc": np.stack([fx[qc], qc]),
-            "gc": lay.g_dst[gi][None],
-            "hc": np.stack([d_dst[hc], hc]),
-        }
-        empty = np.zeros((1, 0), dtype=np.int64)
-        order = [fixed[k] for k in STAGED_FIXED]
-        self.cons = []  # per constraint: (first map row, Gx shape or None, Gu shape or None)
-        for ci, (mx, mu, _) in enumerate(maps["cons"]):
-            K, r = st.con_rows[ci].shape
-            self.cons.append((len(order), None if mx is None else (K, r, st.ndx),
-                              None if mu is None else (K, r, st.nu)))
-            order += [empty if m is None else np.stack([lay.g_dst[m[0]], m[1]])
-                      for m in (mx, mu)]
-            order.append(d_dst[st.con_rows[ci]])  # shaped as the constraint's g
-            order.append(d_dst[caps[ci]][None] if ci in caps else empty)
-        self.S, self.sm = _Layout._buffer([(i, 2) for i in range(len(order))], order, np.int64)[:2]
-        # A's constants negated here, as the load negates them (the same bits)
-        vals = [pv[None], -av[a_const][None], gv[None]]
-        self.V, vm = _Layout._buffer([(i, 2) for i in range(3)], vals, np.float64)[:2]
-        self.vm = np.ascontiguousarray(vm[:, [0, 2]])  # (offset, length) of each constant set
-        self.ncons = len(st.con_rows)
-        self.con_shapes = [r.shape for r in st.con_rows]
-        N, n, nu = st.N, st.ndx, st.nu
-        self.shapes = ((N + 1, n, n), (N, nu, nu), (N, n, n), (N, n, nu), (N + 1, n), (N, nu),
-                       (n,), (N, n))
-
-    def args(self, lin, dx0, backoffs):
-        """``(Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps)`` for the kernel when every block it reads
-        is a float64 C array of the pattern's shape (else None: the CSC path runs, and
-        checks)."""
-        out = (lin.Hxx, lin.Huu, lin.Fx, lin.Fu, lin.gx, lin.gu, dx0, lin.gaps)
-        cons = lin.cons
-        if len(cons) != self.ncons or len(backoffs) != self.ncons:
-            return None
-        read = list(zip(out, self.shapes, strict=True))  # (block, its shape; None: not read)
-        for cv, beta, rows, (_, sx, su) in zip(cons, backoffs, self.con_shapes, self.cons,
-                                               strict=True):
-            read += ((cv.g, rows), (beta, rows), (cv.Gx, sx), (cv.Gu, su))
-        for a, shape in read:
-            if shape is not None and not (type(a) is np.ndarray and a.shape == shape
-                                          and a.dtype is _F8 and a.flags.c_contiguous):
-                return None
-        return out
-
-    @staticmethod
-    def _blocks_in_place(lay, st, maps, inv_a) -> bool:
-        """The fill and the load, composed, put the Hessian blocks, ``[F_x F_u]`` and the
-        gradients where the kernel copies them block by block: ``δx_k`` first in knot
-        ``k``'s stage, ``δu_k`` next (checked entry by entry, once)."""
-        N, n, nu, nw = st.N, st.ndx, st.nu, lay.nw
-        if lay.nx != n or lay.N1 != N + 1 or nw < n + nu:
-            return False
-
-        def at(k, i, j):  # flat stage index of (knot, local row, local column)
-            return (k * nw + i) * nw + j
-
-        def src(key, shape):
-            return np.unravel_index(maps[key][1], shape)
-
-        k, i, j = src("xx", (N + 1, n, n))
-        ok = np.array_equal(lay.h_ij[maps["xx"][0]], at(k, i, j)) and np.array_equal(
-            lay.h_ji[maps["xx"][0]], at(k, j, i)) and bool(np.all(i <= j))
-        k, i, j = src("uu", (N, nu, nu))
-        ok = ok and np.array_equal(lay.h_ij[maps["uu"][0]], at(k, n + i, n + j)) \
-            and np.array_equal(lay.h_ji[maps["uu"][0]], at(k, n + j, n + i)) \
-            and bool(np.all(i <= j))
-        ab = lambda k, i, j: (k * n + i) * nw + j  # noqa: E731 (AB is (N, nx, nw))
-        k, i, j = src("Fx", (N, n, n))
-        ok = ok and np.array_equal(inv_a[maps["Fx"][0]], ab(k, i, j))
-        k, i, j = src("Fu", (N, n, nu))
-        ok = ok and np.array_equal(inv_a[maps["Fu"][0]], ab(k, i, n + j))
-        K = np.arange(N + 1)[:, None]
-        ok = ok and np.array_equal(lay.fx[maps["qx"]], K * nw + np.arange(n))
-        ok = ok and np.array_equal(lay.fx[maps["qu"]], K[:N] * nw + n + np.arange(nu))
-        # every upper-triangle entry of the blocks is in the pattern (the kernel writes all)
-        return bool(ok and maps["xx"].shape[1] == (N + 1) * n * (n + 1) // 2
-                    and maps["uu"].shape[1] == N * nu * (nu + 1) // 2
-                    and maps["Fx"].shape[1] == N * n * n and maps["Fu"].shape[1] == N * n * nu)
-
-
 def _check_options(o: dict) -> None:
     """Each riccati option a value the kernel can use, or an error naming it."""
     for key, lo, strict in (("eps_abs", 0.0, True), ("eps_rel", 0.0, False),
@@ -448,16 +360,17 @@ class RiccatiBackend(QPBackend):
 
         self._ipm = ipm
         self._structure = None
-        self._layout = None
+        self._layout = None  # the CSC matrices' stage arrays (read off their pattern)
+        self._stages = None  # the stage-wise QP's (declared by the structure)
 
     def configure(self, structure):
-        """Keep the structure (the stage blocks are read from it)."""
+        """Keep the structure (its stage layout is read at the first :meth:`stage`)."""
         self._structure = structure
-        self._layout = None
+        self._layout = self._stages = None
 
     def reset(self):
-        """Forget the index maps (made again at the next solve)."""
-        self._layout = None
+        """Forget the stage arrays (made again at the next solve)."""
+        self._layout = self._stages = None
 
     def _layout_for(self, P, A, G):
         st = self._structure
@@ -510,35 +423,33 @@ class RiccatiBackend(QPBackend):
                        solve_time=time.perf_counter() - t0, info=(status, it, rp, rd, gap))
 
     def stage(self, structure, lin, dx0, backoffs):
-        """The QP of ``structure`` (the configured one) at ``lin`` written straight into the
-        stage blocks (:func:`superr.kernels.ipm.fill_staged`: the values the CSC fill and
-        the load would put there, unchanged), or None when its blocks are not plain float64
-        arrays in C order of the pattern's shapes (then the CSC path runs)."""
+        """The :class:`~superr.qp.stagewise.StageQP` of ``structure`` (the configured one)
+        at ``lin``, copied straight into the interior point's stage blocks
+        (:func:`superr.kernels.ipm.load_stages`, ``load_rows``: the values the CSC
+        rendering would carry, unchanged), or None when its blocks are not plain float64
+        arrays in C order of the layout's shapes (then the CSC path runs)."""
         if structure is not self._structure:
             return None
-        lay = self._layout
-        if lay is None or lay.stage_maps is None:
-            st = structure
-            lay = self._layout_for(st.P.matrix, st.A.matrix, st.G.matrix)
-            if lay is None:
-                return None
-            lay.stage_maps = _StageMaps(lay, st)
-        sm = lay.stage_maps
-        args = sm.args(lin, dx0, backoffs) if sm.ok else None
-        if args is None:
+        qp = StageQP(structure, lin, dx0, backoffs, self)
+        if not qp.plain():
             return None
-        ipm, F, fm, S, tab = self._ipm, lay.F, lay.fm, sm.S, sm.sm
-        ipm.fill_staged(F, fm, S, tab, sm.V, sm.vm, *args, structure.q, structure.h)
-        for cv, beta, (row, sx, su) in zip(lin.cons, backoffs, sm.cons, strict=True):
-            ipm.stage_constraint(F, fm, S, tab, row, _DUMMY3 if sx is None else cv.Gx,
-                                 _DUMMY3 if su is None else cv.Gu, cv.g, beta)
-        staged = StagedQP(structure, lin, dx0, backoffs, self)
-        lay.staged = staged  # what the stage blocks now hold
-        return staged
+        lay = self._stages
+        if lay is None:
+            lay = self._stages = _Layout.declared(structure.stages,
+                                                  bool(self.options["eliminate"]))
+        sl, ipm, F, fm = structure.stages, self._ipm, lay.F, lay.fm
+        ipm.load_stages(F, fm, lin.Hxx, lin.Huu, lin.Fx, lin.Fu, lin.gx, lin.gu, dx0,
+                        lin.gaps, sl.slack_at, sl.penalty, SLACK_HESSIAN)
+        for c, cv, beta in zip(sl.cons, lin.cons, backoffs, strict=True):
+            ipm.load_rows(F, fm, c.knots, c.rows, c.support,
+                          cv.Gx if c.support.size else _DUMMY3,
+                          cv.Gu if c.uses_input else _DUMMY3, cv.g, beta, c.floor, c.cap)
+        lay.staged = qp  # what the stage blocks now hold
+        return qp
 
     def solve_staged(self, staged, warm=None) -> QPResult:
         """Solve a QP :meth:`stage` wrote (another's: through its matrices)."""
-        lay = self._layout
+        lay = self._stages
         if staged.backend is not self or lay is None or lay.staged is not staged:
             return self.solve(*staged.matrices(), warm=warm)
         t0 = time.perf_counter()

@@ -22,6 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..kernels import as_c, fast
+from .stagewise import SLACK_HESSIAN, StageLayout
 
 _max = np.maximum.reduce
 
@@ -96,6 +97,7 @@ class QPStructure:
         self.q[self.slack_cols] = penalty
         self.b = np.zeros(self.neq)
         self.h = np.zeros(rows)
+        self.stages = StageLayout(self)  # the same QP, by stage (superr.qp.stagewise)
 
     def _slack_kind(self, c):
         if self.soft and not c.uses_input:
@@ -125,6 +127,9 @@ class QPStructure:
         Returns the number of inequality rows."""
         nu = self.nu
         self.con_rows, self.supports = [], []
+        self.con_slacks = []  # per constraint: its rows' slack columns (K, m), or None
+        self.knots = [np.asarray(ks, dtype=np.int64) for _, ks, _ in cons]
+        self.uses_input = [bool(c.uses_input) for c, _, _ in cons]
         G = _Pattern((0, self.nz))
         row = 0
         srows, scols, caps = [], [], []
@@ -143,8 +148,10 @@ class QPStructure:
                       + 0 * rows[:, :, None])
             row += K * mrows
             kind = self._slack_kind(c)
+            self.con_slacks.append(None)
             if kind:
                 cols = cursor[ks][:, None] + np.arange(mrows)[None]
+                self.con_slacks[ci] = cols
                 cursor[ks] += mrows
                 srows.append(rows.ravel())
                 scols.append(cols.ravel())
@@ -191,7 +198,7 @@ class QPStructure:
             P.add("ss", self.slack_cols, self.slack_cols)
         self.P = P.finish()
         if self.slack_cols.size:
-            self.P.values[self.P.slices["ss"]] = 1e-8
+            self.P.values[self.P.slices["ss"]] = SLACK_HESSIAN
 
     def _dynamics(self) -> None:
         """A: identity blocks, then -Fx, -Fu."""
