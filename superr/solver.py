@@ -7,7 +7,7 @@ One SQP iteration is a sequence of named steps, each a public method with a type
 3. :meth:`Solver.uncertainty` — every source's covariance along the plan (Ψ, Π, Θ, eq.
    14-22), summed, and the back-off of every constraint row (eq. 25, 27): an
    :class:`Uncertainty`,
-4. :meth:`Solver.build_qp` — the tightened multiple-shooting QP, filled in place,
+4. :meth:`Solver.build_qp` — the tightened stage-wise QP, as the backend reads it,
 5. :meth:`Solver.solve_qp` — the chosen backend, warm-started,
 6. the step on the manifold, with an ℓ1-merit line search (:meth:`Solver.line_search`).
 
@@ -282,10 +282,11 @@ class Solver:
         return u
 
     def build_qp(self, structure: QPStructure, lin: ProblemLinearization, x0, backoffs,
-                 backend=None):
-        """Step 4: the tightened QP ``(P, q, A, b, G, h)`` at ``lin`` from the estimate ``x0``;
-        given the ``backend`` that will solve it, the :class:`~superr.qp.StageQP` it copied
-        into its own blocks when it can (``riccati``: no CSC matrices in between)."""
+                 backend=None) -> StageQP:
+        """Step 4: the tightened stage-wise QP (:class:`~superr.qp.StageQP`) at ``lin`` from
+        the estimate ``x0``, as ``backend`` (when given) reads it: copied into its own
+        blocks when it can (``riccati``: no CSC matrices in between), else with its CSC
+        rendering made now."""
         dx0 = self.problem.model.state.difference(lin.xs[0], x0)
         if backend is not None:
             try:
@@ -294,17 +295,19 @@ class Solver:
                 staged = None
             if staged is not None:
                 return staged
-        return structure.fill(lin, dx0, backoffs)
+        qp = StageQP(structure, lin, dx0, backoffs)
+        qp.matrices()  # (the build's time; a bad block raises here)
+        return qp
 
     @staticmethod
-    def solve_qp(backend, mats, previous: QPResult | None) -> QPResult:
-        """Step 5: solve, warm-started in delta form (zero step, the previous multipliers);
-        ``mats`` are the matrices or a :class:`~superr.qp.StageQP` of :meth:`build_qp`."""
+    def solve_qp(backend, qp, previous: QPResult | None) -> QPResult:
+        """Step 5: solve ``qp`` (a :class:`~superr.qp.StageQP` of :meth:`build_qp`, or
+        CSC matrices), warm-started in delta form (zero step, the previous multipliers)."""
         ws = None if previous is None or previous.x is None else QPResult(
             "solved", x=np.zeros(previous.x.shape), y=previous.y, z=previous.z)
         try:
-            res = (backend.solve_staged(mats, warm=ws) if type(mats) is StageQP
-                   else backend.solve(*mats, warm=ws))
+            res = (backend.solve_staged(qp, warm=ws) if type(qp) is StageQP
+                   else backend.solve(*qp, warm=ws))
         except Exception as exc:  # a backend that raises is a failed QP (the MPC goes on)
             return QPResult("failed", info=f"{getattr(backend, 'name', '') or backend!r} "
                                            f"raised {type(exc).__name__}: {exc}")
@@ -488,7 +491,7 @@ class Solver:
         if it.lin is None:
             return "failed"
         st, be = self.soft("all")
-        res = self.solve_qp(be, self.build_qp(st, it.lin, x0, it.uncertainty.backoffs), None)
+        res = self.solve_qp(be, self.build_qp(st, it.lin, x0, it.uncertainty.backoffs, be), None)
         if res.ok and float(np.max(st.slack(res.x), initial=0.0)) > 1e-6:
             return "infeasible"
         return "failed"

@@ -20,7 +20,7 @@ CANNOT_CERTIFY = {
                       "empty), so an infeasible QP is only 'not found'; `daqp` (our own "
                       "path) keeps the flag",
 }
-#: backends that solve only the knot-banded QP of a QPStructure (a hand-made QP: "failed")
+#: backends that solve only a structure's stage-wise QP (CSC matrices, hand-made or not: "failed")
 NEEDS_STRUCTURE = {"riccati": "a Riccati recursion needs stages; `auto` hands such QPs to PIQP"}
 GENERIC = [f"qpsolvers:{n}" for n in ("piqp", "clarabel", "proxqp", "daqp")
            if n in superr.qp.qpsolvers_names()]
@@ -85,7 +85,7 @@ def test_small_infeasible_qp_is_certified(qp):
     res = make_backend(qp).solve(*_infeasible_qp())
     assert res.info, qp  # the backend's own words are kept
     if qp in NEEDS_STRUCTURE:
-        assert res.status == "failed" and "knot-banded" in res.reason, NEEDS_STRUCTURE[qp]
+        assert res.status == "failed" and "stage-wise QP" in res.reason, NEEDS_STRUCTURE[qp]
         return
     if qp in CANNOT_CERTIFY:
         assert res.status == "failed" and "no status" in res.reason, CANNOT_CERTIFY[qp]

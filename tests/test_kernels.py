@@ -270,7 +270,7 @@ def test_every_source_and_constraint():
                *[v for c in unc.contributions.values() for v in (c.Sx, c.Su, *c.Se.values())
                  if v is not None]]
         for s in (st, soft_all):
-            P, q, A, b, G, h = solver.build_qp(s, lin, x0, unc.backoffs)
+            P, q, A, b, G, h = solver.build_qp(s, lin, x0, unc.backoffs).matrices()
             out += [P.toarray(), q.copy(), A.toarray(), b.copy(), G.toarray(), h.copy()]
         return out
 

@@ -26,23 +26,23 @@ def mixed():
 def test_the_generator_repeats_and_keeps_the_stage_structure():
     (st, a), (_, b) = hard.hard_qp(np.random.default_rng(7)), hard.hard_qp(
         np.random.default_rng(7))
-    for m, n in zip(a, b, strict=True):
+    for m, n in zip(a.matrices(), b.matrices(), strict=True):
         m, n = (m.toarray(), n.toarray()) if hasattr(m, "toarray") else (m, n)
         np.testing.assert_array_equal(m, n)
     be = make_backend("riccati")
     be.configure(st)
-    be.solve(*a)
-    assert be._layout is not None  # read as a knot-banded QP, not refused
+    res = be.solve_staged(a)
+    assert "not given" not in res.info and be._stages is not None  # read stage-wise
 
 
 def test_riccati_loses_fewer_factorisations_on_unstable_dynamics(unstable):
     """Before the lift of the barrier products (superr.kernels.ipm._lift) 20 of these 156
     QPs ended unsolved, 15 of them as "factorisation failed"; now 17, 9."""
     res = []
-    for st, mats in unstable:
+    for st, qp in unstable:
         be = make_backend("riccati")
         be.configure(st)
-        res.append(be.solve(*mats))
+        res.append(be.solve_staged(qp))
     unsolved = [r for r in res if not r.ok]
     lost = [r for r in unsolved if "factorisation failed" in r.info]
     assert len(unsolved) <= 17 and len(lost) <= 9, [r.info for r in unsolved]
@@ -71,11 +71,12 @@ def _agree(mats, a, b):
 
 def test_riccati_answers_agree_with_piqp_where_both_solve(mixed):
     both = 0
-    for st, mats in mixed:
+    for st, qp in mixed:
         r, p = make_backend("riccati"), make_backend("piqp")
         r.configure(st)
         p.configure(st)
-        a, b = r.solve(*mats), p.solve(*mats)
+        a, b = r.solve_staged(qp), p.solve_staged(qp)
+        mats = qp.matrices()
         if a.ok and b.ok:
             both += 1
             assert _agree(mats, a, b), (a.info, hard.objective(mats[0], mats[1], a.x),
@@ -88,14 +89,15 @@ def test_auto_asks_clarabel_when_piqp_gives_up(mixed):
     """QP 107 of the stable sample: riccati loses its factorisation, PIQP calls the (feasible
     by construction) QP infeasible, Clarabel solves it; auto returns Clarabel's answer with
     every verdict in its words."""
-    st, mats = mixed[107 // 4]
+    st, qp = mixed[107 // 4]
     auto, ref = make_backend("auto"), make_backend("clarabel")
     auto.configure(st)
     ref.configure(st)
-    res, want = auto.solve(*mats), ref.solve(*mats)
+    res, want = auto.solve_staged(qp), ref.solve_staged(qp)
+    mats = qp.matrices()
     assert res.ok and want.ok and auto.fallbacks == auto.last_resorts == 1
     assert res.info.startswith("clarabel: ") and "piqp" in res.info and "riccati" in res.info
     assert _agree(mats, res, want)
     # without Clarabel, PIQP's verdict stands
     auto._has_last = False
-    assert auto.solve(*mats).status == "infeasible"
+    assert auto.solve_staged(qp).status == "infeasible"

@@ -12,7 +12,7 @@ from superr.exceptions import InputError
 from superr.experiments import racetrack as rt
 from superr.experiments import toy
 from superr.experiments.closed_loop import build_mpc, hover_state
-from superr.qp import DEFAULT_QP, make_backend
+from superr.qp import DEFAULT_QP, StageQP, make_backend
 from superr.qp.base import kkt_residuals
 from superr.qp.piqp import PiqpBackend
 
@@ -23,44 +23,47 @@ def _objective(P, q, x):
 
 @pytest.fixture(scope="module")
 def racetrack_qps():
-    """QPs of 25 racetrack MPC steps at N 20 (hard, slack on states, slack on everything)."""
+    """The stage-wise QPs of 25 racetrack MPC steps at N 20 (hard), then of the slack twins
+    at the last plan (slack on states, slack on everything): ``(structure, StageQP)``."""
     from superr.bench.quadrotor import nominal_loop as _nominal_loop
+    from superr.solver import Solver
 
     mpc = build_mpc("SuperR-MPC", rt.walls(), N=20, dt=0.025, control_dt=0.01, delta=0.02,
                     Sp=5e-4 * np.eye(4), qp="piqp")
     loop = _nominal_loop(mpc, hover_state([0, 0, 1]), rt.make_reference(20, 0.025), 0.01)
-    rec, be = [], mpc.solver.backend
-    solve = be.solve
+    rec, build, twins = [], Solver.build_qp, []
 
-    def spy(*mats, warm=None):
-        rec.append((mpc.solver.structure, [m.copy() for m in mats]))
-        return solve(*mats, warm=warm)
+    def spy(self, structure, lin, x0, backoffs, backend=None):
+        qp = build(self, structure, lin, x0, backoffs, backend)
+        if structure is self.structure or twins:  # (the loop's own fallbacks left out)
+            rec.append((structure, StageQP(structure, lin, qp.dx0.copy(),
+                                           [b.copy() for b in backoffs])))
+        return qp
 
-    be.solve = spy
-    loop.run(25)
     solver = mpc.solver
-    for kind in ("state", "all"):  # the slack twins' QPs at the last plan
-        st, soft_be = solver.soft(kind)
-        soft_solve = soft_be.solve
-
-        def soft_spy(*mats, warm=None, st=st, soft_solve=soft_solve):
-            rec.append((st, [m.copy() for m in mats]))
-            return soft_solve(*mats, warm=warm)
-
-        soft_be.solve = soft_spy
+    solver.build_qp = spy.__get__(solver)
+    loop.run(25)
+    twins.append(True)
+    for kind in ("state", "all"):
         solver.iterate(mpc.xs[0], mpc.p, mpc.bound, mpc.delta, mpc.xs, mpc.us, max_iter=2,
                        soft=kind)
     return rec
 
 
+def _mats(qp):
+    """A copy of ``qp``'s CSC rendering (the structure's arrays are rewritten by the next)."""
+    return [m.copy() for m in qp.matrices()]
+
+
 def test_matches_piqp_on_mpc_qps(racetrack_qps):
     worst_x = worst_obj = 0.0
     kinds = set()
-    for st, mats in racetrack_qps:
+    for st, qp in racetrack_qps:
         r, p = make_backend("riccati"), PiqpBackend()
         r.configure(st)
         p.configure(st)
-        a, b = r.solve(*mats), p.solve(*mats)
+        mats = _mats(qp)
+        a, b = r.solve_staged(qp), p.solve(*mats)
         assert a.status == b.status, (a.info, b.info)
         if not b.ok:
             continue
@@ -80,30 +83,31 @@ def test_matches_piqp_on_mpc_qps(racetrack_qps):
 
 def test_eliminating_slacks_changes_nothing_but_the_work(racetrack_qps):
     """Slack columns eliminated row by row (the default) or kept in the recursion."""
-    for st, mats in racetrack_qps[-2:]:
+    for st, qp in racetrack_qps[-2:]:
         a, b = make_backend("riccati"), make_backend("riccati", eliminate=False)
         a.configure(st)
         b.configure(st)
-        ra, rb = a.solve(*mats), b.solve(*mats)
+        ra, rb = a.solve_staged(qp), b.solve_staged(qp)
         assert ra.ok and rb.ok, (ra.info, rb.info)
-        assert a._layout.nwr < b._layout.nwr  # something was eliminated
+        assert a._stages.nwr < b._stages.nwr  # something was eliminated
         np.testing.assert_allclose(ra.x, rb.x, atol=1e-6 * max(1.0, np.max(np.abs(rb.x))))
 
 
 def test_cold_solves_repeat_exactly_and_warm_ones_to_tolerance(racetrack_qps):
-    st, mats = racetrack_qps[5]
+    st, qp = racetrack_qps[5]
+    other_qp = racetrack_qps[6][1]
     cold = make_backend("riccati", warm_start=0.0)
     cold.configure(st)
-    first = cold.solve(*mats).x.copy()
-    cold.solve(*racetrack_qps[6][1])
-    np.testing.assert_array_equal(cold.solve(*mats).x, first)
+    first = cold.solve_staged(qp).x.copy()
+    cold.solve_staged(other_qp)
+    np.testing.assert_array_equal(cold.solve_staged(qp).x, first)
     warm = make_backend("riccati")
     warm.configure(st)
-    other = warm.solve(*racetrack_qps[6][1])
-    np.testing.assert_array_equal(warm.solve(*mats).x, first)  # no warm result: cold
-    again = warm.solve(*mats, warm=other)
-    assert again.iterations != cold.solve(*mats).iterations or not np.array_equal(again.x,
-                                                                                  first)
+    other = warm.solve_staged(other_qp)
+    np.testing.assert_array_equal(warm.solve_staged(qp).x, first)  # no warm result: cold
+    again = warm.solve_staged(qp, warm=other)
+    assert again.iterations != cold.solve_staged(qp).iterations or not np.array_equal(
+        again.x, first)
     np.testing.assert_allclose(again.x, first, atol=1e-6 * np.max(np.abs(first)))
 
 
@@ -115,13 +119,13 @@ def test_warm_start_saves_iterations_on_consecutive_mpc_qps(racetrack_qps):
     theta_default = DEFAULTS["warm_start"]
     for theta in (0.0, theta_default):
         be, its, res = {}, [], None
-        for st, mats in racetrack_qps:
+        for st, qp in racetrack_qps:
             if st.soft is not None:
                 continue
             if st.nz not in be:
                 be[st.nz] = make_backend("riccati", warm_start=theta)
                 be[st.nz].configure(st)
-            res = be[st.nz].solve(*mats, warm=res)
+            res = be[st.nz].solve_staged(qp, warm=res)
             assert res.ok, res.info
             its.append(res.iterations)
         counts[theta] = np.mean(its[1:])
@@ -131,17 +135,17 @@ def test_warm_start_saves_iterations_on_consecutive_mpc_qps(racetrack_qps):
 def test_auto_is_the_default_and_falls_back_to_piqp(racetrack_qps):
     assert DEFAULT_QP == "auto"
     assert superr.Solver(toy.build()[0]).backend.name == "auto"
-    st, mats = racetrack_qps[3]
+    st, qp = racetrack_qps[3]
     auto = make_backend("auto", max_iter=1)  # riccati cannot finish: PIQP answers
     auto.configure(st)
-    res = auto.solve(*mats)
+    res = auto.solve_staged(qp)
     ref = PiqpBackend()
     ref.configure(st)
     assert res.ok and auto.fallbacks == 1 and "after riccati: max_iter" in res.info
-    np.testing.assert_allclose(res.x, ref.solve(*mats).x, atol=1e-8)
+    np.testing.assert_allclose(res.x, ref.solve(*_mats(qp)).x, atol=1e-8)
     quick = make_backend("auto")
     quick.configure(st)
-    assert quick.solve(*mats).ok and quick.fallbacks == 0
+    assert quick.solve_staged(qp).ok and quick.fallbacks == 0
 
 
 @pytest.mark.parametrize("qp", ["riccati", "auto"])
@@ -158,14 +162,15 @@ def test_toy_infeasible_at_small_delta(qp):
 
 def test_infeasibility_verdicts_agree_with_piqp(racetrack_qps):
     """Hard racetrack QPs tightened until infeasible: both say so; relaxed: both solve."""
-    st, mats = racetrack_qps[10]
-    P, q, A, b, G, h = mats
-    for shift, want in ((0.0, "solved"), (-1e4, "infeasible")):
-        hh = h + shift  # every row tightened by 1e4 (rotor rows contradict)
+    st, qp = racetrack_qps[10]
+    assert st.soft is None
+    for shift, want in ((0.0, "solved"), (1e4, "infeasible")):
+        # every row tightened by 1e4 (rotor rows contradict)
+        tight = StageQP(st, qp.lin, qp.dx0, [b + shift for b in qp.backoffs])
         r, p = make_backend("riccati"), PiqpBackend()
         r.configure(st)
         p.configure(st)
-        a, c = r.solve(P, q, A, b, G, hh), p.solve(P, q, A, b, G, hh)
+        a, c = r.solve_staged(tight), p.solve_staged(tight)
         assert (a.status, c.status) == (want, want), (a.info, c.info)
 
 
@@ -183,10 +188,11 @@ def test_without_numba_auto_is_piqp_alone(monkeypatch, racetrack_qps):
     assert "riccati" not in available_backends() and "auto" in available_backends()
     with pytest.raises(superr.UnknownNameError):
         make_backend("riccati")
-    st, mats = racetrack_qps[2]
+    st, qp = racetrack_qps[2]
     auto = make_backend("auto")
     auto.configure(st)
-    assert auto.fast is None and auto.solve(*mats).ok
+    assert auto.fast is None and auto.stage(st, qp.lin, qp.dx0, qp.backoffs) is None
+    assert auto.solve_staged(qp).ok
 
 
 @settings(max_examples=40, deadline=None, derandomize=True, database=None,
@@ -232,93 +238,46 @@ def test_bench_qp_compares_backends_on_the_same_qps(capsys):
     assert "nonsense" in capsys.readouterr().err
 
 
-def test_a_new_pattern_of_the_same_size_is_read_afresh(racetrack_qps):
-    """Index maps belong to a pattern: the same QP with its inequality rows in reverse order
-    (as many entries, another pattern) gets new maps and the same answer, rows permuted."""
-    st, mats = racetrack_qps[4]
-    P, q, A, b, G, h = mats
+def test_csc_matrices_are_refused_and_auto_hands_them_to_piqp(racetrack_qps):
+    """riccati reads the stage-wise QP only: CSC matrices get "failed" saying so, and
+    ``auto`` hands them to PIQP (no fallback counted: riccati was not asked)."""
+    st, qp = racetrack_qps[4]
+    mats = _mats(qp)
     r = make_backend("riccati")
     r.configure(st)
-    first = r.solve(*mats)
-    perm = np.arange(G.shape[0])[::-1]
-    G2 = G[perm].tocsc()
-    assert G2.nnz == G.nnz and not np.array_equal(G2.indices, G.indices)
-    again = r.solve(P, q, A, b, G2, h[perm])
-    assert first.ok and again.ok
-    np.testing.assert_allclose(again.x, first.x, atol=1e-7 * max(1.0, np.max(np.abs(first.x))))
-    np.testing.assert_allclose(again.z, first.z[perm], atol=1e-7 * max(1.0, np.max(first.z)))
+    res = r.solve(*mats)
+    assert res.status == "failed" and "CSC" in res.info
+    auto, ref = make_backend("auto"), PiqpBackend()
+    auto.configure(st)
+    ref.configure(st)
+    out = auto.solve(*mats)
+    assert out.ok and auto.fallbacks == 0
+    np.testing.assert_array_equal(out.x, ref.solve(*mats).x)
+    other = make_backend("riccati")
+    other.configure(racetrack_qps[-1][0])  # another structure's QP: refused too
+    assert other.solve_staged(qp).status == "failed"
 
 
-@pytest.fixture(scope="module")
-def racetrack_fills():
-    """What 12 racetrack MPC steps at N 20 built their QPs from, ``(structure, lin, dx0,
-    back-offs)``, with the slack twins' at the last plan (hard, slack on states, on all)."""
-    from superr.bench.quadrotor import nominal_loop as _nominal_loop
-    from superr.solver import Solver
-
-    mpc = build_mpc("SuperR-MPC", rt.walls(), N=20, dt=0.025, control_dt=0.01, delta=0.02,
-                    Sp=5e-4 * np.eye(4), qp="auto")
-    loop = _nominal_loop(mpc, hover_state([0, 0, 1]), rt.make_reference(20, 0.025), 0.01)
-    rec, build = [], Solver.build_qp
-
-    def spy(self, structure, lin, x0, backoffs, backend=None):
-        rec.append((structure, lin, self.problem.model.state.difference(lin.xs[0], x0),
-                    [b.copy() for b in backoffs]))
-        return build(self, structure, lin, x0, backoffs, backend)
-
-    solver = mpc.solver
-    solver.build_qp = spy.__get__(solver)
-    loop.run(12)
-    for kind in ("state", "all"):
-        solver.iterate(mpc.xs[0], mpc.p, mpc.bound, mpc.delta, mpc.xs, mpc.us, max_iter=2,
-                       soft=kind)
-    return rec
-
-
-def test_staged_fill_solves_to_the_bit_as_the_matrices(racetrack_fills):
-    """The staged path (the QP written straight into the stage blocks) gives the answer of
-    the CSC matrices, to the bit, on hard and slack QPs; the matrices it fills when asked
-    are the CSC path's."""
-    kinds = set()
-    for st, lin, dx0, betas in racetrack_fills:
-        a, b = make_backend("riccati"), make_backend("riccati")
-        a.configure(st)
-        b.configure(st)
-        staged = a.stage(st, lin, dx0, betas)
-        assert staged is not None
-        ra = a.solve_staged(staged)
-        mats = st.fill(lin, dx0, betas)
-        rb = b.solve(*mats)
-        assert ra.status == rb.status == "solved" and ra.iterations == rb.iterations
-        assert np.array_equal(ra.x, rb.x) and np.array_equal(ra.y, rb.y)
-        assert np.array_equal(ra.z, rb.z)
-        kinds.add(st.soft)
-        mats = [m.copy() for m in mats]
-        again = staged.matrices()
-        for m, n in zip(mats, again, strict=True):
-            assert np.array_equal(getattr(m, "data", m), getattr(n, "data", n))
-    assert kinds == {None, "state", "all"}
-
-
-def test_staged_qp_once_then_through_its_matrices(racetrack_fills):
-    """A staged QP is solved from the blocks once (the solve scales them in place); a second
-    solve, or another backend, goes through its matrices: the same answer."""
-    st, lin, dx0, betas = racetrack_fills[-1]
+def test_a_stage_qp_solves_again_from_its_blocks(racetrack_qps):
+    """The solve scales the stage blocks in place: a second solve of the same QP copies it
+    in again, to the same answer; a CSC backend solves its rendering."""
+    st, qp = racetrack_qps[-1]
     r, p = make_backend("riccati"), PiqpBackend()
     r.configure(st)
     p.configure(st)
-    staged = r.stage(st, lin, dx0, betas)
+    staged = r.stage(st, qp.lin, qp.dx0, qp.backoffs)
     first, second = r.solve_staged(staged), r.solve_staged(staged)
-    assert np.array_equal(first.x, second.x)
+    assert first.ok and np.array_equal(first.x, second.x) and np.array_equal(first.z, second.z)
     ref = PiqpBackend()
     ref.configure(st)
-    assert np.allclose(p.solve_staged(staged).x, ref.solve(*staged.matrices()).x, atol=1e-10)
+    assert np.array_equal(p.solve_staged(staged).x, ref.solve(*_mats(staged)).x)
 
 
-def test_auto_falls_back_on_a_staged_qp_with_its_matrices(racetrack_fills):
-    """auto on a staged QP riccati stops on (an iteration cap of 1): PIQP's answer on the
-    matrices, filled then; blocks that are not plain C arrays take the matrices' path."""
-    st, lin, dx0, betas = racetrack_fills[0]
+def test_auto_falls_back_on_a_stage_qp_with_its_rendering(racetrack_qps):
+    """auto on a QP riccati stops on (an iteration cap of 1): PIQP's answer on the CSC
+    rendering, made then; blocks that are not C arrays are read as C copies."""
+    st, qp = racetrack_qps[0]
+    lin, dx0, betas = qp.lin, qp.dx0, qp.backoffs
     auto = make_backend("auto", max_iter=1)
     auto.configure(st)
     staged = auto.stage(st, lin, dx0, betas)
@@ -330,9 +289,12 @@ def test_auto_falls_back_on_a_staged_qp_with_its_matrices(racetrack_fills):
     assert np.array_equal(res.x, ref.solve(*st.fill(lin, dx0, betas)).x)
     from dataclasses import replace
 
-    fortran = replace(lin, Hxx=np.asfortranarray(lin.Hxx))
-    assert auto.stage(st, fortran, dx0, betas) is None
-
+    fortran = replace(lin, Hxx=np.asfortranarray(lin.Hxx), Fu=np.asfortranarray(lin.Fu))
+    a, b = make_backend("riccati"), make_backend("riccati")
+    a.configure(st)
+    b.configure(st)
+    ra, rb = a.solve_staged(StageQP(st, fortran, dx0, betas)), b.solve_staged(qp)
+    assert ra.ok and np.array_equal(ra.x, rb.x)
 
 
 def test_long_horizons_take_no_more_interior_point_iterations(monkeypatch):

@@ -10,7 +10,6 @@ from superr.experiments import toy
 from superr.experiments.closed_loop import build_mpc
 from superr.qp import QPStructure, make_backend
 from superr.qp.piqp import PiqpBackend
-from superr.qp.riccati import _Layout
 
 SOFT = (False, "state", "all")
 
@@ -24,17 +23,76 @@ def _racetrack():
                      Sp=5e-4 * np.eye(4), qp="piqp").solver.problem
 
 
+def _linearisation(pb, seed):
+    """The problem linearised at a perturbed straight-line trajectory, random back-offs."""
+    rng = np.random.default_rng(seed)
+    lin = pb.linearize(_trajectory(pb, rng), _inputs(pb, rng), pb.model.p_nominal)
+    betas = [np.abs(0.02 * rng.standard_normal(cv.g.shape)) for cv in lin.cons]
+    return lin, 0.01 * rng.standard_normal(pb.model.ndx), betas
+
+
+def _trajectory(pb, rng):
+    if pb.model.nx == 2:  # the toy
+        return np.linspace([0.0, 0.1], [1.0, 0.12], pb.N + 1) + 0.01 * rng.standard_normal(
+            (pb.N + 1, 2))
+    from superr.experiments.closed_loop import hover_state
+
+    return np.array([hover_state([0.1 * k, 0.05 * k, 1.0]) for k in range(pb.N + 1)])
+
+
+def _inputs(pb, rng):
+    if pb.model.nx == 2:
+        return rng.uniform(-2, 2, (pb.N, pb.model.nu))
+    return 4035.0 + rng.uniform(-200, 200, (pb.N, pb.model.nu))
+
+
+def _stage_form(lay, stages, n_eq):
+    """The dense ``(P, q, A, b, G, h)`` the stage blocks hold, in the QP vector's order."""
+    N1, nx, nw, rmax = stages.N1, stages.nx, stages.nw, stages.rmax
+    col = stages.col
+    k_of, j_of = col // nw, col % nw
+    nz, m = col.size, stages.row.size
+    same = k_of[:, None] == k_of[None, :]
+    P = np.where(same, lay.H[k_of[:, None], j_of[:, None], j_of[None, :]], 0.0)
+    q = lay.g.reshape(-1)[col]
+    A, b = np.zeros((n_eq, nz)), np.zeros(n_eq)
+    first = np.r_[0, np.cumsum(stages.width)[:-1]]
+    for k in range(N1):
+        A[k * nx:(k + 1) * nx, first[k]:first[k] + nx] = np.eye(nx)
+        if k:
+            A[k * nx:(k + 1) * nx, first[k - 1]:first[k - 1] + stages.nab] = \
+                -lay.AB[k - 1][:, :stages.nab]
+            b[k * nx:(k + 1) * nx] = lay.c[k - 1]
+    o = lay.fm[4, 0]
+    b[:nx] = lay.F[o:o + nx]
+    G, h = np.zeros((m, nz)), np.zeros(m)
+    for i, f in enumerate(stages.row):
+        k, r = divmod(int(f), rmax)
+        n = lay.Dn[k, r]
+        G[i, first[k] + lay.Dc[k, r, :n]] = lay.Dv[k, r, :n]
+        h[i] = lay.d[k, r]
+    return P, q, A, b, G, h
+
+
 @pytest.mark.parametrize("soft", SOFT)
 @pytest.mark.parametrize("make", [_toy, _racetrack], ids=["toy", "racetrack"])
-def test_declared_layout_is_the_patterns(make, soft):
-    """Every stage array the declaration gives (columns, rows, entries, the eliminated
-    columns' rows) is the one read off the CSC matrices' pattern."""
-    st = QPStructure(make(), soft=soft)
-    read = _Layout(st, st.P.matrix, st.A.matrix, st.G.matrix)
-    declared = _Layout.declared(st.stages)
-    for key in ("fx", "d_dst", "nr", "Dn", "Dc", "rtype", "rel", "crow", "brow", "H", "dims",
-                "nw", "rmax"):
-        assert np.array_equal(getattr(read, key), getattr(declared, key)), key
+def test_the_stage_blocks_hold_the_csc_rendering(make, soft):
+    """What ``riccati`` copies into its stage blocks from a stage-wise QP, read back in the
+    QP vector's order, is its CSC rendering entry by entry (to the bit): the declared
+    layout puts every row, column and value where the rendering has it."""
+    pb = make()
+    st = QPStructure(pb, soft=soft)
+    lin, dx0, betas = _linearisation(pb, 4)
+    r = make_backend("riccati")
+    r.configure(st)
+    qp = r.stage(st, lin, dx0, betas)
+    assert qp is not None
+    mine = _stage_form(r._stages, st.stages, st.neq)
+    P, q, A, b, G, h = (m.copy() for m in qp.matrices())
+    P = P.toarray()
+    want = (P + P.T - np.diag(P.diagonal()), q, A.toarray(), b, G.toarray(), h)
+    for name, x, y in zip("PqAbGh", mine, want, strict=True):
+        assert np.array_equal(x, y), name
 
 
 def test_row_kinds_are_declared():
@@ -54,31 +112,23 @@ def test_row_kinds_are_declared():
 
 
 @pytest.mark.parametrize("soft", SOFT)
-def test_toy_stage_qp_solves_as_its_rendering(soft):
+def test_toy_stage_qp_solves_as_piqp_on_its_rendering(soft):
     """The toy's QPs (partial state supports, rows at the last knot) at a perturbed
-    trajectory: the stage-wise load and the CSC load give the same answer to the bit, and
-    PIQP's optimum."""
+    trajectory: riccati on the stage-wise QP, PIQP on its rendering, the same verdict and
+    optimum."""
     pb = _toy()
-    rng = np.random.default_rng(3)
-    xs = np.linspace([0.0, 0.1], [1.0, 0.12], pb.N + 1) + 0.01 * rng.standard_normal(
-        (pb.N + 1, 2))
-    us = rng.uniform(-2, 2, (pb.N, pb.model.nu))
-    lin = pb.linearize(xs, us, pb.model.p_nominal)
-    betas = [np.abs(0.02 * rng.standard_normal(cv.g.shape)) for cv in lin.cons]
-    dx0 = np.array([0.0, -0.01])
+    lin, dx0, betas = _linearisation(pb, 3)
     st = QPStructure(pb, soft=soft)
-    a, b, p = make_backend("riccati"), make_backend("riccati"), PiqpBackend()
-    for be in (a, b, p):
+    r, p = make_backend("riccati"), PiqpBackend()
+    for be in (r, p):
         be.configure(st)
-    qp = a.stage(st, lin, dx0, betas)
+    qp = r.stage(st, lin, dx0, betas)
     assert qp is not None and qp.layout is st.stages
-    ra, rb = a.solve_staged(qp), b.solve(*st.fill(lin, dx0, betas))
-    assert ra.status == rb.status and ra.iterations == rb.iterations
-    if ra.ok:
-        assert np.array_equal(ra.x, rb.x) and np.array_equal(ra.z, rb.z)
+    ra = r.solve_staged(qp)
     P, q = qp.matrices()[:2]
     rp = p.solve(*qp.matrices())
-    assert ra.status == ("infeasible" if rp.status == "infeasible" else "solved")
+    assert rp.status in ("solved", "infeasible")
+    assert ra.status == rp.status, (ra.info, rp.info)
     if rp.ok:  # (an ℓ1 slack's optimum need not be unique: the objectives agree)
         fa, fp = _objective(P, q, ra.x), _objective(P, q, rp.x)
         assert abs(fa - fp) <= 1e-7 * (1.0 + abs(fp))

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..qp import available_backends, formulation, make_backend
+from ..qp import StageQP, available_backends, formulation, make_backend
 
 #: limits measured on full 500-step racetrack trials, beyond what a short run shows
 UNSUITABLE = {
@@ -168,10 +168,10 @@ def header(steps: int, repeats: int) -> str:
 
 
 def record_qps(N: int, steps: int, qp: str = "auto"):
-    """The QPs (with their structure) of ``steps`` racetrack SuperR-MPC steps at horizon
-    ``N`` (nominal plant, perfect estimate, 100 Hz) after the first (the MPC's warm start, 50
-    SQP iterations), in the order the MPC solved them: the hard QP and, where it fell back,
-    its slack twins."""
+    """The stage-wise QPs ``(structure, lin, dx0, back-offs)`` of ``steps`` racetrack
+    SuperR-MPC steps at horizon ``N`` (nominal plant, perfect estimate, 100 Hz) after the
+    first (the MPC's warm start, 50 SQP iterations), in the order the MPC solved them: the
+    hard QP and, where it fell back, its slack twins."""
     from ..experiments import racetrack as rt
     from ..experiments.closed_loop import build_mpc, hover_state
     from .quadrotor import nominal_loop
@@ -187,21 +187,14 @@ def record_qps(N: int, steps: int, qp: str = "auto"):
         return out
 
     def spy(structure, backend):
-        solve = backend.solve
-
-        def recorded(*mats, warm=None):
-            if on:
-                rec.append((structure, [m.copy() for m in mats]))
-            return solve(*mats, warm=warm)
-
-        def recorded_staged(staged, warm=None):  # the staged path: its matrices, filled
-            if on:
-                rec.append((structure, [m.copy() for m in staged.matrices()]))
-            return solve_staged(staged, warm=warm)
-
         solve_staged = backend.solve_staged
-        backend.solve = recorded
-        backend.solve_staged = recorded_staged
+
+        def recorded(qp, warm=None):  # what the QP was made from (the arrays are owned)
+            if on:
+                rec.append((structure, qp.lin, qp.dx0.copy(), [b.copy() for b in qp.backoffs]))
+            return solve_staged(qp, warm=warm)
+
+        backend.solve_staged = recorded
 
     mpc.step = step
     spy(solver.structure, solver.backend)
@@ -218,13 +211,20 @@ def replay(name: str, rec) -> dict:
     from ..solver import Solver
 
     backends, last, times, statuses, iters = {}, {}, [], [], []
-    for structure, mats in rec:
+    for structure, lin, dx0, betas in rec:
         be = backends.get(id(structure))
         if be is None:
             be = backends[id(structure)] = make_backend(name)
             be.configure(structure)
-        t = time.perf_counter()  # warm-started as the solver does (its own step 5)
-        res = last[id(structure)] = Solver.solve_qp(be, mats, last.get(id(structure)))
+        # timed as the MPC hands it over: a backend's own load of the stage-wise QP counts,
+        # a CSC rendering (the solver's build) does not
+        t = time.perf_counter()
+        qp = be.stage(structure, lin, dx0, betas)
+        if qp is None:
+            qp = StageQP(structure, lin, dx0, betas)
+            qp.matrices()
+            t = time.perf_counter()
+        res = last[id(structure)] = Solver.solve_qp(be, qp, last.get(id(structure)))
         times.append(time.perf_counter() - t)
         statuses.append(res.status)
         iters.append(res.iterations)

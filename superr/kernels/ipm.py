@@ -35,33 +35,6 @@ def jit(fn):
     return _exact_jit(fn, fastmath=_FAST)
 
 
-@jit
-def load(Hf, h_ij, h_ji, Pd, gf, fx, q, ABf, a_dst, a_src, Ad, a_id, x0, cf, b, Dvf, g_dst, Gd,
-         df, d_dst, h) -> bool:
-    """Scatter one QP's CSC values into the stage blocks (flat views); False when the
-    dynamics' identity entries are not 1 (not the structure's QP)."""
-    for i in range(a_id.size):
-        if Ad[a_id[i]] != 1.0:
-            return False
-    for i in range(h_ij.size):
-        Hf[h_ij[i]] = Pd[i]
-        Hf[h_ji[i]] = Pd[i]
-    for i in range(fx.size):
-        gf[fx[i]] = q[i]
-    for i in range(a_dst.size):
-        ABf[a_dst[i]] = -Ad[a_src[i]]
-    nx = x0.size
-    for i in range(nx):
-        x0[i] = b[i]
-    for i in range(cf.size):
-        cf[i] = b[nx + i]
-    for i in range(g_dst.size):
-        Dvf[g_dst[i]] = Gd[i]
-    for i in range(d_dst.size):
-        df[d_dst[i]] = h[i]
-    return True
-
-
 # status codes returned by ipm_solve
 SOLVED, MAX_ITER, FACTOR_FAILED, INFEASIBLE, NOT_FINITE = 0, 1, 2, 3, 4
 # row kinds: on kept columns only; one eliminated column among kept ones; a bound on one
@@ -755,10 +728,10 @@ FLOATS = (("H", 3), ("g", 2), ("AB", 3), ("c", 2), ("x0", 1), ("Dv", 3), ("d", 2
           ("pv", 2), ("kff", 2), ("dw", 2), ("dpi", 2), ("tmp", 1),
           ("rw", 2), ("rd", 2), ("ri", 2), ("rc", 2), ("sig", 2), ("g_hat", 2), ("dlam", 2),
           ("dt", 2), ("cs", 2), ("rs", 2), ("lam0", 2))
-#: the packed integer arrays in order: the stage rows, then the scatter maps of :func:`load`
+#: the packed integer arrays in order: the stage rows, the eliminated columns' rows, then
+#: each QP column's and inequality row's flat stage place (the answer's order)
 INTS = (("Dc", 3), ("Dn", 2), ("nr", 1), ("rtype", 2), ("rel", 2), ("crow", 2), ("brow", 3),
-        ("h_ij", 1), ("h_ji", 1), ("fx", 1), ("a_dst", 1), ("a_src", 1), ("a_id", 1),
-        ("g_dst", 1), ("d_dst", 1))
+        ("fx", 1), ("d_dst", 1))
 
 
 @jit
@@ -780,16 +753,14 @@ def _v3(B, meta, i):
 
 
 @jit
-def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_rel, max_iter,
-                 x, y, z, staged=False):
-    """:func:`load` then :func:`ipm_solve` on the arrays packed in ``F`` / ``Z`` (row ``i``
-    of ``fm`` / ``im``: offset and shape of the ``i``-th entry of :data:`FLOATS` /
-    :data:`INTS`), in one call (one dispatch of a few arrays instead of some sixty). Solved:
-    ``x`` (the QP's variables), ``y`` (equality multipliers, PIQP's sign), ``z`` (inequality
-    multipliers) are written and the multipliers kept for a warm start. Returns
-    ``(status, iterations, primal, dual, gap)``; status -1: not the structure's QP. With
-    ``staged`` the stage blocks were written by :func:`load_stages` and :func:`load_rows`
-    (the CSC arguments are not read)."""
+def solve_packed(F, fm, Z, im, dims, theta, eps_abs, eps_rel, max_iter, x, y, z):
+    """:func:`ipm_solve` on the arrays packed in ``F`` / ``Z`` (row ``i`` of ``fm`` / ``im``:
+    offset and shape of the ``i``-th entry of :data:`FLOATS` / :data:`INTS`), the stage
+    blocks as :func:`load_stages` and :func:`load_rows` wrote them, in one call (one
+    dispatch of a few arrays instead of some sixty). Solved: ``x`` (the QP's variables),
+    ``y`` (equality multipliers, PIQP's sign), ``z`` (inequality multipliers) are written in
+    the CSC rendering's order and the multipliers kept for a warm start. Returns
+    ``(status, iterations, primal, dual, gap)``."""
     H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
     Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
     w, pi, lam, t = _v2(F, fm, 7), _v2(F, fm, 8), _v2(F, fm, 9), _v2(F, fm, 10)
@@ -799,14 +770,7 @@ def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_re
     lam0 = _v2(F, fm, 34)
     Dc, Dn, nr = _v3(Z, im, 0), _v2(Z, im, 1), _v1(Z, im, 2)
     el = (_v2(Z, im, 3), _v2(Z, im, 4), _v2(Z, im, 5), _v3(Z, im, 6))
-    fx, d_dst = _v1(Z, im, 9), _v1(Z, im, 14)
-    nx = dims[0]
-    cf = c.reshape(-1)[: (H.shape[0] - 1) * nx]
-    if not staged and not load(
-            H.reshape(-1), _v1(Z, im, 7), _v1(Z, im, 8), Pd, g.reshape(-1), fx, q,
-            AB.reshape(-1), _v1(Z, im, 10), _v1(Z, im, 11), Ad, _v1(Z, im, 12), x0, cf, b,
-            Dv.reshape(-1), _v1(Z, im, 13), Gd, d.reshape(-1), d_dst, h):
-        return -1, 0, 0.0, 0.0, 0.0
+    fx, d_dst = _v1(Z, im, 7), _v1(Z, im, 8)
     qp = (H, g, AB, c, x0, Dc, Dv, Dn, nr, d)
     st = (w, pi, lam, t)
     status, it, rp, rd, gap = ipm_solve(

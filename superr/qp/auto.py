@@ -1,10 +1,11 @@
 """``auto``, the default backend: ``riccati``, then PIQP, then Clarabel, each only when the one
 before gave up.
 
-:class:`AutoBackend` runs :class:`~superr.qp.riccati.RiccatiBackend` on every QP that has the
-structure and keeps its answer when it solved or certified infeasibility (a Farkas test on
-the diverging multipliers); a QP it stopped on (iteration cap, lost factorisation) or one
-given without a structure goes to the persistent PIQP path. When PIQP does not solve it
+:class:`AutoBackend` runs :class:`~superr.qp.riccati.RiccatiBackend` on every stage-wise QP
+(:class:`~superr.qp.stagewise.StageQP`) and keeps its answer when it solved or certified
+infeasibility (a Farkas test on the diverging multipliers); a QP it stopped on (iteration
+cap, lost factorisation) goes to the persistent PIQP path on its CSC rendering, as do CSC
+matrices given directly. When PIQP does not solve it
 either and Clarabel is installed (the ``solvers`` extra), Clarabel gets the QP last: on
 synthetic ill-conditioned, badly scaled QPs (:mod:`superr.qp.hard`) it solves some that
 both interior points before it give up on or wrongly call infeasible. The answer returned is
@@ -70,23 +71,21 @@ class AutoBackend(QPBackend):
             self.last.reset()
 
     def stage(self, structure, lin, dx0, backoffs):
-        """``riccati``'s staged fill (None without numba)."""
+        """``riccati``'s load of the stage-wise QP (None without numba)."""
         return None if self.fast is None else self.fast.stage(structure, lin, dx0, backoffs)
 
     def solve_staged(self, staged, warm=None) -> QPResult:
-        """As :meth:`solve`, on a QP ``riccati`` wrote into its blocks; the fallbacks get its
-        matrices, filled then."""
-        if self.fast is None or staged.backend is not self.fast:
+        """``riccati`` on the stage-wise QP first; PIQP (then Clarabel) on its CSC rendering,
+        made then, when that neither solved nor certified infeasibility."""
+        if self.fast is None:
             return self.solve(*staged.matrices(), warm=warm)
         return self._or_fallback(self.fast.solve_staged(staged, warm), staged.matrices, warm)
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
-        """``riccati`` first; PIQP when that neither solved nor certified infeasibility;
-        Clarabel when PIQP did neither either."""
-        mats = lambda: (P, q, A, b, G, h)  # noqa: E731
-        if self.fast is None:
-            return self._or_last(self.fallback.solve(P, q, A, b, G, h, warm), mats)
-        return self._or_fallback(self.fast.solve(P, q, A, b, G, h, warm), mats, warm)
+        """CSC matrices (``riccati`` reads stage-wise QPs only): PIQP, then Clarabel when
+        PIQP neither solved nor certified infeasibility."""
+        return self._or_last(self.fallback.solve(P, q, A, b, G, h, warm),
+                             lambda: (P, q, A, b, G, h))
 
     def _or_fallback(self, res, matrices, warm) -> QPResult:
         """``riccati``'s answer when it solved or certified infeasibility (a Farkas

@@ -1,7 +1,9 @@
 """QP backend interface: a persistent object set up once per problem and updated per solve.
 
-``solve(P, q, A, b, G, h, warm)`` takes the problem's CSC matrices (``P`` upper triangle,
-same pattern every call) and returns a :class:`QPResult`. A failed solve returns a result
+The solver hands every backend the stage-wise QP (:class:`~superr.qp.stagewise.StageQP`)
+through :meth:`QPBackend.solve_staged`; its default solves the CSC rendering with
+``solve(P, q, A, b, G, h, warm)`` (``P`` upper triangle, same pattern every call), the one
+method a backend must write. Both return a :class:`QPResult`. A failed solve returns a result
 whose ``status`` says why; the SQP decides what to do (an MPC never crashes on it).
 """
 

@@ -26,6 +26,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from .base import kkt_residuals
+from .stagewise import StageQP
 from .structure import QPStructure
 
 KINDS = ("ill", "scaled", "equal", "mixed")
@@ -59,7 +60,7 @@ def _problem(N, nx, nu, mx):
 
 def hard_qp(rng: np.random.Generator, kind: str = "mixed", unstable: bool = False,
             soft: bool = False):
-    """One hard QP: ``(structure, (P, q, A, b, G, h))`` (see the module docstring).
+    """One hard QP: ``(structure, StageQP)`` (see the module docstring).
 
     Parameters
     ----------
@@ -106,8 +107,7 @@ def hard_qp(rng: np.random.Generator, kind: str = "mixed", unstable: bool = Fals
                           cons=[box, half])
     st = QPStructure(_problem(N, nx, nu, mx), soft="state" if soft else False)
     backoffs = [np.zeros((N, 2 * nu)), np.zeros((N, mx))]
-    mats = st.fill(lin, xs[0], backoffs)
-    return st, tuple(m.copy() for m in mats)
+    return st, StageQP(st, lin, xs[0], backoffs)
 
 
 def sample(seed: int, count: int, unstable: bool):
@@ -152,12 +152,13 @@ def survey(qps, backends=("riccati", "auto", "piqp", "clarabel")):
     names = [b for b in backends if b in available_backends()]
     counts = {b: {"solved": 0, "failed": 0, "wrong": 0} for b in names}
     rows = []
-    for st, mats in qps:
+    for st, qp in qps:
         results = {}
         for name in names:
             be = make_backend(name)
             be.configure(st)
-            results[name] = be.solve(*mats)
+            results[name] = be.solve_staged(qp)
+        mats = qp.matrices()
         v = judge(mats, results)
         rows.append((v, results))
         for name in names:

@@ -13,9 +13,10 @@ slack capped by the row's back-off (``0 ≤ s ≤ β``) — is *declared* by the
 :class:`~superr.qp.QPStructure` that builds the QP (:class:`StageRows`, one per
 constraint), never read off a sparsity pattern. :class:`StageLayout` places every row and
 column in its stage; :class:`StageQP` is one SQP iteration's QP: the linearisation's own
-blocks, the initial error and the back-offs, which ``riccati`` copies straight into its
-interior point's stage arrays. Sparse backends read its CSC rendering
-(:meth:`StageQP.matrices`, :meth:`superr.qp.QPStructure.fill`); DAQP condenses that.
+blocks, the initial error and the back-offs, the one thing the solver hands every backend:
+``riccati`` copies it straight into its interior point's stage arrays; sparse backends read
+its CSC rendering (:meth:`StageQP.matrices`, :meth:`superr.qp.QPStructure.fill`); DAQP
+condenses that.
 
 The stage numbering is the CSC rendering's: stage ``k``'s columns are the QP vector's
 ``ix[k] … ix[k+1]`` in order, and the rows of a stage are the QP's inequality rows that lie
@@ -33,7 +34,8 @@ from ..kernels import _F8
 #: the Hessian of a slack column (a tiny diagonal keeps the QP strictly convex)
 SLACK_HESSIAN = 1e-8
 
-_NONE = np.zeros((0, 0), dtype=np.int64)
+_NONE = np.zeros((0, 0), dtype=np.int64)  # the floor / cap rows of a hard constraint
+_EMPTY = np.zeros((0, 0, 0))  # the Gx / Gu block of a constraint that reads none
 
 
 class StageRows(NamedTuple):
@@ -154,14 +156,14 @@ class StageQP:
     (``Hxx``, ``Huu``, ``gx``, ``gu``, ``Fx``, ``Fu``, the gaps ``c_k``, each constraint's
     ``Gx``, ``Gu``, ``g``), the initial error ``dx0`` and the back-offs, on the layout its
     ``structure`` declared (:attr:`layout`). Read, never copied: the arrays are the
-    linearisation's. :meth:`matrices` renders the CSC form (once); ``backend`` is the
-    backend that holds it in its own arrays, if one does (``riccati``'s :meth:`stage`)."""
+    linearisation's. Every backend takes it (:meth:`~superr.qp.QPBackend.solve_staged`);
+    :meth:`matrices` renders its CSC form for those that read that."""
 
-    __slots__ = ("structure", "lin", "dx0", "backoffs", "backend", "_mats")
+    __slots__ = ("structure", "lin", "dx0", "backoffs", "_mats")
 
-    def __init__(self, structure, lin, dx0, backoffs, backend=None):
+    def __init__(self, structure, lin, dx0, backoffs):
         self.structure, self.lin, self.dx0, self.backoffs = structure, lin, dx0, backoffs
-        self.backend, self._mats = backend, None
+        self._mats = None
 
     @property
     def layout(self) -> StageLayout:
@@ -169,33 +171,46 @@ class StageQP:
         return self.structure.stages
 
     def matrices(self):
-        """``(P, q, A, b, G, h)``: the CSC rendering (:meth:`superr.qp.QPStructure.fill`),
-        made on first call."""
-        if self._mats is None:
-            self._mats = self.structure.fill(self.lin, self.dx0, self.backoffs)
+        """``(P, q, A, b, G, h)``: the CSC rendering (:meth:`superr.qp.QPStructure.fill`,
+        into the structure's own arrays), made again only when the structure rendered
+        another QP since."""
+        st = self.structure
+        if self._mats is None or st.rendered is not self:
+            self._mats = st.fill(self.lin, self.dx0, self.backoffs)
+            st.rendered = self
         return self._mats
 
-    def plain(self) -> bool:
-        """Every block a float64 C array of the layout's shape (what the compiled copy
-        reads as it is; else the CSC rendering, which converts or raises, is the way)."""
+    def blocks(self):
+        """``(Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, cons)``, ``cons`` one ``(Gx, Gu, g, β)``
+        per constraint (``Gx`` empty on an empty support, ``Gu`` without inputs), each a
+        float64 C array of the layout's shape (converted only where it is not one), or None
+        when a block has another shape (the CSC rendering then says what is wrong)."""
         lay, lin = self.layout, self.lin
         N1, n, nu = lay.N1, lay.nx, lay.nu
         N = N1 - 1
-        read = [(lin.Hxx, (N1, n, n)), (lin.Huu, (N, nu, nu)), (lin.Fx, (N, n, n)),
-                (lin.Fu, (N, n, nu)), (lin.gx, (N1, n)), (lin.gu, (N, nu)), (self.dx0, (n,)),
-                (lin.gaps, (N, n))]
-        cons, betas = lin.cons, self.backoffs
-        if len(cons) != len(lay.cons) or len(betas) != len(lay.cons):
-            return False
-        for c, cv, beta in zip(lay.cons, cons, betas, strict=True):
-            shape = c.rows.shape
-            read += ((cv.g, shape), (beta, shape))
-            if c.support.size:
-                read.append((cv.Gx, shape + (n,)))
-            if c.uses_input:
-                read.append((cv.Gu, shape + (nu,)))
-        for a, shape in read:
-            if not (type(a) is np.ndarray and a.shape == shape and a.dtype is _F8
-                    and a.flags.c_contiguous):
-                return False
-        return True
+        try:
+            out = [_plain(lin.Hxx, (N1, n, n)), _plain(lin.Huu, (N, nu, nu)),
+                   _plain(lin.Fx, (N, n, n)), _plain(lin.Fu, (N, n, nu)),
+                   _plain(lin.gx, (N1, n)), _plain(lin.gu, (N, nu)), _plain(self.dx0, (n,)),
+                   _plain(lin.gaps, (N, n))]
+            cons, betas = lin.cons, self.backoffs
+            if len(cons) != len(lay.cons) or len(betas) != len(lay.cons):
+                return None
+            rows = []
+            for c, cv, beta in zip(lay.cons, cons, betas, strict=True):
+                shape = c.rows.shape
+                rows.append((_plain(cv.Gx, shape + (n,)) if c.support.size else _EMPTY,
+                             _plain(cv.Gu, shape + (nu,)) if c.uses_input else _EMPTY,
+                             _plain(cv.g, shape), _plain(beta, shape)))
+        except (TypeError, ValueError, AttributeError):  # not arrays of numbers
+            return None
+        if any(a is None for a in out) or any(a is None for r in rows for a in r):
+            return None
+        return (*out, rows)
+
+
+def _plain(a, shape):
+    """``a`` as a float64 C array (itself when it is one) if it has ``shape``, else None."""
+    if not (type(a) is np.ndarray and a.dtype is _F8 and a.flags.c_contiguous):
+        a = np.ascontiguousarray(a, dtype=np.float64)
+    return a if a.shape == shape else None

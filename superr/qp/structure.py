@@ -1,4 +1,10 @@
-"""The multiple-shooting QP of one SQP iteration, with a fixed sparsity pattern.
+"""The multiple-shooting QP of one SQP iteration: its declaration, and its CSC rendering with
+a fixed sparsity pattern.
+
+:class:`QPStructure` declares, once per problem, every knot's columns and every
+constraint's rows and their kinds (hard, ℓ1-slacked, slack capped by the back-off): the
+stage-wise form (:attr:`QPStructure.stages`, :mod:`superr.qp.stagewise`) and the CSC form
+below are two views of that declaration.
 
 Variables ``z = [δx_0, δu_0, δx_1, δu_1, …, δx_N]``;
 
@@ -98,6 +104,7 @@ class QPStructure:
         self.b = np.zeros(self.neq)
         self.h = np.zeros(rows)
         self.stages = StageLayout(self)  # the same QP, by stage (superr.qp.stagewise)
+        self.rendered = None  # the StageQP the matrices hold (StageQP.matrices)
 
     def _slack_kind(self, c):
         if self.soft and not c.uses_input:
@@ -217,6 +224,7 @@ class QPStructure:
     def fill(self, lin, dx0, backoffs, reg: float = 0.0):
         """Write values of the QP at linearisation ``lin`` with initial error ``dx0`` and
         back-offs (one (K_c, m_c) array per constraint). Returns ``(P, q, A, b, G, h)``."""
+        self.rendered = None
         nb = fast()
         if nb is not None and self._fits(lin, backoffs):
             return self._fill_compiled(nb, lin, dx0, backoffs, reg)
