@@ -75,7 +75,9 @@ class Plan:
     that has a solution). ``reason`` keeps the backend's own words for the last QP;
     ``violation`` is the largest deterministic constraint violation or dynamics gap of the
     returned trajectory. ``feasible`` needs both: every QP solved and ``violation`` within
-    the solver's ``feasibility_tol``.
+    the solver's ``feasibility_tol``. ``timings``: seconds per phase (:data:`PHASES`, and
+    ``"sqp"``), and ``"qp_iterations"``, the backend's iterations summed over the QPs (a
+    count).
     """
 
     xs: np.ndarray
@@ -384,6 +386,7 @@ class Solver:
             t = time.perf_counter()
             res = self.solve_qp(backend, mats, res)
             T["qp_solve"] += time.perf_counter() - t
+            T["qp_iterations"] = T.get("qp_iterations", 0) + res.iterations  # (a count)
             out.qp, out.lin, out.uncertainty = res, lin, unc
             if not res.ok:  # a QP that stopped early is no solution either
                 out.status = "infeasible" if res.status == "infeasible" else "failed"

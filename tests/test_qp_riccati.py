@@ -323,3 +323,23 @@ def test_long_horizons_take_no_more_interior_point_iterations(monkeypatch):
         assert len(its) >= 170
         med[N] = float(np.median(its[20:170]))  # after the take-off
     assert med[80] <= med[20], med
+
+
+def test_bench_rows_report_the_interior_point_iterations_per_step(monkeypatch):
+    """``superr bench`` rows carry ``qp_iterations``: the median over the timed steps of the
+    interior point's iterations in each step (one QP per real-time step here)."""
+    from superr.bench.quadrotor import bench_quadrotor
+    from superr.qp import riccati
+
+    its = []
+    answer = riccati.RiccatiBackend._answer
+
+    def spy(lay, status, it, *rest):
+        its.append(it)
+        return answer(lay, status, it, *rest)
+
+    monkeypatch.setattr(riccati.RiccatiBackend, "_answer", staticmethod(spy))
+    out = bench_quadrotor(repeats=9, Ns=(8,), methods=("D-MPC",), warmup=3)
+    (row,) = out["rows"]
+    assert len(its) >= 13  # the first step's warm start, then one QP per step
+    assert row["qp_iterations"] == float(np.median(its[-9:]))

@@ -33,7 +33,8 @@ def loop_row(results, warmup: int) -> dict:
     total = cat("total")
     st = stats(total)
     return {"median_ms": st["median_ms"], "p90_ms": st["p90_ms"], "mean_ms": st["mean_ms"],
-            "phases_ms": phases_ms(total, {k: cat(k) for k in PHASES})}
+            "phases_ms": phases_ms(total, {k: cat(k) for k in PHASES}),
+            "qp_iterations": float(np.median(cat("qp_iterations")))}
 
 
 def first_call(fn):
@@ -58,18 +59,20 @@ def timed(fn, repeats, warmup=3):
     first = first_call(fn)[1]
     for _ in range(warmup - 1):
         fn()
-    wall, phases, per_it = [], {k: [] for k in PHASES}, []
+    wall, phases, per_it, qp_its = [], {k: [] for k in PHASES}, [], []
     for _ in range(repeats):
         t = time.perf_counter()
         plan = fn()
         wall.append(time.perf_counter() - t)
         for k in PHASES:
             phases[k].append(plan.timings.get(k, 0.0))
+        qp_its.append(plan.timings.get("qp_iterations", 0))
         if "sqp" in plan.timings:
             per_it.append(plan.timings["sqp"] / max(plan.iterations, 1))
     out = stats(wall)
     out["phases_ms"] = phases_ms(np.asarray(wall), {k: np.asarray(v) for k, v in phases.items()})
     out["iterations"] = int(plan.iterations)
+    out["qp_iterations"] = float(np.median(qp_its))
     if per_it:  # one SQP iteration: the solve's iterations alone, without its set-up and report
         out["sqp_iteration_ms"] = float(np.median(per_it) * 1e3)
         out["notes"] = (f"{out['iterations']} SQP iterations, "
@@ -80,7 +83,8 @@ def timed(fn, repeats, warmup=3):
 
 
 def format_rows(result: dict) -> str:
-    """The rows of a bench result as a text table (median, p90, first call, phases)."""
+    """The rows of a bench result as a text table (median, p90, first call, phases, the
+    interior-point iterations per step or solve where measured)."""
     lines = [f"superr bench {result['benchmark']} (qp={result['qp']}, "
              f"kernels={result.get('kernels', '?')}, {result['repeats']} repeats, one process)"]
     hdr = (f"{'method':44s} {'N':>3s} {'median':>8s} {'p90':>8s} {'first':>9s}  "
@@ -88,7 +92,8 @@ def format_rows(result: dict) -> str:
     lines.append(hdr)
     for r in result["rows"]:
         ph = " ".join(f"{k}={v:.2f}" for k, v in r["phases_ms"].items())
+        its = f" qp_iterations={r['qp_iterations']:g}" if "qp_iterations" in r else ""
         lines.append(f"{r['method']:44s} {str(r.get('N', '')):>3s} {r['median_ms']:7.2f}ms "
                      f"{r['p90_ms']:7.2f}ms {r.get('first_call_ms', float('nan')):7.1f}ms  {ph}"
-                     + (f"  ({r['notes']})" if r.get("notes") else ""))
+                     + its + (f"  ({r['notes']})" if r.get("notes") else ""))
     return "\n".join(lines)

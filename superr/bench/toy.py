@@ -24,7 +24,7 @@ def bench_toy(repeats: int = 200, qp: str = DEFAULT_QP) -> dict:
     def full():
         d = solver.solve(x0)
         s = solver.solve(x0, sources=sources, delta=0.1, xs=d.xs, us=d.us)
-        for k in PHASES:
+        for k in (*PHASES, "qp_iterations"):
             s.timings[k] += d.timings[k]
         s.timings.pop("sqp", None)  # two solves: no one per-iteration figure
         return s
