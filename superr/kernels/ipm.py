@@ -20,6 +20,8 @@ against PIQP's optimum, multipliers and verdicts (no reference kernel to match t
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 
 from ._jit import jit as _exact_jit  # no fast-math: the stage-wise load copies, to the bit
@@ -733,6 +735,23 @@ FLOATS = (("H", 3), ("g", 2), ("AB", 3), ("c", 2), ("x0", 1), ("Dv", 3), ("d", 2
 INTS = (("Dc", 3), ("Dn", 2), ("nr", 1), ("rtype", 2), ("rel", 2), ("crow", 2), ("brow", 3),
         ("fx", 1), ("d_dst", 1))
 
+# the interior point's named structs (HPIPM's qp, qp_sol, arg, ws): numba compiles
+# namedtuples as it does tuples, so the kernels index them by position or by name alike
+#: the stage-wise QP as the interior point holds it (scaled in place by the solve)
+StageBlocks = namedtuple("StageBlocks", "H g AB c x0 Dc Dv Dn nr d")
+#: the rows each eliminated column is eliminated through (superr.qp.riccati._Layout)
+Elimination = namedtuple("Elimination", "rtype rel crow brow")
+#: the state width, the columns [A B] fill and the columns kept in the recursion
+Dims = namedtuple("Dims", "nx nab nwr")
+#: the primal-dual iterate: stage variables, dynamics and inequality multipliers, slacks
+Iterate = namedtuple("Iterate", "w pi lam t")
+#: the factorisation's work arrays (_factor) and the vector passes' (_solve)
+FactorWork = namedtuple("FactorWork", "Pm K L Li M PAB dl sige")
+VectorWork = namedtuple("VectorWork", "pv kff dw dpi tmp")
+#: the row of each packed array in the tables ``fm`` / ``im`` (by name: ``_F.rw``)
+_F = namedtuple("FloatRows", [k for k, _ in FLOATS])(*range(len(FLOATS)))
+_I = namedtuple("IntRows", [k for k, _ in INTS])(*range(len(INTS)))
+
 
 @jit
 def _v1(B, meta, i):
@@ -753,6 +772,14 @@ def _v3(B, meta, i):
 
 
 @jit
+def _blocks(F, fm, Z, im):
+    """The :class:`StageBlocks` of the packed buffers (views)."""
+    return StageBlocks(_v3(F, fm, _F.H), _v2(F, fm, _F.g), _v3(F, fm, _F.AB), _v2(F, fm, _F.c),
+                       _v1(F, fm, _F.x0), _v3(Z, im, _I.Dc), _v3(F, fm, _F.Dv),
+                       _v2(Z, im, _I.Dn), _v1(Z, im, _I.nr), _v2(F, fm, _F.d))
+
+
+@jit
 def solve_packed(F, fm, Z, im, dims, theta, eps_abs, eps_rel, max_iter, x, y, z):
     """:func:`ipm_solve` on the arrays packed in ``F`` / ``Z`` (row ``i`` of ``fm`` / ``im``:
     offset and shape of the ``i``-th entry of :data:`FLOATS` / :data:`INTS`), the stage
@@ -761,22 +788,23 @@ def solve_packed(F, fm, Z, im, dims, theta, eps_abs, eps_rel, max_iter, x, y, z)
     ``y`` (equality multipliers, PIQP's sign), ``z`` (inequality multipliers) are written in
     the CSC rendering's order and the multipliers kept for a warm start. Returns
     ``(status, iterations, primal, dual, gap)``."""
-    H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
-    Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
-    w, pi, lam, t = _v2(F, fm, 7), _v2(F, fm, 8), _v2(F, fm, 9), _v2(F, fm, 10)
-    fw = (_v3(F, fm, 11), _v3(F, fm, 12), _v3(F, fm, 13), _v2(F, fm, 14), _v2(F, fm, 15),
-          _v2(F, fm, 16), _v2(F, fm, 17), _v2(F, fm, 18))
-    vw = (_v2(F, fm, 19), _v2(F, fm, 20), _v2(F, fm, 21), _v2(F, fm, 22), _v1(F, fm, 23))
-    lam0 = _v2(F, fm, 34)
-    Dc, Dn, nr = _v3(Z, im, 0), _v2(Z, im, 1), _v1(Z, im, 2)
-    el = (_v2(Z, im, 3), _v2(Z, im, 4), _v2(Z, im, 5), _v3(Z, im, 6))
-    fx, d_dst = _v1(Z, im, 7), _v1(Z, im, 8)
-    qp = (H, g, AB, c, x0, Dc, Dv, Dn, nr, d)
-    st = (w, pi, lam, t)
+    qp = _blocks(F, fm, Z, im)
+    st = Iterate(_v2(F, fm, _F.w), _v2(F, fm, _F.pi), _v2(F, fm, _F.lam), _v2(F, fm, _F.t))
+    fw = FactorWork(_v3(F, fm, _F.Pm), _v3(F, fm, _F.K), _v3(F, fm, _F.L), _v2(F, fm, _F.Li),
+                    _v2(F, fm, _F.M), _v2(F, fm, _F.PAB), _v2(F, fm, _F.dl),
+                    _v2(F, fm, _F.sige))
+    vw = VectorWork(_v2(F, fm, _F.pv), _v2(F, fm, _F.kff), _v2(F, fm, _F.dw),
+                    _v2(F, fm, _F.dpi), _v1(F, fm, _F.tmp))
+    el = Elimination(_v2(Z, im, _I.rtype), _v2(Z, im, _I.rel), _v2(Z, im, _I.crow),
+                     _v3(Z, im, _I.brow))
+    lam0 = _v2(F, fm, _F.lam0)
     status, it, rp, rd, gap = ipm_solve(
-        qp, el, dims, st, fw, vw, _v2(F, fm, 24), _v2(F, fm, 25), _v2(F, fm, 26),
-        _v2(F, fm, 27), _v2(F, fm, 28), _v2(F, fm, 29), _v2(F, fm, 30), _v2(F, fm, 31),
-        _v2(F, fm, 32), _v2(F, fm, 33), lam0, theta, eps_abs, eps_rel, max_iter)
+        qp, el, dims, st, fw, vw, _v2(F, fm, _F.rw), _v2(F, fm, _F.rd), _v2(F, fm, _F.ri),
+        _v2(F, fm, _F.rc), _v2(F, fm, _F.sig), _v2(F, fm, _F.g_hat), _v2(F, fm, _F.dlam),
+        _v2(F, fm, _F.dt), _v2(F, fm, _F.cs), _v2(F, fm, _F.rs), lam0, theta, eps_abs,
+        eps_rel, max_iter)
+    w, pi, lam = st.w, st.pi, st.lam
+    fx, d_dst = _v1(Z, im, _I.fx), _v1(Z, im, _I.d_dst)
     if status == SOLVED:
         wf, lf, pf, l0 = w.reshape(-1), lam.reshape(-1), pi.reshape(-1), lam0.reshape(-1)
         for i in range(fx.size):
@@ -799,7 +827,8 @@ def load_stages(F, fm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, slack_at, penalty, s
     block by block, and each slack column (``slack_at``: its stage and local column) gets
     the Hessian ``slack_h`` and the gradient ``penalty``. The constraints:
     :func:`load_rows`."""
-    H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
+    H, g, AB = _v3(F, fm, _F.H), _v2(F, fm, _F.g), _v3(F, fm, _F.AB)
+    c, x0 = _v2(F, fm, _F.c), _v1(F, fm, _F.x0)
     N1, n, nu = Hxx.shape[0], Hxx.shape[1], Huu.shape[1]
     for k in range(N1):
         for i in range(n):
@@ -830,13 +859,17 @@ def load_stages(F, fm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, slack_at, penalty, s
 
 
 @_exact_jit
-def load_rows(F, fm, knots, rows, support, Gx, Gu, g, beta, floor, cap):
-    """One constraint's rows (:class:`~superr.qp.stagewise.StageRows`) into the stage
-    blocks: row ``r`` at ``knots[a]`` is stage row ``rows[a, r]``, its entries ``Gx`` on
-    ``support``, then ``Gu`` (when it has rows), then ``−1`` on its slack (when ``floor``
-    has rows: the slack's ``−s ≤ 0`` rows; ``cap``: its ``s ≤ β`` rows), its right-hand
-    side the tightened ``−g − β``."""
-    Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
+def load_rows(F, fm, R, rm, ci, Gx, Gu, g, beta):
+    """Constraint ``ci``'s rows (:class:`~superr.qp.stagewise.StageRows`, packed in ``R`` /
+    ``rm``: rows ``5 ci …`` hold its knots, stage rows, support, floor and cap rows) into
+    the stage blocks: row ``r`` at ``knots[a]`` is stage row ``rows[a, r]``, its entries
+    ``Gx`` on ``support``, then ``Gu`` (when it has rows), then ``−1`` on its slack (when
+    ``floor`` has rows: the slack's ``−s ≤ 0`` rows; ``cap``: its ``s ≤ β`` rows), its
+    right-hand side the tightened ``−g − β``."""
+    Dv, d = _v3(F, fm, _F.Dv), _v2(F, fm, _F.d)
+    i = 5 * ci
+    knots, rows, support = _v1(R, rm, i), _v2(R, rm, i + 1), _v1(R, rm, i + 2)
+    floor, cap = _v2(R, rm, i + 3), _v2(R, rm, i + 4)
     ns, nu = support.size, Gu.shape[2]
     soft, capped = floor.shape[0] > 0, cap.shape[0] > 0
     for a in range(rows.shape[0]):

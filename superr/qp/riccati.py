@@ -86,6 +86,10 @@ class _Layout:
         self.d = np.zeros((N1, stages.rmax))
         self._eliminate(stages.coupled, eliminate)
         self._work()
+        # each constraint's knots, stage rows, support, floor and cap rows, packed (load_rows)
+        cons = [a for c in stages.cons for a in (c.knots, c.rows, c.support, c.floor, c.cap)]
+        self.R, self.rm = self._buffer([(i, a.ndim) for i, a in enumerate(cons)],
+                                       dict(enumerate(cons)), np.int64)[:2]
 
     def _eliminable(self, j, P_off, in_rows) -> bool:
         """Column ``j`` (local, every stage) can be eliminated per row: no Hessian coupling,
@@ -134,7 +138,9 @@ class _Layout:
         """The work arrays, then every array packed (:meth:`_pack`)."""
         N1, nx, nw, rmax, nwr = self.N1, self.nx, self.nw, self.rmax, self.nwr
         nv, ne = nwr - nx, max(nw - nwr, 1)
-        self.dims = (nx, self.nab, nwr)
+        from ..kernels.ipm import Dims
+
+        self.dims = Dims(nx, self.nab, nwr)
         self.ny = N1 * nx  # equality multipliers
         self.warm = False
         shapes = {"x0": (nx,), "w": (N1, nw), "pi": (N1, nx), "lam": (N1, rmax),
@@ -263,12 +269,12 @@ class RiccatiBackend(QPBackend):
         lay = self._stages
         if lay is None:
             lay = self._stages = _Layout(qp.layout, bool(self.options["eliminate"]))
-        Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, cons = blocks
-        sl, ipm, F, fm = qp.layout, self._ipm, lay.F, lay.fm
+        (Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps), cons = blocks
+        sl, ipm, F, fm, R, rm = qp.layout, self._ipm, lay.F, lay.fm, lay.R, lay.rm
         ipm.load_stages(F, fm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, sl.slack_at, sl.penalty,
                         SLACK_HESSIAN)
-        for c, (Gx, Gu, g, beta) in zip(sl.cons, cons, strict=True):
-            ipm.load_rows(F, fm, c.knots, c.rows, c.support, Gx, Gu, g, beta, c.floor, c.cap)
+        for ci, (Gx, Gu, g, beta) in enumerate(cons):
+            ipm.load_rows(F, fm, R, rm, ci, Gx, Gu, g, beta)
         lay.staged = qp  # what the stage blocks now hold
         return True
 

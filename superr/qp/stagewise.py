@@ -145,6 +145,14 @@ class StageLayout:
         sc = np.asarray(st.slack_cols, dtype=np.int64)
         self.slack_at = _i8(np.stack([stage[sc], local[sc]]))
         self.penalty = np.ascontiguousarray(st.q[sc], dtype=np.float64)
+        # the shape of every block a StageQP reads, in StageQP.blocks' order
+        N = N1 - 1
+        self.shapes = [(N1, nx, nx), (N, nu, nu), (N, nx, nx), (N, nx, nu), (N1, nx), (N, nu),
+                       (nx,), (N, nx)]
+        for c in self.cons:
+            m = c.rows.shape
+            self.shapes += [m + (nx,) if c.support.size else (0, 0, 0),
+                            m + (nu,) if c.uses_input else (0, 0, 0), m, m]
         # Hessian coupling by (stage, local column): the full blocks H_xx, H_uu
         self.coupled = np.zeros((N1, self.nw), dtype=bool)
         self.coupled[:, :nx] = nx > 1
@@ -181,32 +189,38 @@ class StageQP:
         return self._mats
 
     def blocks(self):
-        """``(Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, cons)``, ``cons`` one ``(Gx, Gu, g, β)``
+        """``((Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps), cons)``, ``cons`` one ``(Gx, Gu, g, β)``
         per constraint (``Gx`` empty on an empty support, ``Gu`` without inputs), each a
         float64 C array of the layout's shape (converted only where it is not one), or None
         when a block has another shape (the CSC rendering then says what is wrong)."""
-        lay, lin = self.layout, self.lin
-        N1, n, nu = lay.N1, lay.nx, lay.nu
-        N = N1 - 1
+        lay, lin = self.structure.stages, self.lin
+        cons, betas = lin.cons, self.backoffs
+        if len(cons) != len(lay.cons) or len(betas) != len(lay.cons):
+            return None
         try:
-            out = [_plain(lin.Hxx, (N1, n, n)), _plain(lin.Huu, (N, nu, nu)),
-                   _plain(lin.Fx, (N, n, n)), _plain(lin.Fu, (N, n, nu)),
-                   _plain(lin.gx, (N1, n)), _plain(lin.gu, (N, nu)), _plain(self.dx0, (n,)),
-                   _plain(lin.gaps, (N, n))]
-            cons, betas = lin.cons, self.backoffs
-            if len(cons) != len(lay.cons) or len(betas) != len(lay.cons):
-                return None
-            rows = []
-            for c, cv, beta in zip(lay.cons, cons, betas, strict=True):
-                shape = c.rows.shape
-                rows.append((_plain(cv.Gx, shape + (n,)) if c.support.size else _EMPTY,
-                             _plain(cv.Gu, shape + (nu,)) if c.uses_input else _EMPTY,
-                             _plain(cv.g, shape), _plain(beta, shape)))
-        except (TypeError, ValueError, AttributeError):  # not arrays of numbers
+            out = (lin.Hxx, lin.Huu, lin.Fx, lin.Fu, lin.gx, lin.gu, self.dx0, lin.gaps)
+            rows = [(cv.Gx if c.support.size else _EMPTY, cv.Gu if c.uses_input else _EMPTY,
+                     cv.g, beta) for c, cv, beta in zip(lay.cons, cons, betas, strict=True)]
+        except AttributeError:
+            return None
+        shapes = iter(lay.shapes)
+        for a in (*out, *(a for r in rows for a in r)):
+            if not (type(a) is np.ndarray and a.shape == next(shapes) and a.dtype is _F8
+                    and a.flags.c_contiguous):
+                return self._converted(out, rows)
+        return out, rows
+
+    def _converted(self, out, rows):
+        """:meth:`blocks` where some block is not a float64 C array of its shape."""
+        shapes = iter(self.structure.stages.shapes)
+        try:
+            out = tuple(_plain(a, next(shapes)) for a in out)
+            rows = [tuple(_plain(a, next(shapes)) for a in r) for r in rows]
+        except (TypeError, ValueError):  # not arrays of numbers
             return None
         if any(a is None for a in out) or any(a is None for r in rows for a in r):
             return None
-        return (*out, rows)
+        return out, rows
 
 
 def _plain(a, shape):
