@@ -13,7 +13,11 @@ solved by one backward Riccati factorisation (``O(N)``; HPIPM's approach) and tw
 vector passes (predictor and corrector share the factorisation). The inequality rows are kept
 sparse (column indices and values per row): box rows on the inputs cost one entry each.
 
-Everything here is allocation-free: the caller owns every array (made once per QP pattern
+The stage-wise QP (:class:`superr.qp.stagewise.StageQP`) is copied in by :func:`load_stages`
+and :func:`load_rows`; the solve takes named structs (:class:`StageBlocks`,
+:class:`Iterate`, :class:`Dims`, :class:`Elimination`, :class:`FactorWork`,
+:class:`VectorWork`: numba compiles namedtuples as tuples, indexed by name or position).
+Everything here is allocation-free: the caller owns every array (made once per stage layout
 by :mod:`superr.qp.riccati`). There is no NumPy twin: this is a QP solver, checked in the tests
 against PIQP's optimum, multipliers and verdicts (no reference kernel to match to rounding).
 """
