@@ -103,7 +103,7 @@ def test_joint_limits_rows():
 
 
 def test_reach_qp_is_written_into_the_riccati_stages():
-    # the staged fill takes C-ordered blocks only; anything else falls back to the CSC fill
+    # riccati copies the stage-wise QP into its stage blocks at the build (no CSC rendering)
     pytest.importorskip("numba")
     from superr.qp import StageQP
 
@@ -112,7 +112,9 @@ def test_reach_qp_is_written_into_the_riccati_stages():
     lin = s.linearize(np.tile(r.x0, (5, 1)), np.tile(r.u0, (4, 1)), r.model.p_nominal)
     zero = [np.zeros(cv.g.shape) for cv in lin.cons]
     assert all(cv.g.flags.c_contiguous for cv in lin.cons)
-    assert isinstance(s.build_qp(s.structure, lin, r.x0, zero, s.backend), StageQP)
+    qp = s.build_qp(s.structure, lin, r.x0, zero, s.backend)
+    assert isinstance(qp, StageQP) and s.backend._stages.staged is qp
+    assert s.structure.rendered is None  # (no CSC matrices were made)
 
 
 def test_frame_cost_gauss_newton_gradient():
