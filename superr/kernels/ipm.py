@@ -13,17 +13,22 @@ solved by one backward Riccati factorisation (``O(N)``; HPIPM's approach) and tw
 vector passes (predictor and corrector share the factorisation). The inequality rows are kept
 sparse (column indices and values per row): box rows on the inputs cost one entry each.
 
-Everything here is allocation-free: the caller owns every array (made once per QP pattern
+The stage-wise QP (:class:`superr.qp.stagewise.StageQP`) is copied in by :func:`load_stages`
+and :func:`load_rows`; the solve takes named structs (:class:`StageBlocks`,
+:class:`Iterate`, :class:`Dims`, :class:`Elimination`, :class:`FactorWork`,
+:class:`VectorWork`: numba compiles namedtuples as tuples, indexed by name or position).
+Everything here is allocation-free: the caller owns every array (made once per stage layout
 by :mod:`superr.qp.riccati`). There is no NumPy twin: this is a QP solver, checked in the tests
 against PIQP's optimum, multipliers and verdicts (no reference kernel to match to rounding).
 """
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 
-from ._jit import jit as _exact_jit  # no fast-math: the staged fill copies, to the bit
-from .linalg import scatter1, scatter_flat, scatter_rhs
+from ._jit import jit as _exact_jit  # no fast-math: the stage-wise load copies, to the bit
 
 # a solver, not a reference twin: reassociation and fused multiply-adds let LLVM vectorise the
 # small dot products (NaN/inf semantics kept: no "nnan"/"ninf")
@@ -34,33 +39,6 @@ def jit(fn):
     """:func:`superr.kernels._jit.jit` (the package's on-disk cache) with fast-math
     reassociation."""
     return _exact_jit(fn, fastmath=_FAST)
-
-
-@jit
-def load(Hf, h_ij, h_ji, Pd, gf, fx, q, ABf, a_dst, a_src, Ad, a_id, x0, cf, b, Dvf, g_dst, Gd,
-         df, d_dst, h) -> bool:
-    """Scatter one QP's CSC values into the stage blocks (flat views); False when the
-    dynamics' identity entries are not 1 (not the structure's QP)."""
-    for i in range(a_id.size):
-        if Ad[a_id[i]] != 1.0:
-            return False
-    for i in range(h_ij.size):
-        Hf[h_ij[i]] = Pd[i]
-        Hf[h_ji[i]] = Pd[i]
-    for i in range(fx.size):
-        gf[fx[i]] = q[i]
-    for i in range(a_dst.size):
-        ABf[a_dst[i]] = -Ad[a_src[i]]
-    nx = x0.size
-    for i in range(nx):
-        x0[i] = b[i]
-    for i in range(cf.size):
-        cf[i] = b[nx + i]
-    for i in range(g_dst.size):
-        Dvf[g_dst[i]] = Gd[i]
-    for i in range(d_dst.size):
-        df[d_dst[i]] = h[i]
-    return True
 
 
 # status codes returned by ipm_solve
@@ -756,10 +734,27 @@ FLOATS = (("H", 3), ("g", 2), ("AB", 3), ("c", 2), ("x0", 1), ("Dv", 3), ("d", 2
           ("pv", 2), ("kff", 2), ("dw", 2), ("dpi", 2), ("tmp", 1),
           ("rw", 2), ("rd", 2), ("ri", 2), ("rc", 2), ("sig", 2), ("g_hat", 2), ("dlam", 2),
           ("dt", 2), ("cs", 2), ("rs", 2), ("lam0", 2))
-#: the packed integer arrays in order: the stage rows, then the scatter maps of :func:`load`
+#: the packed integer arrays in order: the stage rows, the eliminated columns' rows, then
+#: each QP column's and inequality row's flat stage place (the answer's order)
 INTS = (("Dc", 3), ("Dn", 2), ("nr", 1), ("rtype", 2), ("rel", 2), ("crow", 2), ("brow", 3),
-        ("h_ij", 1), ("h_ji", 1), ("fx", 1), ("a_dst", 1), ("a_src", 1), ("a_id", 1),
-        ("g_dst", 1), ("d_dst", 1))
+        ("fx", 1), ("d_dst", 1))
+
+# the interior point's named structs (HPIPM's qp, qp_sol, arg, ws): numba compiles
+# namedtuples as it does tuples, so the kernels index them by position or by name alike
+#: the stage-wise QP as the interior point holds it (scaled in place by the solve)
+StageBlocks = namedtuple("StageBlocks", "H g AB c x0 Dc Dv Dn nr d")
+#: the rows each eliminated column is eliminated through (superr.qp.riccati._Layout)
+Elimination = namedtuple("Elimination", "rtype rel crow brow")
+#: the state width, the columns [A B] fill and the columns kept in the recursion
+Dims = namedtuple("Dims", "nx nab nwr")
+#: the primal-dual iterate: stage variables, dynamics and inequality multipliers, slacks
+Iterate = namedtuple("Iterate", "w pi lam t")
+#: the factorisation's work arrays (_factor) and the vector passes' (_solve)
+FactorWork = namedtuple("FactorWork", "Pm K L Li M PAB dl sige")
+VectorWork = namedtuple("VectorWork", "pv kff dw dpi tmp")
+#: the row of each packed array in the tables ``fm`` / ``im`` (by name: ``_F.rw``)
+_F = namedtuple("FloatRows", [k for k, _ in FLOATS])(*range(len(FLOATS)))
+_I = namedtuple("IntRows", [k for k, _ in INTS])(*range(len(INTS)))
 
 
 @jit
@@ -781,39 +776,39 @@ def _v3(B, meta, i):
 
 
 @jit
-def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_rel, max_iter,
-                 x, y, z, staged=False):
-    """:func:`load` then :func:`ipm_solve` on the arrays packed in ``F`` / ``Z`` (row ``i``
-    of ``fm`` / ``im``: offset and shape of the ``i``-th entry of :data:`FLOATS` /
-    :data:`INTS`), in one call (one dispatch of a few arrays instead of some sixty). Solved:
-    ``x`` (the QP's variables), ``y`` (equality multipliers, PIQP's sign), ``z`` (inequality
-    multipliers) are written and the multipliers kept for a warm start. Returns
-    ``(status, iterations, primal, dual, gap)``; status -1: not the structure's QP. With
-    ``staged`` the stage blocks were written by :func:`fill_staged` (the CSC arguments are
-    not read)."""
-    H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
-    Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
-    w, pi, lam, t = _v2(F, fm, 7), _v2(F, fm, 8), _v2(F, fm, 9), _v2(F, fm, 10)
-    fw = (_v3(F, fm, 11), _v3(F, fm, 12), _v3(F, fm, 13), _v2(F, fm, 14), _v2(F, fm, 15),
-          _v2(F, fm, 16), _v2(F, fm, 17), _v2(F, fm, 18))
-    vw = (_v2(F, fm, 19), _v2(F, fm, 20), _v2(F, fm, 21), _v2(F, fm, 22), _v1(F, fm, 23))
-    lam0 = _v2(F, fm, 34)
-    Dc, Dn, nr = _v3(Z, im, 0), _v2(Z, im, 1), _v1(Z, im, 2)
-    el = (_v2(Z, im, 3), _v2(Z, im, 4), _v2(Z, im, 5), _v3(Z, im, 6))
-    fx, d_dst = _v1(Z, im, 9), _v1(Z, im, 14)
-    nx = dims[0]
-    cf = c.reshape(-1)[: (H.shape[0] - 1) * nx]
-    if not staged and not load(
-            H.reshape(-1), _v1(Z, im, 7), _v1(Z, im, 8), Pd, g.reshape(-1), fx, q,
-            AB.reshape(-1), _v1(Z, im, 10), _v1(Z, im, 11), Ad, _v1(Z, im, 12), x0, cf, b,
-            Dv.reshape(-1), _v1(Z, im, 13), Gd, d.reshape(-1), d_dst, h):
-        return -1, 0, 0.0, 0.0, 0.0
-    qp = (H, g, AB, c, x0, Dc, Dv, Dn, nr, d)
-    st = (w, pi, lam, t)
+def _blocks(F, fm, Z, im):
+    """The :class:`StageBlocks` of the packed buffers (views)."""
+    return StageBlocks(_v3(F, fm, _F.H), _v2(F, fm, _F.g), _v3(F, fm, _F.AB), _v2(F, fm, _F.c),
+                       _v1(F, fm, _F.x0), _v3(Z, im, _I.Dc), _v3(F, fm, _F.Dv),
+                       _v2(Z, im, _I.Dn), _v1(Z, im, _I.nr), _v2(F, fm, _F.d))
+
+
+@jit
+def solve_packed(F, fm, Z, im, dims, theta, eps_abs, eps_rel, max_iter, x, y, z):
+    """:func:`ipm_solve` on the arrays packed in ``F`` / ``Z`` (row ``i`` of ``fm`` / ``im``:
+    offset and shape of the ``i``-th entry of :data:`FLOATS` / :data:`INTS`), the stage
+    blocks as :func:`load_stages` and :func:`load_rows` wrote them, in one call (one
+    dispatch of a few arrays instead of some sixty). Solved: ``x`` (the QP's variables),
+    ``y`` (equality multipliers, PIQP's sign), ``z`` (inequality multipliers) are written in
+    the CSC rendering's order and the multipliers kept for a warm start. Returns
+    ``(status, iterations, primal, dual, gap)``."""
+    qp = _blocks(F, fm, Z, im)
+    st = Iterate(_v2(F, fm, _F.w), _v2(F, fm, _F.pi), _v2(F, fm, _F.lam), _v2(F, fm, _F.t))
+    fw = FactorWork(_v3(F, fm, _F.Pm), _v3(F, fm, _F.K), _v3(F, fm, _F.L), _v2(F, fm, _F.Li),
+                    _v2(F, fm, _F.M), _v2(F, fm, _F.PAB), _v2(F, fm, _F.dl),
+                    _v2(F, fm, _F.sige))
+    vw = VectorWork(_v2(F, fm, _F.pv), _v2(F, fm, _F.kff), _v2(F, fm, _F.dw),
+                    _v2(F, fm, _F.dpi), _v1(F, fm, _F.tmp))
+    el = Elimination(_v2(Z, im, _I.rtype), _v2(Z, im, _I.rel), _v2(Z, im, _I.crow),
+                     _v3(Z, im, _I.brow))
+    lam0 = _v2(F, fm, _F.lam0)
     status, it, rp, rd, gap = ipm_solve(
-        qp, el, dims, st, fw, vw, _v2(F, fm, 24), _v2(F, fm, 25), _v2(F, fm, 26),
-        _v2(F, fm, 27), _v2(F, fm, 28), _v2(F, fm, 29), _v2(F, fm, 30), _v2(F, fm, 31),
-        _v2(F, fm, 32), _v2(F, fm, 33), lam0, theta, eps_abs, eps_rel, max_iter)
+        qp, el, dims, st, fw, vw, _v2(F, fm, _F.rw), _v2(F, fm, _F.rd), _v2(F, fm, _F.ri),
+        _v2(F, fm, _F.rc), _v2(F, fm, _F.sig), _v2(F, fm, _F.g_hat), _v2(F, fm, _F.dlam),
+        _v2(F, fm, _F.dt), _v2(F, fm, _F.cs), _v2(F, fm, _F.rs), lam0, theta, eps_abs,
+        eps_rel, max_iter)
+    w, pi, lam = st.w, st.pi, st.lam
+    fx, d_dst = _v1(Z, im, _I.fx), _v1(Z, im, _I.d_dst)
     if status == SOLVED:
         wf, lf, pf, l0 = w.reshape(-1), lam.reshape(-1), pi.reshape(-1), lam0.reshape(-1)
         for i in range(fx.size):
@@ -827,28 +822,17 @@ def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_re
     return status, it, rp, rd, gap
 
 
-# -- the staged fill: a QPStructure's blocks straight into the stage arrays ----------------------
-#: rows of the staged fill's map table (superr.qp.riccati._StageMaps builds them): the maps of
-#: the constant entries, then four per constraint (its Gx block, Gu block, right-hand sides,
-#: slack caps; empty where it has none)
-STAGED_FIXED = ("pc", "ac", "qc", "gc", "hc")
-
-
+# -- the stage-wise QP (superr.qp.stagewise.StageQP) copied into the stage arrays ---------------
 @_exact_jit
-def fill_staged(F, fm, S, sm, V, vm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, q, h):
-    """What :meth:`superr.qp.QPStructure.fill` writes into the CSC matrices and :func:`load`
-    then reads into the stage blocks, in one pass, every value unchanged (the same bits),
-    but the constraints' (:func:`stage_constraint`): knot ``k``'s stage holds
-    ``[δx_k, δu_k, slacks]``, so the Hessian's upper triangles (mirrored, as the load does),
-    ``[F_x F_u]`` (``−(−F)``: the fill's sign, then the load's), the gradients, ``δx_0``
-    and the gaps are copied block by block; the constant entries go through the composed
-    maps ``S``/``sm`` (rows of :data:`STAGED_FIXED`) by the CSC fill's own scatters, their
-    values in ``V``/``vm`` (A's negated, as the load negates them); ``q``/``h``: the
-    structure's vectors (their constant entries)."""
-    H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
-    Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
-    Hf, gf, ABf, Dvf, df = H.reshape(-1), g.reshape(-1), AB.reshape(-1), Dv.reshape(-1), \
-        d.reshape(-1)
+def load_stages(F, fm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, slack_at, penalty, slack_h):
+    """A :class:`~superr.qp.stagewise.StageQP`'s cost and dynamics into the stage blocks:
+    knot ``k``'s stage holds ``[δx_k, δu_k, slacks]``, so the Hessian blocks (their upper
+    triangles, mirrored), ``[F_x F_u]``, the gradients, ``δx_0`` and the gaps are copied
+    block by block, and each slack column (``slack_at``: its stage and local column) gets
+    the Hessian ``slack_h`` and the gradient ``penalty``. The constraints:
+    :func:`load_rows`."""
+    H, g, AB = _v3(F, fm, _F.H), _v2(F, fm, _F.g), _v3(F, fm, _F.AB)
+    c, x0 = _v2(F, fm, _F.c), _v1(F, fm, _F.x0)
     N1, n, nu = Hxx.shape[0], Hxx.shape[1], Huu.shape[1]
     for k in range(N1):
         for i in range(n):
@@ -866,36 +850,45 @@ def fill_staged(F, fm, S, sm, V, vm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, q, h):
                 g[k, n + i] = gu[k, i]
             for i in range(n):
                 for j in range(n):
-                    AB[k, i, j] = -(-1.0 * Fx[k, i, j])
+                    AB[k, i, j] = Fx[k, i, j]
                 for j in range(nu):
-                    AB[k, i, n + j] = -(-1.0 * Fu[k, i, j])
-    m = _v2(S, sm, 0)
-    pv = V[vm[0, 0]:vm[0, 0] + vm[0, 1]]
-    scatter1(Hf, m[0], pv)
-    scatter1(Hf, m[1], pv)
-    scatter1(ABf, _v2(S, sm, 1)[0], V[vm[1, 0]:vm[1, 0] + vm[1, 1]])  # (the values negated)
-    scatter_flat(gf, _v2(S, sm, 2), q, 1.0)
+                    AB[k, i, n + j] = Fu[k, i, j]
+                c[k, i] = gaps[k, i]
     for i in range(n):
         x0[i] = dx0[i]
-    for k in range(N1 - 1):
-        for i in range(n):
-            c[k, i] = gaps[k, i]
-    scatter1(Dvf, _v2(S, sm, 3)[0], V[vm[2, 0]:vm[2, 0] + vm[2, 1]])
-    scatter_flat(df, _v2(S, sm, 4), h, 1.0)
+    for s in range(penalty.size):
+        k, j = slack_at[0, s], slack_at[1, s]
+        H[k, j, j] = slack_h
+        g[k, j] = penalty[s]
 
 
 @_exact_jit
-def stage_constraint(F, fm, S, sm, row, Gx, Gu, g, beta):
-    """One constraint's part of :func:`fill_staged`, by the CSC fill's own scatters: its
-    ``Gx``, ``Gu`` blocks (maps ``row``, ``row + 1``; a block without a map is not read),
-    its tightened right-hand sides ``−g − β`` (``row + 2``: the rows' stage entries, shaped
-    as ``g``) and slack caps ``β`` (``row + 3``)."""
-    Dvf, df = _v3(F, fm, 5).reshape(-1), _v2(F, fm, 6).reshape(-1)
-    m = _v2(S, sm, row)
-    if m.shape[1]:
-        scatter_flat(Dvf, m, Gx.reshape(-1), 1.0)
-    m = _v2(S, sm, row + 1)
-    if m.shape[1]:
-        scatter_flat(Dvf, m, Gu.reshape(-1), 1.0)
-    scatter_rhs(df, _v2(S, sm, row + 2), g, beta)
-    scatter1(df, _v2(S, sm, row + 3)[0], beta.reshape(-1))
+def load_rows(F, fm, R, rm, ci, Gx, Gu, g, beta):
+    """Constraint ``ci``'s rows (:class:`~superr.qp.stagewise.StageRows`, packed in ``R`` /
+    ``rm``: rows ``5 ci …`` hold its knots, stage rows, support, floor and cap rows) into
+    the stage blocks: row ``r`` at ``knots[a]`` is stage row ``rows[a, r]``, its entries
+    ``Gx`` on ``support``, then ``Gu`` (when it has rows), then ``−1`` on its slack (when
+    ``floor`` has rows: the slack's ``−s ≤ 0`` rows; ``cap``: its ``s ≤ β`` rows), its
+    right-hand side the tightened ``−g − β``."""
+    Dv, d = _v3(F, fm, _F.Dv), _v2(F, fm, _F.d)
+    i = 5 * ci
+    knots, rows, support = _v1(R, rm, i), _v2(R, rm, i + 1), _v1(R, rm, i + 2)
+    floor, cap = _v2(R, rm, i + 3), _v2(R, rm, i + 4)
+    ns, nu = support.size, Gu.shape[2]
+    soft, capped = floor.shape[0] > 0, cap.shape[0] > 0
+    for a in range(rows.shape[0]):
+        k = knots[a]
+        for r in range(rows.shape[1]):
+            lr = rows[a, r]
+            for j in range(ns):
+                Dv[k, lr, j] = Gx[a, r, support[j]]
+            for j in range(nu):
+                Dv[k, lr, ns + j] = Gu[a, r, j]
+            d[k, lr] = -g[a, r] - beta[a, r]
+            if soft:
+                Dv[k, lr, ns + nu] = -1.0
+                Dv[k, floor[a, r], 0] = -1.0
+                d[k, floor[a, r]] = 0.0
+                if capped:
+                    Dv[k, cap[a, r], 0] = 1.0
+                    d[k, cap[a, r]] = beta[a, r]

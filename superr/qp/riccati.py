@@ -1,14 +1,15 @@
 """``riccati``: superr's own structured interior point (``auto``, the default backend, runs
 it first: :mod:`superr.qp.auto`).
 
-The multiple-shooting QP of :class:`~superr.qp.QPStructure` is banded by knot: knot ``k``
-owns ``[δx_k, δu_k, its slacks]``, the dynamics rows couple knot ``k`` to ``k + 1`` only and
-each inequality row lies in one knot. :class:`RiccatiBackend` reads the CSC matrices into
-per-stage dense blocks (through index maps made once from their fixed patterns) and solves
-with the Riccati-structured predictor-corrector of :mod:`superr.kernels.ipm` — the approach
-of HPIPM, compiled with numba: linear in ``N``, no sparse factorisation, no allocation per
-solve. Given the last answer as ``warm`` (the solver passes it from the second QP of a solve
-and between MPC steps), it starts from its own last multipliers, centred.
+It reads the stage-wise QP (:class:`~superr.qp.stagewise.StageQP`: knot ``k`` owns
+``[δx_k, δu_k, its slacks]``, the dynamics couple knot ``k`` to ``k + 1`` only and each
+inequality row lies in one knot, as its structure declared): :class:`RiccatiBackend` copies
+the blocks straight into per-stage dense arrays and solves with the Riccati-structured
+predictor-corrector of :mod:`superr.kernels.ipm` — the approach of HPIPM, compiled with
+numba: linear in ``N``, no sparse factorisation, no allocation per solve. CSC matrices are
+not read (``auto`` hands them to PIQP). Given the last answer as ``warm`` (the solver passes
+it from the second QP of a solve and between MPC steps), it starts from its own last
+multipliers, centred.
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ import time
 import numpy as np
 
 from ..exceptions import InputError
-from ..kernels import _F8
-from .base import QPBackend, QPResult, StagedQP
+from .base import QPBackend, QPResult
+from .stagewise import SLACK_HESSIAN, StageQP
 
 #: tolerances as PIQP's defaults (absolute 1e-8, relative 1e-9; the complementarity Σ λ t
 #: within 1e-2 of the dual tolerance, or 1e-4 of it per inequality row where looser: the
@@ -33,26 +34,6 @@ DEFAULTS = {"eps_abs": 1e-8, "eps_rel": 1e-9, "max_iter": 60, "eliminate": True,
 _WORDS = {0: "solved", 1: "max_iter", 2: "factorisation failed", 3: "primal infeasible",
           4: "non-finite iterate"}
 _STATUS = {0: "solved", 1: "max_iter", 3: "infeasible"}  # the rest: "failed"
-
-
-def _plain(*arrays) -> bool:
-    """Float64 vectors in C order (what the compiled scatter reads as it is)."""
-    for a in arrays:
-        if not (type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == 1
-                and a.flags.c_contiguous):
-            return False
-    return True
-
-
-def _same(kept, now) -> bool:
-    """The matrices and vectors of this solve are the objects checked before, and the
-    matrices still hold the data and pattern arrays they held then."""
-    P, A, G = now[0], now[1], now[2]
-    return (kept[0] is P and kept[1] is A and kept[2] is G and kept[3] is now[3]
-            and kept[4] is now[4] and kept[5] is now[5] and kept[6] is P.data
-            and kept[7] is A.data and kept[8] is G.data and kept[9] is P.indptr
-            and kept[10] is P.indices and kept[11] is A.indptr and kept[12] is A.indices
-            and kept[13] is G.indptr and kept[14] is G.indices)
 
 
 class _Result(QPResult):
@@ -83,108 +64,43 @@ class _Result(QPResult):
 
 
 class _Layout:
-    """Stage blocks of one QP pattern: where each CSC entry goes, and the work arrays."""
+    """The interior point's stage arrays for one :class:`~superr.qp.stagewise.StageLayout`
+    (made from what its structure declared: no pattern is read), packed into two buffers:
+    a :class:`~superr.qp.stagewise.StageQP` is copied in by
+    :func:`superr.kernels.ipm.load_stages` and ``load_rows``."""
 
-    def __init__(self, st, P, A, G, eliminate=True):
-        self._patterns = [(M.indptr, M.indices) for M in (P, A, G)]
-        self.inputs = None  # the objects of the last checked solve (RiccatiBackend.solve)
-        self.stage_maps = None  # the staged fill's maps (RiccatiBackend.stage), made once
-        self.staged = None  # the StagedQP the stage blocks hold, until it is solved
-        N1, nx, nz = st.N + 1, st.ndx, st.nz
-        starts = np.r_[st.ix, nz]
-        stage = np.repeat(np.arange(N1), np.diff(starts))
-        local = np.arange(nz) - starts[stage]
-        self.nx, self.N1 = nx, N1
-        self.nw = nw = nx + int(max(np.diff(starts).max() - nx, 0))
-        self.fx = stage * nw + local  # flat (stage, local) of every QP column
-        self._hessian(P, stage, local)
-        self._dynamics(A, st, stage, local)
-        self._rows(G, stage, local)
-        self._eliminate(P, stage, local, eliminate)
-        self._work()
-
-    def _hessian(self, P, stage, local):
-        N1, nw = self.N1, self.nw
-        cols = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
-        rows = P.indices
-        if np.any(stage[rows] != stage[cols]):
-            raise ValueError("the Hessian couples two knots")
-        k = stage[cols]
-        self.h_ij = (k * nw + local[rows]) * nw + local[cols]
-        self.h_ji = (k * nw + local[cols]) * nw + local[rows]
+    def __init__(self, stages, eliminate=True):
+        self.staged = None  # the StageQP the stage blocks hold, until it is solved
+        N1, nx, nw = stages.N1, stages.nx, stages.nw
+        self.nx, self.N1, self.nw, self.nab, self.rmax = nx, N1, nw, stages.nab, stages.rmax
+        self.fx, self.d_dst = stages.col, stages.row  # each QP column's and row's place
         self.H = np.zeros((N1, nw, nw))
-        size = np.bincount(stage, minlength=N1)
-        for s in range(N1):  # padded variables: unit Hessian, nothing else
-            for j in range(size[s], nw):
+        for s, size in enumerate(stages.width):  # padded variables: unit Hessian
+            for j in range(int(size), nw):
                 self.H[s, j, j] = 1.0
         self.g = np.zeros((N1, nw))
-
-    def _dynamics(self, A, st, stage, local):
-        N1, nx, nw = self.N1, self.nx, self.nw
-        if A.shape[0] != N1 * nx:
-            raise ValueError("not one block of dynamics rows per knot")
-        cols = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
-        rows = A.indices
-        blk, ri = rows // nx, rows % nx
-        ident = (stage[cols] == blk) & (local[cols] == ri)
-        prev = stage[cols] == blk - 1
-        if not np.all(ident | prev) or int(ident.sum()) != N1 * nx:
-            raise ValueError("dynamics rows are not [I, -A, -B] by knot")
-        self.a_id = np.flatnonzero(ident)
-        self.a_src = np.flatnonzero(prev)
-        k = blk[prev] - 1
-        self.a_dst = (k * nx + ri[prev]) * nw + local[cols[prev]]
-        # columns [A B] may fill: the inputs at least, more if the dynamics reach further
-        used = int(local[cols[prev]].max()) + 1 if prev.any() else nx
-        self.nab = max(used, min(nx + st.nu, nw))
         self.AB = np.zeros((max(N1 - 1, 1), nx, nw))
         self.c = np.zeros((max(N1 - 1, 1), nx))
-
-    def _rows(self, G, stage, local):
-        N1 = self.N1
-        m = G.shape[0]
-        cols = np.repeat(np.arange(G.shape[1]), np.diff(G.indptr))
-        rows = G.indices
-        rstage = np.zeros(m, dtype=np.int64)
-        rstage[rows] = stage[cols]
-        if np.any(rstage[rows] != stage[cols]):
-            raise ValueError("an inequality row spans two knots")
-        order = np.argsort(rstage, kind="stable")
-        self.nr = np.bincount(rstage, minlength=N1).astype(np.int64)
-        first = np.r_[0, np.cumsum(self.nr)[:-1]]
-        lrow = np.empty(m, dtype=np.int64)
-        lrow[order] = np.arange(m) - first[rstage[order]]
-        rmax = max(int(self.nr.max()) if m else 0, 1)
-        cnt = np.bincount(rows, minlength=m) if m else np.zeros(0, dtype=np.int64)
-        cmax = max(int(cnt.max()) if m else 0, 1)
-        # entries in CSC order: the a-th entry of each row (column order)
-        by_row = np.lexsort((cols, rows))
-        pos = np.empty(rows.size, dtype=np.int64)
-        pos[by_row] = np.arange(rows.size) - np.r_[0, np.cumsum(cnt)[:-1]][rows[by_row]]
-        self.Dn = np.zeros((N1, rmax), dtype=np.int64)
-        self.Dn[rstage, lrow] = cnt
-        self.Dc = np.zeros((N1, rmax, cmax), dtype=np.int64)
-        self.d_dst = (rstage * rmax + lrow)
-        self.g_dst = (rstage[rows] * rmax + lrow[rows]) * cmax + pos
-        self.Dc.reshape(-1)[self.g_dst] = local[cols]
-        self.Dv = np.zeros((N1, rmax, cmax))
-        self.d = np.zeros((N1, rmax))
-        self.rmax = rmax
+        self.nr, self.Dn, self.Dc = stages.nr, stages.Dn.copy(), stages.Dc.copy()
+        self.Dv = np.zeros(self.Dc.shape)
+        self.d = np.zeros((N1, stages.rmax))
+        self._eliminate(stages.coupled, eliminate)
+        self._work()
+        # each constraint's knots, stage rows, support, floor and cap rows, packed (load_rows)
+        cons = [a for c in stages.cons for a in (c.knots, c.rows, c.support, c.floor, c.cap)]
+        self.R, self.rm = self._buffer([(i, a.ndim) for i, a in enumerate(cons)],
+                                       dict(enumerate(cons)), np.int64)[:2]
 
     def _eliminable(self, j, P_off, in_rows) -> bool:
         """Column ``j`` (local, every stage) can be eliminated per row: no Hessian coupling,
         not in the dynamics, in at most one row with other entries, the rest bounds."""
         return j >= self.nab and not P_off[:, j].any() and in_rows[:, j].all()
 
-    def _eliminate(self, P, stage, local, eliminate):
+    def _eliminate(self, P_off, eliminate):
         """Columns from ``nwr`` on (slacks, padding) leave the Riccati recursion: each is
-        eliminated exactly through its rows (see :func:`superr.kernels.ipm._weights`)."""
+        eliminated exactly through its rows (see :func:`superr.kernels.ipm._weights`);
+        ``P_off`` (stage, local column): the column has off-diagonal Hessian entries."""
         N1, nw, rmax = self.N1, self.nw, self.rmax
-        cols = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
-        off = P.indices != cols
-        P_off = np.zeros((N1, nw), dtype=bool)
-        P_off[stage[cols[off]], local[cols[off]]] = True
-        P_off[stage[cols[off]], local[P.indices[off]]] = True
         Dc, Dn = self.Dc, self.Dn
         nwr = self.nab if eliminate else nw
         while True:
@@ -222,7 +138,9 @@ class _Layout:
         """The work arrays, then every array packed (:meth:`_pack`)."""
         N1, nx, nw, rmax, nwr = self.N1, self.nx, self.nw, self.rmax, self.nwr
         nv, ne = nwr - nx, max(nw - nwr, 1)
-        self.dims = (nx, self.nab, nwr)
+        from ..kernels.ipm import Dims
+
+        self.dims = Dims(nx, self.nab, nwr)
         self.ny = N1 * nx  # equality multipliers
         self.warm = False
         shapes = {"x0": (nx,), "w": (N1, nw), "pi": (N1, nx), "lam": (N1, rmax),
@@ -274,139 +192,6 @@ class _Layout:
             views[k] = v
         return buf, table, views
 
-    def same_pattern(self, P, A, G) -> bool:
-        """The matrices have the patterns the maps were made from (the structure's own
-        matrices are the same arrays every solve: an identity check; others are compared)."""
-        for M, (ptr, ind) in zip((P, A, G), self._patterns, strict=True):
-            if M.indptr is ptr and M.indices is ind:
-                continue
-            if not (np.array_equal(M.indptr, ptr) and np.array_equal(M.indices, ind)):
-                return False
-        return True
-
-
-_DUMMY3 = np.zeros((0, 0, 0))
-_DUMMY1 = np.zeros(0)
-
-
-class _StageMaps:
-    """The staged fill's maps (:func:`superr.kernels.ipm.fill_staged`): each value of a
-    :class:`~superr.qp.QPStructure` fill composed with the layout's load, from the
-    linearisation's block straight to its stage entry; made once per structure and
-    layout. ``ok`` is False when the structure's constant entries are not what the load
-    expects (then the CSC path runs)."""
-
-    def __init__(self, lay, st):
-        from ..kernels.ipm import STAGED_FIXED
-
-        maps = getattr(st, "_maps", None) or st._scatter_maps()
-        Ad = st.A.matrix.data
-        inv_a = np.full(Ad.size, -1, dtype=np.int64)
-        inv_a[lay.a_src] = lay.a_dst
-        self.ok = bool(np.all(Ad[lay.a_id] == 1.0))  # the dynamics' identities
-        pi, pv, ai, av, gi, gv = maps["consts"]
-        a_const = inv_a[ai] >= 0
-        # every A entry is an identity, a stage entry from Fx / Fu or a constant one
-        covered = np.zeros(Ad.size, dtype=bool)
-        covered[lay.a_id] = True
-        covered[maps["Fx"][0]] = covered[maps["Fu"][0]] = True
-        covered[ai[a_const]] = True
-        self.ok = self.ok and bool(covered.all()) and bool(np.all(inv_a[maps["Fx"][0]] >= 0)) \
-            and bool(np.all(inv_a[maps["Fu"][0]] >= 0))
-        fx, d_dst = lay.fx, lay.d_dst
-        self.ok = self.ok and self._blocks_in_place(lay, st, maps, inv_a)
-        qcols = np.ones(st.nz, dtype=bool)
-        qcols[maps["qx"].ravel()] = qcols[maps["qu"].ravel()] = False
-        qc = np.flatnonzero(qcols)
-        hrows = np.ones(st.h.size, dtype=bool)
-        for rows in st.con_rows:
-            hrows[rows.ravel()] = False
-        caps = dict(st._caps)
-        for rows in caps.values():
-            hrows[rows] = False
-        hc = np.flatnonzero(hrows)
-        fixed = {
-            "pc": np.stack([lay.h_ij[pi], lay.h_ji[pi]]),
-            "ac": inv_a[ai[a_const]][None],
-            "qc": np.stack([fx[qc], qc]),
-            "gc": lay.g_dst[gi][None],
-            "hc": np.stack([d_dst[hc], hc]),
-        }
-        empty = np.zeros((1, 0), dtype=np.int64)
-        order = [fixed[k] for k in STAGED_FIXED]
-        self.cons = []  # per constraint: (first map row, Gx shape or None, Gu shape or None)
-        for ci, (mx, mu, _) in enumerate(maps["cons"]):
-            K, r = st.con_rows[ci].shape
-            self.cons.append((len(order), None if mx is None else (K, r, st.ndx),
-                              None if mu is None else (K, r, st.nu)))
-            order += [empty if m is None else np.stack([lay.g_dst[m[0]], m[1]])
-                      for m in (mx, mu)]
-            order.append(d_dst[st.con_rows[ci]])  # shaped as the constraint's g
-            order.append(d_dst[caps[ci]][None] if ci in caps else empty)
-        self.S, self.sm = _Layout._buffer([(i, 2) for i in range(len(order))], order, np.int64)[:2]
-        # A's constants negated here, as the load negates them (the same bits)
-        vals = [pv[None], -av[a_const][None], gv[None]]
-        self.V, vm = _Layout._buffer([(i, 2) for i in range(3)], vals, np.float64)[:2]
-        self.vm = np.ascontiguousarray(vm[:, [0, 2]])  # (offset, length) of each constant set
-        self.ncons = len(st.con_rows)
-        self.con_shapes = [r.shape for r in st.con_rows]
-        N, n, nu = st.N, st.ndx, st.nu
-        self.shapes = ((N + 1, n, n), (N, nu, nu), (N, n, n), (N, n, nu), (N + 1, n), (N, nu),
-                       (n,), (N, n))
-
-    def args(self, lin, dx0, backoffs):
-        """``(Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps)`` for the kernel when every block it reads
-        is a float64 C array of the pattern's shape (else None: the CSC path runs, and
-        checks)."""
-        out = (lin.Hxx, lin.Huu, lin.Fx, lin.Fu, lin.gx, lin.gu, dx0, lin.gaps)
-        cons = lin.cons
-        if len(cons) != self.ncons or len(backoffs) != self.ncons:
-            return None
-        read = list(zip(out, self.shapes, strict=True))  # (block, its shape; None: not read)
-        for cv, beta, rows, (_, sx, su) in zip(cons, backoffs, self.con_shapes, self.cons,
-                                               strict=True):
-            read += ((cv.g, rows), (beta, rows), (cv.Gx, sx), (cv.Gu, su))
-        for a, shape in read:
-            if shape is not None and not (type(a) is np.ndarray and a.shape == shape
-                                          and a.dtype is _F8 and a.flags.c_contiguous):
-                return None
-        return out
-
-    @staticmethod
-    def _blocks_in_place(lay, st, maps, inv_a) -> bool:
-        """The fill and the load, composed, put the Hessian blocks, ``[F_x F_u]`` and the
-        gradients where the kernel copies them block by block: ``δx_k`` first in knot
-        ``k``'s stage, ``δu_k`` next (checked entry by entry, once)."""
-        N, n, nu, nw = st.N, st.ndx, st.nu, lay.nw
-        if lay.nx != n or lay.N1 != N + 1 or nw < n + nu:
-            return False
-
-        def at(k, i, j):  # flat stage index of (knot, local row, local column)
-            return (k * nw + i) * nw + j
-
-        def src(key, shape):
-            return np.unravel_index(maps[key][1], shape)
-
-        k, i, j = src("xx", (N + 1, n, n))
-        ok = np.array_equal(lay.h_ij[maps["xx"][0]], at(k, i, j)) and np.array_equal(
-            lay.h_ji[maps["xx"][0]], at(k, j, i)) and bool(np.all(i <= j))
-        k, i, j = src("uu", (N, nu, nu))
-        ok = ok and np.array_equal(lay.h_ij[maps["uu"][0]], at(k, n + i, n + j)) \
-            and np.array_equal(lay.h_ji[maps["uu"][0]], at(k, n + j, n + i)) \
-            and bool(np.all(i <= j))
-        ab = lambda k, i, j: (k * n + i) * nw + j  # noqa: E731 (AB is (N, nx, nw))
-        k, i, j = src("Fx", (N, n, n))
-        ok = ok and np.array_equal(inv_a[maps["Fx"][0]], ab(k, i, j))
-        k, i, j = src("Fu", (N, n, nu))
-        ok = ok and np.array_equal(inv_a[maps["Fu"][0]], ab(k, i, n + j))
-        K = np.arange(N + 1)[:, None]
-        ok = ok and np.array_equal(lay.fx[maps["qx"]], K * nw + np.arange(n))
-        ok = ok and np.array_equal(lay.fx[maps["qu"]], K[:N] * nw + n + np.arange(nu))
-        # every upper-triangle entry of the blocks is in the pattern (the kernel writes all)
-        return bool(ok and maps["xx"].shape[1] == (N + 1) * n * (n + 1) // 2
-                    and maps["uu"].shape[1] == N * nu * (nu + 1) // 2
-                    and maps["Fx"].shape[1] == N * n * n and maps["Fu"].shape[1] == N * n * nu)
-
 
 def _check_options(o: dict) -> None:
     """Each riccati option a value the kernel can use, or an error naming it."""
@@ -448,44 +233,63 @@ class RiccatiBackend(QPBackend):
 
         self._ipm = ipm
         self._structure = None
-        self._layout = None
+        self._stages = None  # the stage arrays (_Layout), made at the first load
 
     def configure(self, structure):
-        """Keep the structure (the stage blocks are read from it)."""
+        """Keep the structure (its stage layout is read at the first load)."""
         self._structure = structure
-        self._layout = None
+        self._stages = None
 
     def reset(self):
-        """Forget the index maps (made again at the next solve)."""
-        self._layout = None
-
-    def _layout_for(self, P, A, G):
-        st = self._structure
-        if st is None or P.shape[0] != st.nz:
-            return None
-        lay = self._layout
-        if lay is None or not lay.same_pattern(P, A, G):
-            try:
-                lay = self._layout = _Layout(st, P, A, G, bool(self.options["eliminate"]))
-            except ValueError:
-                return None
-        return lay
+        """Forget the stage arrays (made again at the next solve)."""
+        self._stages = None
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
-        """Solve the structure's QP; any other QP is answered ``failed`` (say why). Given a
-        ``warm`` result (any: the multipliers are this backend's own, kept from its last
-        solve), the interior point starts from them."""
+        """CSC matrices are not what this backend reads: answered ``failed`` (``auto`` hands
+        them to PIQP). The solver hands it stage-wise QPs (:meth:`solve_staged`)."""
+        return _refused(time.perf_counter(), "CSC matrices (it reads a StageQP: stage, "
+                                             "solve_staged)")
+
+    def stage(self, structure, lin, dx0, backoffs):
+        """The :class:`~superr.qp.stagewise.StageQP` of ``structure`` (the configured one)
+        at ``lin``, copied straight into the interior point's stage blocks now (the
+        solver's QP build), or None when its blocks do not have the layout's shapes."""
+        if structure is not self._structure:
+            return None
+        qp = StageQP(structure, lin, dx0, backoffs)
+        return qp if self._load(qp) else None
+
+    def _load(self, qp) -> bool:
+        """Copy ``qp`` into the stage blocks (:func:`superr.kernels.ipm.load_stages`,
+        ``load_rows``: the values its CSC rendering carries, unchanged); False when it is
+        not the configured structure's or a block has another shape."""
+        blocks = qp.blocks() if qp.structure is self._structure else None
+        if blocks is None:
+            return False
+        lay = self._stages
+        if lay is None:
+            lay = self._stages = _Layout(qp.layout, bool(self.options["eliminate"]))
+        (Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps), cons = blocks
+        sl, ipm, F, fm, R, rm = qp.layout, self._ipm, lay.F, lay.fm, lay.R, lay.rm
+        ipm.load_stages(F, fm, Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps, sl.slack_at, sl.penalty,
+                        SLACK_HESSIAN)
+        for ci, (Gx, Gu, g, beta) in enumerate(cons):
+            ipm.load_rows(F, fm, R, rm, ci, Gx, Gu, g, beta)
+        lay.staged = qp  # what the stage blocks now hold
+        return True
+
+    def solve_staged(self, staged, warm=None) -> QPResult:
+        """Solve a :class:`~superr.qp.stagewise.StageQP` (copied into the stage blocks
+        first unless :meth:`stage` just did). Given a ``warm`` result (any: the multipliers
+        are this backend's own, kept from its last solve), the interior point starts from
+        them."""
         t0 = time.perf_counter()
-        lay = self._layout
-        if lay is None or lay.inputs is None or not _same(lay.inputs, (P, A, G, q, b, h)):
-            lay = self._layout_for(P, A, G)
-            if lay is None or not _plain(q, b, h, P.data, A.data, G.data):
-                return self._not_structured(t0)
-            # these objects are checked: the next solve that passes them again skips both
-            # checks (an array's pattern arrays, dtype and order cannot change in place)
-            lay.inputs = (P, A, G, q, b, h, P.data, A.data, G.data, P.indptr, P.indices,
-                          A.indptr, A.indices, G.indptr, G.indices)
-        lay.staged = None  # the load below overwrites the blocks
+        lay = self._stages
+        if lay is None or lay.staged is not staged:
+            if not self._load(staged):
+                return _refused(t0, "a QP of another structure or shape")
+            lay = self._stages
+        lay.staged = None  # the solve scales the blocks in place: load again to solve again
         o = self._opts
         # warm only when the caller passes the last solve's answer (the solver does from the
         # second QP of a solve and between MPC steps): a new solve starts cold, so it does not
@@ -493,10 +297,7 @@ class RiccatiBackend(QPBackend):
         theta = o[0] if lay.warm and warm is not None else 0.0
         x, y, z = np.empty(lay.fx.size), np.empty(lay.ny), np.empty(lay.d_dst.size)
         status, it, rp, rd, gap = self._ipm.solve_packed(
-            lay.F, lay.fm, lay.Z, lay.im, lay.dims, P.data, q, A.data, b, G.data, h, theta,
-            o[1], o[2], o[3], x, y, z)
-        if status < 0:  # the dynamics' identity entries are not identities
-            return self._not_structured(t0)
+            lay.F, lay.fm, lay.Z, lay.im, lay.dims, theta, o[1], o[2], o[3], x, y, z)
         return self._answer(lay, status, it, rp, rd, gap, x, y, z, t0)
 
     @staticmethod
@@ -509,50 +310,7 @@ class RiccatiBackend(QPBackend):
         return _Result("solved", x=x, y=y, z=z, iterations=it,
                        solve_time=time.perf_counter() - t0, info=(status, it, rp, rd, gap))
 
-    def stage(self, structure, lin, dx0, backoffs):
-        """The QP of ``structure`` (the configured one) at ``lin`` written straight into the
-        stage blocks (:func:`superr.kernels.ipm.fill_staged`: the values the CSC fill and
-        the load would put there, unchanged), or None when its blocks are not plain float64
-        arrays in C order of the pattern's shapes (then the CSC path runs)."""
-        if structure is not self._structure:
-            return None
-        lay = self._layout
-        if lay is None or lay.stage_maps is None:
-            st = structure
-            lay = self._layout_for(st.P.matrix, st.A.matrix, st.G.matrix)
-            if lay is None:
-                return None
-            lay.stage_maps = _StageMaps(lay, st)
-        sm = lay.stage_maps
-        args = sm.args(lin, dx0, backoffs) if sm.ok else None
-        if args is None:
-            return None
-        ipm, F, fm, S, tab = self._ipm, lay.F, lay.fm, sm.S, sm.sm
-        ipm.fill_staged(F, fm, S, tab, sm.V, sm.vm, *args, structure.q, structure.h)
-        for cv, beta, (row, sx, su) in zip(lin.cons, backoffs, sm.cons, strict=True):
-            ipm.stage_constraint(F, fm, S, tab, row, _DUMMY3 if sx is None else cv.Gx,
-                                 _DUMMY3 if su is None else cv.Gu, cv.g, beta)
-        staged = StagedQP(structure, lin, dx0, backoffs, self)
-        lay.staged = staged  # what the stage blocks now hold
-        return staged
 
-    def solve_staged(self, staged, warm=None) -> QPResult:
-        """Solve a QP :meth:`stage` wrote (another's: through its matrices)."""
-        lay = self._layout
-        if staged.backend is not self or lay is None or lay.staged is not staged:
-            return self.solve(*staged.matrices(), warm=warm)
-        t0 = time.perf_counter()
-        lay.staged = None  # the solve scales the blocks in place: once only
-        o = self._opts
-        theta = o[0] if lay.warm and warm is not None else 0.0
-        x, y, z = np.empty(lay.fx.size), np.empty(lay.ny), np.empty(lay.d_dst.size)
-        e = _DUMMY1
-        status, it, rp, rd, gap = self._ipm.solve_packed(
-            lay.F, lay.fm, lay.Z, lay.im, lay.dims, e, e, e, e, e, e, theta, o[1], o[2], o[3],
-            x, y, z, True)
-        return self._answer(lay, status, it, rp, rd, gap, x, y, z, t0)
-
-    @staticmethod
-    def _not_structured(t0) -> QPResult:
-        return QPResult("failed", solve_time=time.perf_counter() - t0,
-                        info="riccati: the QP is not the knot-banded QP of a QPStructure")
+def _refused(t0, what) -> QPResult:
+    return QPResult("failed", solve_time=time.perf_counter() - t0,
+                    info=f"riccati: not given the configured structure's stage-wise QP: {what}")
