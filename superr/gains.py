@@ -18,7 +18,7 @@ Active *state* constraints are not imposed on the tail problem (Gauss-Newton Hes
 constraint curvature): a documented approximation, exact for input-constrained LQ problems.
 
 With the compiled kernels active (:mod:`superr.kernels`) the recursion is one numba call
-(:func:`superr.kernels.linalg.riccati`); the loop below is the reference.
+(:func:`superr.kernels.gains.compute_gains`); the loop below is the reference.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import functools
 
 import numpy as np
 
-from .kernels import as_c, fast
+from .kernels import as_c, fast, plain
 
 _max = np.maximum.reduce
 
@@ -79,7 +79,7 @@ def compute_gains(Fx, Fu, Hxx, Huu, active=None, reg: float = 1e-9) -> np.ndarra
                            and _shape(Huu) == (N, nu, nu)):  # else NumPy raises
         K = np.empty((N, nu, ndx))
         ptr, Cx, Cu = _packed(active, N, ndx, nu)
-        nb.riccati(as_c(Fx), as_c(Fu), as_c(Hxx), as_c(Huu), float(reg), ptr, Cx, Cu, K)
+        nb.compute_gains(as_c(Fx), as_c(Fu), as_c(Hxx), as_c(Huu), float(reg), ptr, Cx, Cu, K)
         return K
     K = np.zeros((N, nu, ndx))
     V = Hxx[N].copy()
@@ -127,7 +127,7 @@ def active_input_rows(problem, lin, duals, tol: float = 1e-6) -> ActiveRows:
             z = np.asarray(z)
         if z.size == 0:
             continue
-        if nb is not None and z.dtype == np.float64 and z.flags.c_contiguous:
+        if nb is not None and plain(z):
             top_abs, top = nb.dual_peaks(z)  # the two reductions below in one pass
         else:
             top_abs, top = float(_max(np.abs(z), axis=None)), _max(z, axis=None)

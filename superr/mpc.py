@@ -66,7 +66,7 @@ import numpy as np
 
 from .estimate import Estimate
 from .exceptions import InputError, SuperrError
-from .kernels import fast
+from .kernels import fast, plain
 from .problem import ShootingProblem
 from .qp import DEFAULT_QP
 from .risk import BudgetTracker, RiskBudget
@@ -290,8 +290,7 @@ class MPC:
         if lo is None:
             return u.copy(), not bool(_all(u == u, axis=None))  # NaN: not as planned
         nb = fast()
-        if nb is not None and type(u) is np.ndarray and u.dtype == np.float64 \
-                and u.shape == lo.shape:
+        if nb is not None and plain(u) and u.shape == lo.shape:
             out = np.empty(u.shape)
             return out, nb.command(u, lo, hi, self._u_safe, out)
         fin = np.isfinite(u)

@@ -20,7 +20,7 @@ uncertainty sources and plugins reuse for their own disturbances instead of re-d
 
 With the compiled kernels active (:mod:`superr.kernels`) the recursions, the noise
 propagation and the sandwiches each run as one numba call over the horizon
-(:mod:`superr.kernels.linalg`); the NumPy loops here are the reference.
+(:mod:`superr.kernels.sensitivity`); the NumPy loops here are the reference.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def _recursion(Fx, forcing, Fu, K, G, Gu) -> None:
         held = forcing is not None and forcing.ndim == 2
         f = _NONE3 if forcing is None else _c(forcing[None] if held else forcing)
         closed = K is not None
-        nb.gamma(_c(Fx), f, held, _c(Fu) if closed else _NONE3, _c(K) if closed else _NONE3,
+        nb.propagate(_c(Fx), f, held, _c(Fu) if closed else _NONE3, _c(K) if closed else _NONE3,
                  closed, G, Gu if closed else _NONE3)
         return
     if forcing is not None and forcing.ndim == 2:
@@ -246,7 +246,7 @@ def propagate_covariance(Fx: np.ndarray, S0: np.ndarray | None = None,
     add = SQ is not None
     nb = fast()
     if nb is not None and Fx.shape[2] == n and (not add or getattr(SQ, "shape", None) == (n, n)):
-        nb.lyapunov(_c(Fx), _c(SQ) if add else _NONE2, add, out)
+        nb.propagate_covariance(_c(Fx), _c(SQ) if add else _NONE2, add, out)
         return out
     for k in range(N):
         out[k + 1] = Fx[k] @ out[k] @ Fx[k].T
@@ -274,7 +274,7 @@ def paper_covariances(Fx, Fu, Fp, K, S0=None, Sp=None, SQ=None, last=0):
     terms not asked for: ``total`` is the state terms' sum, the one of ``last`` (1 the
     estimate, 2 the parameters, 4 the noise) added last, the others first (the term itself
     when it is the only one; None for several without ``last``), ``ok`` whether every term
-    is finite with a non-negative diagonal (:func:`superr.kernels.linalg.first_failing`'s
+    is finite with a non-negative diagonal (:func:`superr.kernels.total.first_failing`'s
     test). None when the kernels are off or a shape does not fit (then call those
     functions)."""
     nb = fast()
@@ -295,7 +295,7 @@ def paper_covariances(Fx, Fu, Fp, K, S0=None, Sp=None, SQ=None, last=0):
     which = (S0 is not None) | (Sp is not None) << 1 | (SQ is not None) << 2
     many = which & (which - 1)  # two or three terms: their sum is a new array
     total = E((N + 1, n, n)) if many and last & which else None
-    ok = nb.paper_sources(which, _c(Fx), _c(Fu), _c(Fp), _NONE3 if K is None else _c(K),
+    ok = nb.paper_covariances(which, _c(Fx), _c(Fu), _c(Fp), _NONE3 if K is None else _c(K),
                           K is not None, _NONE2 if S0 is None else _c(S0), est,
                           _NONE2 if Sp is None else _c(Sp), Sxp, Sup,
                           _NONE2 if SQ is None else _c(SQ), noise,

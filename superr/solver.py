@@ -26,7 +26,7 @@ import numpy as np
 
 from .exceptions import InfeasibleError, InputError, QPError
 from .gains import active_input_rows, compute_gains
-from .kernels import fast
+from .kernels import fast, plain
 from .problem import ProblemLinearization, ShootingProblem
 from .qp import DEFAULT_QP, QPBackend, QPResult, QPStructure, StagedQP, make_backend
 from .risk import RiskBudget, check_risk, solve_budget
@@ -112,9 +112,7 @@ def _hinge_fits(gs, betas) -> bool:
     """Constraint values and back-offs the compiled hinge sum takes as they are: float64
     (K, m) pairs of one shape in C order."""
     for g, b in zip(gs, betas, strict=False):
-        if not (type(g) is np.ndarray and type(b) is np.ndarray and g.dtype is _F8
-                and b.dtype is _F8 and g.ndim == 2 and g.shape == b.shape
-                and g.flags.c_contiguous and b.flags.c_contiguous):
+        if not (plain(g, b) and g.ndim == 2 and g.shape == b.shape):
             return False
     return True
 
@@ -136,7 +134,6 @@ def _positive(name, v) -> float:
 
 
 _sum, _max = np.add.reduce, np.maximum.reduce
-_F8 = np.dtype(np.float64)
 
 
 def _step_size(S, xs, us, dxs, dus) -> float:

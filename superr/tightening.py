@@ -183,9 +183,10 @@ def _square_stack(S) -> int:
 
 
 def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta, unit=False):
-    """:func:`constraint_back_offs` through :func:`superr.kernels.linalg.back_off`, or None
-    when a shape does not fit (then NumPy runs, and raises); ``unit``: factor 1 on every
-    constraint (the rows' σ, :func:`row_deviations`)."""
+    """:func:`constraint_back_offs` through its compiled twin (one call per constraint:
+    :func:`superr.kernels.tightening.constraint_back_offs`), or None when a shape does not
+    fit (then NumPy runs, and raises); ``unit``: factor 1 on every constraint (the rows' σ,
+    :func:`row_deviations`)."""
     out = []
     nx = nu = 0
     if Sx is not None:
@@ -232,7 +233,7 @@ def _compiled_back_offs(nb, cons_values, knots, constraints, Sx, Su, Se, delta, 
         if use_x and Gx.strides[0] == 0 and _zero_rows(Gx):  # (a broadcast: maybe zeros)
             use_x = False
         beta = np.empty((K, m))
-        nb.back_off(_c(Gx) if use_x else _NONE3, Sx_c if use_x else _NONE3,
+        nb.constraint_back_offs(_c(Gx) if use_x else _NONE3, Sx_c if use_x else _NONE3,
                     _c(Gu) if use_u else _NONE3, Su_c if use_u else _NONE3,
                     _c(Ge) if use_e else _NONE3, _c(Se[c]) if use_e else _NONE3,
                     ks if type(ks) is np.ndarray and ks.dtype is _I8 else

@@ -1,6 +1,6 @@
 """What a newcomer meets first: the compile notice, the CLI's help, the figures' method order.
 
-The notice tests run a tiny kernel (``scatter1``) in a subprocess with an empty cache, so they
+The notice tests run a tiny kernel (``box_rows``) in a subprocess with an empty cache, so they
 compile for a second or two, not the whole hot path.
 """
 
@@ -19,9 +19,9 @@ from superr import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTICE = "superr: compiling its numba kernels for this machine, once"
-TINY = ("import numpy as np\nfrom superr.kernels import linalg\n"
-        "d = np.zeros(3); linalg.scatter1(d, np.array([2]), np.array([1.0]))\n"
-        "assert d[2] == 1.0\nprint('ran')\n")
+TINY = ("import numpy as np\nfrom superr.kernels import constraints\n"
+        "d = np.zeros((1, 2)); constraints.box_rows(np.ones((1, 1)), np.zeros(1), np.ones(1), d)\n"
+        "assert d[0, 1] == -1.0\nprint('ran')\n")
 
 
 def _run(code, env):
@@ -40,7 +40,7 @@ def test_a_cold_cache_is_announced_once_and_a_warm_one_not(tmp_path):
     lines = [ln for ln in first.splitlines() if ln.startswith("superr:")]
     assert len(lines) == 1 and lines[0].startswith(NOTICE), first
     assert str(tmp_path / "cache") in lines[0] and " s;" in lines[0]
-    assert list((tmp_path / "cache").glob("*-linalg-*/*.nbi")), "nothing was cached"
+    assert list((tmp_path / "cache").glob("*-constraints-*/*.nbi")), "nothing was cached"
     second = _run(TINY, {**env, "NUMBA_CACHE_DIR": ""})
     assert NOTICE not in second, second
 

@@ -97,7 +97,7 @@ class LinearToyModel(IntegratedActionModelEuler):
         return kept[3:]
 
     def _compiled(self, bdata, xs, us, p, jac) -> bool:
-        """The batch step through :func:`superr.kernels.linalg.toy_euler` (plain (n, 2) rows
+        """The batch step through :func:`superr.kernels.toy.toy_euler` (plain (n, 2) rows
         filling the buffers); False when the kernels are off or the arrays do not fit."""
         nb = fast()
         if (nb is None or type(xs) is not np.ndarray or type(us) is not np.ndarray

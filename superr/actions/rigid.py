@@ -4,7 +4,7 @@ Quaternions are ordered ``(w, x, y, z)``; rotation perturbations are in the body
 (``R ⊕ δθ = R exp(δθ)``), as in Pinocchio. Every helper takes leading batch axes.
 
 :class:`StateQuadrotor`'s batch methods run compiled kernels
-(:mod:`superr.kernels.quadrotor`) when they are active and the arguments are plain stacks
+(:mod:`superr.kernels.rigid`) when they are active and the arguments are plain stacks
 (one or two dimensions, same number of rows); the NumPy code here is the reference.
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels import _F8, as_c, fast
+from ..kernels import as_c, fast, plain
 from .state import StateAbstract
 
 __all__ = ["StateQuadrotor", "quat_exp", "quat_log", "quat_mul", "quat_to_rot", "skew"]
@@ -100,31 +100,16 @@ def _rows(a):
     return a if a.ndim == 2 else a.reshape(-1, a.shape[-1])
 
 
-def _plain(a, b, na, nb_) -> bool:
-    """Both C-contiguous float64 stacks (K, na) and (K, nb_): the kernels take them as they
-    are (the hot path: no conversion, no reshape). (A float64 that is not the native
-    singleton takes the converting path: the same values.)"""
-    return (type(a) is np.ndarray and type(b) is np.ndarray and a.dtype is _F8
-            and b.dtype is _F8 and a.ndim == 2 and b.shape == (len(a), nb_)
-            and a.shape[1] == na and a.flags.c_contiguous and b.flags.c_contiguous)
-
-
-def _single(a, b, na, nb_) -> bool:
-    """Both one C-contiguous float64 vector, of sizes ``na`` and ``nb_``."""
-    return (type(a) is np.ndarray and type(b) is np.ndarray and a.shape == (na,)
-            and b.shape == (nb_,) and a.dtype == np.float64 and b.dtype == np.float64
-            and a.flags.c_contiguous and b.flags.c_contiguous)
-
-
 def _row_kernel(kernel, a, b, na, nb_, nout):
     """``kernel(a, b, out)`` of a row-wise state kernel for a plain stack (no conversion), one
     state (a one-row view) or any stack of rows (converted); None when the shapes are not
     the kernel's (then the NumPy composition runs, and raises)."""
-    if _plain(a, b, na, nb_):
-        out = np.empty((a.shape[0], nout))
+    fits = plain(a, b)
+    if fits and a.ndim == 2 and a.shape[1] == na and b.shape == (len(a), nb_):
+        out = np.empty((a.shape[0], nout))  # the hot path: no conversion, no reshape
         kernel(a, b, out)
         return out
-    if _single(a, b, na, nb_):
+    if fits and a.shape == (na,) and b.shape == (nb_,):
         out = np.empty((1, nout))
         kernel(a[None], b[None], out)
         return out[0]
@@ -183,9 +168,8 @@ class StateQuadrotor(StateAbstract):
         """``x_j ⊕ a (x_{j1} ⊖ x_j)`` row-wise (:meth:`StateAbstract.interpolate_batch`),
         one compiled call for a plain (n, 13) stack when the kernels are active."""
         nb = fast()
-        if (nb is not None and type(xs) is np.ndarray and xs.ndim == 2 and xs.shape[1] == 13
-                and xs.dtype == np.float64 and xs.flags.c_contiguous and type(a) is np.ndarray
-                and a.shape == (len(j), 1) and len(j1) == len(j)):
+        if (nb is not None and plain(xs) and xs.ndim == 2 and xs.shape[1] == 13
+                and type(a) is np.ndarray and a.shape == (len(j), 1) and len(j1) == len(j)):
             out = np.empty((len(j), 13))
             nb.so3_interpolate(xs, np.asarray(j, dtype=np.int64), np.asarray(j1, dtype=np.int64),
                                as_c(a).reshape(-1), out)
@@ -200,8 +184,8 @@ class StateQuadrotor(StateAbstract):
         :meth:`interpolate_batch`, the reference)."""
         nb = fast()
         f, Fx, Fu = tail
-        if not (nb is not None and type(xs) is np.ndarray and xs.ndim == 2 and xs.shape[1] == 13
-                and xs.dtype == np.float64 and xs.flags.c_contiguous and f.shape == (13,)
+        if not (nb is not None and plain(xs) and xs.ndim == 2 and xs.shape[1] == 13
+                and f.shape == (13,)
                 and Fx.shape == (12, 12) and Fu.shape == (12, du.shape[0])
                 and x_lin.shape == (13,) and a.shape == (len(j), 1) and len(j1) == len(j)):
             return None

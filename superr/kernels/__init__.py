@@ -37,7 +37,8 @@ import numpy as np
 
 from ..exceptions import InputError, MissingExtraError
 
-__all__ = ["set_kernels", "get_kernels", "use_kernels", "numba_available", "fast", "as_c"]
+__all__ = ["set_kernels", "get_kernels", "use_kernels", "numba_available", "fast", "as_c",
+           "plain"]
 
 NAMES = ("numpy", "numba", "auto")
 
@@ -132,3 +133,13 @@ def as_c(a):
     if type(a) is np.ndarray and a.dtype is _F8 and a.flags.c_contiguous:
         return a  # (dtype is the native float64 singleton)
     return np.array(a, dtype=np.float64, order="C")
+
+
+def plain(*arrays) -> bool:
+    """Whether every one of ``arrays`` is a float64 ndarray in C order: what a kernel takes
+    as it is. The one guard in front of the kernels: a caller checks it (and the shapes the
+    kernel indexes, beside it), else converts with :func:`as_c` or takes the NumPy path."""
+    for a in arrays:
+        if not (type(a) is np.ndarray and a.dtype is _F8 and a.flags.c_contiguous):
+            return False
+    return True

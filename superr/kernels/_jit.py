@@ -7,14 +7,15 @@ What it adds to ``numba.njit(cache=True)``:
   value and compiles the callee again for each value; superr's dispatcher types it as the
   plain ``int64`` / ``bool`` (every kernel reads such arguments at run time anyway).
 - **Inlining in numba's IR** for ``jit(inline=True)`` helpers (numba's ``inline="always"``,
-  as before): the 16-wide loops of :mod:`superr.kernels.linalg` are specialised to their
+  as before): the 16-wide loops of :mod:`superr.kernels._dense` are specialised to their
   callers' constant strides that way. (LLVM's ``alwaysinline``, numba's ``forceinline``,
   compiles the toy's kernels 1.5 times faster but made the Riccati interior point and the
   sensitivities 40-50 % slower per step: measured, not taken.)
 - **A content-addressed cache** in ``$SUPERR_KERNEL_CACHE`` or ``$XDG_CACHE_HOME/superr/numba``
-  (default ``~/.cache``): one directory per kernel file, named by the hash of that file and of
-  this one, so a fresh clone, a new venv or a wheel install of the same kernels loads what
-  another one compiled. When that directory is not writable, numba's own locations are tried
+  (default ``~/.cache``): one directory per kernel file, named by the hash of that file, of
+  the kernel files it imports (a callee is compiled into its caller) and of this one, so a
+  fresh clone, a new venv or a wheel install of the same kernels loads what another one
+  compiled. When that directory is not writable, numba's own locations are tried
   (``__pycache__`` beside the source, numba's user-wide cache; ``NUMBA_CACHE_DIR`` when set
   takes precedence over all of these); where nothing is writable the kernels are compiled once
   per process, and :mod:`superr.kernels._notice` warns once.
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import sys
 
 import numba
@@ -52,11 +54,28 @@ def cache_root() -> str:
     return root
 
 
+def _sources(py_file: str) -> list[str]:
+    """A kernel file and the sibling kernel files it imports (``from .x import``), at any
+    depth: numba compiles a called kernel into its caller's machine code, so a caller's
+    cache is stale when a callee's file changes."""
+    seen, todo = [], [os.path.abspath(py_file)]
+    while todo:
+        path = todo.pop()
+        if path in seen or not os.path.isfile(path):
+            continue
+        seen.append(path)
+        with open(path, encoding="utf-8") as f:
+            for name in re.findall(r"^from \.(\w+) import", f.read(), re.MULTILINE):
+                todo.append(os.path.join(os.path.dirname(path), f"{name}.py"))
+    return seen
+
+
 def _digest(py_file: str) -> str:
-    """sha256 of a kernel file and of this file (the compile options), 20 hex digits."""
+    """sha256 of a kernel file, of the kernel files it imports and of this file (the compile
+    options), 20 hex digits."""
     if py_file not in _DIGESTS:
         h = hashlib.sha256()
-        for path in (py_file, os.path.abspath(__file__)):
+        for path in sorted(set(_sources(py_file)) | {os.path.abspath(__file__)}):
             with open(path, "rb") as f:
                 h.update(f.read())
         _DIGESTS[py_file] = h.hexdigest()[:20]

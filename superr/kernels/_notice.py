@@ -26,7 +26,8 @@ from ..warnings import SuperrWarning
 
 #: typical cold compile time [s] of the kernels of each file that one run needs (measured on
 #: a 2-core machine with an empty cache; the line rounds their sum)
-ABOUT_S = {"constraints": 2, "linalg": 35, "ipm": 45, "quadrotor": 60}
+ABOUT_S = {"constraints": 2, "costs": 2, "gains": 12, "ipm": 45, "qp_fill": 2, "quadrotor": 45,
+           "rigid": 15, "sensitivity": 14, "solver": 3, "tightening": 2, "total": 1, "toy": 1}
 #: compiles less than this apart [s] are one wait (one line)
 GAP_S = 3.0
 

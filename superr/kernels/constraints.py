@@ -74,18 +74,3 @@ def command(u, lo, hi, safe, out) -> bool:
         if not v == u[i]:
             changed = True
     return changed
-
-
-@jit
-def dual_peaks(z):
-    """``(max |z|, max z)`` of a C-ordered float array, NaN when any entry is (as
-    ``np.maximum.reduce``; superr.gains.active_input_rows)."""
-    zf = z.reshape(-1)
-    top_abs, top = -math.inf, -math.inf
-    for i in range(zf.size):
-        v = zf[i]
-        if v != v:
-            return math.nan, math.nan
-        top_abs = max(top_abs, abs(v))
-        top = max(top, v)
-    return top_abs, top

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import jit as _exact_jit  # no fast-math: the staged fill copies, to the bit
-from .linalg import scatter1, scatter_flat, scatter_rhs
+from .qp_fill import scatter1, scatter_flat, scatter_rhs
 
 # a solver, not a reference twin: reassociation and fused multiply-adds let LLVM vectorise the
 # small dot products (NaN/inf semantics kept: no "nnan"/"ninf")

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..exceptions import CovarianceError, InputError, ShapeError
-from ..kernels import fast
+from ..kernels import fast, plain
 from .base import Contribution, PropagationContext, SourceData, UncertaintySource
 
 _sum, _min, _max = np.add.reduce, np.minimum.reduce, np.maximum.reduce
@@ -102,7 +102,7 @@ def diagonal_range(S: np.ndarray) -> tuple[float, float, bool]:
     (K, n, n): one compiled pass when the kernels are active (float64, C order), else the
     NumPy reductions (the reference)."""
     nb = fast()
-    if nb is not None and S.dtype == np.float64 and S.flags.c_contiguous:
+    if nb is not None and plain(S):
         return nb.diagonal_range(S)
     d = S.diagonal(0, 1, 2)
     return (float(_min(d, axis=None, initial=0.0)), float(_max(d, axis=None, initial=0.0)),
@@ -129,12 +129,7 @@ def check_values(contributions: dict, u: Uncertainty, arrays: tuple | None = Non
     nb = fast()
     if arrays is None:
         arrays = tuple(S for _, _, S in _stacks(contributions))
-    plain = nb is not None and len(arrays) > 0
-    for S in arrays if plain else ():
-        if not (S.dtype is _F8 and S.flags.c_contiguous):
-            plain = False
-            break
-    if plain:
+    if nb is not None and len(arrays) > 0 and plain(*arrays):
         if nb.first_failing(arrays) < 0:
             return
         finite = False
