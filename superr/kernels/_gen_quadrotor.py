@@ -57,10 +57,21 @@ wk[_OYB + 32 + $c] = -r1 * dd0 + r0 * dd1""",
 %for i in range(3): t{i} = $f * wk[$G + {96 + 16 * i} + c_]
 %for i in range(3): a{i} = Jr{i}0 * t0 + Jr{i}1 * t1 + Jr{i}2 * t2
 %for i in range(3): e{i} = $f * wk[$G + {144 + 16 * i} + c_]
-if c_ < 3:  # the rotation's own columns: + I, + Eᵀ − I
-    %for i in range(3): a{i} = (a{i} + 1.0 if c_ == {i} else a{i}) + wk[{at('_OET', 3 * i)} + c_]
-elif c_ < 6:  # ω's own columns: + I
-    %for i in range(3): e{i} = e{i} + 1.0 if c_ == {3 + i} else e{i}""",
+if c_ < 8:  # the rotation's own columns: + I, + Eᵀ − I; ω's: + I
+    if c_ == 0:
+        a0 += 1.0
+    if c_ == 1:
+        a1 += 1.0
+    if c_ == 2:
+        a2 += 1.0
+    if c_ < 3:
+        %for i in range(3): a{i} += wk[{at('_OET', 3 * i)} + c_]
+    if c_ == 3:
+        e0 += 1.0
+    if c_ == 4:
+        e1 += 1.0
+    if c_ == 5:
+        e2 += 1.0""",
 }
 
 
@@ -253,8 +264,9 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
             b0 = (r1 * wd2 - r2 * wd1) - (w1 * wr2 - w2 * wr1)
             b1 = (r2 * wd0 - r0 * wd2) - (w2 * wr0 - w0 * wr2)
             b2 = (r0 * wd1 - r1 * wd0) - (w0 * wr1 - w1 * wr0) + Tm
-            %for i in range(3): {loads('R', i, (0, 1, 2), '_OR', 3 * i)}
-            %for i in range(3): k{3 + i} = g{i} + (R{i}0 * b0 + R{i}1 * b1 + R{i}2 * b2)
+            k3 = g0 + (wk[_OR] * b0 + wk[_OR + 1] * b1 + wk[_OR + 2] * b2)
+            k4 = g1 + (wk[_OR + 3] * b0 + wk[_OR + 4] * b1 + wk[_OR + 5] * b2)
+            k5 = g2 + (wk[_OR + 6] * b0 + wk[_OR + 7] * b1 + wk[_OR + 8] * b2)
             k6, k7, k8 = w0, w1, w2
             k9, k10, k11 = wd0, wd1, wd2
             if s == 0:
@@ -294,6 +306,7 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
                                                    + wk[_OS2 + 3 * i + 2] * wk[_OS2 + 6 + j])
             _sub_skew_wk(wk, _OYB + 3, -wr0, -wr1, -wr2)
             _sub_skew_wk(wk, _OYB + 13, wd0, wd1, wd2)
+            %for i in range(3): {loads('R', i, (0, 1, 2), '_OR', 3 * i)}
             for c_ in range(16):
                 y0, y1, y2 = wk[_OYB + c_], wk[_OYB + 16 + c_], wk[_OYB + 32 + c_]
                 %for i in range(3): wk[_OH + {16 * i} + c_] = R{i}0 * y0 + R{i}1 * y1 + R{i}2 * y2

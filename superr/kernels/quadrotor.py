@@ -223,12 +223,9 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
             b0 = (r1 * wd2 - r2 * wd1) - (w1 * wr2 - w2 * wr1)
             b1 = (r2 * wd0 - r0 * wd2) - (w2 * wr0 - w0 * wr2)
             b2 = (r0 * wd1 - r1 * wd0) - (w0 * wr1 - w1 * wr0) + Tm
-            R00, R01, R02 = wk[_OR], wk[_OR + 1], wk[_OR + 2]
-            R10, R11, R12 = wk[_OR + 3], wk[_OR + 4], wk[_OR + 5]
-            R20, R21, R22 = wk[_OR + 6], wk[_OR + 7], wk[_OR + 8]
-            k3 = g0 + (R00 * b0 + R01 * b1 + R02 * b2)
-            k4 = g1 + (R10 * b0 + R11 * b1 + R12 * b2)
-            k5 = g2 + (R20 * b0 + R21 * b1 + R22 * b2)
+            k3 = g0 + (wk[_OR] * b0 + wk[_OR + 1] * b1 + wk[_OR + 2] * b2)
+            k4 = g1 + (wk[_OR + 3] * b0 + wk[_OR + 4] * b1 + wk[_OR + 5] * b2)
+            k5 = g2 + (wk[_OR + 6] * b0 + wk[_OR + 7] * b1 + wk[_OR + 8] * b2)
             k6, k7, k8 = w0, w1, w2
             k9, k10, k11 = wd0, wd1, wd2
             if s == 0:
@@ -292,6 +289,9 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
                                                    + wk[_OS2 + 3 * i + 2] * wk[_OS2 + 6 + j])
             _sub_skew_wk(wk, _OYB + 3, -wr0, -wr1, -wr2)
             _sub_skew_wk(wk, _OYB + 13, wd0, wd1, wd2)
+            R00, R01, R02 = wk[_OR], wk[_OR + 1], wk[_OR + 2]
+            R10, R11, R12 = wk[_OR + 3], wk[_OR + 4], wk[_OR + 5]
+            R20, R21, R22 = wk[_OR + 6], wk[_OR + 7], wk[_OR + 8]
             for c_ in range(16):
                 y0, y1, y2 = wk[_OYB + c_], wk[_OYB + 16 + c_], wk[_OYB + 32 + c_]
                 wk[_OH + 0 + c_] = R00 * y0 + R01 * y1 + R02 * y2
@@ -333,14 +333,23 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
                 e0 = c * wk[_OG + 144 + c_]
                 e1 = c * wk[_OG + 160 + c_]
                 e2 = c * wk[_OG + 176 + c_]
-                if c_ < 3:  # the rotation's own columns: + I, + Eᵀ − I
-                    a0 = (a0 + 1.0 if c_ == 0 else a0) + wk[_OET + c_]
-                    a1 = (a1 + 1.0 if c_ == 1 else a1) + wk[_OET + 3 + c_]
-                    a2 = (a2 + 1.0 if c_ == 2 else a2) + wk[_OET + 6 + c_]
-                elif c_ < 6:  # ω's own columns: + I
-                    e0 = e0 + 1.0 if c_ == 3 else e0
-                    e1 = e1 + 1.0 if c_ == 4 else e1
-                    e2 = e2 + 1.0 if c_ == 5 else e2
+                if c_ < 8:  # the rotation's own columns: + I, + Eᵀ − I; ω's: + I
+                    if c_ == 0:
+                        a0 += 1.0
+                    if c_ == 1:
+                        a1 += 1.0
+                    if c_ == 2:
+                        a2 += 1.0
+                    if c_ < 3:
+                        a0 += wk[_OET + c_]
+                        a1 += wk[_OET + 3 + c_]
+                        a2 += wk[_OET + 6 + c_]
+                    if c_ == 3:
+                        e0 += 1.0
+                    if c_ == 4:
+                        e1 += 1.0
+                    if c_ == 5:
+                        e2 += 1.0
                 cv0 = c * wk[_OG + 48 + c_]
                 cv1 = c * wk[_OG + 64 + c_]
                 cv2 = c * wk[_OG + 80 + c_]
@@ -422,14 +431,23 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
             e0 = h6 * wk[_OGS + 144 + c_]
             e1 = h6 * wk[_OGS + 160 + c_]
             e2 = h6 * wk[_OGS + 176 + c_]
-            if c_ < 3:  # the rotation's own columns: + I, + Eᵀ − I
-                a0 = (a0 + 1.0 if c_ == 0 else a0) + wk[_OET + c_]
-                a1 = (a1 + 1.0 if c_ == 1 else a1) + wk[_OET + 3 + c_]
-                a2 = (a2 + 1.0 if c_ == 2 else a2) + wk[_OET + 6 + c_]
-            elif c_ < 6:  # ω's own columns: + I
-                e0 = e0 + 1.0 if c_ == 3 else e0
-                e1 = e1 + 1.0 if c_ == 4 else e1
-                e2 = e2 + 1.0 if c_ == 5 else e2
+            if c_ < 8:  # the rotation's own columns: + I, + Eᵀ − I; ω's: + I
+                if c_ == 0:
+                    a0 += 1.0
+                if c_ == 1:
+                    a1 += 1.0
+                if c_ == 2:
+                    a2 += 1.0
+                if c_ < 3:
+                    a0 += wk[_OET + c_]
+                    a1 += wk[_OET + 3 + c_]
+                    a2 += wk[_OET + 6 + c_]
+                if c_ == 3:
+                    e0 += 1.0
+                if c_ == 4:
+                    e1 += 1.0
+                if c_ == 5:
+                    e2 += 1.0
             for i in range(6):
                 wk[_OG + 16 * i + c_] = h6 * wk[_OGS + 16 * i + c_]
             wk[_OG + 96 + c_] = a0

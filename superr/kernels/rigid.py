@@ -209,11 +209,10 @@ def so3_gauss_newton(x_ref, xs, W, gx, Hxx):
     ``Hxx = 2 Jᵀ W J`` with ``J = ∂r/∂x_k`` (identity but for its rotation block ``Jl =
     Jr⁻¹(φ)``) (superr.costs.QuadraticCost.quadratic on StateQuadrotor).
 
-    Per knot: ``M = W J`` differs from ``W`` in its columns 6:9 only (``W[:, 6:9] Jl``), and
-    ``Jᵀ M`` from ``M`` in its rows 6:9 only (``Jlᵀ M[6:9]``)."""
+    Per knot: ``2 W J`` differs from ``2 W`` in its columns 6:9 only (``2 W[:, 6:9] Jl``),
+    and ``Jᵀ (2 W J)`` from ``2 W J`` in its rows 6:9 only (``Jlᵀ`` times them)."""
     r = np.empty(12)
     L = np.empty((3, 3))
-    M = np.empty((12, 12))
     for k in range(xs.shape[0]):
         _scaled_difference(x_ref[k], xs[k], 1.0, r)
         _jlog_into(r[6], r[7], r[8], L)
@@ -221,18 +220,15 @@ def so3_gauss_newton(x_ref, xs, W, gx, Hxx):
             s = 0.0
             for j in range(12):
                 s += W[k, i, j] * r[j]
-                M[i, j] = W[k, i, j]
+                Hxx[k, i, j] = 2.0 * W[k, i, j]
             gx[k, i] = 2.0 * s
+            w6, w7, w8 = W[k, i, 6], W[k, i, 7], W[k, i, 8]
             for c in range(3):
-                M[i, 6 + c] = W[k, i, 6] * L[0, c] + W[k, i, 7] * L[1, c] + W[k, i, 8] * L[2, c]
+                Hxx[k, i, 6 + c] = 2.0 * (w6 * L[0, c] + w7 * L[1, c] + w8 * L[2, c])
         g6, g7, g8 = gx[k, 6], gx[k, 7], gx[k, 8]
         for a in range(3):
             gx[k, 6 + a] = L[0, a] * g6 + L[1, a] * g7 + L[2, a] * g8
-        for i in range(12):
-            if i < 6 or i >= 9:
-                for j in range(12):
-                    Hxx[k, i, j] = 2.0 * M[i, j]
-        for a in range(3):
-            for j in range(12):
-                Hxx[k, 6 + a, j] = 2.0 * (L[0, a] * M[6, j] + L[1, a] * M[7, j]
-                                          + L[2, a] * M[8, j])
+        for j in range(12):
+            h6, h7, h8 = Hxx[k, 6, j], Hxx[k, 7, j], Hxx[k, 8, j]
+            for a in range(3):
+                Hxx[k, 6 + a, j] = L[0, a] * h6 + L[1, a] * h7 + L[2, a] * h8
