@@ -131,10 +131,10 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
     for kn in range(n):
         u0, u1, u2, u3 = us[kn, 0], us[kn, 1], us[kn, 2], us[kn, 3]
         q0, q1, q2, q3 = u0 * u0, u1 * u1, u2 * u2, u3 * u3
-        W0 = q0 * mixs[0, 0] + q1 * mixs[0, 1] + q2 * mixs[0, 2] + q3 * mixs[0, 3]
-        W1 = q0 * mixs[1, 0] + q1 * mixs[1, 1] + q2 * mixs[1, 2] + q3 * mixs[1, 3]
-        W2 = q0 * mixs[2, 0] + q1 * mixs[2, 1] + q2 * mixs[2, 2] + q3 * mixs[2, 3]
-        W3 = q0 * mixs[3, 0] + q1 * mixs[3, 1] + q2 * mixs[3, 2] + q3 * mixs[3, 3]
+        W0 = (((0.0 + q0 * mixs[0, 0]) + q1 * mixs[0, 1]) + q2 * mixs[0, 2]) + q3 * mixs[0, 3]
+        W1 = (((0.0 + q0 * mixs[1, 0]) + q1 * mixs[1, 1]) + q2 * mixs[1, 2]) + q3 * mixs[1, 3]
+        W2 = (((0.0 + q0 * mixs[2, 0]) + q1 * mixs[2, 1]) + q2 * mixs[2, 2]) + q3 * mixs[2, 3]
+        W3 = (((0.0 + q0 * mixs[3, 0]) + q1 * mixs[3, 1]) + q2 * mixs[3, 2]) + q3 * mixs[3, 3]
         T = W0
         Tm = T / m
         if jac:  # the knot's u, p columns of Ya, ∂ω̇ and Yb
@@ -353,13 +353,13 @@ def quad_rk4(xs, us, p, dt, mixs, mix, J, Jinv, grav, xnext, Fx, Fu, Fp, jac):
                 cv0 = c * wk[_OG + 48 + c_]
                 cv1 = c * wk[_OG + 64 + c_]
                 cv2 = c * wk[_OG + 80 + c_]
-                y0 = H00 * a0 + H01 * a1 + H02 * a2 + H03 * e0 + H04 * e1 + H05 * e2
-                y1 = H10 * a0 + H11 * a1 + H12 * a2 + H13 * e0 + H14 * e1 + H15 * e2
-                y2 = H20 * a0 + H21 * a1 + H22 * a2 + H23 * e0 + H24 * e1 + H25 * e2
+                y0 = (((((0.0 + H00 * a0) + H01 * a1) + H02 * a2) + H03 * e0) + H04 * e1) + H05 * e2
+                y1 = (((((0.0 + H10 * a0) + H11 * a1) + H12 * a2) + H13 * e0) + H14 * e1) + H15 * e2
+                y2 = (((((0.0 + H20 * a0) + H21 * a1) + H22 * a2) + H23 * e0) + H24 * e1) + H25 * e2
                 # (∂ω̇/∂δθ is zero: the sum of its δω terms)
-                z0 = M03 * e0 + M04 * e1 + M05 * e2
-                z1 = M13 * e0 + M14 * e1 + M15 * e2
-                z2 = M23 * e0 + M24 * e1 + M25 * e2
+                z0 = ((0.0 + M03 * e0) + M04 * e1) + M05 * e2
+                z1 = ((0.0 + M13 * e0) + M14 * e1) + M15 * e2
+                z2 = ((0.0 + M23 * e0) + M24 * e1) + M25 * e2
                 if c_ >= 8:
                     y0 += wk[_OH + c_]
                     y1 += wk[_OH + 16 + c_]
