@@ -329,7 +329,7 @@ class QPStructure:
         return True
 
     def _fill_compiled(self, nb, lin, dx0, backoffs, reg):
-        """:meth:`fill` through :mod:`superr.kernels.linalg` scatters (same matrices)."""
+        """:meth:`fill` through :mod:`superr.kernels.qp_fill` scatters (same matrices)."""
         maps = getattr(self, "_maps", None) or self._scatter_maps()
         P, A, G = self.P.matrix, self.A.matrix, self.G.matrix
         Hxx = lin.Hxx
