@@ -20,6 +20,8 @@ against PIQP's optimum, multipliers and verdicts (no reference kernel to match t
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 
 from ._jit import jit as _exact_jit  # no fast-math: the staged fill copies, to the bit
@@ -72,16 +74,38 @@ CENTRE = 0.2
 # the robust path's floor of λ t, as a fraction of the stop's per-row gap (ipm_solve)
 LIFT = 0.1
 
+# -- the interior point's named structs (numba compiles namedtuples; positional use works) --
+#: the stage QP (per stage ``k``: Hessian, gradient, ``[A B]``, dynamics constant; the initial
+#: state; the inequality rows' columns, values, entry counts, row counts and right-hand sides)
+StageQP = namedtuple("StageQP", "H g AB c x0 Dc Dv Dn nr d")
+#: the eliminated columns: each row's kind (NORMAL, COUPLING, BOUND) and its eliminated
+#: entry, each eliminated column's coupling row and bound rows
+Elimination = namedtuple("Elimination", "rtype rel crow brow")
+#: the factorisation (per stage ``P_k``, ``K_k``, ``L_k`` and its pivots' reciprocals), its
+#: scratch ``M`` and ``P [A B]``, the eliminated columns' weights and the rows' effective ones
+Factors = namedtuple("Factors", "Pm K L Li M PAB dl sige")
+#: the Newton solve's vectors: ``p_k``, the feed-forward steps, the step ``Δw``, ``Δπ`` and a
+#: stage's scratch
+NewtonWork = namedtuple("NewtonWork", "pv kff dw dpi tmp")
+#: states, the columns ``[A B]`` reaches, the columns kept in the recursion
+Dims = namedtuple("Dims", "nx nab nwr")
+#: the iterate: variables ``w``, costates ``π``, multipliers ``λ``, slacks ``t``
+Iterate = namedtuple("Iterate", "w pi lam t")
+#: an iteration's arrays: the residuals (stationarity, dynamics, inequality,
+#: complementarity), barrier weights ``λ / t``, the reduced gradient, the multiplier and
+#: slack steps, the column and row scalings, and the last solve's multipliers (warm start)
+IPMWork = namedtuple("IPMWork", "rw rd ri rc sig g_hat dlam dt cs rs lam0")
+
 
 @jit
 def _weights(qp, el, dims, sig, fw):
     """Per eliminated column ``j`` its weight ``δ_j = H_jj + Σ_bounds σ D²``, and per coupling
     row its effective weight ``σ δ / (δ + σ D_j²)`` (the column's exact elimination: no
     cancellation between the row's and the bounds' large weights)."""
-    H, Dc, Dv, nr = qp[0], qp[5], qp[6], qp[8]
-    rtype, rel = el[0], el[1]
-    nwr = dims[2]
-    dl, sige = fw[6], fw[7]
+    H, Dc, Dv, nr = qp.H, qp.Dc, qp.Dv, qp.nr
+    rtype, rel = el.rtype, el.rel
+    nwr = dims.nwr
+    dl, sige = fw.dl, fw.sige
     for k in range(H.shape[0]):
         for e in range(H.shape[1] - nwr):
             dl[k, e] = H[k, nwr + e, nwr + e]
@@ -114,10 +138,10 @@ def _axpy4(D, i, c0, c1, c2, c3, x, n):
 def _stage_hessian(qp, el, dims, k, fw):
     """``M = H_k + Dᵀ Σ D`` on the kept columns (bounds on eliminated columns excluded: they
     are in :func:`_weights`), row by row on each row's kept non-zeros."""
-    H, Dc, Dv, Dn, nr = qp[0], qp[5], qp[6], qp[7], qp[8]
-    rtype, rel = el[0], el[1]
-    nwr = dims[2]
-    M, sige = fw[4], fw[7]
+    H, Dc, Dv, Dn, nr = qp.H, qp.Dc, qp.Dv, qp.Dn, qp.nr
+    rtype, rel = el.rtype, el.rel
+    nwr = dims.nwr
+    M, sige = fw.M, fw.sige
     for i in range(nwr):
         for j in range(nwr):
             M[i, j] = H[k, i, j]
@@ -142,9 +166,9 @@ def _cost_to_go(qp, dims, k, fw):
     ``[A B]ᵀ (P [A B])``, both in axpy form (the innermost loops run along rows,
     independent, so LLVM vectorises them; four rows at a time share each load and a
     quarter of the loops, the sums in the order of one row at a time)."""
-    AB = qp[2]
-    nx, nab = dims[0], dims[1]
-    Pm, M, PAB = fw[0], fw[4], fw[5]
+    AB = qp.AB
+    nx, nab = dims.nx, dims.nab
+    Pm, M, PAB = fw.Pm, fw.M, fw.PAB
     for i in range(nx):
         for j in range(nab):
             PAB[i, j] = 0.0
@@ -183,8 +207,8 @@ def _gain(dims, k, fw) -> bool:
     """From ``M``: the Cholesky factor ``L_k`` of ``M_vv`` (``Li_k`` its
     pivots' reciprocals), the gain ``K_k = −M_vv⁻¹ M_vx`` and ``P_k = M_xx + M_xv K_k``;
     False when a pivot is not positive."""
-    nx, nwr = dims[0], dims[2]
-    Pm, K, L, Li, M = fw[0], fw[1], fw[2], fw[3], fw[4]
+    nx, nwr = dims.nx, dims.nwr
+    Pm, K, L, Li, M = fw.Pm, fw.K, fw.L, fw.Li, fw.M
     nv = nwr - nx
     for j in range(nv):
         s = M[nx + j, nx + j]
@@ -245,7 +269,7 @@ def _factor(qp, el, dims, sig, fw) -> bool:
     Cholesky factor ``L_k`` of ``M_vv`` (:func:`_gain`); False when a pivot is not
     positive."""
     _weights(qp, el, dims, sig, fw)
-    N1 = qp[0].shape[0]
+    N1 = qp.H.shape[0]
     for k in range(N1 - 1, -1, -1):
         _stage_hessian(qp, el, dims, k, fw)
         if k < N1 - 1:
@@ -258,10 +282,10 @@ def _factor(qp, el, dims, sig, fw) -> bool:
 @jit
 def _reduce(qp, el, dims, sig, fw, g_hat):
     """Fold each eliminated column's gradient into its coupling row's kept columns."""
-    Dc, Dv, Dn, nr = qp[5], qp[6], qp[7], qp[8]
-    rtype, rel = el[0], el[1]
-    nwr = dims[2]
-    dl = fw[6]
+    Dc, Dv, Dn, nr = qp.Dc, qp.Dv, qp.Dn, qp.nr
+    rtype, rel = el.rtype, el.rel
+    nwr = dims.nwr
+    dl = fw.dl
     for k in range(g_hat.shape[0]):
         for r in range(nr[k]):
             if rtype[k, r] != COUPLING:
@@ -278,10 +302,10 @@ def _reduce(qp, el, dims, sig, fw, g_hat):
 @jit
 def _expand(qp, el, dims, sig, fw, g_hat, dw):
     """The eliminated columns' steps from the kept ones (their own Newton equation)."""
-    Dc, Dv, Dn = qp[5], qp[6], qp[7]
-    rel, crow = el[1], el[2]
-    nwr = dims[2]
-    dl = fw[6]
+    Dc, Dv, Dn = qp.Dc, qp.Dv, qp.Dn
+    rel, crow = el.rel, el.crow
+    nwr = dims.nwr
+    dl = fw.dl
     for k in range(dw.shape[0]):
         for e in range(dw.shape[1] - nwr):
             j = nwr + e
@@ -305,9 +329,9 @@ def _solve(qp, dims, fw, g_hat, e, pv, kff, dw, dpi, tmp):
     in ``fw``: gradient ``g_hat`` (N1, nw), dynamics right-hand sides ``e`` (``e[0]`` the
     initial state's, ``e[k+1]`` stage k's); writes the step ``dw`` and the costate step
     ``dpi``."""
-    AB = qp[2]
-    nx, nab, nwr = dims[0], dims[1], dims[2]
-    Pm, K, L, Li = fw[0], fw[1], fw[2], fw[3]
+    AB = qp.AB
+    nx, nab, nwr = dims.nx, dims.nab, dims.nwr
+    Pm, K, L, Li = fw.Pm, fw.K, fw.L, fw.Li
     N1 = g_hat.shape[0]
     nv = nwr - nx
     for k in range(N1 - 1, -1, -1):
@@ -364,7 +388,7 @@ def _solve(qp, dims, fw, g_hat, e, pv, kff, dw, dpi, tmp):
 def _newton(qp, el, dims, sig, fw, vw, g_hat, e):
     """One Newton solve for the gradient ``g_hat`` (changed: its kept part is reduced) and
     dynamics right-hand sides ``e``: the step in ``vw``'s ``dw`` and ``dpi``."""
-    pv, kff, dw, dpi, tmp = vw[0], vw[1], vw[2], vw[3], vw[4]
+    pv, kff, dw, dpi, tmp = vw.pv, vw.kff, vw.dw, vw.dpi, vw.tmp
     _reduce(qp, el, dims, sig, fw, g_hat)
     _solve(qp, dims, fw, g_hat, e, pv, kff, dw, dpi, tmp)
     _expand(qp, el, dims, sig, fw, g_hat, dw)
@@ -376,7 +400,7 @@ def _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs, tmp):
     returns their ∞-norms in the QP's own units (unscaled by ``cs``, ``rs``), ``Σ λ t`` and
     the number of inequality rows (``tmp``: scratch of ``nw``)."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
-    nx, nab = dims[0], dims[1]
+    nx, nab = dims.nx, dims.nab
     N1, nw = H.shape[0], H.shape[1]
     nrw = nrd = nri = gap = 0.0
     nrows = 0
@@ -424,7 +448,7 @@ def _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs, tmp):
 @jit
 def _newton_rhs(qp, rw, lam, t, ri, rc, g_hat):
     """``ĝ = r_w + Dᵀ (λ r_in − r_c) / t`` for a complementarity right-hand side ``rc``."""
-    Dc, Dv, Dn, nr = qp[5], qp[6], qp[7], qp[8]
+    Dc, Dv, Dn, nr = qp.Dc, qp.Dv, qp.Dn, qp.nr
     N1, nw = rw.shape[0], rw.shape[1]
     for k in range(N1):
         for i in range(nw):
@@ -443,9 +467,9 @@ def _recover(qp, el, dims, sig, rw, lam, t, ri, rc, dw, dlam, dt) -> float:
     For an eliminated column the multiplier of its row with the largest weight is taken from
     the column's own stationarity instead (and that row's ``Δt`` from complementarity): there
     ``σ (D Δw + r_in)`` multiplies a difference of nearly equal numbers by up to 1e20."""
-    H, Dc, Dv, Dn, nr = qp[0], qp[5], qp[6], qp[7], qp[8]
-    rel, crow, brow = el[1], el[2], el[3]
-    nwr = dims[2]
+    H, Dc, Dv, Dn, nr = qp.H, qp.Dc, qp.Dv, qp.Dn, qp.nr
+    rel, crow, brow = el.rel, el.crow, el.brow
+    nwr = dims.nwr
     for k in range(dw.shape[0]):
         for r in range(nr[k]):
             acc = -ri[k, r]
@@ -492,7 +516,7 @@ def _certificate(qp, dims, pi, lam, rw) -> float:
     ``‖Dᵀλ + [A B]ᵀπ_{k+1} − π_k‖ < 1e-9`` (a certificate: no ``w`` can satisfy the rows),
     else +1."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
-    nx, nab = dims[0], dims[1]
+    nx, nab = dims.nx, dims.nab
     N1, nw = rw.shape[0], rw.shape[1]
     s = 0.0
     for k in range(N1):
@@ -531,7 +555,7 @@ def _scale(qp, dims, cs, rs):
     ``H_jj ≈ 2e-6``), then each inequality row to a largest entry of 1. States are not scaled
     (they chain through the dynamics). ``cs``/``rs`` keep the factors."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
-    nx, nab = dims[0], dims[1]
+    nx, nab = dims.nx, dims.nab
     N1, nw = H.shape[0], H.shape[1]
     for k in range(N1):
         for j in range(nw):
@@ -562,7 +586,7 @@ def _scale(qp, dims, cs, rs):
 
 
 @jit
-def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta) -> bool:
+def _start(qp, el, dims, fw, vw, st, ws, theta) -> bool:
     """CVXOPT's starting point: ``w`` minimising ``½wᵀHw + gᵀw + ½‖Dw − d‖²`` on the
     dynamics, ``t = d − Dw`` and ``λ = −t``, each shifted to at least 1 where not positive.
     With ``theta > 0`` (a warm start) ``λ`` is the previous solve's ``lam0`` instead, both
@@ -571,8 +595,9 @@ def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta) -> bool:
     guess, is kept; a start far off the central path costs more iterations than a cold one:
     10 obstacles, 29 against 13)."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
-    nx = dims[0]
+    nx = dims.nx
     w, pi, lam, t = st
+    sig, g_hat, rd, rs, lam0 = ws.sig, ws.g_hat, ws.rd, ws.rs, ws.lam0
     N1, nw = H.shape[0], H.shape[1]
     for k in range(N1):
         for r in range(nr[k]):
@@ -591,7 +616,7 @@ def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta) -> bool:
             for i in range(nx):
                 rd[k + 1, i] = c[k, i]
     _newton(qp, el, dims, sig, fw, vw, g_hat, rd)
-    dw, dpi = vw[2], vw[3]
+    dw, dpi = vw.dw, vw.dpi
     smin = zmin = 1e300
     for k in range(N1):
         for i in range(nw):
@@ -638,7 +663,7 @@ def _lift(qp, el, dims, sig, fw, lam, t, mu_min) -> bool:
     until it is ``mu_min`` (an active row its ``t``, an inactive one its ``λ``): the barrier
     weights ``λ / t`` are then at most ``λ² / mu_min``. Then factorise again (False: that
     failed too)."""
-    nr = qp[8]
+    nr = qp.nr
     for k in range(lam.shape[0]):
         for r in range(nr[k]):
             prod = lam[k, r] * t[k, r]
@@ -652,13 +677,14 @@ def _lift(qp, el, dims, sig, fw, lam, t, mu_min) -> bool:
 
 
 @jit
-def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nrows,
-          mu_min) -> None:
+def _step(qp, el, dims, fw, vw, st, ws, mu, nrows, mu_min) -> None:
     """One Mehrotra predictor-corrector step (the factorisation is shared), its centring
     target ``σ μ`` at least ``mu_min`` (0 but on the robust path)."""
-    nr = qp[8]
+    nr = qp.nr
     w, pi, lam, t = st
-    dw, dpi = vw[2], vw[3]
+    rw, rd, ri, rc, sig, g_hat, dlam, dt = ws.rw, ws.rd, ws.ri, ws.rc, ws.sig, ws.g_hat, \
+        ws.dlam, ws.dt
+    dw, dpi = vw.dw, vw.dpi
     N1 = w.shape[0]
     # predictor (affine scaling): r_c = λ t
     for k in range(N1):
@@ -694,15 +720,16 @@ def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nr
 
 
 @jit
-def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs, rs,
-              lam0, theta, eps_abs, eps_rel, max_iter):
-    """Solve the stage QP ``qp = (H, g, AB, c, x0, Dc, Dv, Dn, nr, d)`` from scratch into
-    ``st = (w, π, λ, t)`` (``dims = (nx, nab, nwr)``, ``el`` the eliminated columns' rows,
-    ``fw``/``vw`` work arrays). ``qp``'s blocks are scaled in place. Returns
-    ``(status, iterations, primal residual, dual residual, gap)``; see the status codes."""
+def ipm_solve(qp, el, dims, st, fw, vw, ws, theta, eps_abs, eps_rel, max_iter):
+    """Solve the :class:`StageQP` ``qp`` from scratch into the :class:`Iterate` ``st``
+    (``dims``: :class:`Dims`, ``el``: :class:`Elimination`; work arrays :class:`Factors`,
+    :class:`NewtonWork`, :class:`IPMWork`); warm when ``theta > 0`` (from ``ws.lam0``).
+    ``qp``'s blocks are scaled in place. Returns ``(status, iterations, primal residual,
+    dual residual, gap)``; see the status codes."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
     w, pi, lam, t = st
-    N1, nx = H.shape[0], dims[0]
+    rw, rd, ri, sig, cs, rs = ws.rw, ws.rd, ws.ri, ws.sig, ws.cs, ws.rs
+    N1, nx = H.shape[0], dims.nx
     _scale(qp, dims, cs, rs)
     scale_p = scale_d = 1.0
     for k in range(N1):  # the data's size in its own units (as the residuals are measured)
@@ -716,12 +743,12 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
     for i in range(nx):
         scale_p = max(scale_p, abs(x0[i]))
     tol_p, tol_d = eps_abs + eps_rel * scale_p, eps_abs + eps_rel * scale_d
-    if not _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta):
+    if not _start(qp, el, dims, fw, vw, st, ws, theta):
         return FACTOR_FAILED, 0, 0.0, 0.0, 0.0
     status, it, mu_min = MAX_ITER, 0, 0.0
     nrw = nrd = nri = gap = 0.0
     while True:
-        nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs, vw[4])
+        nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs, vw.tmp)
         if not (np.isfinite(nrw) and np.isfinite(nrd) and np.isfinite(nri) and np.isfinite(gap)):
             status = NOT_FINITE
             break
@@ -744,7 +771,7 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
                 status = INFEASIBLE
                 break
             nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs,
-                                                   vw[4])
+                                                   vw.tmp)
         it += 1
         for k in range(N1):
             for r in range(nr[k]):
@@ -760,8 +787,7 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
             if not _lift(qp, el, dims, sig, fw, lam, t, mu_min):
                 status = FACTOR_FAILED
                 break
-        _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt,
-              gap / max(nrows, 1), nrows, mu_min)
+        _step(qp, el, dims, fw, vw, st, ws, gap / max(nrows, 1), nrows, mu_min)
     # an iteration cap or a factorisation lost to diverging multipliers: is it infeasible?
     if (status == MAX_ITER or status == FACTOR_FAILED) and nri > tol_p \
             and _certificate(qp, dims, pi, lam, rw) < 0.0:
@@ -822,12 +848,13 @@ def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_re
     H, g, AB, c, x0 = _v3(F, fm, 0), _v2(F, fm, 1), _v3(F, fm, 2), _v2(F, fm, 3), _v1(F, fm, 4)
     Dv, d = _v3(F, fm, 5), _v2(F, fm, 6)
     w, pi, lam, t = _v2(F, fm, 7), _v2(F, fm, 8), _v2(F, fm, 9), _v2(F, fm, 10)
-    fw = (_v3(F, fm, 11), _v3(F, fm, 12), _v3(F, fm, 13), _v2(F, fm, 14), _v2(F, fm, 15),
-          _v2(F, fm, 16), _v2(F, fm, 17), _v2(F, fm, 18))
-    vw = (_v2(F, fm, 19), _v2(F, fm, 20), _v2(F, fm, 21), _v2(F, fm, 22), _v1(F, fm, 23))
+    fw = Factors(_v3(F, fm, 11), _v3(F, fm, 12), _v3(F, fm, 13), _v2(F, fm, 14),
+                 _v2(F, fm, 15), _v2(F, fm, 16), _v2(F, fm, 17), _v2(F, fm, 18))
+    vw = NewtonWork(_v2(F, fm, 19), _v2(F, fm, 20), _v2(F, fm, 21), _v2(F, fm, 22),
+                    _v1(F, fm, 23))
     lam0 = _v2(F, fm, 34)
     Dc, Dn, nr = _v3(Z, im, 0), _v2(Z, im, 1), _v1(Z, im, 2)
-    el = (_v2(Z, im, 3), _v2(Z, im, 4), _v2(Z, im, 5), _v3(Z, im, 6))
+    el = Elimination(_v2(Z, im, 3), _v2(Z, im, 4), _v2(Z, im, 5), _v3(Z, im, 6))
     fx, d_dst = _v1(Z, im, 9), _v1(Z, im, 14)
     nx = dims[0]
     cf = c.reshape(-1)[: (H.shape[0] - 1) * nx]
@@ -836,12 +863,13 @@ def solve_packed(F, fm, Z, im, dims, Pd, q, Ad, b, Gd, h, theta, eps_abs, eps_re
             AB.reshape(-1), _v1(Z, im, 10), _v1(Z, im, 11), Ad, _v1(Z, im, 12), x0, cf, b,
             Dv.reshape(-1), _v1(Z, im, 13), Gd, d.reshape(-1), d_dst, h):
         return -1, 0, 0.0, 0.0, 0.0
-    qp = (H, g, AB, c, x0, Dc, Dv, Dn, nr, d)
-    st = (w, pi, lam, t)
-    status, it, rp, rd, gap = ipm_solve(
-        qp, el, dims, st, fw, vw, _v2(F, fm, 24), _v2(F, fm, 25), _v2(F, fm, 26),
-        _v2(F, fm, 27), _v2(F, fm, 28), _v2(F, fm, 29), _v2(F, fm, 30), _v2(F, fm, 31),
-        _v2(F, fm, 32), _v2(F, fm, 33), lam0, theta, eps_abs, eps_rel, max_iter)
+    qp = StageQP(H, g, AB, c, x0, Dc, Dv, Dn, nr, d)
+    st = Iterate(w, pi, lam, t)
+    ws = IPMWork(_v2(F, fm, 24), _v2(F, fm, 25), _v2(F, fm, 26), _v2(F, fm, 27),
+                 _v2(F, fm, 28), _v2(F, fm, 29), _v2(F, fm, 30), _v2(F, fm, 31),
+                 _v2(F, fm, 32), _v2(F, fm, 33), lam0)
+    status, it, rp, rd, gap = ipm_solve(qp, el, Dims(dims[0], dims[1], dims[2]), st, fw, vw,
+                                        ws, theta, eps_abs, eps_rel, max_iter)
     if status == SOLVED:
         wf, lf, pf, l0 = w.reshape(-1), lam.reshape(-1), pi.reshape(-1), lam0.reshape(-1)
         for i in range(fx.size):
