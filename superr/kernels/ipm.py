@@ -16,6 +16,18 @@ sparse (column indices and values per row): box rows on the inputs cost one entr
 Everything here is allocation-free: the caller owns every array (made once per QP pattern
 by :mod:`superr.qp.riccati`). There is no NumPy twin: this is a QP solver, checked in the tests
 against PIQP's optimum, multipliers and verdicts (no reference kernel to match to rounding).
+
+The arrays travel in named structs (:class:`StageQP`, :class:`Iterate`, :class:`Factors`,
+...; numba compiles namedtuples, fields in their definition order). Measured on the
+racetrack's recorded QPs (N 20, 12 states, 16 kept columns) and not taken, as slower or no
+faster per factorisation: HPIPM's square-root Riccati (a 16×16 reverse Cholesky of ``M``,
+``Lᵀ[A B]`` and a lower ``syrk``: 1.7× the time, the Cholesky's short rows alone 0.6-0.9 µs
+a stage); products on the lower triangles only (``M``'s and ``P``'s; 1.02-1.15×: flops
+saved on rows of 12-16 entries do not show, the loops' overhead does); the parts of
+:func:`_factor` as separate compiled functions (1.15×; they are inlined in numba's IR);
+axpy forms for ``P e`` and ``H w`` (1.09-1.18×: the dot products vectorise); rows passed
+by index instead of as views (1.00×); box rows' stored zeros skipped in ``Dᵀ Σ D``
+(1.03-1.08×).
 """
 
 from __future__ import annotations
