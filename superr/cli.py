@@ -77,25 +77,30 @@ def _trial_errors(records) -> int:
 
 def cmd_toy_budget(a):
     """``superr toy --budget Δ``: a joint risk budget's calibration (uniform and iterative
-    allocation beside the per-row δ = Δ)."""
+    allocation beside D-TO and the per-row δ = Δ) on the toy of ``--variant``."""
     from .experiments import toy
     from .experiments.campaign import to_jsonable
 
     allocations = ("uniform", "iterative") if a.allocation in (None, "both") else (a.allocation,)
+    a.bound, variant = a.bound or "hunter", a.variant or "paper"
+    folder = "budget" if variant == "paper" else f"budget_{variant}"
     r = toy.run_budget(a.budget, allocations, trials=a.trials, seed=a.seed, workers=a.workers,
-                       qp=a.qp, progress=not a.quiet,
-                       results_dir=os.path.join(_toy_dir(a), "budget"))
-    print(f"\nsuperr toy --budget {a.budget:g} — {a.trials} perturbed rollouts per plan, "
-          f"seed {a.seed}, qp {a.qp}; P(violation) = a rollout leaves the constraints at any knot")
-    print(f"{'method':16s} {'allocation':>10s} {'status':>10s} {'cost':>9s} {'Boole':>7s} "
-          f"{'P(violation)':>13s} {'95% interval':>16s}")
+                       qp=a.qp, progress=not a.quiet, bound=a.bound, variant=a.variant,
+                       results_dir=os.path.join(_toy_dir(a), folder))
+    print(f"\nsuperr toy --variant {variant} --budget {a.budget:g} --bound {a.bound} — "
+          f"{a.trials} perturbed "
+          f"rollouts per plan, seed {a.seed}, qp {a.qp}; P(violation) = a rollout leaves the "
+          "constraints at any knot; bound = the plan's guarantee, Boole = Σδ of its allocation")
+    print(f"{'method':16s} {'allocation':>10s} {'status':>10s} {'cost':>9s} {'bound':>7s} "
+          f"{'Boole':>7s} {'P(violation)':>13s} {'95% interval':>16s}")
     for row in r["results"]:
-        bound = "" if row["boole_bound"] is None else f"{row['boole_bound']:.4f}"
+        bound = "" if row["bound"] is None else f"{row['bound']:.4f}"
+        boole = "" if row["boole_bound"] is None else f"{row['boole_bound']:.4f}"
         rate = "" if row["violation_rate"] is None else f"{row['violation_rate']:.4f}"
         ci = "" if row["ci"] is None else f"[{row['ci'][0]:.4f}, {row['ci'][1]:.4f}]"
         cost = f"{row['cost']:9.5f}" if row["feasible"] else "-"
         print(f"{row['method']:16s} {row['allocation'] or '-':>10s} {row['status']:>10s} "
-              f"{cost:>9s} {bound:>7s} {rate:>13s} {ci:>16s}")
+              f"{cost:>9s} {bound:>7s} {boole:>7s} {rate:>13s} {ci:>16s}")
         if row["lowest_feasible_budget"] is not None:
             print(f"  no plan within Δ={a.budget:g} ({row['allocation']}): the smallest budget "
                   f"with one is {row['lowest_feasible_budget']:.2f}")
@@ -110,9 +115,10 @@ def cmd_toy(a):
 
     if a.budget is not None:
         return cmd_toy_budget(a)
-    if a.allocation is not None:
-        raise ca.ArgumentError("--allocation", "--budget beside it",
-                               f"--allocation {a.allocation} alone")
+    for opt in ("allocation", "bound", "variant"):
+        if getattr(a, opt) is not None:
+            raise ca.ArgumentError(f"--{opt}", "--budget beside it",
+                                   f"--{opt} {getattr(a, opt)} alone")
 
     r = toy.run(trials=a.trials, seed=a.seed, workers=a.workers, qp=a.qp,
                 progress=not a.quiet, results_dir=_toy_dir(a))
@@ -167,6 +173,10 @@ def run_mpc_experiment(name, a, *, quick=False, hooks=()):
         kw["sources"] = a.source
     if getattr(a, "methods", None):
         kw["methods"] = a.methods
+    if getattr(a, "budget", None) is not None:  # SuperR-MPC with a joint budget, beside
+        from .experiments.closed_loop import ALL_METHODS, budget_method
+
+        kw["methods"] = [*kw.get("methods", ALL_METHODS), budget_method(a.budget)]
     if hooks:
         kw["hooks"] = list(hooks)
     recs = mod.run(**kw)
@@ -365,18 +375,26 @@ def _method_list(text):
     return list(dict.fromkeys(names))
 
 
-def build_parser():
-    """The ``superr`` argument parser (one-line errors, checked types)."""
-    p = _Parser(prog="superr", description=plain(__doc__.splitlines()[0]))
-    p.add_argument("--version", action="version", version=f"%(prog)s {_dist_version('superr')}")
-    sub = p.add_subparsers(dest="command", required=True)
+def _add_toy(sub):
+    """``superr toy``: the toy's campaign, or the calibration of a joint budget."""
     t = sub.add_parser("toy", help="the paper's 2-D toy example (§VII-A, Fig. 2)")
     _common(t, 1000)
     t.add_argument("--budget", type=ca.probability, default=None,
                    help="joint risk budget over the whole plan: calibrate it instead")
     t.add_argument("--allocation", choices=("uniform", "iterative", "both"), default=None,
                    help="risk allocation of --budget (default both)")
+    t.add_argument("--bound", choices=("hunter", "boole"), default=None,
+                   help="the joint bound --budget keeps: hunter (default; counts the rows' "
+                        "correlations across knots) or boole (Σ δ)")
+    t.add_argument("--variant", choices=("paper", "wide"), default=None,
+                   help="the toy's geometry for --budget: paper (default) or wide (obstacle "
+                        "radius 0.125, a 7.5 cm gap beneath it, where budgets of 0.1 and 0.05 "
+                        "have plans)")
     t.set_defaults(fn=cmd_toy)
+
+
+def _add_experiments(sub):
+    """``superr racetrack | obstacle | crossing``: the paper's MPC experiments."""
     for name, (_, _, title) in EXPERIMENTS.items():
         e = sub.add_parser(name, help=title.replace("superr ", "the paper's "))
         _common(e, 100 if name == "racetrack" else 20)
@@ -389,13 +407,26 @@ def build_parser():
         if name == "racetrack":
             e.add_argument("--source", action="append", default=[],
                            help="extra registered source for SuperR-MPC, NAME or NAME:ARG")
+            e.add_argument("--budget", type=ca.probability, default=None,
+                           help="also run SuperR-MPC with this joint risk budget per step "
+                                "over the walls (iterative allocation; the rotor bounds "
+                                "keep the per-row delta 0.02) beside the per-row delta")
         e.add_argument("--methods", type=_method_list, default=None,
                        help="comma-separated subset of the methods (default: all of "
                             "D-MPC,PS-MPC,SuperR-MPC,Adaptive-SuperR-MPC)")
         e.set_defaults(fn=cmd_mpc)
+
+
+def build_parser():
+    """The ``superr`` argument parser (one-line errors, checked types)."""
+    p = _Parser(prog="superr", description=plain(__doc__.splitlines()[0]))
+    p.add_argument("--version", action="version", version=f"%(prog)s {_dist_version('superr')}")
+    sub = p.add_subparsers(dest="command", required=True)
+    _add_toy(sub)
+    _add_experiments(sub)
     from .experiments import arm_cli
 
-    e = arm_cli.add_parser(sub, _common, ca.positive_int)
+    e = arm_cli.add_parser(sub, _common, ca.positive_int, ca.probability)
     e._option_string_actions["--trials"].help = ("trials per method (default: all of "
                                                  "--payloads x --seeds)")
     b = sub.add_parser("bench", help="timing medians of solves, by phase")

@@ -7,7 +7,7 @@ One SQP iteration is a sequence of named steps, each a public method with a type
 3. :meth:`Solver.uncertainty` — every source's covariance along the plan (Ψ, Π, Θ, eq.
    14-22), summed, and the back-off of every constraint row (eq. 25, 27): an
    :class:`Uncertainty`,
-4. :meth:`Solver.build_qp` — the tightened multiple-shooting QP, filled in place,
+4. :meth:`Solver.build_qp` — the tightened stage-wise QP, as the backend reads it,
 5. :meth:`Solver.solve_qp` — the chosen backend, warm-started,
 6. the step on the manifold, with an ℓ1-merit line search (:meth:`Solver.line_search`).
 
@@ -28,10 +28,10 @@ from .exceptions import InfeasibleError, InputError, QPError
 from .gains import active_input_rows, compute_gains
 from .kernels import fast
 from .problem import ProblemLinearization, ShootingProblem
-from .qp import DEFAULT_QP, QPBackend, QPResult, QPStructure, StagedQP, make_backend
+from .qp import DEFAULT_QP, QPBackend, QPResult, QPStructure, StageQP, make_backend
 from .risk import RiskBudget, check_risk, solve_budget
 from .tightening import constraint_back_offs
-from .uncertainty.base import UncertaintySource
+from .uncertainty.base import PropagationContext, UncertaintySource
 from .uncertainty.total import BoundSource, Uncertainty, total
 from .validation import as_vector
 from .warnings import ConvergenceWarning
@@ -75,7 +75,9 @@ class Plan:
     that has a solution). ``reason`` keeps the backend's own words for the last QP;
     ``violation`` is the largest deterministic constraint violation or dynamics gap of the
     returned trajectory. ``feasible`` needs both: every QP solved and ``violation`` within
-    the solver's ``feasibility_tol``.
+    the solver's ``feasibility_tol``. ``timings``: seconds per phase (:data:`PHASES`, and
+    ``"sqp"``), and ``"qp_iterations"``, the backend's iterations summed over the QPs (a
+    count).
     """
 
     xs: np.ndarray
@@ -281,11 +283,22 @@ class Solver:
                                           delta)
         return u
 
+    def knot_factors(self, lin: ProblemLinearization, bound: list[BoundSource],
+                     K: np.ndarray | None = None) -> list:
+        """Every bound source's error across knots at ``lin`` (its
+        :meth:`~superr.uncertainty.UncertaintySource.knot_factor`, None where it is not
+        known): what a joint risk bound needs beyond the per-knot covariances."""
+        pb = self.problem
+        ctx = PropagationContext(pb, lin.xs, lin.us, lin.p, lin.Fx, lin.Fu, lin.Fp, K,
+                                 t0=pb.t0)
+        return [b.source.knot_factor(ctx, b.data) for b in bound]
+
     def build_qp(self, structure: QPStructure, lin: ProblemLinearization, x0, backoffs,
-                 backend=None):
-        """Step 4: the tightened QP ``(P, q, A, b, G, h)`` at ``lin`` from the estimate ``x0``;
-        given the ``backend`` that will solve it, the :class:`~superr.qp.StagedQP` it wrote
-        into its own blocks when it can (``riccati``: no CSC matrices in between)."""
+                 backend=None) -> StageQP:
+        """Step 4: the tightened stage-wise QP (:class:`~superr.qp.StageQP`) at ``lin`` from
+        the estimate ``x0``, as ``backend`` (when given) reads it: copied into its own
+        blocks when it can (``riccati``: no CSC matrices in between), else with its CSC
+        rendering made now."""
         dx0 = self.problem.model.state.difference(lin.xs[0], x0)
         if backend is not None:
             try:
@@ -294,17 +307,19 @@ class Solver:
                 staged = None
             if staged is not None:
                 return staged
-        return structure.fill(lin, dx0, backoffs)
+        qp = StageQP(structure, lin, dx0, backoffs)
+        qp.matrices()  # (the build's time; a bad block raises here)
+        return qp
 
     @staticmethod
-    def solve_qp(backend, mats, previous: QPResult | None) -> QPResult:
-        """Step 5: solve, warm-started in delta form (zero step, the previous multipliers);
-        ``mats`` are the matrices or a :class:`~superr.qp.StagedQP` of :meth:`build_qp`."""
+    def solve_qp(backend, qp, previous: QPResult | None) -> QPResult:
+        """Step 5: solve ``qp`` (a :class:`~superr.qp.StageQP` of :meth:`build_qp`, or
+        CSC matrices), warm-started in delta form (zero step, the previous multipliers)."""
         ws = None if previous is None or previous.x is None else QPResult(
             "solved", x=np.zeros(previous.x.shape), y=previous.y, z=previous.z)
         try:
-            res = (backend.solve_staged(mats, warm=ws) if type(mats) is StagedQP
-                   else backend.solve(*mats, warm=ws))
+            res = (backend.solve_staged(qp, warm=ws) if type(qp) is StageQP
+                   else backend.solve(*qp, warm=ws))
         except Exception as exc:  # a backend that raises is a failed QP (the MPC goes on)
             return QPResult("failed", info=f"{getattr(backend, 'name', '') or backend!r} "
                                            f"raised {type(exc).__name__}: {exc}")
@@ -381,6 +396,7 @@ class Solver:
             t = time.perf_counter()
             res = self.solve_qp(backend, mats, res)
             T["qp_solve"] += time.perf_counter() - t
+            T["qp_iterations"] = T.get("qp_iterations", 0) + res.iterations  # (a count)
             out.qp, out.lin, out.uncertainty = res, lin, unc
             if not res.ok:  # a QP that stopped early is no solution either
                 out.status = "infeasible" if res.status == "infeasible" else "failed"
@@ -488,7 +504,7 @@ class Solver:
         if it.lin is None:
             return "failed"
         st, be = self.soft("all")
-        res = self.solve_qp(be, self.build_qp(st, it.lin, x0, it.uncertainty.backoffs), None)
+        res = self.solve_qp(be, self.build_qp(st, it.lin, x0, it.uncertainty.backoffs, be), None)
         if res.ok and float(np.max(st.slack(res.x), initial=0.0)) > 1e-6:
             return "infeasible"
         return "failed"

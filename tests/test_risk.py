@@ -21,7 +21,7 @@ from superr.risk.allocation import Group, active_rows, margin_risk
 from superr.tightening import allocated_back_offs, constraint_back_offs
 
 HOWTO_RISK = Path(__file__).resolve().parents[1] / "docs" / "howto-risk.md"
-BUDGET = 0.6  # the toy has a plan within a joint budget from about 0.49 (Boole)
+BUDGET = 0.6  # a plan from Δ 0.49 (Boole, uniform) or 0.14 (Hunter, iterative) on
 
 
 @pytest.fixture(scope="module")
@@ -157,15 +157,19 @@ def test_a_budget_per_constraint_leaves_the_others_untightened(toy_setup):
     assert np.all(plan.risk.allocation[2] == 0.5)  # inputs: in no group, δ 0.5
 
 
-def test_mpc_with_a_budget_keeps_every_step_within_it(toy_setup):
+@pytest.mark.parametrize("bound,feedback", [("hunter", False), ("hunter", True),
+                                            ("boole", False)])
+def test_mpc_with_a_budget_keeps_every_step_within_it(toy_setup, bound, feedback):
     problem, _, sources, x0, _ = toy_setup
-    mpc = superr.MPC(problem, sources, delta=RiskBudget(BUDGET, "iterative"), feedback=False)
+    mpc = superr.MPC(problem, sources, delta=RiskBudget(BUDGET, "iterative", bound=bound),
+                     feedback=feedback)
     assert superr.MPC(problem, sources, delta=0.1).risk is None
     x = x0.copy()
     for _ in range(6):
         r = mpc.step(Estimate(x=x))
         assert r.status in ("rti", "converged", "soft")
-        assert mpc.risk.report.total <= BUDGET * (1 + 1e-12)
+        assert mpc.risk.report.total <= BUDGET * (1 + 1e-9)
+        assert mpc.risk.report.method == bound
         x = r.xs[1]  # (the plant: the nominal model)
     assert isinstance(mpc.delta, Allocation)
 
@@ -180,7 +184,9 @@ def _rc(argv) -> int:
 
 def test_cli_budget_route_and_its_errors(tmp_path, capsys):
     for argv in (["--budget", "1.5"], ["--budget", "0"], ["--allocation", "iterative"],
-                 ["--budget", "0.5", "--allocation", "greedy"]):
+                 ["--budget", "0.5", "--allocation", "greedy"], ["--bound", "boole"],
+                 ["--budget", "0.5", "--bound", "bonferroni"], ["--variant", "wide"],
+                 ["--budget", "0.1", "--variant", "narrow"]):
         assert _rc(["toy", *argv, "--out", str(tmp_path), "--quiet"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("superr: error:"), err
@@ -188,6 +194,7 @@ def test_cli_budget_route_and_its_errors(tmp_path, capsys):
                    "200", "--workers", "1", "--quiet", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert rc == 0 and "iterative" in out and "per-row δ=0.5" in out and "Boole" in out
+    assert "--bound hunter" in out
 
 
 def test_howto_risk_blocks_run():

@@ -50,6 +50,12 @@ Beyond the paper (:data:`ALL_METHODS`, the experiments' default):
 - ``closed_loop_sources=True`` (:func:`run_trial`, :func:`build_mpc`) propagates the
   state-estimate and process-noise sources through the closed loop ``F_x + F_u K`` and adds
   ``K Σx Kᵀ`` to ``Σu`` (default False: the paper's open-loop model).
+- **SuperR-MPC (Δ=0.05 joint)** (:func:`budget_method`, ``--budget 0.05``): SuperR-MPC
+  with a joint risk budget per step instead of the per-row δ on the collision
+  constraints (the ``constraints`` given: walls, obstacles): each plan violates any row
+  of them at any knot with probability at most Δ (Boole's bound), the budget shared by
+  iterative risk allocation (:class:`~superr.RiskBudget`, one allocation pass per step);
+  the rotor-speed bounds keep the per-row δ (they are hard limits of the command).
 - Every trial reports ``mean_backoff`` [m]: the mean over its steps of the mean back-off of
   every state-constraint row at knot 1 (the first knot they act on: walls, obstacle; all in
   metres; input bounds are not included), and ``tracking_rmse`` [m]: the RMS over its
@@ -59,6 +65,7 @@ Beyond the paper (:data:`ALL_METHODS`, the experiments' default):
 from __future__ import annotations
 
 import functools
+import re
 
 import numpy as np
 
@@ -73,9 +80,11 @@ from ..estimation import (
 )
 from ..estimation.joint import PARAM_RW, JointUKF
 from ..exceptions import InputError
+from ..kernels import wait as wait_for_kernels
 from ..mpc import MPC
 from ..problem import ShootingProblem
 from ..qp import DEFAULT_QP
+from ..risk import RiskBudget
 from ..sim import ClosedLoop, FilterEstimator, Plant
 from ..uncertainty import Parameters, ProcessNoise, StateEstimate
 
@@ -102,9 +111,44 @@ Q_JOINT = Q_PLANT
 PARAM_RW_EXPERIMENT = PARAM_RW
 
 
+_BUDGET = re.compile(r"SuperR-MPC \(Δ=([0-9.eE+-]+) joint\)")
+
+
+def budget_method(total: float) -> str:
+    """The name of SuperR-MPC with a joint budget Δ per step: ``"SuperR-MPC (Δ=0.05 joint)"``."""
+    return f"SuperR-MPC (Δ={float(total):g} joint)"
+
+
+def method_budget(method) -> float | None:
+    """Δ of a :func:`budget_method` name (None for any other method)."""
+    m = _BUDGET.fullmatch(str(method))
+    return float(m.group(1)) if m else None
+
+
+def method_risk(method, delta, names=()):
+    """The MPC's risk argument of ``method``: ``delta`` (per row), or for a
+    :func:`budget_method` a :class:`~superr.RiskBudget` of its Δ over the constraints
+    named ``names`` (the experiment's collision constraints: walls, obstacles, the table;
+    iterative allocation), every other constraint keeping the per-row ``delta`` (the whole
+    plan if ``names`` is empty). Boole's bound, not the default Hunter's: on the racetrack
+    Hunter's costs about 8 ms more per step (its cross-knot structure and one more
+    linearisation) for the same back-off (4.80 against 4.89 cm, 4 trials at seed 0)."""
+    total = method_budget(method)
+    if total is None:
+        return delta
+    names = tuple(dict.fromkeys(names))
+    return RiskBudget({names: total} if names else total, others=delta, bound="boole")
+
+
+def base_method(method) -> str:
+    """``"SuperR-MPC"`` for a :func:`budget_method` name, else the name itself."""
+    return "SuperR-MPC" if method_budget(method) is not None else method
+
+
 def uses_superr_sources(method) -> bool:
-    """SuperR-MPC, Adaptive-SuperR-MPC and TUNED: every source (extra ones included)."""
-    return method in ("SuperR-MPC", ADAPTIVE, TUNED)
+    """SuperR-MPC (any risk), Adaptive-SuperR-MPC and TUNED: every source (extra ones
+    included)."""
+    return base_method(method) in ("SuperR-MPC", ADAPTIVE, TUNED)
 
 
 def table1_weights(hardware: bool = False):
@@ -155,7 +199,8 @@ def build_mpc(method, constraints, *, N, dt, control_dt, delta, Sp, qp=DEFAULT_Q
     problem = ShootingProblem(model, N, cost, cons)
     sources = make_sources(method, Sp, Q_PLANT * (dt / NOISE_DT), extra=extra_sources,
                            closed_loop=closed_loop_sources)
-    return MPC(problem, sources, delta=delta, qp=qp, control_dt=control_dt)
+    risk = method_risk(method, delta, [c.name for c in constraints])
+    return MPC(problem, sources, delta=risk, qp=qp, control_dt=control_dt)
 
 
 def lost_control(x, ref_z):
@@ -313,8 +358,12 @@ def run_trial(*, method, reference, keepout, scene, T, N, dt, control_dt, delta,
     paper's methods) and, if ``record``, the trajectory record of ``superr.viz.replay``
     (``t``, ``x``, ``x_est``, ``plans``; plus ``p_true``, ``p_est``, ``Sp_diag`` per step).
     """
-    if method not in KNOWN_METHODS:
-        raise InputError("method", f"one of {KNOWN_METHODS}", repr(method))
+    if base_method(method) not in KNOWN_METHODS:
+        raise InputError("method", f"one of {KNOWN_METHODS} or {budget_method(0.05)!r}",
+                         repr(method))
+    # compiled, as on a warm machine: not the NumPy reference (7x slower steps, PIQP for
+    # the QPs) that a cold cache's tiered start runs meanwhile (superr.kernels.wait)
+    wait_for_kernels(unless_numpy=True)
     mpc = build_mpc(method, constraints, N=N, dt=dt, control_dt=control_dt, delta=delta,
                     Sp=Sp, qp=qp, hardware=hardware, extra_sources=extra_sources,
                     closed_loop_sources=closed_loop_sources)

@@ -1,4 +1,10 @@
-"""The multiple-shooting QP of one SQP iteration, with a fixed sparsity pattern.
+"""The multiple-shooting QP of one SQP iteration: its declaration, and its CSC rendering with
+a fixed sparsity pattern.
+
+:class:`QPStructure` declares, once per problem, every knot's columns and every
+constraint's rows and their kinds (hard, ℓ1-slacked, slack capped by the back-off): the
+stage-wise form (:attr:`QPStructure.stages`, :mod:`superr.qp.stagewise`) and the CSC form
+below are two views of that declaration.
 
 Variables ``z = [δx_0, δu_0, δx_1, δu_1, …, δx_N]``;
 
@@ -22,6 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..kernels import as_c, fast
+from .stagewise import SLACK_HESSIAN, StageLayout
 
 _max = np.maximum.reduce
 
@@ -96,6 +103,8 @@ class QPStructure:
         self.q[self.slack_cols] = penalty
         self.b = np.zeros(self.neq)
         self.h = np.zeros(rows)
+        self.stages = StageLayout(self)  # the same QP, by stage (superr.qp.stagewise)
+        self.rendered = None  # the StageQP the matrices hold (StageQP.matrices)
 
     def _slack_kind(self, c):
         if self.soft and not c.uses_input:
@@ -125,6 +134,9 @@ class QPStructure:
         Returns the number of inequality rows."""
         nu = self.nu
         self.con_rows, self.supports = [], []
+        self.con_slacks = []  # per constraint: its rows' slack columns (K, m), or None
+        self.knots = [np.asarray(ks, dtype=np.int64) for _, ks, _ in cons]
+        self.uses_input = [bool(c.uses_input) for c, _, _ in cons]
         G = _Pattern((0, self.nz))
         row = 0
         srows, scols, caps = [], [], []
@@ -143,8 +155,10 @@ class QPStructure:
                       + 0 * rows[:, :, None])
             row += K * mrows
             kind = self._slack_kind(c)
+            self.con_slacks.append(None)
             if kind:
                 cols = cursor[ks][:, None] + np.arange(mrows)[None]
+                self.con_slacks[ci] = cols
                 cursor[ks] += mrows
                 srows.append(rows.ravel())
                 scols.append(cols.ravel())
@@ -191,7 +205,7 @@ class QPStructure:
             P.add("ss", self.slack_cols, self.slack_cols)
         self.P = P.finish()
         if self.slack_cols.size:
-            self.P.values[self.P.slices["ss"]] = 1e-8
+            self.P.values[self.P.slices["ss"]] = SLACK_HESSIAN
 
     def _dynamics(self) -> None:
         """A: identity blocks, then -Fx, -Fu."""
@@ -210,6 +224,7 @@ class QPStructure:
     def fill(self, lin, dx0, backoffs, reg: float = 0.0):
         """Write values of the QP at linearisation ``lin`` with initial error ``dx0`` and
         back-offs (one (K_c, m_c) array per constraint). Returns ``(P, q, A, b, G, h)``."""
+        self.rendered = None
         nb = fast()
         if nb is not None and self._fits(lin, backoffs):
             return self._fill_compiled(nb, lin, dx0, backoffs, reg)
