@@ -16,8 +16,8 @@ sparse (column indices and values per row): box rows on the inputs cost one entr
 The stage-wise QP (:class:`superr.qp.stagewise.StageQP`) is copied in by :func:`load_stages`
 and :func:`load_rows`; the solve takes named structs (:class:`StageBlocks`,
 :class:`Iterate`, :class:`Dims`, :class:`Elimination`, :class:`FactorWork`,
-:class:`VectorWork`, :class:`IPMWork`: numba compiles namedtuples as tuples, indexed by
-name or position; the kernels read them by name).
+:class:`VectorWork`: numba compiles namedtuples as tuples, indexed by name or position;
+the kernels read them by name).
 Everything here is allocation-free: the caller owns every array (made once per stage layout
 by :mod:`superr.qp.riccati`). There is no NumPy twin: this is a QP solver, checked in the tests
 against PIQP's optimum, multipliers and verdicts (no reference kernel to match to rounding).
@@ -551,7 +551,7 @@ def _scale(qp, dims, cs, rs):
 
 
 @jit
-def _start(qp, el, dims, fw, vw, st, ws, theta) -> bool:
+def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta) -> bool:
     """CVXOPT's starting point: ``w`` minimising ``½wᵀHw + gᵀw + ½‖Dw − d‖²`` on the
     dynamics, ``t = d − Dw`` and ``λ = −t``, each shifted to at least 1 where not positive.
     With ``theta > 0`` (a warm start) ``λ`` is the previous solve's ``lam0`` instead, both
@@ -562,7 +562,6 @@ def _start(qp, el, dims, fw, vw, st, ws, theta) -> bool:
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
     nx = dims.nx
     w, pi, lam, t = st
-    sig, g_hat, rd, rs, lam0 = ws.sig, ws.g_hat, ws.rd, ws.rs, ws.lam0
     N1, nw = H.shape[0], H.shape[1]
     for k in range(N1):
         for r in range(nr[k]):
@@ -642,13 +641,12 @@ def _lift(qp, el, dims, sig, fw, lam, t, mu_min) -> bool:
 
 
 @jit
-def _step(qp, el, dims, fw, vw, st, ws, mu, nrows, mu_min) -> None:
+def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nrows,
+          mu_min) -> None:
     """One Mehrotra predictor-corrector step (the factorisation is shared), its centring
     target ``σ μ`` at least ``mu_min`` (0 but on the robust path)."""
     nr = qp.nr
     w, pi, lam, t = st
-    rw, rd, ri, rc, sig, g_hat, dlam, dt = ws.rw, ws.rd, ws.ri, ws.rc, ws.sig, ws.g_hat, \
-        ws.dlam, ws.dt
     dw, dpi = vw.dw, vw.dpi
     N1 = w.shape[0]
     # predictor (affine scaling): r_c = λ t
@@ -685,15 +683,14 @@ def _step(qp, el, dims, fw, vw, st, ws, mu, nrows, mu_min) -> None:
 
 
 @jit
-def ipm_solve(qp, el, dims, st, fw, vw, ws, theta, eps_abs, eps_rel, max_iter):
+def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs, rs,
+              lam0, theta, eps_abs, eps_rel, max_iter):
     """Solve the :class:`StageBlocks` ``qp`` from scratch into the :class:`Iterate` ``st``
-    (``dims``: :class:`Dims`, ``el``: :class:`Elimination`; work arrays :class:`FactorWork`,
-    :class:`VectorWork`, :class:`IPMWork`); warm when ``theta > 0`` (from ``ws.lam0``).
-    ``qp``'s blocks are scaled in place. Returns ``(status, iterations, primal residual,
-    dual residual, gap)``; see the status codes."""
+    (``dims``: :class:`Dims`, ``el``: :class:`Elimination`, work arrays :class:`FactorWork`
+    and :class:`VectorWork`, then the iteration's). ``qp``'s blocks are scaled in place. Returns
+    ``(status, iterations, primal residual, dual residual, gap)``; see the status codes."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
     w, pi, lam, t = st
-    rw, rd, ri, sig, cs, rs = ws.rw, ws.rd, ws.ri, ws.sig, ws.cs, ws.rs
     N1, nx = H.shape[0], dims.nx
     _scale(qp, dims, cs, rs)
     scale_p = scale_d = 1.0
@@ -708,7 +705,7 @@ def ipm_solve(qp, el, dims, st, fw, vw, ws, theta, eps_abs, eps_rel, max_iter):
     for i in range(nx):
         scale_p = max(scale_p, abs(x0[i]))
     tol_p, tol_d = eps_abs + eps_rel * scale_p, eps_abs + eps_rel * scale_d
-    if not _start(qp, el, dims, fw, vw, st, ws, theta):
+    if not _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta):
         return FACTOR_FAILED, 0, 0.0, 0.0, 0.0
     status, it, mu_min = MAX_ITER, 0, 0.0
     nrw = nrd = nri = gap = 0.0
@@ -752,7 +749,8 @@ def ipm_solve(qp, el, dims, st, fw, vw, ws, theta, eps_abs, eps_rel, max_iter):
             if not _lift(qp, el, dims, sig, fw, lam, t, mu_min):
                 status = FACTOR_FAILED
                 break
-        _step(qp, el, dims, fw, vw, st, ws, gap / max(nrows, 1), nrows, mu_min)
+        _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt,
+              gap / max(nrows, 1), nrows, mu_min)
     # an iteration cap or a factorisation lost to diverging multipliers: is it infeasible?
     if (status == MAX_ITER or status == FACTOR_FAILED) and nri > tol_p \
             and _certificate(qp, dims, pi, lam, rw) < 0.0:
@@ -793,10 +791,6 @@ Iterate = namedtuple("Iterate", "w pi lam t")
 #: the factorisation's work arrays (_factor) and the vector passes' (_solve)
 FactorWork = namedtuple("FactorWork", "Pm K L Li M PAB dl sige")
 VectorWork = namedtuple("VectorWork", "pv kff dw dpi tmp")
-#: an iteration's arrays: the residuals (stationarity, dynamics, inequality,
-#: complementarity), barrier weights ``λ / t``, the reduced gradient, the multiplier and
-#: slack steps, the column and row scalings, and the last solve's multipliers (warm start)
-IPMWork = namedtuple("IPMWork", "rw rd ri rc sig g_hat dlam dt cs rs lam0")
 #: the row of each packed array in the tables ``fm`` / ``im`` (by name: ``_F.rw``)
 _F = namedtuple("FloatRows", [k for k, _ in FLOATS])(*range(len(FLOATS)))
 _I = namedtuple("IntRows", [k for k, _ in INTS])(*range(len(INTS)))
@@ -847,11 +841,11 @@ def solve_packed(F, fm, Z, im, dims, theta, eps_abs, eps_rel, max_iter, x, y, z)
     el = Elimination(_v2(Z, im, _I.rtype), _v2(Z, im, _I.rel), _v2(Z, im, _I.crow),
                      _v3(Z, im, _I.brow))
     lam0 = _v2(F, fm, _F.lam0)
-    ws = IPMWork(_v2(F, fm, _F.rw), _v2(F, fm, _F.rd), _v2(F, fm, _F.ri), _v2(F, fm, _F.rc),
-                 _v2(F, fm, _F.sig), _v2(F, fm, _F.g_hat), _v2(F, fm, _F.dlam),
-                 _v2(F, fm, _F.dt), _v2(F, fm, _F.cs), _v2(F, fm, _F.rs), lam0)
-    status, it, rp, rd, gap = ipm_solve(qp, el, dims, st, fw, vw, ws, theta, eps_abs,
-                                        eps_rel, max_iter)
+    status, it, rp, rd, gap = ipm_solve(
+        qp, el, dims, st, fw, vw, _v2(F, fm, _F.rw), _v2(F, fm, _F.rd), _v2(F, fm, _F.ri),
+        _v2(F, fm, _F.rc), _v2(F, fm, _F.sig), _v2(F, fm, _F.g_hat), _v2(F, fm, _F.dlam),
+        _v2(F, fm, _F.dt), _v2(F, fm, _F.cs), _v2(F, fm, _F.rs), lam0, theta, eps_abs,
+        eps_rel, max_iter)
     w, pi, lam = st.w, st.pi, st.lam
     fx, d_dst = _v1(Z, im, _I.fx), _v1(Z, im, _I.d_dst)
     if status == SOLVED:
