@@ -100,13 +100,9 @@ def _axpy4(D, i, c0, c1, c2, c3, x, n):
 
 
 @_exact_jit(inline=True, fastmath=_FAST)
-def _stage_hessian(qp, el, dims, k, fw):
+def _stage_hessian(H, Dc, Dv, Dn, nr, rtype, rel, sige, M, nwr, k):
     """``M = H_k + Dᵀ Σ D`` on the kept columns (bounds on eliminated columns excluded: they
     are in :func:`_weights`), row by row on each row's kept non-zeros."""
-    H, Dc, Dv, Dn, nr = qp.H, qp.Dc, qp.Dv, qp.Dn, qp.nr
-    rtype, rel = el.rtype, el.rel
-    nwr = dims.nwr
-    M, sige = fw.M, fw.sige
     for i in range(nwr):
         for j in range(nwr):
             M[i, j] = H[k, i, j]
@@ -126,14 +122,11 @@ def _stage_hessian(qp, el, dims, k, fw):
 
 
 @_exact_jit(inline=True, fastmath=_FAST)
-def _cost_to_go(qp, dims, k, fw):
+def _cost_to_go(AB, Pm, M, PAB, nx, nab, k):
     """``M += [A B]ᵀ P_{k+1} [A B]`` on the non-zero columns: ``P [A B]`` then
     ``[A B]ᵀ (P [A B])``, both in axpy form (the innermost loops run along rows,
     independent, so LLVM vectorises them; four rows at a time share each load and a
     quarter of the loops, the sums in the order of one row at a time)."""
-    AB = qp.AB
-    nx, nab = dims.nx, dims.nab
-    Pm, M, PAB = fw.Pm, fw.M, fw.PAB
     for i in range(nx):
         for j in range(nab):
             PAB[i, j] = 0.0
@@ -168,12 +161,10 @@ def _cost_to_go(qp, dims, k, fw):
 
 
 @_exact_jit(inline=True, fastmath=_FAST)
-def _gain(dims, k, fw) -> bool:
+def _gain(Pm, K, L, Li, M, nx, nwr, k) -> bool:
     """From ``M``: the Cholesky factor ``L_k`` of ``M_vv`` (``Li_k`` its
     pivots' reciprocals), the gain ``K_k = −M_vv⁻¹ M_vx`` and ``P_k = M_xx + M_xv K_k``;
     False when a pivot is not positive."""
-    nx, nwr = dims.nx, dims.nwr
-    Pm, K, L, Li, M = fw.Pm, fw.K, fw.L, fw.Li, fw.M
     nv = nwr - nx
     for j in range(nv):
         s = M[nx + j, nx + j]
@@ -234,12 +225,16 @@ def _factor(qp, el, dims, sig, fw) -> bool:
     Cholesky factor ``L_k`` of ``M_vv`` (:func:`_gain`); False when a pivot is not
     positive."""
     _weights(qp, el, dims, sig, fw)
-    N1 = qp.H.shape[0]
-    for k in range(N1 - 1, -1, -1):
-        _stage_hessian(qp, el, dims, k, fw)
+    H, AB, Dc, Dv, Dn, nr = qp.H, qp.AB, qp.Dc, qp.Dv, qp.Dn, qp.nr
+    rtype, rel = el.rtype, el.rel
+    nx, nab, nwr = dims.nx, dims.nab, dims.nwr
+    Pm, K, L, Li, M, PAB, sige = fw.Pm, fw.K, fw.L, fw.Li, fw.M, fw.PAB, fw.sige
+    N1 = H.shape[0]
+    for k in range(N1 - 1, -1, -1):  # (the arrays passed, not the structs: unpacked once)
+        _stage_hessian(H, Dc, Dv, Dn, nr, rtype, rel, sige, M, nwr, k)
         if k < N1 - 1:
-            _cost_to_go(qp, dims, k, fw)
-        if not _gain(dims, k, fw):
+            _cost_to_go(AB, Pm, M, PAB, nx, nab, k)
+        if not _gain(Pm, K, L, Li, M, nx, nwr, k):
             return False
     return True
 
