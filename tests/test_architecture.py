@@ -162,6 +162,8 @@ LONG_FUNCTIONS = {
     # the RK4 step of the quadrotor with its Jacobians, unrolled by hand so LLVM
     # vectorises it (issue 21 item 3: to be generated from a short description)
     "superr/kernels/quadrotor.py::quad_rk4": 360,
+    # the interior point's Riccati factorisation (issue 21 item 3: to be split by subject)
+    "superr/kernels/ipm.py::_factor": 105,
 }
 
 

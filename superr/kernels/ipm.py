@@ -27,10 +27,10 @@ as slower or no faster per factorisation: HPIPM's square-root Riccati (a 16×16 
 Cholesky of ``M``, ``Lᵀ[A B]`` and a lower ``syrk``: 1.7× the time, the Cholesky's short
 rows alone 0.6-0.9 µs a stage); products on the lower triangles only (``M``'s and ``P``'s;
 1.02-1.15×: flops saved on rows of 12-16 entries do not show, the loops' overhead does); the
-parts of :func:`_factor` as separate compiled functions (1.15×; they are inlined in numba's
-IR); axpy forms for ``P e`` and ``H w`` (1.09-1.18×: the dot products vectorise); rows
-passed by index instead of as views (1.00×); box rows' stored zeros skipped in ``Dᵀ Σ D``
-(1.03-1.08×).
+parts of :func:`_factor` as separate compiled functions (1.15×), or inlined in numba's IR
+(taking the structs or the arrays: 1.02-1.04× per QP at N 80); axpy forms for ``P e`` and
+``H w`` (1.09-1.18×: the dot products vectorise); rows passed by index instead of as views
+(1.00×); box rows' stored zeros skipped in ``Dᵀ Σ D`` (1.03-1.08×).
 """
 
 from __future__ import annotations
@@ -99,143 +99,120 @@ def _axpy4(D, i, c0, c1, c2, c3, x, n):
         D[i + 3, j] += c3 * q
 
 
-@_exact_jit(inline=True, fastmath=_FAST)
-def _stage_hessian(H, Dc, Dv, Dn, nr, rtype, rel, sige, M, nwr, k):
-    """``M = H_k + Dᵀ Σ D`` on the kept columns (bounds on eliminated columns excluded: they
-    are in :func:`_weights`), row by row on each row's kept non-zeros."""
-    for i in range(nwr):
-        for j in range(nwr):
-            M[i, j] = H[k, i, j]
-    for r in range(nr[k]):
-        kind = rtype[k, r]
-        if kind == BOUND:
-            continue
-        skip = rel[k, r] if kind == COUPLING else -1
-        s = sige[k, r]
-        for a in range(Dn[k, r]):  # (stored zeros skipped: box rows keep every input)
-            if a == skip or Dv[k, r, a] == 0.0:
-                continue
-            ia, va = Dc[k, r, a], s * Dv[k, r, a]
-            for b in range(Dn[k, r]):
-                if b != skip:
-                    M[ia, Dc[k, r, b]] += va * Dv[k, r, b]
-
-
-@_exact_jit(inline=True, fastmath=_FAST)
-def _cost_to_go(AB, Pm, M, PAB, nx, nab, k):
-    """``M += [A B]ᵀ P_{k+1} [A B]`` on the non-zero columns: ``P [A B]`` then
-    ``[A B]ᵀ (P [A B])``, both in axpy form (the innermost loops run along rows,
-    independent, so LLVM vectorises them; four rows at a time share each load and a
-    quarter of the loops, the sums in the order of one row at a time)."""
-    for i in range(nx):
-        for j in range(nab):
-            PAB[i, j] = 0.0
-    i = 0
-    while i + 4 <= nx:
-        for m in range(nx):
-            _axpy4(PAB, i, Pm[k + 1, i, m], Pm[k + 1, i + 1, m], Pm[k + 1, i + 2, m],
-                   Pm[k + 1, i + 3, m], AB[k, m], nab)
-        i += 4
-    while i < nx:
-        for m in range(nx):
-            p = Pm[k + 1, i, m]
-            for j in range(nab):
-                PAB[i, j] += p * AB[k, m, j]
-        i += 1
-    i = 0
-    while i + 4 <= nab:
-        for m in range(nx):
-            a0, a1 = AB[k, m, i], AB[k, m, i + 1]
-            a2, a3 = AB[k, m, i + 2], AB[k, m, i + 3]
-            if a0 == 0.0 and a1 == 0.0 and a2 == 0.0 and a3 == 0.0:
-                continue  # (a zero block of [A B] skipped)
-            _axpy4(M, i, a0, a1, a2, a3, PAB[m], nab)
-        i += 4
-    while i < nab:
-        for m in range(nx):
-            a = AB[k, m, i]
-            if a != 0.0:
-                for j in range(nab):
-                    M[i, j] += a * PAB[m, j]
-        i += 1
-
-
-@_exact_jit(inline=True, fastmath=_FAST)
-def _gain(Pm, K, L, Li, M, nx, nwr, k) -> bool:
-    """From ``M``: the Cholesky factor ``L_k`` of ``M_vv`` (``Li_k`` its
-    pivots' reciprocals), the gain ``K_k = −M_vv⁻¹ M_vx`` and ``P_k = M_xx + M_xv K_k``;
-    False when a pivot is not positive."""
-    nv = nwr - nx
-    for j in range(nv):
-        s = M[nx + j, nx + j]
-        floor = 1e-13 * s  # near convergence huge barrier weights cancel in the pivot:
-        for m in range(j):  # a pivot below 1e-13 of its diagonal is raised to it
-            s -= L[k, j, m] * L[k, j, m]
-        if not floor > 0.0:
-            return False
-        s = max(s, floor)
-        ljj = np.sqrt(s)
-        L[k, j, j] = ljj
-        inv = 1.0 / ljj
-        Li[k, j] = inv
-        for i in range(j + 1, nv):
-            s = M[nx + i, nx + j]
-            for m in range(j):
-                s -= L[k, i, m] * L[k, j, m]
-            L[k, i, j] = s * inv
-    # K = -M_vv⁻¹ M_vx: both triangular solves on whole rows of K (vectorised over x)
-    for i in range(nv):
-        for c in range(nx):
-            K[k, i, c] = -M[nx + i, c]
-        for m in range(i):
-            lim = L[k, i, m]
-            for c in range(nx):
-                K[k, i, c] -= lim * K[k, m, c]
-        inv = Li[k, i]
-        for c in range(nx):
-            K[k, i, c] *= inv
-    for i in range(nv - 1, -1, -1):
-        for m in range(i + 1, nv):
-            lmi = L[k, m, i]
-            for c in range(nx):
-                K[k, i, c] -= lmi * K[k, m, c]
-        inv = Li[k, i]
-        for c in range(nx):
-            K[k, i, c] *= inv
-    # P_k = M_xx + M_xv K (then symmetrised)
-    for i in range(nx):
-        for j in range(nx):
-            Pm[k, i, j] = M[i, j]
-        for m in range(nv):
-            a = M[i, nx + m]
-            for j in range(nx):
-                Pm[k, i, j] += a * K[k, m, j]
-    for i in range(nx):
-        for j in range(i):
-            v = 0.5 * (Pm[k, i, j] + Pm[k, j, i])
-            Pm[k, i, j] = v
-            Pm[k, j, i] = v
-    return True
-
-
 @jit
 def _factor(qp, el, dims, sig, fw) -> bool:
     """Backward Riccati factorisation with barrier weights ``sig`` on the kept columns:
-    per stage ``M_k = H_k + Dᵀ Σ D + [A B]ᵀ P_{k+1} [A B]``, then ``P_k``, ``K_k`` and the
-    Cholesky factor ``L_k`` of ``M_vv`` (:func:`_gain`); False when a pivot is not
-    positive."""
-    _weights(qp, el, dims, sig, fw)
+    per stage ``P_k``, ``K_k`` and the Cholesky factor ``L_k`` of ``M_vv``; False when a
+    pivot is not positive."""
     H, AB, Dc, Dv, Dn, nr = qp.H, qp.AB, qp.Dc, qp.Dv, qp.Dn, qp.nr
     rtype, rel = el.rtype, el.rel
     nx, nab, nwr = dims.nx, dims.nab, dims.nwr
     Pm, K, L, Li, M, PAB, sige = fw.Pm, fw.K, fw.L, fw.Li, fw.M, fw.PAB, fw.sige
+    _weights(qp, el, dims, sig, fw)
     N1 = H.shape[0]
-    for k in range(N1 - 1, -1, -1):  # (the arrays passed, not the structs: unpacked once)
-        _stage_hessian(H, Dc, Dv, Dn, nr, rtype, rel, sige, M, nwr, k)
-        if k < N1 - 1:
-            _cost_to_go(AB, Pm, M, PAB, nx, nab, k)
-        if not _gain(Pm, K, L, Li, M, nx, nwr, k):
-            return False
+    nv = nwr - nx
+    for k in range(N1 - 1, -1, -1):
+        for i in range(nwr):
+            for j in range(nwr):
+                M[i, j] = H[k, i, j]
+        for r in range(nr[k]):  # + Dᵀ Σ D, row by row on its kept non-zeros
+            kind = rtype[k, r]
+            if kind == BOUND:
+                continue
+            skip = rel[k, r] if kind == COUPLING else -1
+            s = sige[k, r]
+            for a in range(Dn[k, r]):  # (stored zeros skipped: box rows keep every input)
+                if a == skip or Dv[k, r, a] == 0.0:
+                    continue
+                ia, va = Dc[k, r, a], s * Dv[k, r, a]
+                for b in range(Dn[k, r]):
+                    if b != skip:
+                        M[ia, Dc[k, r, b]] += va * Dv[k, r, b]
+        if k < N1 - 1:  # + [A B]ᵀ P_{k+1} [A B] on the non-zero columns (axpy form:
+            # the innermost loops run along rows, independent, so LLVM vectorises them; four
+            # rows at a time share each load and a quarter of the loops, the sums in the
+            # order of one row at a time)
+            for i in range(nx):
+                for j in range(nab):
+                    PAB[i, j] = 0.0
+            i = 0
+            while i + 4 <= nx:
+                for m in range(nx):
+                    _axpy4(PAB, i, Pm[k + 1, i, m], Pm[k + 1, i + 1, m], Pm[k + 1, i + 2, m],
+                           Pm[k + 1, i + 3, m], AB[k, m], nab)
+                i += 4
+            while i < nx:
+                for m in range(nx):
+                    p = Pm[k + 1, i, m]
+                    for j in range(nab):
+                        PAB[i, j] += p * AB[k, m, j]
+                i += 1
+            i = 0
+            while i + 4 <= nab:
+                for m in range(nx):
+                    a0, a1 = AB[k, m, i], AB[k, m, i + 1]
+                    a2, a3 = AB[k, m, i + 2], AB[k, m, i + 3]
+                    if a0 == 0.0 and a1 == 0.0 and a2 == 0.0 and a3 == 0.0:
+                        continue  # (a zero block of [A B] skipped)
+                    _axpy4(M, i, a0, a1, a2, a3, PAB[m], nab)
+                i += 4
+            while i < nab:
+                for m in range(nx):
+                    a = AB[k, m, i]
+                    if a != 0.0:
+                        for j in range(nab):
+                            M[i, j] += a * PAB[m, j]
+                i += 1
+        # Cholesky of M_vv (lower, in L[k]); Li[k] keeps the pivots' reciprocals
+        for j in range(nv):
+            s = M[nx + j, nx + j]
+            floor = 1e-13 * s  # near convergence huge barrier weights cancel in the pivot:
+            for m in range(j):  # a pivot below 1e-13 of its diagonal is raised to it
+                s -= L[k, j, m] * L[k, j, m]
+            if not floor > 0.0:
+                return False
+            s = max(s, floor)
+            ljj = np.sqrt(s)
+            L[k, j, j] = ljj
+            inv = 1.0 / ljj
+            Li[k, j] = inv
+            for i in range(j + 1, nv):
+                s = M[nx + i, nx + j]
+                for m in range(j):
+                    s -= L[k, i, m] * L[k, j, m]
+                L[k, i, j] = s * inv
+        # K = -M_vv⁻¹ M_vx: both triangular solves on whole rows of K (vectorised over x)
+        for i in range(nv):
+            for c in range(nx):
+                K[k, i, c] = -M[nx + i, c]
+            for m in range(i):
+                lim = L[k, i, m]
+                for c in range(nx):
+                    K[k, i, c] -= lim * K[k, m, c]
+            inv = Li[k, i]
+            for c in range(nx):
+                K[k, i, c] *= inv
+        for i in range(nv - 1, -1, -1):
+            for m in range(i + 1, nv):
+                lmi = L[k, m, i]
+                for c in range(nx):
+                    K[k, i, c] -= lmi * K[k, m, c]
+            inv = Li[k, i]
+            for c in range(nx):
+                K[k, i, c] *= inv
+        # P_k = M_xx + M_xv K (then symmetrised)
+        for i in range(nx):
+            for j in range(nx):
+                Pm[k, i, j] = M[i, j]
+            for m in range(nv):
+                a = M[i, nx + m]
+                for j in range(nx):
+                    Pm[k, i, j] += a * K[k, m, j]
+        for i in range(nx):
+            for j in range(i):
+                v = 0.5 * (Pm[k, i, j] + Pm[k, j, i])
+                Pm[k, i, j] = v
+                Pm[k, j, i] = v
     return True
 
 
