@@ -16,10 +16,21 @@ sparse (column indices and values per row): box rows on the inputs cost one entr
 The stage-wise QP (:class:`superr.qp.stagewise.StageQP`) is copied in by :func:`load_stages`
 and :func:`load_rows`; the solve takes named structs (:class:`StageBlocks`,
 :class:`Iterate`, :class:`Dims`, :class:`Elimination`, :class:`FactorWork`,
-:class:`VectorWork`: numba compiles namedtuples as tuples, indexed by name or position).
+:class:`VectorWork`: numba compiles namedtuples as tuples, indexed by name or position;
+the kernels read them by name).
 Everything here is allocation-free: the caller owns every array (made once per stage layout
 by :mod:`superr.qp.riccati`). There is no NumPy twin: this is a QP solver, checked in the tests
 against PIQP's optimum, multipliers and verdicts (no reference kernel to match to rounding).
+
+Measured on the racetrack's recorded QPs (N 20, 12 states, 16 kept columns) and not taken,
+as slower or no faster per factorisation: HPIPM's square-root Riccati (a 16×16 reverse
+Cholesky of ``M``, ``Lᵀ[A B]`` and a lower ``syrk``: 1.7× the time, the Cholesky's short
+rows alone 0.6-0.9 µs a stage); products on the lower triangles only (``M``'s and ``P``'s;
+1.02-1.15×: flops saved on rows of 12-16 entries do not show, the loops' overhead does); the
+parts of :func:`_factor` as separate compiled functions (1.15×), or inlined in numba's IR
+(taking the structs or the arrays: 1.02-1.04× per QP at N 80); axpy forms for ``P e`` and
+``H w`` (1.09-1.18×: the dot products vectorise); rows passed by index instead of as views
+(1.00×); box rows' stored zeros skipped in ``Dᵀ Σ D`` (1.03-1.08×).
 """
 
 from __future__ import annotations
@@ -56,10 +67,10 @@ def _weights(qp, el, dims, sig, fw):
     """Per eliminated column ``j`` its weight ``δ_j = H_jj + Σ_bounds σ D²``, and per coupling
     row its effective weight ``σ δ / (δ + σ D_j²)`` (the column's exact elimination: no
     cancellation between the row's and the bounds' large weights)."""
-    H, Dc, Dv, nr = qp[0], qp[5], qp[6], qp[8]
-    rtype, rel = el[0], el[1]
-    nwr = dims[2]
-    dl, sige = fw[6], fw[7]
+    H, Dc, Dv, nr = qp.H, qp.Dc, qp.Dv, qp.nr
+    rtype, rel = el.rtype, el.rel
+    nwr = dims.nwr
+    dl, sige = fw.dl, fw.sige
     for k in range(H.shape[0]):
         for e in range(H.shape[1] - nwr):
             dl[k, e] = H[k, nwr + e, nwr + e]
@@ -93,10 +104,10 @@ def _factor(qp, el, dims, sig, fw) -> bool:
     """Backward Riccati factorisation with barrier weights ``sig`` on the kept columns:
     per stage ``P_k``, ``K_k`` and the Cholesky factor ``L_k`` of ``M_vv``; False when a
     pivot is not positive."""
-    H, AB, Dc, Dv, Dn, nr = qp[0], qp[2], qp[5], qp[6], qp[7], qp[8]
-    rtype, rel = el[0], el[1]
-    nx, nab, nwr = dims[0], dims[1], dims[2]
-    Pm, K, L, Li, M, PAB, sige = fw[0], fw[1], fw[2], fw[3], fw[4], fw[5], fw[7]
+    H, AB, Dc, Dv, Dn, nr = qp.H, qp.AB, qp.Dc, qp.Dv, qp.Dn, qp.nr
+    rtype, rel = el.rtype, el.rel
+    nx, nab, nwr = dims.nx, dims.nab, dims.nwr
+    Pm, K, L, Li, M, PAB, sige = fw.Pm, fw.K, fw.L, fw.Li, fw.M, fw.PAB, fw.sige
     _weights(qp, el, dims, sig, fw)
     N1 = H.shape[0]
     nv = nwr - nx
@@ -208,10 +219,10 @@ def _factor(qp, el, dims, sig, fw) -> bool:
 @jit
 def _reduce(qp, el, dims, sig, fw, g_hat):
     """Fold each eliminated column's gradient into its coupling row's kept columns."""
-    Dc, Dv, Dn, nr = qp[5], qp[6], qp[7], qp[8]
-    rtype, rel = el[0], el[1]
-    nwr = dims[2]
-    dl = fw[6]
+    Dc, Dv, Dn, nr = qp.Dc, qp.Dv, qp.Dn, qp.nr
+    rtype, rel = el.rtype, el.rel
+    nwr = dims.nwr
+    dl = fw.dl
     for k in range(g_hat.shape[0]):
         for r in range(nr[k]):
             if rtype[k, r] != COUPLING:
@@ -228,10 +239,10 @@ def _reduce(qp, el, dims, sig, fw, g_hat):
 @jit
 def _expand(qp, el, dims, sig, fw, g_hat, dw):
     """The eliminated columns' steps from the kept ones (their own Newton equation)."""
-    Dc, Dv, Dn = qp[5], qp[6], qp[7]
-    rel, crow = el[1], el[2]
-    nwr = dims[2]
-    dl = fw[6]
+    Dc, Dv, Dn = qp.Dc, qp.Dv, qp.Dn
+    rel, crow = el.rel, el.crow
+    nwr = dims.nwr
+    dl = fw.dl
     for k in range(dw.shape[0]):
         for e in range(dw.shape[1] - nwr):
             j = nwr + e
@@ -255,9 +266,9 @@ def _solve(qp, dims, fw, g_hat, e, pv, kff, dw, dpi, tmp):
     in ``fw``: gradient ``g_hat`` (N1, nw), dynamics right-hand sides ``e`` (``e[0]`` the
     initial state's, ``e[k+1]`` stage k's); writes the step ``dw`` and the costate step
     ``dpi``."""
-    AB = qp[2]
-    nx, nab, nwr = dims[0], dims[1], dims[2]
-    Pm, K, L, Li = fw[0], fw[1], fw[2], fw[3]
+    AB = qp.AB
+    nx, nab, nwr = dims.nx, dims.nab, dims.nwr
+    Pm, K, L, Li = fw.Pm, fw.K, fw.L, fw.Li
     N1 = g_hat.shape[0]
     nv = nwr - nx
     for k in range(N1 - 1, -1, -1):
@@ -314,7 +325,7 @@ def _solve(qp, dims, fw, g_hat, e, pv, kff, dw, dpi, tmp):
 def _newton(qp, el, dims, sig, fw, vw, g_hat, e):
     """One Newton solve for the gradient ``g_hat`` (changed: its kept part is reduced) and
     dynamics right-hand sides ``e``: the step in ``vw``'s ``dw`` and ``dpi``."""
-    pv, kff, dw, dpi, tmp = vw[0], vw[1], vw[2], vw[3], vw[4]
+    pv, kff, dw, dpi, tmp = vw.pv, vw.kff, vw.dw, vw.dpi, vw.tmp
     _reduce(qp, el, dims, sig, fw, g_hat)
     _solve(qp, dims, fw, g_hat, e, pv, kff, dw, dpi, tmp)
     _expand(qp, el, dims, sig, fw, g_hat, dw)
@@ -326,7 +337,7 @@ def _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs, tmp):
     returns their ∞-norms in the QP's own units (unscaled by ``cs``, ``rs``), ``Σ λ t`` and
     the number of inequality rows (``tmp``: scratch of ``nw``)."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
-    nx, nab = dims[0], dims[1]
+    nx, nab = dims.nx, dims.nab
     N1, nw = H.shape[0], H.shape[1]
     nrw = nrd = nri = gap = 0.0
     nrows = 0
@@ -374,7 +385,7 @@ def _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs, tmp):
 @jit
 def _newton_rhs(qp, rw, lam, t, ri, rc, g_hat):
     """``ĝ = r_w + Dᵀ (λ r_in − r_c) / t`` for a complementarity right-hand side ``rc``."""
-    Dc, Dv, Dn, nr = qp[5], qp[6], qp[7], qp[8]
+    Dc, Dv, Dn, nr = qp.Dc, qp.Dv, qp.Dn, qp.nr
     N1, nw = rw.shape[0], rw.shape[1]
     for k in range(N1):
         for i in range(nw):
@@ -393,9 +404,9 @@ def _recover(qp, el, dims, sig, rw, lam, t, ri, rc, dw, dlam, dt) -> float:
     For an eliminated column the multiplier of its row with the largest weight is taken from
     the column's own stationarity instead (and that row's ``Δt`` from complementarity): there
     ``σ (D Δw + r_in)`` multiplies a difference of nearly equal numbers by up to 1e20."""
-    H, Dc, Dv, Dn, nr = qp[0], qp[5], qp[6], qp[7], qp[8]
-    rel, crow, brow = el[1], el[2], el[3]
-    nwr = dims[2]
+    H, Dc, Dv, Dn, nr = qp.H, qp.Dc, qp.Dv, qp.Dn, qp.nr
+    rel, crow, brow = el.rel, el.crow, el.brow
+    nwr = dims.nwr
     for k in range(dw.shape[0]):
         for r in range(nr[k]):
             acc = -ri[k, r]
@@ -442,7 +453,7 @@ def _certificate(qp, dims, pi, lam, rw) -> float:
     ``‖Dᵀλ + [A B]ᵀπ_{k+1} − π_k‖ < 1e-9`` (a certificate: no ``w`` can satisfy the rows),
     else +1."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
-    nx, nab = dims[0], dims[1]
+    nx, nab = dims.nx, dims.nab
     N1, nw = rw.shape[0], rw.shape[1]
     s = 0.0
     for k in range(N1):
@@ -481,7 +492,7 @@ def _scale(qp, dims, cs, rs):
     ``H_jj ≈ 2e-6``), then each inequality row to a largest entry of 1. States are not scaled
     (they chain through the dynamics). ``cs``/``rs`` keep the factors."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
-    nx, nab = dims[0], dims[1]
+    nx, nab = dims.nx, dims.nab
     N1, nw = H.shape[0], H.shape[1]
     for k in range(N1):
         for j in range(nw):
@@ -521,7 +532,7 @@ def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta) -> bool:
     guess, is kept; a start far off the central path costs more iterations than a cold one:
     10 obstacles, 29 against 13)."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
-    nx = dims[0]
+    nx = dims.nx
     w, pi, lam, t = st
     N1, nw = H.shape[0], H.shape[1]
     for k in range(N1):
@@ -541,7 +552,7 @@ def _start(qp, el, dims, fw, vw, st, sig, g_hat, rd, rs, lam0, theta) -> bool:
             for i in range(nx):
                 rd[k + 1, i] = c[k, i]
     _newton(qp, el, dims, sig, fw, vw, g_hat, rd)
-    dw, dpi = vw[2], vw[3]
+    dw, dpi = vw.dw, vw.dpi
     smin = zmin = 1e300
     for k in range(N1):
         for i in range(nw):
@@ -588,7 +599,7 @@ def _lift(qp, el, dims, sig, fw, lam, t, mu_min) -> bool:
     until it is ``mu_min`` (an active row its ``t``, an inactive one its ``λ``): the barrier
     weights ``λ / t`` are then at most ``λ² / mu_min``. Then factorise again (False: that
     failed too)."""
-    nr = qp[8]
+    nr = qp.nr
     for k in range(lam.shape[0]):
         for r in range(nr[k]):
             prod = lam[k, r] * t[k, r]
@@ -606,9 +617,9 @@ def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nr
           mu_min) -> None:
     """One Mehrotra predictor-corrector step (the factorisation is shared), its centring
     target ``σ μ`` at least ``mu_min`` (0 but on the robust path)."""
-    nr = qp[8]
+    nr = qp.nr
     w, pi, lam, t = st
-    dw, dpi = vw[2], vw[3]
+    dw, dpi = vw.dw, vw.dpi
     N1 = w.shape[0]
     # predictor (affine scaling): r_c = λ t
     for k in range(N1):
@@ -646,13 +657,13 @@ def _step(qp, el, dims, fw, vw, st, rw, rd, ri, rc, sig, g_hat, dlam, dt, mu, nr
 @jit
 def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs, rs,
               lam0, theta, eps_abs, eps_rel, max_iter):
-    """Solve the stage QP ``qp = (H, g, AB, c, x0, Dc, Dv, Dn, nr, d)`` from scratch into
-    ``st = (w, π, λ, t)`` (``dims = (nx, nab, nwr)``, ``el`` the eliminated columns' rows,
-    ``fw``/``vw`` work arrays). ``qp``'s blocks are scaled in place. Returns
+    """Solve the :class:`StageBlocks` ``qp`` from scratch into the :class:`Iterate` ``st``
+    (``dims``: :class:`Dims`, ``el``: :class:`Elimination`, work arrays :class:`FactorWork`
+    and :class:`VectorWork`, then the iteration's). ``qp``'s blocks are scaled in place. Returns
     ``(status, iterations, primal residual, dual residual, gap)``; see the status codes."""
     H, g, AB, c, x0, Dc, Dv, Dn, nr, d = qp
     w, pi, lam, t = st
-    N1, nx = H.shape[0], dims[0]
+    N1, nx = H.shape[0], dims.nx
     _scale(qp, dims, cs, rs)
     scale_p = scale_d = 1.0
     for k in range(N1):  # the data's size in its own units (as the residuals are measured)
@@ -671,7 +682,7 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
     status, it, mu_min = MAX_ITER, 0, 0.0
     nrw = nrd = nri = gap = 0.0
     while True:
-        nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs, vw[4])
+        nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs, vw.tmp)
         if not (np.isfinite(nrw) and np.isfinite(nrd) and np.isfinite(nri) and np.isfinite(gap)):
             status = NOT_FINITE
             break
@@ -694,7 +705,7 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
                 status = INFEASIBLE
                 break
             nrw, nrd, nri, gap, nrows = _residuals(qp, dims, w, pi, lam, t, rw, rd, ri, cs, rs,
-                                                   vw[4])
+                                                   vw.tmp)
         it += 1
         for k in range(N1):
             for r in range(nr[k]):
