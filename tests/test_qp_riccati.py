@@ -297,12 +297,8 @@ def test_auto_falls_back_on_a_stage_qp_with_its_rendering(racetrack_qps):
     assert ra.ok and np.array_equal(ra.x, rb.x)
 
 
-def test_long_horizons_take_no_more_interior_point_iterations(monkeypatch):
-    """The complementarity is measured per inequality row, so the stopping point does not
-    tighten with the horizon: the racetrack's MPC QPs at N 80 (four times the rows) take the
-    interior point's iterations of N 20 (median over 150 of the loop's QPs,
-    hard and slack; it was 7 against 6)."""
-    from superr.bench.quadrotor import nominal_loop as _nominal_loop
+def _spy_iterations(monkeypatch) -> list:
+    """The interior point's iterations of every riccati solve from now on (appended)."""
     from superr.qp import riccati
 
     its = []
@@ -313,6 +309,16 @@ def test_long_horizons_take_no_more_interior_point_iterations(monkeypatch):
         return answer(lay, status, it, *rest)
 
     monkeypatch.setattr(riccati.RiccatiBackend, "_answer", staticmethod(spy))
+    return its
+
+
+def test_long_horizons_take_no_more_interior_point_iterations(monkeypatch):
+    """The complementarity is measured per inequality row, so the stopping point does not
+    tighten with the horizon: the racetrack's MPC QPs at N 80 (four times the rows) take the
+    interior point's iterations of N 20 (median over 150 of the loop's QPs,
+    hard and slack; it was 7 against 6)."""
+    from superr.bench.quadrotor import nominal_loop as _nominal_loop
+    its = _spy_iterations(monkeypatch)
     med = {}
     for N in (20, 80):
         mpc = build_mpc("SuperR-MPC", rt.walls(), N=N, dt=0.025, control_dt=0.01, delta=0.02,
@@ -329,16 +335,7 @@ def test_bench_rows_report_the_interior_point_iterations_per_step(monkeypatch):
     """``superr bench`` rows carry ``qp_iterations``: the median over the timed steps of the
     interior point's iterations in each step (one QP per real-time step here)."""
     from superr.bench.quadrotor import bench_quadrotor
-    from superr.qp import riccati
-
-    its = []
-    answer = riccati.RiccatiBackend._answer
-
-    def spy(lay, status, it, *rest):
-        its.append(it)
-        return answer(lay, status, it, *rest)
-
-    monkeypatch.setattr(riccati.RiccatiBackend, "_answer", staticmethod(spy))
+    its = _spy_iterations(monkeypatch)
     out = bench_quadrotor(repeats=9, Ns=(8,), methods=("D-MPC",), warmup=3)
     (row,) = out["rows"]
     assert len(its) >= 13  # the first step's warm start, then one QP per step
