@@ -1,6 +1,8 @@
 """The stage-wise QP (:mod:`superr.qp.stagewise`): the layout a structure declares is the one
 its CSC rendering's pattern implies, and ``riccati`` reading the stage-wise QP straight into
-its stage blocks answers as it does on the rendering, to the bit, and as PIQP does."""
+its stage blocks answers as it does on the rendering, to the bit, and as PIQP does; DAQP's
+condensed rendering of it is the one condensed from the CSC matrices, and DAQP on it finds
+PIQP's optimum."""
 
 import numpy as np
 import pytest
@@ -8,8 +10,11 @@ import pytest
 from superr.experiments import racetrack as rt
 from superr.experiments import toy
 from superr.experiments.closed_loop import build_mpc
-from superr.qp import QPStructure, make_backend
+from superr.qp import QPStructure, available_backends, make_backend
+from superr.qp.base import kkt_residuals
+from superr.qp.condensed import CscCondensing, StageCondensing
 from superr.qp.piqp import PiqpBackend
+from superr.qp.stagewise import StageQP
 
 SOFT = (False, "state", "all")
 
@@ -136,3 +141,49 @@ def test_toy_stage_qp_solves_as_piqp_on_its_rendering(soft):
 
 def _objective(P, q, x):
     return float(0.5 * x @ (P @ x + P.T @ x - P.diagonal() * x) + q @ x)
+
+
+@pytest.mark.parametrize("soft", SOFT)
+@pytest.mark.parametrize("make", [_toy, _racetrack], ids=["toy", "racetrack"])
+def test_the_condensed_rendering_is_the_csc_condensing(make, soft):
+    """DAQP's condensed QP rendered from the stage-wise QP (the dynamics recursion) is the
+    one condensed from its CSC rendering (``A_x⁻¹ A_f``), to rounding, and both give back
+    the same QP vector and dynamics multipliers from a condensed point."""
+    pb = make()
+    st = QPStructure(pb, soft=soft)
+    lin, dx0, betas = _linearisation(pb, 4)
+    qp = StageQP(st, lin, dx0, betas)
+    mine, csc = StageCondensing.of(qp), CscCondensing(st, *qp.matrices())
+    assert mine.C.shape == (st.h.size, st.nz - (pb.N + 1) * st.ndx)
+    for name in "HfCh":
+        a, b = getattr(mine, name), getattr(csc, name)
+        assert np.abs(a - b).max() <= 1e-12 * (1.0 + np.abs(b).max()), name
+    rng = np.random.default_rng(0)
+    v, lam = rng.standard_normal(mine.free.size), np.abs(rng.standard_normal(st.h.size))
+    for a, b in zip(mine.recover(v, lam), csc.recover(v, lam), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * (1.0 + np.abs(b).max()))
+
+
+@pytest.mark.skipif("daqp" not in available_backends(), reason="daqp is not installed")
+@pytest.mark.parametrize("soft", SOFT)
+@pytest.mark.parametrize("make", [_toy, _racetrack], ids=["toy", "racetrack"])
+def test_daqp_on_the_stage_qp_solves_as_piqp(make, soft):
+    """DAQP reading the stage-wise QP (condensed at the build, no CSC rendering made) finds
+    PIQP's optimum on the rendering, with multipliers that make the full QP's KKT residuals
+    small."""
+    pb = make()
+    st = QPStructure(pb, soft=soft)
+    lin, dx0, betas = _linearisation(pb, 3)
+    d, p = make_backend("daqp"), PiqpBackend()
+    for be in (d, p):
+        be.configure(st)
+    qp = d.stage(st, lin, dx0, betas)
+    assert qp is not None and st.rendered is None  # no CSC made for DAQP
+    rd = d.solve_staged(qp)
+    mats = qp.matrices()
+    rp = p.solve(*mats)
+    assert rd.status == rp.status, (rd.info, rp.info)
+    if rp.ok:
+        fd, fp = _objective(*mats[:2], rd.x), _objective(*mats[:2], rp.x)
+        assert abs(fd - fp) <= 1e-7 * (1.0 + abs(fp)), (fd, fp)
+        assert max(kkt_residuals(*mats, rd.x, rd.y, rd.z)) <= 1e-6, rd.info

@@ -4,11 +4,15 @@ Through ``qpsolvers`` DAQP got the full QP (372 variables on the racetrack, the 
 rows as equalities) and failed on the exact-penalty (slack) QP with exit flag -2 (cycling)
 or 4: the slack columns have a Hessian of 1e-8 beside a price of 1e3 and the rotor speeds
 are in rpm (Huu ≈ 2e-6), so the active set's factorisations pivot on near-zero numbers.
-Here (with the problem's structure from :meth:`configure`):
+Here:
 
 - the states are eliminated through the dynamics (condensing): DAQP sees the inputs and
   slacks only (120 variables, no equality rows), the equality multipliers are recovered
-  from stationarity afterwards;
+  from stationarity afterwards. The condensed QP is a rendering of the stage-wise QP
+  (:class:`~superr.qp.condensed.StageCondensing`, the dynamics recursion from ``δx_0``
+  stage by stage), made at the solver's QP build (:meth:`DaqpBackend.stage`); CSC matrices
+  of the configured structure handed to :meth:`DaqpBackend.solve` are condensed from the
+  sparse matrices (:class:`~superr.qp.condensed.CscCondensing`, the same QP to rounding);
 - the variables are scaled (:func:`~superr.qp.base.column_scaling`: inputs by ``1/√Huu``,
   slacks to a price of 0.1) and DAQP's proximal regularisation (``eps_prox``, negative =
   automatic) handles the remaining near-singular directions;
@@ -27,6 +31,8 @@ import scipy.sparse as sp
 
 from ..exceptions import InputError
 from .base import QPBackend, QPResult, column_scaling, full_symmetric
+from .condensed import CscCondensing, StageCondensing
+from .stagewise import StageQP
 
 #: DAQP's exit flags (daqp/include/constants.h) -> (our status, DAQP's name)
 EXIT_FLAGS = {1: ("solved", "EXIT_OPTIMAL"), 2: ("solved", "EXIT_SOFT_OPTIMAL"),
@@ -50,6 +56,7 @@ class DaqpBackend(QPBackend):
         self._daqp = daqp
         self._structure = None
         self._D = None
+        self._staged = (None, None)  # the StageQP stage() condensed, and its condensing
 
     def configure(self, structure):
         """Keep the structure: state columns to condense, inputs and slacks to scale."""
@@ -58,26 +65,45 @@ class DaqpBackend(QPBackend):
     def reset(self):
         """Forget the set-up (the next solve starts afresh)."""
         self._D = None
+        self._staged = (None, None)
 
-    def _condenser(self, P, A):
-        """State columns (eliminated through the dynamics) and free ones (inputs, slacks)."""
-        st = self._structure
-        if st is None or P.shape[0] != st.nz or A.shape[0] != (st.N + 1) * st.ndx:
-            return None
-        xs = (st.ix[:, None] + np.arange(st.ndx)[None]).ravel()
-        free = np.setdiff1d(np.arange(st.nz), xs)
-        return xs, free
+    def stage(self, structure, lin, dx0, backoffs):
+        """The :class:`~superr.qp.stagewise.StageQP` at ``lin``, condensed now (the solver's
+        QP build), without a CSC rendering; None when a block has another shape."""
+        qp = StageQP(structure, lin, dx0, backoffs)
+        cond = StageCondensing.of(qp)
+        self._staged = (qp, cond)
+        return None if cond is None else qp
+
+    def solve_staged(self, staged, warm=None) -> QPResult:
+        """The condensed rendering of ``staged`` (:class:`StageCondensing`) solved."""
+        t = time.perf_counter()
+        qp, cond = self._staged
+        self._staged = (None, None)
+        if qp is not staged or cond is None:
+            cond = StageCondensing.of(staged)
+            if cond is None:  # blocks of other shapes: the CSC rendering says what is wrong
+                return self.solve(*staged.matrices(), warm=warm)
+        st = staged.structure
+        if self._D is None or self._D.size != st.nz:
+            d = np.zeros(st.nz)  # the scaling reads P's diagonal at the inputs, q at slacks
+            d[st.iu[:, None] + np.arange(st.nu)] = np.diagonal(staged.lin.Huu, 0, 1, 2)
+            q = np.zeros(st.nz)
+            q[st.slack_cols] = staged.layout.penalty
+            self._D = column_scaling(st, sp.diags(d).tocsc(), q)
+        return self._solve_condensed(cond, warm, t)
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
-        """Condensed when the structure is known, else the full QP."""
+        """Condensed (:class:`CscCondensing`) when these are the configured structure's
+        matrices, else the full QP."""
         t = time.perf_counter()
-        cols = self._condenser(P, A)
+        cond = CscCondensing.of(self._structure, P, q, A, b, G, h)
         if self._D is None or self._D.size != P.shape[0]:
             D = column_scaling(self._structure, P, q)
             self._D = np.ones(P.shape[0]) if D is None else D
-        if cols is None:
+        if cond is None:
             return self._solve_full(P, q, A, b, G, h, warm, t)
-        return self._solve_condensed(P, q, A, b, G, h, warm, t, *cols)
+        return self._solve_condensed(cond, warm, t)
 
     def _call(self, H, f, C, bu, bl, sense, dual_start):
         kw = {} if dual_start is None else {"dual_start": dual_start}
@@ -94,47 +120,21 @@ class DaqpBackend(QPBackend):
         it = int(info.get("iterations", 0))
         return status, it, f"daqp: exit flag {flag} ({word}) after {it} iterations"
 
-    def _solve_condensed(self, P, q, A, b, G, h, warm, t, xs, free):
-        """Eliminate the states: ``z_x = t - M z_f`` with ``M = A_x⁻¹ A_f`` (the dynamics'
-        block-bidiagonal ``A_x`` is always invertible), then DAQP on inputs and slacks only
-        (racetrack: 120 of 372 variables, and no equality rows)."""
-        from scipy.sparse.linalg import splu
-
-        D = self._D[free]
-        Pf = full_symmetric(P)
-        lu = splu(A[:, xs].tocsc())
-        M = lu.solve(A[:, free].toarray())
-        tx = lu.solve(b)
-        Px = Pf[xs]
-        Pxx, Pxf, Pff = Px[:, xs], Px[:, free], Pf[free][:, free]
-        # M is block lower-triangular (a third non-zero): sparse products, not BLAS (a dense
-        # 120×252×120 product took 13-30 ms on a loaded machine, the sparse one 2 ms)
-        Ms = sp.csc_matrix(M)
-        H = (Ms.T @ (Pxx @ Ms)).toarray() + Pff.toarray()
-        if Pxf.nnz:
-            PxfM = (Pxf.T @ Ms).toarray()
-            H -= PxfM + PxfM.T
-        H = 0.5 * (H + H.T)
-        f = q[free] + Pxf.T @ tx - M.T @ (q[xs] + Pxx @ tx)
-        Gx, Gf = G[:, xs], G[:, free]
-        C = Gf.toarray() - Gx @ M
-        hc = h - Gx @ tx
-        nin = G.shape[0]
+    def _solve_condensed(self, cond, warm, t):
+        """DAQP on a condensing's QP, scaled, in the inputs and slacks only (racetrack: 120
+        of 372 variables, and no equality rows)."""
+        D = self._D[cond.free]
+        nin = cond.h.size
         ds = np.asarray(warm.z) if warm is not None and warm.z is not None else None
-        out = self._run(t, D, H * D[:, None] * D[None, :], f * D, C * D[None, :], hc,
-                        np.full(nin, -1e30), np.zeros(nin, dtype=np.int32), ds)
+        out = self._run(t, D, cond.H * D[:, None] * D[None, :], cond.f * D, cond.C * D[None, :],
+                        cond.h, np.full(nin, -1e30), np.zeros(nin, dtype=np.int32), ds)
         if isinstance(out, QPResult):
             return out
-        zf, info, it, reason = out
+        v, info, it, reason = out
         lam = np.maximum(np.asarray(info["lam"]), 0.0)
-        z = np.empty(P.shape[0])
-        z[free], z[xs] = zf, tx - M @ zf
-        # equality multipliers from stationarity in the state columns
-        rhs = (Pf[xs] @ z) + q[xs] + Gx.T @ lam
-        y = -lu.solve(rhs, trans="T")
+        z, y = cond.recover(v, lam)
         return QPResult("solved", x=z, y=y, z=lam, iterations=it,
                         solve_time=time.perf_counter() - t, info=reason + " (condensed)")
-
     def _solve_full(self, P, q, A, b, G, h, warm, t):
         """The QP as given, equalities as DAQP equality rows (``sense`` 5)."""
         D = self._D

@@ -16,7 +16,7 @@ column in its stage; :class:`StageQP` is one SQP iteration's QP: the linearisati
 blocks, the initial error and the back-offs, the one thing the solver hands every backend:
 ``riccati`` copies it straight into its interior point's stage arrays; sparse backends read
 its CSC rendering (:meth:`StageQP.matrices`, :meth:`superr.qp.QPStructure.fill`); DAQP
-condenses that.
+its condensed one (:class:`superr.qp.condensed.StageCondensing`).
 
 The stage numbering is the CSC rendering's: stage ``k``'s columns are the QP vector's
 ``ix[k] … ix[k+1]`` in order, and the rows of a stage are the QP's inequality rows that lie
