@@ -44,16 +44,16 @@ def _symmetric(H):
     return np.triu(H) + np.swapaxes(np.triu(H, 1), 1, 2)
 
 
-def _states(Fx, Fu, dx0, gaps, uv, nf):
-    """``(M, T)``: every stage's state ``δx_k = T_k + M_k v`` by the dynamics recursion
-    ``δx_{k+1} = F_{x,k} δx_k + F_{u,k} δu_k + c_k`` from ``δx_0`` (``uv[k]``: the places of
-    ``δu_k`` in ``v``)."""
-    N, nx = Fx.shape[0], dx0.size
-    M, T = np.zeros((N + 1, nx, nf)), np.empty((N + 1, nx))
+def _states(Fx, Fu, dx0, gaps):
+    """``(M, T)``: every stage's state ``δx_k = T_k + M_k u`` in the inputs ``u = [δu_0, …,
+    δu_{N−1}]``, by the dynamics recursion ``δx_{k+1} = F_{x,k} δx_k + F_{u,k} δu_k + c_k``
+    from ``δx_0`` (``M_k`` reads the inputs before ``k`` only)."""
+    N, nx, nu = Fu.shape[0], dx0.size, Fu.shape[2]
+    M, T = np.zeros((N + 1, nx, N * nu)), np.empty((N + 1, nx))
     T[0] = dx0
     for k in range(N):
-        M[k + 1] = Fx[k] @ M[k]
-        M[k + 1][:, uv[k]] += Fu[k]
+        M[k + 1][:, :k * nu] = Fx[k] @ M[k][:, :k * nu]
+        M[k + 1][:, k * nu:(k + 1) * nu] = Fu[k]
         T[k + 1] = Fx[k] @ T[k] + gaps[k]
     return M, T
 
@@ -62,7 +62,8 @@ class StageCondensing:
     """The condensed QP ``min ½vᵀHv + fᵀv, Cv ≤ h`` of a
     :class:`~superr.qp.stagewise.StageQP`, over its inputs and slacks ``v`` (columns
     ``free`` of the QP vector, rows the QP's inequality rows in order): the states are
-    ``δx_k = T_k + M_k v`` by the dynamics recursion from ``δx_0`` (:func:`_states`).
+    ``δx_k = T_k + M_k u`` in the inputs ``u`` (``v[ucols]``) by the dynamics recursion from
+    ``δx_0`` (:func:`_states`); the slacks enter no state.
 
     Made from the stage blocks (:meth:`~superr.qp.stagewise.StageQP.blocks`); :meth:`of`
     gives None when a block has another shape than the layout's."""
@@ -71,23 +72,24 @@ class StageCondensing:
         st, lay = staged.structure, staged.layout
         (Hxx, Huu, Fx, Fu, gx, gu, dx0, gaps), cons = blocks
         self.xs, self.free, fpos = _columns(st)
-        self.nz, nf = st.nz, self.free.size
-        uv = fpos[st.iu[:, None] + np.arange(st.nu)[None]]  # (N, nu): δu_k's place in v
-        self.M, self.T = M, T = _states(Fx, Fu, dx0, gaps, uv, nf)
+        self.nz, nf, nu = st.nz, self.free.size, st.nu
+        self.ucols = uc = fpos[st.iu[:, None] + np.arange(nu)[None]].ravel()  # u's place in v
+        self.M, self.T = M, T = _states(Fx, Fu, dx0, gaps)
         self.Fx, self.gx = Fx, gx
         self.Hs = Hs = _symmetric(Hxx)
-        Mf = M.reshape(-1, nf)
-        H = Mf.T @ (Hs @ M).reshape(-1, nf)
-        f = Mf.T @ (gx + np.einsum("kij,kj->ki", Hs, T)).ravel()
-        Hu = _symmetric(Huu)
-        for k in range(st.N):
-            H[np.ix_(uv[k], uv[k])] += Hu[k]
-        f[uv] += gu
+        # Σ_k M_kᵀ H_xx,k M_k as a stack of small products: one (N nu × N nx) product is
+        # large enough for threaded BLAS, which waits 10-20 ms for cores on a loaded machine
+        Hc = np.matmul(np.swapaxes(M, 1, 2), Hs @ M).sum(axis=0)
+        for k, Hu in enumerate(_symmetric(Huu)):
+            Hc[k * nu:(k + 1) * nu, k * nu:(k + 1) * nu] += Hu
+        H, f = np.zeros((nf, nf)), np.zeros(nf)
+        H[np.ix_(uc, uc)] = 0.5 * (Hc + Hc.T)
+        f[uc] = np.einsum("kia,ki->a", M, gx + np.einsum("kij,kj->ki", Hs, T)) + gu.ravel()
         sv = fpos[st.slack_cols]
-        H[sv, sv] += SLACK_HESSIAN
-        f[sv] += lay.penalty
-        self.H, self.f = 0.5 * (H + H.T), f
-        self._rows(st, lay, cons, uv, fpos)
+        H[sv, sv] = SLACK_HESSIAN
+        f[sv] = lay.penalty
+        self.H, self.f = H, f
+        self._rows(st, lay, cons, fpos)
 
     @classmethod
     def of(cls, staged):
@@ -95,24 +97,26 @@ class StageCondensing:
         blocks = staged.blocks()
         return None if blocks is None else cls(staged, blocks)
 
-    def _rows(self, st, lay, cons, uv, fpos):
-        """``C``, ``h``: every constraint's rows on the states' ``T + M v``, the inputs and
+    def _rows(self, st, lay, cons, fpos):
+        """``C``, ``h``: every constraint's rows on the states ``T + M u``, the inputs and
         its slack, then the slack rows ``−s ≤ 0`` and the caps ``s ≤ β``."""
-        M, T, nf = self.M, self.T, self.free.size
+        M, T, nf, nu = self.M, self.T, self.free.size, st.nu
         C, h = np.zeros((st.h.size, nf)), np.zeros(st.h.size)
         self._state_rows = []  # (rows, knots, support, Gx on it): for the multipliers
         for ci, (c, (Gx, Gu, g, beta)) in enumerate(zip(lay.cons, cons, strict=True)):
             rows, ks, sup = st.con_rows[ci], c.knots, c.support
             K, m = rows.shape
-            blk, rhs = np.zeros((K, m, nf)), -g - beta
             a, r = np.arange(K)[:, None], np.arange(m)[None, :]
+            bu, rhs = np.zeros((K, m, M.shape[2])), -g - beta  # the rows on u
             if sup.size:
                 Gs = Gx[:, :, sup]
-                blk += Gs @ M[ks][:, sup]
+                bu += Gs @ M[ks][:, sup]
                 rhs = rhs - np.einsum("arj,aj->ar", Gs, T[ks][:, sup])
                 self._state_rows.append((rows, ks, sup, Gs))
             if c.uses_input:
-                blk[a[..., None], r[..., None], uv[ks][:, None, :]] += Gu
+                bu[a[..., None], r[..., None], (ks[:, None] * nu + np.arange(nu))[:, None]] += Gu
+            blk = np.zeros((K, m, nf))
+            blk[:, :, self.ucols] = bu
             if st.con_slacks[ci] is not None:
                 blk[a, r, fpos[st.con_slacks[ci]]] = -1.0
             C[rows.ravel()], h[rows.ravel()] = blk.reshape(K * m, nf), rhs.ravel()
@@ -127,7 +131,7 @@ class StageCondensing:
         """``(z, y)``: the QP vector of the condensed solution ``v`` and the dynamics'
         multipliers, from stationarity in the states, backwards: ``y_N = −r_N``,
         ``y_k = −r_k + F_{x,k}ᵀ y_{k+1}`` with ``r_k = H_xx δx_k + g_x + (Gᵀλ)_{δx_k}``."""
-        dxs = self.T + self.M @ v
+        dxs = self.T + self.M @ v[self.ucols]
         z = np.empty(self.nz)
         z[self.free], z[self.xs] = v, dxs.ravel()
         r = np.einsum("kij,kj->ki", self.Hs, dxs) + self.gx
