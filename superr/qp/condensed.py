@@ -63,7 +63,7 @@ class StageCondensing:
     :class:`~superr.qp.stagewise.StageQP`, over its inputs and slacks ``v`` (columns
     ``free`` of the QP vector, rows the QP's inequality rows in order): the states are
     ``δx_k = T_k + M_k u`` in the inputs ``u`` (``v[ucols]``) by the dynamics recursion from
-    ``δx_0`` (:func:`_states`); the slacks enter no state.
+    ``δx_0`` (``_states``); the slacks enter no state.
 
     Made from the stage blocks (:meth:`~superr.qp.stagewise.StageQP.blocks`); :meth:`of`
     gives None when a block has another shape than the layout's."""

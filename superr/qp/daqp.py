@@ -76,7 +76,8 @@ class DaqpBackend(QPBackend):
         return None if cond is None else qp
 
     def solve_staged(self, staged, warm=None) -> QPResult:
-        """The condensed rendering of ``staged`` (:class:`StageCondensing`) solved."""
+        """The condensed rendering of ``staged``
+        (:class:`~superr.qp.condensed.StageCondensing`) solved."""
         t = time.perf_counter()
         qp, cond = self._staged
         self._staged = (None, None)
@@ -94,7 +95,8 @@ class DaqpBackend(QPBackend):
         return self._solve_condensed(cond, warm, t)
 
     def solve(self, P, q, A, b, G, h, warm=None) -> QPResult:
-        """Condensed (:class:`CscCondensing`) when these are the configured structure's
+        """Condensed (:class:`~superr.qp.condensed.CscCondensing`) when these are the configured
+        structure's
         matrices, else the full QP."""
         t = time.perf_counter()
         cond = CscCondensing.of(self._structure, P, q, A, b, G, h)
