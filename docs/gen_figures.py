@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -85,30 +86,51 @@ def arm_figures(stale_before: float) -> None:
     print(f"wrote {fig.relative_to(ROOT)}, {page.relative_to(ROOT)}, {shot.relative_to(ROOT)}")
 
 
-def screenshot(page: Path, png: Path) -> None:
-    """A headless-Chromium screenshot of the replay ``page`` (the replay's last frame); without
-    Chromium a placeholder image saying so (the page links it either way)."""
+def placeholder(png: Path, why: str) -> None:
+    """A one-line image saying why there is no screenshot (the page links the replay anyway)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    f = plt.figure(figsize=(8, 1))
+    f.text(0.5, 0.5, f"(no screenshot: {why}; open the replay page)", ha="center", va="center")
+    f.savefig(png)
+    plt.close(f)
+
+
+def screenshot(page: Path, png: Path, tries: int = 3, timeout: float = 90.0) -> None:
+    """A headless-Chromium screenshot of the replay ``page`` (the replay's last frame; about
+    5 s). Headless Chromium now and then hangs on a WebGL page: a run past ``timeout`` is
+    killed and tried again, and after ``tries`` a placeholder image says so, so that a
+    browser's hang does not fail the documentation build. Without Chromium, a placeholder."""
     if not os.access(CHROMIUM, os.X_OK):
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        f = plt.figure(figsize=(8, 1))
-        f.text(0.5, 0.5, f"(no screenshot: {CHROMIUM} missing; open the replay page)",
-               ha="center", va="center")
-        f.savefig(png)
-        plt.close(f)
+        placeholder(png, f"{CHROMIUM} missing")
         return
-    with tempfile.TemporaryDirectory(prefix="superr-chromium-") as prof:
-        subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
-                        "--use-gl=angle", "--use-angle=swiftshader",
-                        "--enable-unsafe-swiftshader", "--disable-background-networking",
-                        "--disable-component-update", "--disable-sync", "--no-first-run",
-                        "--host-resolver-rules=MAP * ~NOTFOUND", f"--user-data-dir={prof}",
-                        "--window-size=800,600", "--virtual-time-budget=10000",
-                        f"--screenshot={png}", f"file://{page}"],
-                       check=True, capture_output=True, timeout=300)
+    for attempt in range(1, tries + 1):
+        with tempfile.TemporaryDirectory(prefix="superr-chromium-",
+                                         ignore_cleanup_errors=True) as prof:
+            cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=angle",
+                   "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                   "--disable-background-networking", "--disable-component-update",
+                   "--disable-sync", "--no-first-run", "--host-resolver-rules=MAP * ~NOTFOUND",
+                   f"--user-data-dir={prof}", "--window-size=800,600",
+                   "--virtual-time-budget=10000", f"--screenshot={png}", f"file://{page}"]
+            # its own process group: a hung browser is killed with every child it started
+            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                    start_new_session=True)
+            try:
+                code = proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+                code = None
+            if code == 0:
+                return
+            what = "timed out" if code is None else f"exit {code}"
+            print(f"chromium screenshot of {page.name}: {what} (try {attempt}/{tries})",
+                  flush=True)
+    placeholder(png, f"headless Chromium failed {tries} times")
 
 
 if __name__ == "__main__":
