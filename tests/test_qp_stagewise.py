@@ -154,12 +154,12 @@ def test_the_condensed_rendering_is_the_csc_condensing(make, soft):
     lin, dx0, betas = _linearisation(pb, 4)
     qp = StageQP(st, lin, dx0, betas)
     mine, csc = StageCondensing.of(qp), CscCondensing(st, *qp.matrices())
-    assert mine.C.shape == (st.h.size, st.nz - (pb.N + 1) * st.ndx)
+    assert mine.C.shape == (st.nineq, st.nz - (pb.N + 1) * st.ndx)
     for name in "HfCh":
         a, b = getattr(mine, name), getattr(csc, name)
         assert np.abs(a - b).max() <= 1e-12 * (1.0 + np.abs(b).max()), name
     rng = np.random.default_rng(0)
-    v, lam = rng.standard_normal(mine.free.size), np.abs(rng.standard_normal(st.h.size))
+    v, lam = rng.standard_normal(mine.free.size), np.abs(rng.standard_normal(st.nineq))
     for a, b in zip(mine.recover(v, lam), csc.recover(v, lam), strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * (1.0 + np.abs(b).max()))
 

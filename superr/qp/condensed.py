@@ -101,7 +101,7 @@ class StageCondensing:
         """``C``, ``h``: every constraint's rows on the states ``T + M u``, the inputs and
         its slack, then the slack rows ``−s ≤ 0`` and the caps ``s ≤ β``."""
         M, T, nf, nu = self.M, self.T, self.free.size, st.nu
-        C, h = np.zeros((st.h.size, nf)), np.zeros(st.h.size)
+        C, h = np.zeros((st.nineq, nf)), np.zeros(st.nineq)
         self._state_rows = []  # (rows, knots, support, Gx on it): for the multipliers
         for ci, (c, (Gx, Gu, g, beta)) in enumerate(zip(lay.cons, cons, strict=True)):
             rows, ks, sup = st.con_rows[ci], c.knots, c.support

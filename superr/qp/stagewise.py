@@ -106,7 +106,7 @@ class StageLayout:
     def _row_stages(st):
         """The stage of every inequality row (its knot's), and per soft constraint the QP
         rows of its ``−s ≤ 0`` and ``s ≤ β`` rows, each shaped as its rows."""
-        rstage = np.empty(st.h.size, dtype=np.int64)
+        rstage = np.empty(st.nineq, dtype=np.int64)
         floors, caps = {}, {}
         row = st.nin
         for ci, rows in enumerate(st.con_rows):
@@ -144,7 +144,7 @@ class StageLayout:
             self.Dc.reshape(-1, cmax)[f, :len(e)] = e
         sc = np.asarray(st.slack_cols, dtype=np.int64)
         self.slack_at = _i8(np.stack([stage[sc], local[sc]]))
-        self.penalty = np.ascontiguousarray(st.q[sc], dtype=np.float64)
+        self.penalty = np.full(sc.size, st.penalty, dtype=np.float64)
         # the shape of every block a StageQP reads, in StageQP.blocks' order
         N = N1 - 1
         self.shapes = [(N1, nx, nx), (N, nu, nu), (N, nx, nx), (N, nx, nu), (N1, nx), (N, nu),
