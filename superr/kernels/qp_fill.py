@@ -1,5 +1,6 @@
 """numba kernels that fill the QP's fixed CSC pattern in place (the scatters of
-:meth:`superr.qp.QPStructure.fill` and of the interior point's load, :mod:`superr.kernels.ipm`).
+:meth:`superr.qp.csc.CSCRendering.fill` and of the interior point's load,
+:mod:`superr.kernels.ipm`).
 
 Moved verbatim from ``kernels/linalg.py``; the stage-wise QP (issue 21 item 1) replaces them.
 """
@@ -19,7 +20,7 @@ def scatter_flat(dst, idx, src, scale):
 @jit
 def fill_stages(Pd, Ad, Gd, q, b, consts, xx, Hxx, uu, Huu, fx, Fx, fu, Fu, qx, gx, qu, gu,
                 dx0, gaps):
-    """The stage part of :meth:`superr.qp.QPStructure.fill` in one call: the constant
+    """The stage part of :meth:`superr.qp.csc.CSCRendering.fill` in one call: the constant
     entries ``consts = (P idx, P vals, A idx, A vals, G idx, G vals)``, the Hessian blocks
     into ``Pd``, ``-Fx``, ``-Fu`` into ``Ad``, ``gx``, ``gu`` into ``q``, ``[dx0, gaps]``
     into ``b`` (every block C-ordered; the maps as for :func:`scatter_flat`)."""

@@ -15,12 +15,13 @@ constraint), never read off a sparsity pattern. :class:`StageLayout` places ever
 column in its stage; :class:`StageQP` is one SQP iteration's QP: the linearisation's own
 blocks, the initial error and the back-offs, the one thing the solver hands every backend:
 ``riccati`` copies it straight into its interior point's stage arrays; sparse backends read
-its CSC rendering (:meth:`StageQP.matrices`, :meth:`superr.qp.QPStructure.fill`); DAQP
-its condensed one (:class:`superr.qp.condensed.StageCondensing`).
+its CSC rendering (:meth:`StageQP.matrices`, :class:`superr.qp.csc.CSCRendering`, made on
+first use); DAQP its condensed one (:class:`superr.qp.condensed.StageCondensing`).
 
-The stage numbering is the CSC rendering's: stage ``k``'s columns are the QP vector's
-``ix[k] … ix[k+1]`` in order, and the rows of a stage are the QP's inequality rows that lie
-in it, in the rendering's order (so both forms give the same answer, to the bit).
+The stage numbering is the structure's declaration, which the CSC rendering follows too:
+stage ``k``'s columns are the QP vector's ``ix[k] … ix[k+1]`` in order, and the rows of a
+stage are the QP's inequality rows that lie in it, in the declared order (so both forms
+give the same answer, to the bit).
 """
 
 from __future__ import annotations
@@ -180,8 +181,8 @@ class StageQP:
 
     def matrices(self):
         """``(P, q, A, b, G, h)``: the CSC rendering (:meth:`superr.qp.QPStructure.fill`,
-        into the structure's own arrays), made again only when the structure rendered
-        another QP since."""
+        into the arrays of the structure's :class:`~superr.qp.csc.CSCRendering`, built on
+        the first call), made again only when the structure rendered another QP since."""
         st = self.structure
         if self._mats is None or st.rendered is not self:
             self._mats = st.fill(self.lin, self.dx0, self.backoffs)
