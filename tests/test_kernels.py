@@ -568,3 +568,21 @@ def test_quadrotor_shift_matches_the_composition():
             got = problem.shift(xs2, us2, p, fraction, lin=lin)
         _close(got[0], ref[0])
         assert np.array_equal(got[1], ref[1])
+
+
+def test_slp_is_on_only_while_its_kernels_compile():
+    """``jit(slp=True)`` switches numba's SLP vectoriser on for that kernel's compile only:
+    the global setting is what it was before and after, and an inlined kernel (compiled with
+    its caller) cannot ask for it."""
+    from numba.core import config
+
+    from superr.kernels import _jit
+    from superr.kernels._rows import add_rows
+
+    before = config.SLP_VECTORIZE
+    out = np.zeros((1, 8))
+    add_rows(out, np.ones((1, 2)), np.ones((2, 8)), 2, 8, 1)
+    assert np.array_equal(out, np.full((1, 8), 2.0))
+    assert config.SLP_VECTORIZE == before == 0
+    with pytest.raises(ValueError, match="slp"):
+        _jit.jit(lambda x: x, slp=True, inline=True)

@@ -340,3 +340,45 @@ def test_bench_rows_report_the_interior_point_iterations_per_step(monkeypatch):
     (row,) = out["rows"]
     assert len(its) >= 13  # the first step's warm start, then one QP per step
     assert row["qp_iterations"] == float(np.median(its[-9:]))
+
+
+@pytest.mark.parametrize("width", [8, 16, 24, 32])
+def test_the_row_products_are_numpys(width):
+    """``add_rows`` / ``add_rows_t`` add ``A B`` / ``Aᵀ B`` to the first ``W`` columns of
+    each row, exactly where a coefficient is zero (skipped), whatever the coefficient
+    array's layout, and leave the other columns alone."""
+    from superr.kernels._rows import add_rows, add_rows_t
+
+    rng = np.random.default_rng(width)
+    rows, n, extra = 5, 7, 3
+    A = rng.standard_normal((rows, n))
+    A[A < -0.5] = 0.0  # zeros skipped
+    B = rng.standard_normal((n, width + extra))
+    for coef, kernel, prod in ((A, add_rows, A), (np.ascontiguousarray(A.T), add_rows_t, A),
+                               (np.asfortranarray(A), add_rows, A)):
+        out = rng.standard_normal((rows, width + extra))
+        want = out.copy()
+        want[:, :width] += prod @ B[:, :width]
+        kernel(out, coef, B, n, width, rows)
+        np.testing.assert_allclose(out, want, rtol=1e-13, atol=1e-13)
+        assert np.array_equal(out[:, width:], want[:, width:])
+
+
+def test_wide_stages_take_the_plain_products_to_the_same_answer(racetrack_qps):
+    """A stage wider than the row products' widths (``Dims.rw`` 0) runs the plain loops of
+    ``_products_wide``: on the recorded QPs they give the row products' answer."""
+    for st, qp in racetrack_qps[::6]:
+        answers = []
+        for rw in (None, 0):
+            r = make_backend("riccati")
+            r.configure(st)
+            assert r._load(qp)
+            lay = r._stages
+            if rw is not None:
+                assert lay.dims.rw == 16
+                lay.dims = lay.dims._replace(rw=rw)
+            answers.append(r.solve_staged(qp))
+        a, b = answers
+        assert a.status == b.status == "solved", (a.info, b.info)
+        assert a.iterations == b.iterations
+        np.testing.assert_allclose(a.x, b.x, rtol=1e-9, atol=1e-9 * max(1, np.abs(b.x).max()))

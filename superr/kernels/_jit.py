@@ -11,6 +11,12 @@ What it adds to ``numba.njit(cache=True)``:
   callers' constant strides that way. (LLVM's ``alwaysinline``, numba's ``forceinline``,
   compiles the toy's kernels 1.5 times faster but made the Riccati interior point and the
   sensitivities 40-50 % slower per step: measured, not taken.)
+- **LLVM's SLP vectoriser** for ``jit(slp=True)`` kernels only (numba switched it off for every
+  function in 0.57 after miscompilations, numba PR #8852): the generated row products of
+  :mod:`superr.kernels._rows` are written out for it, and run at half the time of the
+  loop-vectorised form with it (the Riccati factorisation's two products on the racetrack's
+  N 80 stages: 31 against 64 µs). It is on only while such a kernel compiles (under numba's
+  compiler lock), so no other function, superr's or a user's, is compiled with it.
 - **A content-addressed cache** in ``$SUPERR_KERNEL_CACHE`` or ``$XDG_CACHE_HOME/superr/numba``
   (default ``~/.cache``): one directory per kernel file, named by the hash of that file, of
   the kernel files it imports (a callee is compiled into its caller) and of this one, so a
@@ -32,7 +38,9 @@ import re
 import sys
 
 import numba
+from numba.core import config as nbconfig
 from numba.core import types as nbtypes
+from numba.core.compiler_lock import global_compiler_lock
 from numba.core.registry import CPUDispatcher
 
 from . import _notice
@@ -138,7 +146,20 @@ class _Dispatcher(CPUDispatcher):
         return super().get_call_template(args, kws)
 
 
-def jit(fn=None, *, inline: bool = False, fastmath=False):
+class _SLPDispatcher(_Dispatcher):
+    """:class:`_Dispatcher` compiling with LLVM's SLP vectoriser on (``jit(slp=True)``)."""
+
+    def compile(self, sig):
+        with global_compiler_lock:  # (re-entrant: a callee compiled meanwhile is inside it)
+            old = nbconfig.SLP_VECTORIZE
+            nbconfig.SLP_VECTORIZE = 1
+            try:
+                return super().compile(sig)
+            finally:
+                nbconfig.SLP_VECTORIZE = old
+
+
+def jit(fn=None, *, inline: bool = False, fastmath=False, slp: bool = False):
     """``numba.njit(fn, cache=True)`` through superr's dispatcher (see the module docstring).
 
     Parameters
@@ -149,15 +170,20 @@ def jit(fn=None, *, inline: bool = False, fastmath=False):
         Inline ``fn`` into its callers' numba IR (a small helper of hot loops).
     fastmath : bool or set of str
         numba's ``fastmath`` flags (off: the kernels reproduce the NumPy reference).
+    slp : bool
+        Compile ``fn`` with LLVM's SLP vectoriser (written-out rows; not with ``inline``,
+        whose body is compiled with its caller).
     """
     if fn is None:
-        return lambda f: jit(f, inline=inline, fastmath=fastmath)
+        return lambda f: jit(f, inline=inline, fastmath=fastmath, slp=slp)
     if numba.config.DISABLE_JIT:
         return fn
     opts = dict(_OPTS, nopython=True, forceinline=False, fastmath=fastmath)
     if inline:
         opts["inline"] = "always"
-    disp = _Dispatcher(py_func=fn, locals={}, targetoptions=opts)
+    if slp and inline:
+        raise ValueError("jit: slp=True compiles a function of its own, not an inlined one")
+    disp = (_SLPDispatcher if slp else _Dispatcher)(py_func=fn, locals={}, targetoptions=opts)
     try:
         disp.enable_caching()
     except RuntimeError:  # "cannot cache function ...: no locator available"

@@ -40,6 +40,7 @@ from collections import namedtuple
 import numpy as np
 
 from ._jit import jit as _exact_jit  # no fast-math: the stage-wise load copies, to the bit
+from ._rows import WIDTHS, add_rows, add_rows_t
 
 # a solver, not a reference twin: reassociation and fused multiply-adds let LLVM vectorise the
 # small dot products (NaN/inf semantics kept: no "nnan"/"ninf")
@@ -90,7 +91,7 @@ def _weights(qp, el, dims, sig, fw):
 @_exact_jit(inline=True, fastmath=_FAST)
 def _axpy4(D, i, c0, c1, c2, c3, x, n):
     """Rows ``i … i+3`` of ``D`` += ``c_r x`` over the first ``n`` columns (four rows per
-    load of ``x``: the jammed loops of :func:`_factor`)."""
+    load of ``x``: :func:`_products_wide`)."""
     for j in range(n):
         q = x[j]
         D[i, j] += c0 * q
@@ -100,119 +101,147 @@ def _axpy4(D, i, c0, c1, c2, c3, x, n):
 
 
 @jit
+def _products_wide(P, AB, M, PAB, nx, nab):
+    """``M[:nab, :nab] += [A B]ᵀ P [A B]`` for rows wider than :data:`superr.kernels._rows.
+    WIDTHS` (axpy form: the innermost loops run along rows, so LLVM vectorises them; four rows
+    at a time share each load; a zero block of ``[A B]`` is skipped)."""
+    for i in range(nx):
+        for j in range(nab):
+            PAB[i, j] = 0.0
+    for i in range(0, nx, 4):
+        if i + 4 <= nx:
+            for m in range(nx):
+                _axpy4(PAB, i, P[i, m], P[i + 1, m], P[i + 2, m], P[i + 3, m], AB[m], nab)
+        else:
+            for r in range(i, nx):
+                for m in range(nx):
+                    for j in range(nab):
+                        PAB[r, j] += P[r, m] * AB[m, j]
+    for i in range(0, nab, 4):
+        for m in range(nx):
+            if i + 4 <= nab:
+                a0, a1, a2, a3 = AB[m, i], AB[m, i + 1], AB[m, i + 2], AB[m, i + 3]
+                if a0 != 0.0 or a1 != 0.0 or a2 != 0.0 or a3 != 0.0:
+                    _axpy4(M, i, a0, a1, a2, a3, PAB[m], nab)
+            else:
+                for r in range(i, nab):
+                    for j in range(nab):
+                        M[r, j] += AB[m, r] * PAB[m, j]
+
+
+@_exact_jit(inline=True, fastmath=_FAST)
+def _stage_hessian(qp, el, dims, fw, k):
+    """``M = H_k + Dᵀ Σ D + [A B]ᵀ P_{k+1} [A B]`` on the kept columns (``Σ``: the
+    weights of :func:`_weights`; an eliminated column's rows by their effective weight)."""
+    H, AB, Dc, Dv, Dn, nr = qp.H, qp.AB, qp.Dc, qp.Dv, qp.Dn, qp.nr
+    rtype, rel = el.rtype, el.rel
+    nx, nab, nwr, W = dims.nx, dims.nab, dims.nwr, dims.rw
+    Pm, M, PAB, sige = fw.Pm, fw.M, fw.PAB, fw.sige
+    for i in range(nwr):
+        for j in range(nwr):
+            M[i, j] = H[k, i, j]
+    for r in range(nr[k]):  # + Dᵀ Σ D, row by row on its kept non-zeros
+        kind = rtype[k, r]
+        if kind == BOUND:
+            continue
+        skip = rel[k, r] if kind == COUPLING else -1
+        s = sige[k, r]
+        for a in range(Dn[k, r]):  # (stored zeros skipped: box rows keep every input)
+            if a == skip or Dv[k, r, a] == 0.0:
+                continue
+            ia, va = Dc[k, r, a], s * Dv[k, r, a]
+            for b in range(Dn[k, r]):
+                if b != skip:
+                    M[ia, Dc[k, r, b]] += va * Dv[k, r, b]
+    if k == H.shape[0] - 1:
+        return
+    P, A = Pm[k + 1], AB[k]
+    if W == 0:
+        _products_wide(P, A, M, PAB, nx, nab)
+        return
+    for i in range(nx):  # PAB = P [A B], then M += [A B]ᵀ PAB, a row W wide at a time
+        for j in range(W):
+            PAB[i, j] = 0.0
+    add_rows(PAB, P, A, nx, W, nx)
+    add_rows_t(M, A, PAB, nx, W, nab)
+
+
+@_exact_jit(inline=True, fastmath=_FAST)
+def _cholesky(fw, dims, k) -> bool:
+    """The Cholesky factor of ``M_vv`` (lower, in ``L[k]``; ``Li[k]`` its pivots'
+    reciprocals); False when a pivot is not positive. Near convergence huge barrier weights
+    cancel in a pivot: one below 1e-13 of its diagonal is raised to it."""
+    M, L, Li = fw.M, fw.L, fw.Li
+    nx, nv = dims.nx, dims.nwr - dims.nx
+    for j in range(nv):
+        s = M[nx + j, nx + j]
+        floor = 1e-13 * s
+        for m in range(j):
+            s -= L[k, j, m] * L[k, j, m]
+        if not floor > 0.0:
+            return False
+        s = max(s, floor)
+        ljj = np.sqrt(s)
+        L[k, j, j] = ljj
+        inv = 1.0 / ljj
+        Li[k, j] = inv
+        for i in range(j + 1, nv):
+            s = M[nx + i, nx + j]
+            for m in range(j):
+                s -= L[k, i, m] * L[k, j, m]
+            L[k, i, j] = s * inv
+    return True
+
+
+@_exact_jit(inline=True, fastmath=_FAST)
+def _gain_and_cost(fw, dims, k):
+    """``K_k = −M_vv⁻¹ M_vx`` (both triangular solves on whole rows of ``K``, vectorised
+    over ``x``) and ``P_k = M_xx + M_xv K_k``, symmetrised."""
+    Pm, K, L, Li, M = fw.Pm, fw.K, fw.L, fw.Li, fw.M
+    nx, nv = dims.nx, dims.nwr - dims.nx
+    for i in range(nv):
+        for c in range(nx):
+            K[k, i, c] = -M[nx + i, c]
+        for m in range(i):
+            lim = L[k, i, m]
+            for c in range(nx):
+                K[k, i, c] -= lim * K[k, m, c]
+        inv = Li[k, i]
+        for c in range(nx):
+            K[k, i, c] *= inv
+    for i in range(nv - 1, -1, -1):
+        for m in range(i + 1, nv):
+            lmi = L[k, m, i]
+            for c in range(nx):
+                K[k, i, c] -= lmi * K[k, m, c]
+        inv = Li[k, i]
+        for c in range(nx):
+            K[k, i, c] *= inv
+    for i in range(nx):
+        for j in range(nx):
+            Pm[k, i, j] = M[i, j]
+        for m in range(nv):
+            a = M[i, nx + m]
+            for j in range(nx):
+                Pm[k, i, j] += a * K[k, m, j]
+    for i in range(nx):
+        for j in range(i):
+            v = 0.5 * (Pm[k, i, j] + Pm[k, j, i])
+            Pm[k, i, j] = v
+            Pm[k, j, i] = v
+
+
+@jit
 def _factor(qp, el, dims, sig, fw) -> bool:
     """Backward Riccati factorisation with barrier weights ``sig`` on the kept columns:
     per stage ``P_k``, ``K_k`` and the Cholesky factor ``L_k`` of ``M_vv``; False when a
     pivot is not positive."""
-    H, AB, Dc, Dv, Dn, nr = qp.H, qp.AB, qp.Dc, qp.Dv, qp.Dn, qp.nr
-    rtype, rel = el.rtype, el.rel
-    nx, nab, nwr = dims.nx, dims.nab, dims.nwr
-    Pm, K, L, Li, M, PAB, sige = fw.Pm, fw.K, fw.L, fw.Li, fw.M, fw.PAB, fw.sige
     _weights(qp, el, dims, sig, fw)
-    N1 = H.shape[0]
-    nv = nwr - nx
-    for k in range(N1 - 1, -1, -1):
-        for i in range(nwr):
-            for j in range(nwr):
-                M[i, j] = H[k, i, j]
-        for r in range(nr[k]):  # + Dᵀ Σ D, row by row on its kept non-zeros
-            kind = rtype[k, r]
-            if kind == BOUND:
-                continue
-            skip = rel[k, r] if kind == COUPLING else -1
-            s = sige[k, r]
-            for a in range(Dn[k, r]):  # (stored zeros skipped: box rows keep every input)
-                if a == skip or Dv[k, r, a] == 0.0:
-                    continue
-                ia, va = Dc[k, r, a], s * Dv[k, r, a]
-                for b in range(Dn[k, r]):
-                    if b != skip:
-                        M[ia, Dc[k, r, b]] += va * Dv[k, r, b]
-        if k < N1 - 1:  # + [A B]ᵀ P_{k+1} [A B] on the non-zero columns (axpy form:
-            # the innermost loops run along rows, independent, so LLVM vectorises them; four
-            # rows at a time share each load and a quarter of the loops, the sums in the
-            # order of one row at a time)
-            for i in range(nx):
-                for j in range(nab):
-                    PAB[i, j] = 0.0
-            i = 0
-            while i + 4 <= nx:
-                for m in range(nx):
-                    _axpy4(PAB, i, Pm[k + 1, i, m], Pm[k + 1, i + 1, m], Pm[k + 1, i + 2, m],
-                           Pm[k + 1, i + 3, m], AB[k, m], nab)
-                i += 4
-            while i < nx:
-                for m in range(nx):
-                    p = Pm[k + 1, i, m]
-                    for j in range(nab):
-                        PAB[i, j] += p * AB[k, m, j]
-                i += 1
-            i = 0
-            while i + 4 <= nab:
-                for m in range(nx):
-                    a0, a1 = AB[k, m, i], AB[k, m, i + 1]
-                    a2, a3 = AB[k, m, i + 2], AB[k, m, i + 3]
-                    if a0 == 0.0 and a1 == 0.0 and a2 == 0.0 and a3 == 0.0:
-                        continue  # (a zero block of [A B] skipped)
-                    _axpy4(M, i, a0, a1, a2, a3, PAB[m], nab)
-                i += 4
-            while i < nab:
-                for m in range(nx):
-                    a = AB[k, m, i]
-                    if a != 0.0:
-                        for j in range(nab):
-                            M[i, j] += a * PAB[m, j]
-                i += 1
-        # Cholesky of M_vv (lower, in L[k]); Li[k] keeps the pivots' reciprocals
-        for j in range(nv):
-            s = M[nx + j, nx + j]
-            floor = 1e-13 * s  # near convergence huge barrier weights cancel in the pivot:
-            for m in range(j):  # a pivot below 1e-13 of its diagonal is raised to it
-                s -= L[k, j, m] * L[k, j, m]
-            if not floor > 0.0:
-                return False
-            s = max(s, floor)
-            ljj = np.sqrt(s)
-            L[k, j, j] = ljj
-            inv = 1.0 / ljj
-            Li[k, j] = inv
-            for i in range(j + 1, nv):
-                s = M[nx + i, nx + j]
-                for m in range(j):
-                    s -= L[k, i, m] * L[k, j, m]
-                L[k, i, j] = s * inv
-        # K = -M_vv⁻¹ M_vx: both triangular solves on whole rows of K (vectorised over x)
-        for i in range(nv):
-            for c in range(nx):
-                K[k, i, c] = -M[nx + i, c]
-            for m in range(i):
-                lim = L[k, i, m]
-                for c in range(nx):
-                    K[k, i, c] -= lim * K[k, m, c]
-            inv = Li[k, i]
-            for c in range(nx):
-                K[k, i, c] *= inv
-        for i in range(nv - 1, -1, -1):
-            for m in range(i + 1, nv):
-                lmi = L[k, m, i]
-                for c in range(nx):
-                    K[k, i, c] -= lmi * K[k, m, c]
-            inv = Li[k, i]
-            for c in range(nx):
-                K[k, i, c] *= inv
-        # P_k = M_xx + M_xv K (then symmetrised)
-        for i in range(nx):
-            for j in range(nx):
-                Pm[k, i, j] = M[i, j]
-            for m in range(nv):
-                a = M[i, nx + m]
-                for j in range(nx):
-                    Pm[k, i, j] += a * K[k, m, j]
-        for i in range(nx):
-            for j in range(i):
-                v = 0.5 * (Pm[k, i, j] + Pm[k, j, i])
-                Pm[k, i, j] = v
-                Pm[k, j, i] = v
+    for k in range(qp.H.shape[0] - 1, -1, -1):
+        _stage_hessian(qp, el, dims, fw, k)
+        if not _cholesky(fw, dims, k):
+            return False
+        _gain_and_cost(fw, dims, k)
     return True
 
 
@@ -736,6 +765,29 @@ def ipm_solve(qp, el, dims, st, fw, vw, rw, rd, ri, rc, sig, g_hat, dlam, dt, cs
     return status, it, max(nrd, nri), nrw, gap
 
 
+@jit
+def _compact(qp, el, Dc, Dv, Dn, rel):
+    """Each inequality row's non-zero entries (in order) into ``Dc``, ``Dv``, ``Dn``, and
+    ``rel`` (a coupling row's eliminated entry, kept whatever its value, at its new place):
+    a box row on one input is declared on every input (its ``G_u`` row), so the solve then
+    reads one entry of it instead of ``n_u`` in every pass over the rows (7 % of a racetrack
+    QP at N 80). Bound rows are kept as they are. Exact: the dropped terms are zeros."""
+    rtype = el.rtype
+    for k in range(qp.nr.shape[0]):
+        for r in range(qp.nr[k]):
+            n = 0
+            for a in range(qp.Dn[k, r]):
+                v = qp.Dv[k, r, a]
+                coupled = rtype[k, r] == COUPLING and a == el.rel[k, r]
+                if v != 0.0 or coupled or rtype[k, r] == BOUND:
+                    if coupled:
+                        rel[k, r] = n
+                    Dc[k, r, n] = qp.Dc[k, r, a]
+                    Dv[k, r, n] = v
+                    n += 1
+            Dn[k, r] = n
+
+
 # -- one call per QP: the layout's arrays packed into two buffers ---------------------------------
 #: the packed float arrays in order, with their dimensions (superr.qp.riccati._Layout packs
 #: them in this order; :func:`solve_packed` unpacks them by these positions)
@@ -744,11 +796,11 @@ FLOATS = (("H", 3), ("g", 2), ("AB", 3), ("c", 2), ("x0", 1), ("Dv", 3), ("d", 2
           ("Pm", 3), ("K", 3), ("L", 3), ("Li", 2), ("M", 2), ("PAB", 2), ("dl", 2), ("sige", 2),
           ("pv", 2), ("kff", 2), ("dw", 2), ("dpi", 2), ("tmp", 1),
           ("rw", 2), ("rd", 2), ("ri", 2), ("rc", 2), ("sig", 2), ("g_hat", 2), ("dlam", 2),
-          ("dt", 2), ("cs", 2), ("rs", 2), ("lam0", 2))
+          ("dt", 2), ("cs", 2), ("rs", 2), ("lam0", 2), ("Dvc", 3))
 #: the packed integer arrays in order: the stage rows, the eliminated columns' rows, then
 #: each QP column's and inequality row's flat stage place (the answer's order)
 INTS = (("Dc", 3), ("Dn", 2), ("nr", 1), ("rtype", 2), ("rel", 2), ("crow", 2), ("brow", 3),
-        ("fx", 1), ("d_dst", 1))
+        ("fx", 1), ("d_dst", 1), ("Dcc", 3), ("Dnc", 2), ("relc", 2))
 
 # the interior point's named structs (HPIPM's qp, qp_sol, arg, ws): numba compiles
 # namedtuples as it does tuples, so the kernels index them by position or by name alike
@@ -756,8 +808,15 @@ INTS = (("Dc", 3), ("Dn", 2), ("nr", 1), ("rtype", 2), ("rel", 2), ("crow", 2), 
 StageBlocks = namedtuple("StageBlocks", "H g AB c x0 Dc Dv Dn nr d")
 #: the rows each eliminated column is eliminated through (superr.qp.riccati._Layout)
 Elimination = namedtuple("Elimination", "rtype rel crow brow")
-#: the state width, the columns [A B] fill and the columns kept in the recursion
-Dims = namedtuple("Dims", "nx nab nwr")
+#: the state width, the columns [A B] fill, the columns kept in the recursion and the row
+#: width of the products (one of superr.kernels._rows.WIDTHS, at least nab; 0: wider rows)
+Dims = namedtuple("Dims", "nx nab nwr rw")
+
+
+def row_width(nab: int) -> int:
+    """The :data:`Dims` row width for ``nab`` columns of ``[A B]``: the narrowest of
+    :data:`superr.kernels._rows.WIDTHS` that holds them, 0 when none does."""
+    return next((w for w in WIDTHS if w >= nab), 0)
 #: the primal-dual iterate: stage variables, dynamics and inequality multipliers, slacks
 Iterate = namedtuple("Iterate", "w pi lam t")
 #: the factorisation's work arrays (_factor) and the vector passes' (_solve)
@@ -795,6 +854,14 @@ def _blocks(F, fm, Z, im):
 
 
 @jit
+def _elimination(Z, im, rel):
+    """The :class:`Elimination` of the packed integers, with the entry positions ``rel``
+    (``_I.rel``: as declared; ``_I.relc``: in the compacted rows)."""
+    return Elimination(_v2(Z, im, _I.rtype), _v2(Z, im, rel), _v2(Z, im, _I.crow),
+                       _v3(Z, im, _I.brow))
+
+
+@jit
 def solve_packed(F, fm, Z, im, dims, theta, eps_abs, eps_rel, max_iter, x, y, z):
     """:func:`ipm_solve` on the arrays packed in ``F`` / ``Z`` (row ``i`` of ``fm`` / ``im``:
     offset and shape of the ``i``-th entry of :data:`FLOATS` / :data:`INTS`), the stage
@@ -803,15 +870,18 @@ def solve_packed(F, fm, Z, im, dims, theta, eps_abs, eps_rel, max_iter, x, y, z)
     ``y`` (equality multipliers, PIQP's sign), ``z`` (inequality multipliers) are written in
     the CSC rendering's order and the multipliers kept for a warm start. Returns
     ``(status, iterations, primal, dual, gap)``."""
-    qp = _blocks(F, fm, Z, im)
+    qp, el = _blocks(F, fm, Z, im), _elimination(Z, im, _I.rel)
+    Dc, Dv = _v3(Z, im, _I.Dcc), _v3(F, fm, _F.Dvc)
+    Dn, rel = _v2(Z, im, _I.Dnc), _v2(Z, im, _I.relc)
+    _compact(qp, el, Dc, Dv, Dn, rel)  # the solve reads the rows' non-zeros only
+    qp = StageBlocks(qp.H, qp.g, qp.AB, qp.c, qp.x0, Dc, Dv, Dn, qp.nr, qp.d)
+    el = _elimination(Z, im, _I.relc)
     st = Iterate(_v2(F, fm, _F.w), _v2(F, fm, _F.pi), _v2(F, fm, _F.lam), _v2(F, fm, _F.t))
     fw = FactorWork(_v3(F, fm, _F.Pm), _v3(F, fm, _F.K), _v3(F, fm, _F.L), _v2(F, fm, _F.Li),
                     _v2(F, fm, _F.M), _v2(F, fm, _F.PAB), _v2(F, fm, _F.dl),
                     _v2(F, fm, _F.sige))
     vw = VectorWork(_v2(F, fm, _F.pv), _v2(F, fm, _F.kff), _v2(F, fm, _F.dw),
                     _v2(F, fm, _F.dpi), _v1(F, fm, _F.tmp))
-    el = Elimination(_v2(Z, im, _I.rtype), _v2(Z, im, _I.rel), _v2(Z, im, _I.crow),
-                     _v3(Z, im, _I.brow))
     lam0 = _v2(F, fm, _F.lam0)
     status, it, rp, rd, gap = ipm_solve(
         qp, el, dims, st, fw, vw, _v2(F, fm, _F.rw), _v2(F, fm, _F.rd), _v2(F, fm, _F.ri),

@@ -79,7 +79,12 @@ class _Layout:
             for j in range(int(size), nw):
                 self.H[s, j, j] = 1.0
         self.g = np.zeros((N1, nw))
-        self.AB = np.zeros((max(N1 - 1, 1), nx, nw))
+        from ..kernels.ipm import row_width
+
+        # the products' rows are rw wide (superr.kernels._rows): [A B]'s rows padded to it
+        self.rw = row_width(self.nab)
+        self.ncol = max(nw, self.rw)
+        self.AB = np.zeros((max(N1 - 1, 1), nx, self.ncol))
         self.c = np.zeros((max(N1 - 1, 1), nx))
         self.nr, self.Dn, self.Dc = stages.nr, stages.Dn.copy(), stages.Dc.copy()
         self.Dv = np.zeros(self.Dc.shape)
@@ -140,17 +145,21 @@ class _Layout:
         nv, ne = nwr - nx, max(nw - nwr, 1)
         from ..kernels.ipm import Dims
 
-        self.dims = Dims(nx, self.nab, nwr)
+        self.dims = Dims(nx, self.nab, nwr, self.rw)
         self.ny = N1 * nx  # equality multipliers
         self.warm = False
         shapes = {"x0": (nx,), "w": (N1, nw), "pi": (N1, nx), "lam": (N1, rmax),
                   "t": (N1, rmax), "Pm": (N1, nx, nx), "K": (N1, nv, nx), "L": (N1, nv, nv),
-                  "Li": (N1, nv), "M": (nw, nw), "PAB": (nx, nw), "dl": (N1, ne),
+                  "Li": (N1, nv), "M": (self.ncol, self.ncol), "PAB": (nx, self.ncol),
+                  "dl": (N1, ne),
                   "sige": (N1, rmax), "pv": (N1, nx), "kff": (N1, nv), "dw": (N1, nw),
                   "dpi": (N1, nx), "tmp": (nw,), "rw": (N1, nw), "rd": (N1, nx),
                   "ri": (N1, rmax), "rc": (N1, rmax), "sig": (N1, rmax), "g_hat": (N1, nw),
                   "dlam": (N1, rmax), "dt": (N1, rmax), "cs": (N1, nw), "rs": (N1, rmax),
                   "lam0": (N1, rmax)}
+        # the rows' non-zeros, compacted from Dc, Dv, Dn, rel at each solve (ipm._compact)
+        self.Dcc, self.Dnc, self.relc = self.Dc.copy(), self.Dn.copy(), self.rel.copy()
+        shapes["Dvc"] = self.Dv.shape
         self._pack({**{k: getattr(self, k) for k in ("H", "g", "AB", "c", "Dv", "d")},
                     **{k: np.zeros(sh) for k, sh in shapes.items()}})
 
