@@ -22,15 +22,24 @@ Everything here is allocation-free: the caller owns every array (made once per s
 by :mod:`superr.qp.riccati`). There is no NumPy twin: this is a QP solver, checked in the tests
 against PIQP's optimum, multipliers and verdicts (no reference kernel to match to rounding).
 
+The factorisation's two products, ``P_{k+1} [A B]`` and ``[A B]ᵀ`` times that, go a row at a
+time through :mod:`superr.kernels._rows` (a row's sums held in registers, SLP-vectorised: 31
+against 64 µs on the racetrack's N 80 stages), and each solve first compacts the inequality
+rows to their non-zeros (:func:`_compact`: an input's box row is declared on every input;
+7 % of a QP at N 80). Both leave the answers unchanged to the bit on the recorded racetrack QPs
+and 400 closed-loop steps.
+
 Measured on the racetrack's recorded QPs (N 20, 12 states, 16 kept columns) and not taken,
 as slower or no faster per factorisation: HPIPM's square-root Riccati (a 16×16 reverse
 Cholesky of ``M``, ``Lᵀ[A B]`` and a lower ``syrk``: 1.7× the time, the Cholesky's short
 rows alone 0.6-0.9 µs a stage); products on the lower triangles only (``M``'s and ``P``'s;
 1.02-1.15×: flops saved on rows of 12-16 entries do not show, the loops' overhead does); the
-parts of :func:`_factor` as separate compiled functions (1.15×), or inlined in numba's IR
-(taking the structs or the arrays: 1.02-1.04× per QP at N 80); axpy forms for ``P e`` and
-``H w`` (1.09-1.18×: the dot products vectorise); rows passed by index instead of as views
-(1.00×); box rows' stored zeros skipped in ``Dᵀ Σ D`` (1.03-1.08×).
+parts of :func:`_factor` as separate compiled functions (1.15×: they are inlined in numba's
+IR instead); axpy forms for ``P e`` and ``H w`` (1.09-1.18×: the dot products vectorise); rows
+passed by index instead of as views (1.00×). At N 80, with the row products: ``P_k``'s update
+as a row product (``P``, ``K`` padded to 16 columns; 1.04× per QP: a 4-step reduction and a
+larger footprint), and ``[A B]ᵀ v`` of the vector passes as one (1 of 25 µs a pass: under
+1 % of a step).
 """
 
 from __future__ import annotations
