@@ -38,8 +38,11 @@ parts of :func:`_factor` as separate compiled functions (1.15×: they are inline
 IR instead); axpy forms for ``P e`` and ``H w`` (1.09-1.18×: the dot products vectorise); rows
 passed by index instead of as views (1.00×). At N 80, with the row products: ``P_k``'s update
 as a row product (``P``, ``K`` padded to 16 columns; 1.04× per QP: a 4-step reduction and a
-larger footprint), and ``[A B]ᵀ v`` of the vector passes as one (1 of 25 µs a pass: under
-1 % of a step).
+larger footprint); ``[A B]ᵀ v`` of the vector passes as one (1 of 25 µs a pass: under 1 % of
+a step), and with it ``P v`` (``P`` padded to 16 columns; no faster per QP); row widths of
+every multiple of 4 up to 32 (1.05-1.1× per QP: the larger kernel slows the factorisation);
+``H w`` of the residuals on ``H``'s diagonal blocks only (1.05× per QP: the loops of variable
+length no longer vectorise).
 """
 
 from __future__ import annotations
