@@ -382,3 +382,23 @@ def test_wide_stages_take_the_plain_products_to_the_same_answer(racetrack_qps):
         assert a.status == b.status == "solved", (a.info, b.info)
         assert a.iterations == b.iterations
         np.testing.assert_allclose(a.x, b.x, rtol=1e-9, atol=1e-9 * max(1, np.abs(b.x).max()))
+
+
+def test_the_plain_products_handle_rows_off_the_blocks_of_four(monkeypatch):
+    """The toy's stages (2 states, 3 columns of ``[A B]``: every row a remainder of the blocks
+    of four) planned with the plain products of ``_products_wide`` (no row width) give the
+    row products' plans, D-TO and SuperR-TO."""
+    from superr.kernels import ipm
+
+    plans = []
+    for wide in (False, True):
+        if wide:
+            monkeypatch.setattr(ipm, "row_width", lambda nab: 0)
+        _, solver, sources, x = toy.build("riccati")
+        det = solver.solve(x, max_iter=15)
+        rob = solver.solve(x, sources=sources, delta=0.1, xs=det.xs, us=det.us, max_iter=15)
+        assert solver.backend._stages.dims.rw == (0 if wide else 8)
+        plans.append((det, rob))
+    for a, b in zip(*plans, strict=True):
+        assert a.status == b.status == "solved"
+        np.testing.assert_allclose(a.us, b.us, rtol=1e-9, atol=1e-9)
