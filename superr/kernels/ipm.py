@@ -52,7 +52,7 @@ from collections import namedtuple
 import numpy as np
 
 from ._jit import jit as _exact_jit  # no fast-math: the stage-wise load copies, to the bit
-from ._rows import WIDTHS, add_rows, add_rows_t
+from ._rows import WIDTHS, add_rows, add_rows_t, sub_rows, sub_rows_t
 
 # a solver, not a reference twin: reassociation and fused multiply-adds let LLVM vectorise the
 # small dot products (NaN/inf semantics kept: no "nnan"/"ninf")
@@ -210,7 +210,19 @@ def _gain_and_cost(fw, dims, k):
     """``K_k = −M_vv⁻¹ M_vx`` (both triangular solves on whole rows of ``K``, vectorised
     over ``x``) and ``P_k = M_xx + M_xv K_k``, symmetrised."""
     Pm, K, L, Li, M = fw.Pm, fw.K, fw.L, fw.Li, fw.M
-    nx, nv = dims.nx, dims.nwr - dims.nx
+    nx, nv, X = dims.nx, dims.nwr - dims.nx, dims.xw
+    if X > 0:  # rows nx wide through superr.kernels._rows
+        for i in range(nv):
+            for c in range(nx):
+                K[k, i, c] = -M[nx + i, c]
+        sub_rows(K[k], L[k], Li[k], nv, X)
+        sub_rows_t(K[k], L[k], Li[k], nv, X)
+        for i in range(nx):
+            for j in range(nx):
+                Pm[k, i, j] = M[i, j]
+        add_rows(Pm[k], M[:, nx:], K[k], nv, X, nx)
+        _symmetrise(Pm[k], nx)
+        return
     for i in range(nv):
         for c in range(nx):
             K[k, i, c] = -M[nx + i, c]
@@ -236,11 +248,17 @@ def _gain_and_cost(fw, dims, k):
             a = M[i, nx + m]
             for j in range(nx):
                 Pm[k, i, j] += a * K[k, m, j]
-    for i in range(nx):
+    _symmetrise(Pm[k], nx)
+
+
+@_exact_jit(inline=True, fastmath=_FAST)
+def _symmetrise(P, n):
+    """``P ← (P + Pᵀ) / 2`` on its first ``n`` rows and columns."""
+    for i in range(n):
         for j in range(i):
-            v = 0.5 * (Pm[k, i, j] + Pm[k, j, i])
-            Pm[k, i, j] = v
-            Pm[k, j, i] = v
+            v = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = v
+            P[j, i] = v
 
 
 @jit
@@ -822,13 +840,20 @@ StageBlocks = namedtuple("StageBlocks", "H g AB c x0 Dc Dv Dn nr d")
 Elimination = namedtuple("Elimination", "rtype rel crow brow")
 #: the state width, the columns [A B] fill, the columns kept in the recursion and the row
 #: width of the products (one of superr.kernels._rows.WIDTHS, at least nab; 0: wider rows)
-Dims = namedtuple("Dims", "nx nab nwr rw")
+#: and the state rows' width (``nx`` when it is one of the WIDTHS, else 0: plain loops)
+Dims = namedtuple("Dims", "nx nab nwr rw xw")
 
 
 def row_width(nab: int) -> int:
     """The :data:`Dims` row width for ``nab`` columns of ``[A B]``: the narrowest of
     :data:`superr.kernels._rows.WIDTHS` that holds them, 0 when none does."""
     return next((w for w in WIDTHS if w >= nab), 0)
+
+
+def state_width(nx: int) -> int:
+    """The :data:`Dims` state rows' width: ``nx`` when it is one of
+    :data:`superr.kernels._rows.WIDTHS` (the gains and ``P`` are not padded), else 0."""
+    return nx if nx in WIDTHS else 0
 #: the primal-dual iterate: stage variables, dynamics and inequality multipliers, slacks
 Iterate = namedtuple("Iterate", "w pi lam t")
 #: the factorisation's work arrays (_factor) and the vector passes' (_solve)

@@ -143,9 +143,9 @@ class _Layout:
         """The work arrays, then every array packed (:meth:`_pack`)."""
         N1, nx, nw, rmax, nwr = self.N1, self.nx, self.nw, self.rmax, self.nwr
         nv, ne = nwr - nx, max(nw - nwr, 1)
-        from ..kernels.ipm import Dims
+        from ..kernels.ipm import Dims, state_width
 
-        self.dims = Dims(nx, self.nab, nwr, self.rw)
+        self.dims = Dims(nx, self.nab, nwr, self.rw, state_width(nx))
         self.ny = N1 * nx  # equality multipliers
         self.warm = False
         shapes = {"x0": (nx,), "w": (N1, nw), "pi": (N1, nx), "lam": (N1, rmax),
