@@ -342,7 +342,7 @@ def test_bench_rows_report_the_interior_point_iterations_per_step(monkeypatch):
     assert row["qp_iterations"] == float(np.median(its[-9:]))
 
 
-@pytest.mark.parametrize("width", [8, 16, 24, 32])
+@pytest.mark.parametrize("width", [8, 12, 16, 24, 32])
 def test_the_row_products_are_numpys(width):
     """``add_rows`` / ``add_rows_t`` add ``A B`` / ``Aᵀ B`` to the first ``W`` columns of
     each row, exactly where a coefficient is zero (skipped), whatever the coefficient
@@ -364,19 +364,39 @@ def test_the_row_products_are_numpys(width):
         assert np.array_equal(out[:, width:], want[:, width:])
 
 
-def test_wide_stages_take_the_plain_products_to_the_same_answer(racetrack_qps):
+@pytest.mark.parametrize("width", [8, 12, 16, 24, 32])
+def test_the_triangular_row_solves_are_numpys(width):
+    """``sub_rows`` / ``sub_rows_t`` solve ``L X = B`` / ``Lᵀ X = B`` in place on the first
+    ``W`` columns (``Li``: the reciprocals of ``L``'s diagonal), the others left alone."""
+    from superr.kernels._rows import sub_rows, sub_rows_t
+
+    rng = np.random.default_rng(width)
+    n, extra = 5, 3
+    L = np.tril(rng.standard_normal((n, n))) + 3.0 * np.eye(n)
+    Li = 1.0 / np.diag(L)
+    for kernel, lhs in ((sub_rows, L), (sub_rows_t, L.T)):
+        B = rng.standard_normal((n, width + extra))
+        X = B.copy()
+        kernel(X, L, Li, n, width)
+        np.testing.assert_allclose(lhs @ X[:, :width], B[:, :width], rtol=1e-12, atol=1e-12)
+        assert np.array_equal(X[:, width:], B[:, width:])
+
+
+@pytest.mark.parametrize("field, width", [("rw", 16), ("xw", 12)])
+def test_plain_loops_give_the_row_products_answer(racetrack_qps, field, width):
     """A stage wider than the row products' widths (``Dims.rw`` 0) runs the plain loops of
-    ``_products_wide``: on the recorded QPs they give the row products' answer."""
+    ``_products_wide``, and a state that is no row width (``Dims.xw`` 0) the gains' plain
+    loops: on the recorded QPs they give the row products' answer."""
     for st, qp in racetrack_qps[::6]:
         answers = []
-        for rw in (None, 0):
+        for plain in (False, True):
             r = make_backend("riccati")
             r.configure(st)
             assert r._load(qp)
             lay = r._stages
-            if rw is not None:
-                assert lay.dims.rw == 16
-                lay.dims = lay.dims._replace(rw=rw)
+            assert getattr(lay.dims, field) == width
+            if plain:
+                lay.dims = lay.dims._replace(**{field: 0})
             answers.append(r.solve_staged(qp))
         a, b = answers
         assert a.status == b.status == "solved", (a.info, b.info)

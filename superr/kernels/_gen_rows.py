@@ -26,7 +26,8 @@ HEADER = '''\
 """The Riccati factorisation's products, a row at a time, per row width (generated).
 
 ``add_rows(out, A, B, n, W, rows)``: ``out[i, :W] += Σ_{m<n} A[i, m] · B[m, :W]`` for
-``i < rows``; ``add_rows_t``: the same with ``A[m, i]`` (``Aᵀ B``). ``W`` is one of
+``i < rows``; ``add_rows_t``: the same with ``A[m, i]`` (``Aᵀ B``); ``sub_rows`` and
+``sub_rows_t``: the triangular solves ``X ← L⁻¹ X`` and ``L⁻ᵀ X`` (the gains). ``W`` is one of
 :data:`WIDTHS`, every row of ``out`` and ``B`` at least ``W`` wide; a zero coefficient is
 skipped (the zero blocks of ``[A B]``). A row's ``W`` sums stay in registers over the loop on
 ``m``: LLVM's SLP vectoriser packs the ``W`` lines of a step into vector multiply-adds
@@ -63,11 +64,11 @@ def _width(W: int, first: bool, coef: str) -> list[str]:
 #: the two triangular solves on rows: name, the loop over rows, the coefficients' range and
 #: the coefficient of row ``i`` and step ``m``, and the docstring
 SOLVES = (("sub_rows", "range(n)", "range(i)", "L[i, m]",
-           "``X[i, :W] = (X[i, :W] − Σ_{m<i} L[i, m] · X[m, :W]) · Li[i]`` for ``i = 0 … n−1``"
-           " (``X ← L⁻¹ X``)"),
+           "``X[i, :W] = (X[i, :W] − Σ_{m<i} L[i, m] · X[m, :W]) · Li[i]`` for ``i = 0 … n−1``\n"
+           "    (``X ← L⁻¹ X``)"),
           ("sub_rows_t", "range(n - 1, -1, -1)", "range(i + 1, n)", "L[m, i]",
-           "``X[i, :W] = (X[i, :W] − Σ_{m>i} L[m, i] · X[m, :W]) · Li[i]`` for ``i = n−1 … 0``"
-           " (``X ← L⁻ᵀ X``)"))
+           "``X[i, :W] = (X[i, :W] − Σ_{m>i} L[m, i] · X[m, :W]) · Li[i]`` for ``i = n−1 … 0``\n"
+           "    (``X ← L⁻ᵀ X``)"))
 
 
 def _solve_width(W: int, first: bool, rows: str, steps: str, coef: str) -> list[str]:

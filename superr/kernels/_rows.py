@@ -3,7 +3,8 @@
 """The Riccati factorisation's products, a row at a time, per row width (generated).
 
 ``add_rows(out, A, B, n, W, rows)``: ``out[i, :W] += Σ_{m<n} A[i, m] · B[m, :W]`` for
-``i < rows``; ``add_rows_t``: the same with ``A[m, i]`` (``Aᵀ B``). ``W`` is one of
+``i < rows``; ``add_rows_t``: the same with ``A[m, i]`` (``Aᵀ B``); ``sub_rows`` and
+``sub_rows_t``: the triangular solves ``X ← L⁻¹ X`` and ``L⁻ᵀ X`` (the gains). ``W`` is one of
 :data:`WIDTHS`, every row of ``out`` and ``B`` at least ``W`` wide; a zero coefficient is
 skipped (the zero blocks of ``[A B]``). A row's ``W`` sums stay in registers over the loop on
 ``m``: LLVM's SLP vectoriser packs the ``W`` lines of a step into vector multiply-adds
@@ -653,7 +654,8 @@ def add_rows_t(out, A, B, n, W, rows):
 
 @jit(fastmath=_FAST, slp=True)
 def sub_rows(X, L, Li, n, W):
-    """``X[i, :W] = (X[i, :W] − Σ_{m<i} L[i, m] · X[m, :W]) · Li[i]`` for ``i = 0 … n−1`` (``X ← L⁻¹ X``)."""
+    """``X[i, :W] = (X[i, :W] − Σ_{m<i} L[i, m] · X[m, :W]) · Li[i]`` for ``i = 0 … n−1``
+    (``X ← L⁻¹ X``)."""
     if W == 8:
         for i in range(n):
             o = X[i]
@@ -969,7 +971,8 @@ def sub_rows(X, L, Li, n, W):
 
 @jit(fastmath=_FAST, slp=True)
 def sub_rows_t(X, L, Li, n, W):
-    """``X[i, :W] = (X[i, :W] − Σ_{m>i} L[m, i] · X[m, :W]) · Li[i]`` for ``i = n−1 … 0`` (``X ← L⁻ᵀ X``)."""
+    """``X[i, :W] = (X[i, :W] − Σ_{m>i} L[m, i] · X[m, :W]) · Li[i]`` for ``i = n−1 … 0``
+    (``X ← L⁻ᵀ X``)."""
     if W == 8:
         for i in range(n - 1, -1, -1):
             o = X[i]
