@@ -342,7 +342,7 @@ def test_bench_rows_report_the_interior_point_iterations_per_step(monkeypatch):
     assert row["qp_iterations"] == float(np.median(its[-9:]))
 
 
-@pytest.mark.parametrize("width", [8, 12, 16, 24, 32])
+@pytest.mark.parametrize("width", [8, 12, 14, 16, 24, 32])
 def test_the_row_products_are_numpys(width):
     """``add_rows`` / ``add_rows_t`` add ``A B`` / ``Aᵀ B`` to the first ``W`` columns of
     each row, exactly where a coefficient is zero (skipped), whatever the coefficient
@@ -364,7 +364,7 @@ def test_the_row_products_are_numpys(width):
         assert np.array_equal(out[:, width:], want[:, width:])
 
 
-@pytest.mark.parametrize("width", [8, 12, 16, 24, 32])
+@pytest.mark.parametrize("width", [8, 12, 14, 16, 24, 32])
 def test_the_triangular_row_solves_are_numpys(width):
     """``sub_rows`` / ``sub_rows_t`` solve ``L X = B`` / ``Lᵀ X = B`` in place on the first
     ``W`` columns (``Li``: the reciprocals of ``L``'s diagonal), the others left alone."""

@@ -15,7 +15,7 @@ products are compared to NumPy's in ``tests/test_qp_riccati.py``.
 from ._jit import jit
 
 #: the row widths written out
-WIDTHS = (8, 12, 16, 24, 32)
+WIDTHS = (8, 12, 14, 16, 24, 32)
 # a solver's products, not a reference twin: reassociation and fused multiply-adds
 _FAST = {"reassoc", "contract", "nsz", "arcp"}
 
@@ -97,6 +97,55 @@ def add_rows(out, A, B, n, W, rows):
             o[9] = c9
             o[10] = c10
             o[11] = c11
+    elif W == 14:
+        for i in range(rows):
+            o = out[i]
+            c0 = o[0]
+            c1 = o[1]
+            c2 = o[2]
+            c3 = o[3]
+            c4 = o[4]
+            c5 = o[5]
+            c6 = o[6]
+            c7 = o[7]
+            c8 = o[8]
+            c9 = o[9]
+            c10 = o[10]
+            c11 = o[11]
+            c12 = o[12]
+            c13 = o[13]
+            for m in range(n):
+                p = A[i, m]
+                if p != 0.0:
+                    b = B[m]
+                    c0 += p * b[0]
+                    c1 += p * b[1]
+                    c2 += p * b[2]
+                    c3 += p * b[3]
+                    c4 += p * b[4]
+                    c5 += p * b[5]
+                    c6 += p * b[6]
+                    c7 += p * b[7]
+                    c8 += p * b[8]
+                    c9 += p * b[9]
+                    c10 += p * b[10]
+                    c11 += p * b[11]
+                    c12 += p * b[12]
+                    c13 += p * b[13]
+            o[0] = c0
+            o[1] = c1
+            o[2] = c2
+            o[3] = c3
+            o[4] = c4
+            o[5] = c5
+            o[6] = c6
+            o[7] = c7
+            o[8] = c8
+            o[9] = c9
+            o[10] = c10
+            o[11] = c11
+            o[12] = c12
+            o[13] = c13
     elif W == 16:
         for i in range(rows):
             o = out[i]
@@ -413,6 +462,55 @@ def add_rows_t(out, A, B, n, W, rows):
             o[9] = c9
             o[10] = c10
             o[11] = c11
+    elif W == 14:
+        for i in range(rows):
+            o = out[i]
+            c0 = o[0]
+            c1 = o[1]
+            c2 = o[2]
+            c3 = o[3]
+            c4 = o[4]
+            c5 = o[5]
+            c6 = o[6]
+            c7 = o[7]
+            c8 = o[8]
+            c9 = o[9]
+            c10 = o[10]
+            c11 = o[11]
+            c12 = o[12]
+            c13 = o[13]
+            for m in range(n):
+                p = A[m, i]
+                if p != 0.0:
+                    b = B[m]
+                    c0 += p * b[0]
+                    c1 += p * b[1]
+                    c2 += p * b[2]
+                    c3 += p * b[3]
+                    c4 += p * b[4]
+                    c5 += p * b[5]
+                    c6 += p * b[6]
+                    c7 += p * b[7]
+                    c8 += p * b[8]
+                    c9 += p * b[9]
+                    c10 += p * b[10]
+                    c11 += p * b[11]
+                    c12 += p * b[12]
+                    c13 += p * b[13]
+            o[0] = c0
+            o[1] = c1
+            o[2] = c2
+            o[3] = c3
+            o[4] = c4
+            o[5] = c5
+            o[6] = c6
+            o[7] = c7
+            o[8] = c8
+            o[9] = c9
+            o[10] = c10
+            o[11] = c11
+            o[12] = c12
+            o[13] = c13
     elif W == 16:
         for i in range(rows):
             o = out[i]
@@ -730,6 +828,55 @@ def sub_rows(X, L, Li, n, W):
             o[9] = c9 * inv
             o[10] = c10 * inv
             o[11] = c11 * inv
+    elif W == 14:
+        for i in range(n):
+            o = X[i]
+            c0 = o[0]
+            c1 = o[1]
+            c2 = o[2]
+            c3 = o[3]
+            c4 = o[4]
+            c5 = o[5]
+            c6 = o[6]
+            c7 = o[7]
+            c8 = o[8]
+            c9 = o[9]
+            c10 = o[10]
+            c11 = o[11]
+            c12 = o[12]
+            c13 = o[13]
+            for m in range(i):
+                p = L[i, m]
+                b = X[m]
+                c0 -= p * b[0]
+                c1 -= p * b[1]
+                c2 -= p * b[2]
+                c3 -= p * b[3]
+                c4 -= p * b[4]
+                c5 -= p * b[5]
+                c6 -= p * b[6]
+                c7 -= p * b[7]
+                c8 -= p * b[8]
+                c9 -= p * b[9]
+                c10 -= p * b[10]
+                c11 -= p * b[11]
+                c12 -= p * b[12]
+                c13 -= p * b[13]
+            inv = Li[i]
+            o[0] = c0 * inv
+            o[1] = c1 * inv
+            o[2] = c2 * inv
+            o[3] = c3 * inv
+            o[4] = c4 * inv
+            o[5] = c5 * inv
+            o[6] = c6 * inv
+            o[7] = c7 * inv
+            o[8] = c8 * inv
+            o[9] = c9 * inv
+            o[10] = c10 * inv
+            o[11] = c11 * inv
+            o[12] = c12 * inv
+            o[13] = c13 * inv
     elif W == 16:
         for i in range(n):
             o = X[i]
@@ -1047,6 +1194,55 @@ def sub_rows_t(X, L, Li, n, W):
             o[9] = c9 * inv
             o[10] = c10 * inv
             o[11] = c11 * inv
+    elif W == 14:
+        for i in range(n - 1, -1, -1):
+            o = X[i]
+            c0 = o[0]
+            c1 = o[1]
+            c2 = o[2]
+            c3 = o[3]
+            c4 = o[4]
+            c5 = o[5]
+            c6 = o[6]
+            c7 = o[7]
+            c8 = o[8]
+            c9 = o[9]
+            c10 = o[10]
+            c11 = o[11]
+            c12 = o[12]
+            c13 = o[13]
+            for m in range(i + 1, n):
+                p = L[m, i]
+                b = X[m]
+                c0 -= p * b[0]
+                c1 -= p * b[1]
+                c2 -= p * b[2]
+                c3 -= p * b[3]
+                c4 -= p * b[4]
+                c5 -= p * b[5]
+                c6 -= p * b[6]
+                c7 -= p * b[7]
+                c8 -= p * b[8]
+                c9 -= p * b[9]
+                c10 -= p * b[10]
+                c11 -= p * b[11]
+                c12 -= p * b[12]
+                c13 -= p * b[13]
+            inv = Li[i]
+            o[0] = c0 * inv
+            o[1] = c1 * inv
+            o[2] = c2 * inv
+            o[3] = c3 * inv
+            o[4] = c4 * inv
+            o[5] = c5 * inv
+            o[6] = c6 * inv
+            o[7] = c7 * inv
+            o[8] = c8 * inv
+            o[9] = c9 * inv
+            o[10] = c10 * inv
+            o[11] = c11 * inv
+            o[12] = c12 * inv
+            o[13] = c13 * inv
     elif W == 16:
         for i in range(n - 1, -1, -1):
             o = X[i]
