@@ -26,8 +26,11 @@ The factorisation's two products, ``P_{k+1} [A B]`` and ``[A B]ᵀ`` times that,
 time through :mod:`superr.kernels._rows` (a row's sums held in registers, SLP-vectorised: 31
 against 64 µs on the racetrack's N 80 stages), and each solve first compacts the inequality
 rows to their non-zeros (:func:`_compact`: an input's box row is declared on every input;
-7 % of a QP at N 80). Both leave the answers unchanged to the bit on the recorded racetrack QPs
-and 400 closed-loop steps.
+7 % of a QP at N 80). The gains' triangular solves and ``P_k = M_xx + M_xv K_k`` go through
+the same row kernels when ``n_x`` is one of their widths (``Dims.xw``; their rows are ``n_x``
+wide, and plain loops over 12 or 14 columns are remainders LLVM leaves scalar: the gains took
+29 µs on the racetrack's N 80 stages, 24 with the rows, 4 % of a QP). All of these leave the
+answers unchanged to the bit on the recorded racetrack QPs and 400 closed-loop steps.
 
 Measured on the racetrack's recorded QPs (N 20, 12 states, 16 kept columns) and not taken,
 as slower or no faster per factorisation: HPIPM's square-root Riccati (a 16×16 reverse
@@ -42,7 +45,11 @@ larger footprint); ``[A B]ᵀ v`` of the vector passes as one (1 of 25 µs a pas
 a step), and with it ``P v`` (``P`` padded to 16 columns; no faster per QP); row widths of
 every multiple of 4 up to 32 (1.05-1.1× per QP: the larger kernel slows the factorisation);
 ``H w`` of the residuals on ``H``'s diagonal blocks only (1.05× per QP: the loops of variable
-length no longer vectorise).
+length no longer vectorise). With the 12-wide rows: the vector passes' ``P v`` (as ``Pᵀ v``)
+and ``Kᵀ v`` as one-row products (1.13× per QP, and not to the bit: ``P v``'s dot products are
+vectorised reductions); the predictor's backward pass interleaved with the factorisation,
+stage by stage, to the bit (1.05× per QP); ``_scale`` leaving the states' block alone (no
+faster).
 """
 
 from __future__ import annotations
