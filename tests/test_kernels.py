@@ -581,7 +581,7 @@ def test_slp_is_on_only_while_its_kernels_compile():
 
     before = config.SLP_VECTORIZE
     out = np.zeros((1, 8))
-    add_rows(out, np.ones((1, 2)), np.ones((2, 8)), 2, 8, 1)
+    add_rows(out, out, np.ones((1, 2)), np.ones((2, 8)), 2, 8, 1)
     assert np.array_equal(out, np.full((1, 8), 2.0))
     assert config.SLP_VECTORIZE == before == 0
     with pytest.raises(ValueError, match="slp"):

@@ -359,9 +359,14 @@ def test_the_row_products_are_numpys(width):
         out = rng.standard_normal((rows, width + extra))
         want = out.copy()
         want[:, :width] += prod @ B[:, :width]
-        kernel(out, coef, B, n, width, rows)
+        kernel(out, out, coef, B, n, width, rows)
         np.testing.assert_allclose(out, want, rtol=1e-13, atol=1e-13)
         assert np.array_equal(out[:, width:], want[:, width:])
+        C, fresh = rng.standard_normal((rows, width)), out.copy()  # from rows of their own
+        kernel(fresh, C, coef, B, n, width, rows)
+        np.testing.assert_allclose(fresh[:, :width], C + prod @ B[:, :width], rtol=1e-13,
+                                   atol=1e-13)
+        assert np.array_equal(fresh[:, width:], out[:, width:])
 
 
 @pytest.mark.parametrize("width", [8, 12, 14, 16, 24, 32])
@@ -380,6 +385,23 @@ def test_the_triangular_row_solves_are_numpys(width):
         kernel(X, L, Li, n, width)
         np.testing.assert_allclose(lhs @ X[:, :width], B[:, :width], rtol=1e-12, atol=1e-12)
         assert np.array_equal(X[:, width:], B[:, width:])
+
+
+def test_ok_without_the_scan_is_the_scans_verdict(racetrack_qps):
+    """A riccati answer's ``ok`` reads no ``x`` (the kernel checks it finite before it says
+    solved): on the recorded QPs, solved and stopped at an iteration cap, it is what the
+    scan of ``QPResult.ok`` says."""
+    from superr.qp import QPResult
+
+    seen = set()
+    for st, qp in racetrack_qps[::4]:
+        for cap in (60, 2):
+            r = make_backend("riccati", max_iter=cap)
+            r.configure(st)
+            res = r.solve_staged(qp)
+            seen.add(res.status)
+            assert res.ok == QPResult.ok.fget(res)
+    assert seen == {"solved", "max_iter"}
 
 
 @pytest.mark.parametrize("field, width", [("rw", 16), ("xw", 12)])

@@ -25,9 +25,10 @@ HEADER = '''\
 # `python -m superr.kernels._gen_rows`
 """The Riccati factorisation's products, a row at a time, per row width (generated).
 
-``add_rows(out, A, B, n, W, rows)``: ``out[i, :W] += Σ_{m<n} A[i, m] · B[m, :W]`` for
-``i < rows``; ``add_rows_t``: the same with ``A[m, i]`` (``Aᵀ B``); ``sub_rows`` and
-``sub_rows_t``: the triangular solves ``X ← L⁻¹ X`` and ``L⁻ᵀ X`` (the gains). ``W`` is one of
+``add_rows(out, C, A, B, n, W, rows)``: ``out[i, :W] = C[i, :W] + Σ_{m<n} A[i, m] ·
+B[m, :W]`` for ``i < rows`` (``C`` may be ``out``); ``add_rows_t``: the same with ``A[m, i]``
+(``Aᵀ B``); ``sub_rows`` and ``sub_rows_t``: the triangular solves ``X ← L⁻¹ X`` and
+``L⁻ᵀ X`` (the gains). ``W`` is one of
 :data:`WIDTHS`, every row of ``out`` and ``B`` at least ``W`` wide; a zero coefficient is
 skipped (the zero blocks of ``[A B]``). A row's ``W`` sums stay in registers over the loop on
 ``m``: LLVM's SLP vectoriser packs the ``W`` lines of a step into vector multiply-adds
@@ -44,16 +45,16 @@ _FAST = {"reassoc", "contract", "nsz", "arcp"}
 '''
 
 #: the two kernels: name, the coefficient of row ``i`` and step ``m``, and the docstring
-KERNELS = (("add_rows", "A[i, m]", "``out[i, :W] += Σ_{m<n} A[i, m] · B[m, :W]``"),
-           ("add_rows_t", "A[m, i]", "``out[i, :W] += Σ_{m<n} A[m, i] · B[m, :W]``"))
+KERNELS = (("add_rows", "A[i, m]", "``out[i, :W] = C[i, :W] + Σ_{m<n} A[i, m] · B[m, :W]``"),
+           ("add_rows_t", "A[m, i]", "``out[i, :W] = C[i, :W] + Σ_{m<n} A[m, i] · B[m, :W]``"))
 
 
 def _width(W: int, first: bool, coef: str) -> list[str]:
     """A kernel's branch for rows ``W`` wide."""
     c = [f"c{j}" for j in range(W)]
     lines = [f"    {'if' if first else 'elif'} W == {W}:", "        for i in range(rows):",
-             "            o = out[i]"]
-    lines += [f"            {a} = o[{j}]" for j, a in enumerate(c)]
+             "            o, s = out[i], C[i]"]
+    lines += [f"            {a} = s[{j}]" for j, a in enumerate(c)]
     lines += ["            for m in range(n):", f"                p = {coef}",
               "                if p != 0.0:", "                    b = B[m]"]
     lines += [f"                    {a} += p * b[{j}]" for j, a in enumerate(c)]
@@ -89,7 +90,8 @@ def source() -> str:
     """The text of :mod:`superr.kernels._rows`."""
     lines = [HEADER.replace("@WIDTHS@", repr(WIDTHS)).rstrip("\n")]
     for name, coef, doc in KERNELS:
-        lines += ["", "", "@jit(fastmath=_FAST, slp=True)", f"def {name}(out, A, B, n, W, rows):",
+        lines += ["", "", "@jit(fastmath=_FAST, slp=True)",
+                  f"def {name}(out, C, A, B, n, W, rows):",
                   f'    """{doc} for ``i < rows``."""']
         for k, W in enumerate(WIDTHS):
             lines += _width(W, k == 0, coef)

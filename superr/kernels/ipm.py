@@ -181,8 +181,8 @@ def _stage_hessian(qp, el, dims, fw, k):
     for i in range(nx):  # PAB = P [A B], then M += [A B]ᵀ PAB, a row W wide at a time
         for j in range(W):
             PAB[i, j] = 0.0
-    add_rows(PAB, P, A, nx, W, nx)
-    add_rows_t(M, A, PAB, nx, W, nab)
+    add_rows(PAB, PAB, P, A, nx, W, nx)
+    add_rows_t(M, M, A, PAB, nx, W, nab)
 
 
 @_exact_jit(inline=True, fastmath=_FAST)
@@ -224,10 +224,7 @@ def _gain_and_cost(fw, dims, k):
                 K[k, i, c] = -M[nx + i, c]
         sub_rows(K[k], L[k], Li[k], nv, X)
         sub_rows_t(K[k], L[k], Li[k], nv, X)
-        for i in range(nx):
-            for j in range(nx):
-                Pm[k, i, j] = M[i, j]
-        add_rows(Pm[k], M[:, nx:], K[k], nv, X, nx)
+        add_rows(Pm[k], M, M[:, nx:], K[k], nv, X, nx)
         _symmetrise(Pm[k], nx)
         return
     for i in range(nv):
@@ -910,7 +907,8 @@ def solve_packed(F, fm, Z, im, dims, theta, eps_abs, eps_rel, max_iter, x, y, z)
     """:func:`ipm_solve` on the arrays packed in ``F`` / ``Z`` (row ``i`` of ``fm`` / ``im``:
     offset and shape of the ``i``-th entry of :data:`FLOATS` / :data:`INTS`), the stage
     blocks as :func:`load_stages` and :func:`load_rows` wrote them, in one call (one
-    dispatch of a few arrays instead of some sixty). Solved: ``x`` (the QP's variables),
+    dispatch of a few arrays instead of some sixty). Solved (``x`` all finite, else
+    NOT_FINITE): ``x`` (the QP's variables),
     ``y`` (equality multipliers, PIQP's sign), ``z`` (inequality multipliers) are written in
     the CSC rendering's order and the multipliers kept for a warm start. Returns
     ``(status, iterations, primal, dual, gap)``."""
@@ -936,8 +934,12 @@ def solve_packed(F, fm, Z, im, dims, theta, eps_abs, eps_rel, max_iter, x, y, z)
     fx, d_dst = _v1(Z, im, _I.fx), _v1(Z, im, _I.d_dst)
     if status == SOLVED:
         wf, lf, pf, l0 = w.reshape(-1), lam.reshape(-1), pi.reshape(-1), lam0.reshape(-1)
+        finite = True
         for i in range(fx.size):
             x[i] = wf[fx[i]]
+            finite &= np.isfinite(x[i])
+        if not finite:  # (unscaled past the largest float: no answer; the caller need not scan)
+            return NOT_FINITE, it, rp, rd, gap
         for i in range(pf.size):
             y[i] = -pf[i]
         for i in range(d_dst.size):

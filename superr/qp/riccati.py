@@ -38,8 +38,9 @@ _STATUS = {0: "solved", 1: "max_iter", 3: "infeasible"}  # the rest: "failed"
 
 class _Result(QPResult):
     """A riccati answer: its words are written when first read (formatting them took
-    longer than the rest of the answer), and :attr:`ok` scans ``x`` once (the solver, the
-    gains and the MPC each ask)."""
+    longer than the rest of the answer), and :attr:`ok` does not scan ``x``: the kernel
+    reports "solved" only with every entry finite (the solver, the gains and the MPC each
+    ask)."""
 
     @property
     def info(self) -> str:
@@ -57,10 +58,9 @@ class _Result(QPResult):
 
     @property
     def ok(self) -> bool:
-        ok = self.__dict__.get("_ok")
-        if ok is None:
-            ok = self.__dict__["_ok"] = QPResult.ok.fget(self)
-        return ok
+        """Solved, with a primal ``x`` (all finite: :func:`superr.kernels.ipm.solve_packed`
+        checked it)."""
+        return self.status == "solved" and self.x is not None
 
 
 class _Layout:
