@@ -40,8 +40,9 @@ from ._jit import jit
 
 #: the row widths written out
 WIDTHS = @WIDTHS@
-# a solver's products, not a reference twin: reassociation and fused multiply-adds
-_FAST = {"reassoc", "contract", "nsz", "arcp"}
+# a solver's products, not a reference twin: fused multiply-adds; no reassociation, so each
+# sum runs in the source's order (the SLP vectoriser packs a step's columns, not the steps)
+_FAST = {"contract", "nsz", "arcp"}
 '''
 
 #: the two kernels: name, the coefficient of row ``i`` and step ``m``, and the docstring
@@ -86,20 +87,33 @@ def _solve_width(W: int, first: bool, rows: str, steps: str, coef: str) -> list[
     return lines
 
 
+def _kernel(name: str, args: str, doc: str, branch) -> list[str]:
+    """One function per width (``_{name}_{W}``, compiled with SLP: a function of its own,
+    it vectorises better than a branch of one large function, 30 against 35 µs for the
+    racetrack's N 80 products), then ``name``, which picks one by ``W`` and is inlined into
+    its caller (numba's IR: no second call)."""
+    lines, call = [], args.replace(", W", "")
+    for W in WIDTHS:
+        body = branch(W)[1:]  # (the branch's lines, one level out)
+        lines += ["", "", "@jit(fastmath=_FAST, slp=True)", f"def _{name}_{W}({call}):",
+                  f'    """``{name}`` for rows {W} wide."""']
+        lines += [line[4:] for line in body]
+    lines += ["", "", "@jit(fastmath=_FAST, inline=True)", f"def {name}({args}):",
+              f'    """{doc}."""']
+    for k, W in enumerate(WIDTHS):
+        lines += [f"    {'if' if k == 0 else 'elif'} W == {W}:", f"        _{name}_{W}({call})"]
+    return lines
+
+
 def source() -> str:
     """The text of :mod:`superr.kernels._rows`."""
     lines = [HEADER.replace("@WIDTHS@", repr(WIDTHS)).rstrip("\n")]
     for name, coef, doc in KERNELS:
-        lines += ["", "", "@jit(fastmath=_FAST, slp=True)",
-                  f"def {name}(out, C, A, B, n, W, rows):",
-                  f'    """{doc} for ``i < rows``."""']
-        for k, W in enumerate(WIDTHS):
-            lines += _width(W, k == 0, coef)
+        lines += _kernel(name, "out, C, A, B, n, W, rows", f"{doc} for ``i < rows``",
+                         lambda W, coef=coef: _width(W, True, coef))
     for name, rows, steps, coef, doc in SOLVES:
-        lines += ["", "", "@jit(fastmath=_FAST, slp=True)", f"def {name}(X, L, Li, n, W):",
-                  f'    """{doc}."""']
-        for k, W in enumerate(WIDTHS):
-            lines += _solve_width(W, k == 0, rows, steps, coef)
+        lines += _kernel(name, "X, L, Li, n, W", doc,
+                         lambda W, r=rows, st=steps, c=coef: _solve_width(W, True, r, st, c))
     return "\n".join(lines) + "\n"
 
 
