@@ -49,7 +49,14 @@ length no longer vectorise). With the 12-wide rows: the vector passes' ``P v`` (
 and ``Kᵀ v`` as one-row products (1.13× per QP, and not to the bit: ``P v``'s dot products are
 vectorised reductions); the predictor's backward pass interleaved with the factorisation,
 stage by stage, to the bit (1.05× per QP); ``_scale`` leaving the states' block alone (no
-faster).
+faster). Later, with rounding allowed to move (to 1e-9 of an answer's scale): ``P_k`` as
+``M_xx − YᵀY`` with ``Y = L⁻¹ M_vx``, so that ``K_k``'s second triangular solve leaves the
+recursion's chain (1.015× per QP); ``M`` started from ``H_k``'s rows by the product instead
+of a copy (no faster). Of the factorisation's 80 µs on the racetrack's N 80 stages, by
+ablation: the two products 42, the gains 18, the rest (``M``, ``Dᵀ Σ D``, the Cholesky
+factor) 20. Partial condensing once per QP (HPIPM's) is not a change of rounding here: the
+condensed QP's scaling and stopping residuals are not this one's, so it stops elsewhere;
+condensing inside each Newton solve does the Riccati recursion's work again in larger blocks.
 """
 
 from __future__ import annotations
