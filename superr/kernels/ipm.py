@@ -52,7 +52,9 @@ stage by stage, to the bit (1.05× per QP); ``_scale`` leaving the states' block
 faster). Later, with rounding allowed to move (to 1e-9 of an answer's scale): ``P_k`` as
 ``M_xx − YᵀY`` with ``Y = L⁻¹ M_vx``, so that ``K_k``'s second triangular solve leaves the
 recursion's chain (1.015× per QP); ``M`` started from ``H_k``'s rows by the product instead
-of a copy (no faster). Of the factorisation's 80 µs on the racetrack's N 80 stages, by
+of a copy (no faster); ``H_k`` stored as its two blocks, the states' and the rest's (93 KB
+less to stream at N 80, ``H w`` on the blocks: 1.04× per QP, and no faster with every cache
+evicted before the solve). Of the factorisation's 80 µs on the racetrack's N 80 stages, by
 ablation: the two products 42, the gains 18, the rest (``M``, ``Dᵀ Σ D``, the Cholesky
 factor) 20. Partial condensing once per QP (HPIPM's) is not a change of rounding here: the
 condensed QP's scaling and stopping residuals are not this one's, so it stops elsewhere;
