@@ -74,7 +74,9 @@ class _Layout:
         N1, nx, nw = stages.N1, stages.nx, stages.nw
         self.nx, self.N1, self.nw, self.nab, self.rmax = nx, N1, nw, stages.nab, stages.rmax
         self.fx, self.d_dst = stages.col, stages.row  # each QP column's and row's place
-        self.H = np.zeros((N1, nw, nw))
+        # (rows padded to a multiple of 4 elements: every row of H starts on 32 bytes; the
+        # kernels read its first nw columns, H.shape[1])
+        self.H = np.zeros((N1, nw, nw + (-nw) % 4))
         for s, size in enumerate(stages.width):  # padded variables: unit Hessian
             for j in range(int(size), nw):
                 self.H[s, j, j] = 1.0
@@ -82,9 +84,9 @@ class _Layout:
         from ..kernels.ipm import row_width
 
         # the products' rows are rw wide (superr.kernels._rows): [A B]'s rows padded to it
+        # (no wider: the slacks have no column in the dynamics)
         self.rw = row_width(self.nab)
-        self.ncol = max(nw, self.rw)
-        self.AB = np.zeros((max(N1 - 1, 1), nx, self.ncol))
+        self.AB = np.zeros((max(N1 - 1, 1), nx, max(self.nab, self.rw)))
         self.c = np.zeros((max(N1 - 1, 1), nx))
         self.nr, self.Dn, self.Dc = stages.nr, stages.Dn.copy(), stages.Dc.copy()
         self.Dv = np.zeros(self.Dc.shape)
@@ -143,6 +145,8 @@ class _Layout:
         """The work arrays, then every array packed (:meth:`_pack`)."""
         N1, nx, nw, rmax, nwr = self.N1, self.nx, self.nw, self.rmax, self.nwr
         nv, ne = nwr - nx, max(nw - nwr, 1)
+        ncol = max(nwr, self.rw)  # M: the kept columns, its rows as wide as the products'
+
         from ..kernels.ipm import Dims, state_width
 
         self.dims = Dims(nx, self.nab, nwr, self.rw, state_width(nx))
@@ -150,7 +154,7 @@ class _Layout:
         self.warm = False
         shapes = {"x0": (nx,), "w": (N1, nw), "pi": (N1, nx), "lam": (N1, rmax),
                   "t": (N1, rmax), "Pm": (N1, nx, nx), "K": (N1, nv, nx), "L": (N1, nv, nv),
-                  "Li": (N1, nv), "M": (self.ncol, self.ncol), "PAB": (nx, self.ncol),
+                  "Li": (N1, nv), "M": (ncol, ncol), "PAB": (nx, self.AB.shape[2]),
                   "dl": (N1, ne),
                   "sige": (N1, rmax), "pv": (N1, nx), "kff": (N1, nv), "dw": (N1, nw),
                   "dpi": (N1, nx), "tmp": (nw,), "rw": (N1, nw), "rd": (N1, nx),
@@ -191,8 +195,10 @@ class _Layout:
                 raise ValueError(f"packed array {k} has {a.ndim} dimensions, not {nd}")
             table[i, 0] = size
             table[i, 1:1 + nd] = a.shape
-            size += a.size
-        buf = np.zeros(max(size, 1), dtype=dtype)
+            size += -(-a.size // _LINE) * _LINE  # each array on a cache line of its own
+        raw = np.zeros(max(size, 1) + _LINE, dtype=dtype)
+        skip = (-raw.ctypes.data % 64) // raw.itemsize
+        buf = raw[skip:skip + max(size, 1)]
         views = {}
         for i, (k, _) in enumerate(order):
             a = np.asarray(arrays[k])
@@ -200,6 +206,10 @@ class _Layout:
             v[...] = a
             views[k] = v
         return buf, table, views
+
+
+#: the packed arrays' alignment, in elements (64 bytes of 8-byte elements)
+_LINE = 8
 
 
 def _check_options(o: dict) -> None:
