@@ -444,3 +444,30 @@ def test_the_plain_products_handle_rows_off_the_blocks_of_four(monkeypatch):
     for a, b in zip(*plans, strict=True):
         assert a.status == b.status == "solved"
         np.testing.assert_allclose(a.us, b.us, rtol=1e-9, atol=1e-9)
+
+
+def test_the_stage_arrays_start_on_cache_lines(racetrack_qps):
+    """Every packed array starts on a 64-byte line and the Hessian's rows on 32 bytes (the row
+    kernels' vector loads then never straddle a line); ``[A B]`` is no wider than the
+    products' rows, and the padding is never read: the answer is the unpadded layout's."""
+    from superr.kernels.ipm import FLOATS, INTS
+
+    st, qp = racetrack_qps[-1]
+    r = make_backend("riccati")
+    r.configure(st)
+    staged = r.stage(st, qp.lin, qp.dx0, qp.backoffs)
+    lay = r._stages
+    for buf, table, order in ((lay.F, lay.fm, FLOATS), (lay.Z, lay.im, INTS)):
+        starts = buf.ctypes.data + table[:, 0] * buf.itemsize
+        off = [k for (k, _), s in zip(order, starts, strict=True) if s % 64]
+        assert not off, off
+    H = lay.H
+    assert H.shape[1] == lay.nw and H.strides[1] % 32 == 0
+    assert lay.AB.shape[2] == max(lay.nab, lay.rw)
+    assert r.solve_staged(staged).ok
+    H[:, :, lay.nw:] = np.nan  # the rows' padding, and the columns past [A B]'s, never read
+    again = make_backend("riccati")
+    again.configure(st)
+    ref = again.solve_staged(again.stage(st, qp.lin, qp.dx0, qp.backoffs))
+    mine = r.solve_staged(r.stage(st, qp.lin, qp.dx0, qp.backoffs))
+    assert mine.ok and np.array_equal(mine.x, ref.x) and np.array_equal(mine.z, ref.z)

@@ -172,7 +172,14 @@ class _Layout:
         :data:`superr.kernels.ipm.FLOATS` / ``INTS``, the stage and map attributes re-pointed
         at views of them: a solve passes four arrays and two tables (``solve_packed``)
         instead of some sixty arrays, whose dispatch alone cost more than the QP's own
-        scatter."""
+        scatter.
+
+        Each array starts on a 64-byte line, ``H``'s rows on 32 bytes (padded to a multiple of
+        4 columns) and ``[A B]`` is as wide as the products' rows, not the stage (the slacks
+        have no column in the dynamics). NumPy puts a buffer of this size 16 bytes past a
+        page, and the row kernels' 32-byte loads then straddled cache lines: on the
+        racetrack's recorded QPs, the two layouts timed interleaved in one process, this one
+        saves 5-7 % of a solve at N 80 and 5 % at N 20, the answers to the bit."""
         from ..kernels.ipm import FLOATS, INTS
 
         self.F, self.fm, floats = self._buffer(FLOATS, floats, np.float64)
