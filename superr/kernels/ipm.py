@@ -59,6 +59,14 @@ ablation: the two products 42, the gains 18, the rest (``M``, ``Dᵀ Σ D``, the
 factor) 20. Partial condensing once per QP (HPIPM's) is not a change of rounding here: the
 condensed QP's scaling and stopping residuals are not this one's, so it stops elsewhere;
 condensing inside each Newton solve does the Riccati recursion's work again in larger blocks.
+With the arrays on cache lines (:meth:`superr.qp.riccati._Layout._pack`: 5-7 % of a solve),
+measured in separate processes against the same head and not taken, as no gain above the
+runs' ±3 % spread at N 80: the corrector reading the predictor's ``P_{k+1} e_{k+1}``; the
+complementarity right-hand side, the barrier weights and ``max λ`` computed in the passes
+that already read the rows; ``1/t`` once per iterate and each eliminated column's pivot
+inverted once per factorisation (multiplications for divisions). Timed on the products
+alone: the row products two rows at a time (8 vector accumulators: 1.1× their time), and the
+second one without its zero test or over a list of ``[A B]``'s non-zeros (1.14×, 1.2×).
 """
 
 from __future__ import annotations
